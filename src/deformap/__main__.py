@@ -1,0 +1,5 @@
+"""``python -m deformap`` runs the command line."""
+
+from deformap.cli.app import main
+
+main()

@@ -1,0 +1,80 @@
+"""The ``deformap`` entry point: registers each command module and maps errors to exit codes.
+
+Exit codes: 0 success; 2 bad input or usage (one-line message, no traceback); 1 internal error.
+Each command module exposes ``register(group)`` adding its click command; heavy libraries are
+imported inside the commands so that ``deformap --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+import click
+
+from deformap import __version__
+from deformap.errors import DeformapError, InputError
+
+COMMAND_MODULES = ("world", "retrieve", "match", "evaluate", "demo", "bench", "features")
+
+
+@click.group(
+    name="deformap",
+    context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100},
+)
+@click.version_option(__version__, prog_name="deformap")
+def cli() -> None:
+    """Deformable map matching for uncertain loop-less robot maps.
+
+    Retrieve image correspondences between a query and a reference map, merge the two maps,
+    deform them with pose-graph SLAM and rank the matching hypotheses. Distances are in metres,
+    angles in radians; map files are deformap .npz archives (see the README).
+    """
+
+
+def _register_commands() -> None:
+    for name in COMMAND_MODULES:
+        full = f"deformap.cli.{name}"
+        try:
+            module = importlib.import_module(full)
+        except ModuleNotFoundError as exc:
+            if exc.name == full:  # a command not built yet
+                continue
+            raise
+        module.register(cli)
+
+
+_register_commands()
+
+
+def fail(message: str, code: int) -> None:
+    """Print a one-line error to stderr and exit with ``code``."""
+    first_line = " ".join(str(message).split())
+    print(f"deformap: error: {first_line}", file=sys.stderr)
+    raise SystemExit(code)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Run the CLI; bad input exits 2 with one line, internal errors exit 1."""
+    try:
+        cli.main(args=argv, prog_name="deformap", standalone_mode=False)
+    except click.exceptions.Exit as exc:
+        raise SystemExit(exc.exit_code) from None
+    except click.exceptions.Abort:
+        fail("aborted", 1)
+    except click.ClickException as exc:
+        exc.show()
+        raise SystemExit(2) from None
+    except InputError as exc:
+        fail(str(exc), 2)
+    except DeformapError as exc:
+        fail(str(exc), 1)
+    except KeyboardInterrupt:
+        fail("interrupted", 130)
+    except Exception as exc:  # an internal error: say what it was, on one line
+        fail(f"internal error: {type(exc).__name__}: {exc}", 1)
+    raise SystemExit(0)
+
+
+if __name__ == "__main__":
+    main()

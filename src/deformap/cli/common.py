@@ -1,0 +1,57 @@
+"""Helpers shared by the command modules: the console, map loading, config options."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import click
+from rich.console import Console
+
+from deformap.config import Config
+from deformap.maps import Map
+
+console = Console(stderr=True, highlight=False)
+"""Progress and tables go to stderr so stdout stays clean for pipes."""
+
+
+def load_map_arg(path: str | Path) -> Map:
+    """Load a map file named on the command line (errors name the file and the field)."""
+    from deformap.mapfile import load_map
+
+    return load_map(path)
+
+
+def config_option(func: Any) -> Any:
+    """Add ``--config FILE`` (a JSON object of :class:`Config` fields; unknown keys are an error)."""
+    return click.option(
+        "--config",
+        "config_file",
+        type=click.Path(dir_okay=False, path_type=Path),
+        default=None,
+        help="JSON file of parameters overriding the paper's defaults (keys as in Config, e.g. match_radius_m).",
+    )(func)
+
+
+def load_config(config_file: Path | None) -> Config:
+    """The config from ``--config FILE`` or the defaults."""
+    import json
+
+    from deformap.errors import ConfigError
+
+    if config_file is None:
+        return Config()
+    try:
+        values = json.loads(config_file.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{config_file}: no such config file") from None
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"{config_file}: not valid JSON ({exc})") from None
+    if not isinstance(values, dict):
+        raise ConfigError(f"{config_file}: expected a JSON object of parameters")
+    if "config" in values and isinstance(values["config"], dict):  # accept a result file's record
+        values = values["config"]
+    try:
+        return Config.from_dict(values)
+    except TypeError as exc:
+        raise ConfigError(f"{config_file}: {exc}") from None

@@ -1,0 +1,121 @@
+"""The one parameter object of the matching pipeline, with the paper's defaults (SPEC section 8).
+
+Every JSON output records ``Config.to_dict()`` so a result can be reproduced exactly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+from deformap.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class Config:
+    """Parameters of retrieval, re-ranking and evaluation.
+
+    Distances are in metres, angles in radians. Defaults are the paper's values.
+    """
+
+    pca_dim: int = 128
+    """PCA dimensions, fitted on the reference descriptors."""
+    code_bits: int = 20
+    """Length of the binary code per image."""
+    hamming_radius: int = 1
+    """N_b: buckets within this Hamming distance of a query code are probed."""
+    bucket_cap: int = 100
+    """Buckets holding more than this many reference images are ignored."""
+    per_query: int = 10
+    """N_r: candidates (nearest by full-descriptor L2) kept per query image."""
+    seeds: int = 10
+    """K: initial hypotheses, the pairs of C with the smallest L2 distance."""
+    keep: int = 10
+    """K': hypotheses expanded per preemption iteration."""
+    iterations: int = 10
+    """M: preemption iterations."""
+    inconsistency_m: float = 1.0
+    """T_p: a new constraint's poses must be farther apart than this in the parent's merged map."""
+    match_radius_m: float = 10.0
+    """D: correspondence and consistency threshold."""
+    odometry_translation_noise: float = 0.01
+    """Standard deviation of the translation noise as a fraction of the distance travelled."""
+    odometry_rotation_noise_per_m: float = 0.01
+    """Standard deviation of the heading noise per metre travelled (rad/m)."""
+    odometry_rotation_noise_fraction: float = 0.01
+    """Standard deviation of the heading noise as a fraction of the angle turned."""
+    pose_spacing_m: float = 1.0
+    """Down-sampling: about one pose per this many metres travelled."""
+    loop_travel_m: float = 100.0
+    """Two poses this far apart in travel distance that see the same place make a large loop."""
+    top_x: tuple[int, ...] = (1, 2, 5, 10)
+    """Evaluation depths: means over the top-X ranked hypotheses."""
+    loop_sigma_xy_m: float = 1.0
+    """Standard deviation (metres) of a loop constraint's translation (relative pose = identity)."""
+    loop_sigma_theta_rad: float = 0.5
+    """Standard deviation (radians) of a loop constraint's rotation."""
+    solver_max_iterations: int = 100
+    """Iteration cap of the nonlinear least-squares solver."""
+    extra: dict[str, Any] = field(default_factory=dict)
+    """Free-form parameters of optional components, recorded with the rest."""
+
+    def __post_init__(self) -> None:
+        positive_ints = ("pca_dim", "code_bits", "per_query", "seeds", "solver_max_iterations")
+        for name in positive_ints:
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:
+                raise ConfigError(f"config field '{name}': must be a positive integer, got {value!r}")
+        for name in ("hamming_radius", "bucket_cap", "keep", "iterations"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 0:
+                raise ConfigError(f"config field '{name}': must be a non-negative integer, got {value!r}")
+        if self.code_bits > 62:
+            raise ConfigError(f"config field 'code_bits': at most 62 bits are supported, got {self.code_bits}")
+        if self.hamming_radius > self.code_bits:
+            raise ConfigError(
+                f"config field 'hamming_radius': must not exceed code_bits={self.code_bits}, got {self.hamming_radius}"
+            )
+        for name in (
+            "inconsistency_m",
+            "match_radius_m",
+            "pose_spacing_m",
+            "loop_travel_m",
+            "loop_sigma_xy_m",
+            "loop_sigma_theta_rad",
+        ):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and value > 0):
+                raise ConfigError(f"config field '{name}': must be a positive number, got {value!r}")
+        for name in (
+            "odometry_translation_noise",
+            "odometry_rotation_noise_per_m",
+            "odometry_rotation_noise_fraction",
+        ):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and value >= 0):
+                raise ConfigError(f"config field '{name}': must be a non-negative number, got {value!r}")
+        if not self.top_x or any((not isinstance(x, int)) or x < 1 for x in self.top_x):
+            raise ConfigError(f"config field 'top_x': must be positive integers, got {self.top_x!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """All parameters as a JSON-ready dict."""
+        out = dataclasses.asdict(self)
+        out["top_x"] = list(self.top_x)
+        return out
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> Config:
+        """Build a config from :meth:`to_dict` output; unknown keys raise :class:`ConfigError`."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ConfigError(f"config: unknown field(s) {', '.join(unknown)}")
+        values = dict(values)
+        if "top_x" in values:
+            values["top_x"] = tuple(values["top_x"])
+        return cls(**values)
+
+    def replace(self, **changes: Any) -> Config:
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)

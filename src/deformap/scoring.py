@@ -1,0 +1,57 @@
+"""Consistency and pose correspondences (SPEC section 3): the one scoring used by every method
+and by the evaluation.
+
+A pair ``(q, r)`` is consistent with a set of poses iff the two poses are closer than the match
+radius ``D`` (metres, planar distance). Poses are (N, 3) or (N, 2) arrays in one common frame.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
+
+NO_MATCH = -1
+
+
+def _xy(poses: ArrayLike) -> NDArray[np.float64]:
+    arr = np.asarray(poses, dtype=np.float64)
+    return arr.reshape(-1, arr.shape[-1])[:, :2] if arr.size else np.zeros((0, 2))
+
+
+def pair_distances(query_poses: ArrayLike, reference_poses: ArrayLike, pairs: ArrayLike) -> NDArray[np.float64]:
+    """Planar distance (metres) between ``query_poses[q]`` and ``reference_poses[r]`` for each (q, r)."""
+    p = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    if p.shape[0] == 0:
+        return np.zeros(0)
+    q, r = _xy(query_poses), _xy(reference_poses)
+    return np.linalg.norm(q[p[:, 0]] - r[p[:, 1]], axis=1)
+
+
+def consistent(query_poses: ArrayLike, reference_poses: ArrayLike, pairs: ArrayLike, radius_m: float) -> NDArray[np.bool_]:
+    """Boolean mask: which pairs (q, r) lie closer than ``radius_m`` in the given poses."""
+    return pair_distances(query_poses, reference_poses, pairs) < radius_m
+
+
+def consistency_score(query_poses: ArrayLike, reference_poses: ArrayLike, pairs: ArrayLike, radius_m: float) -> int:
+    """The hypothesis score: how many pairs (of the image correspondences C) are consistent."""
+    return int(consistent(query_poses, reference_poses, pairs, radius_m).sum())
+
+
+def pose_correspondences(query_poses: ArrayLike, reference_poses: ArrayLike, radius_m: float) -> NDArray[np.int64]:
+    """For each query pose, the index of the nearest reference pose if closer than ``radius_m``, else -1."""
+    q, r = _xy(query_poses), _xy(reference_poses)
+    out = np.full(q.shape[0], NO_MATCH, dtype=np.int64)
+    if q.shape[0] == 0 or r.shape[0] == 0:
+        return out
+    dist, idx = cKDTree(r).query(q, k=1)
+    keep = dist < radius_m
+    out[keep] = idx[keep]
+    return out
+
+
+def correspondence_pairs(correspondences: ArrayLike) -> NDArray[np.int64]:
+    """(n, 2) pairs (q, r) from a correspondence vector, dropping -1 entries."""
+    c = np.asarray(correspondences, dtype=np.int64).reshape(-1)
+    q = np.flatnonzero(c != NO_MATCH)
+    return np.column_stack([q, c[q]]).astype(np.int64)
