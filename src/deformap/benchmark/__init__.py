@@ -1,0 +1,1 @@
+"""The paper's experiment: building loop-less map-matching tasks, running the methods, reporting."""

@@ -1,0 +1,1 @@
+"""The built-in synthetic campus: road network, four seasonal sessions, simulated appearance."""
