@@ -1,0 +1,34 @@
+"""The config object: the paper's defaults, validation, JSON round trip."""
+
+from __future__ import annotations
+
+import pytest
+
+from deformap.config import Config
+from deformap.errors import ConfigError
+
+
+def test_paper_defaults() -> None:
+    c = Config()
+    assert (c.pca_dim, c.code_bits, c.hamming_radius, c.bucket_cap, c.per_query) == (128, 20, 1, 100, 10)
+    assert (c.seeds, c.keep, c.iterations) == (10, 10, 10)
+    assert (c.inconsistency_m, c.match_radius_m, c.loop_travel_m) == (1.0, 10.0, 100.0)
+    assert c.top_x == (1, 2, 5, 10)
+
+
+def test_round_trip() -> None:
+    c = Config(match_radius_m=5.0, top_x=(1, 3))
+    assert Config.from_dict(c.to_dict()) == c
+
+
+@pytest.mark.parametrize(
+    ("field", "value"), [("pca_dim", 0), ("match_radius_m", -1.0), ("hamming_radius", 30), ("top_x", ())]
+)
+def test_invalid_values_name_the_field(field: str, value: object) -> None:
+    with pytest.raises(ConfigError, match=field):
+        Config(**{field: value})
+
+
+def test_unknown_key() -> None:
+    with pytest.raises(ConfigError, match="unknown field"):
+        Config.from_dict({"radius": 3})
