@@ -1,0 +1,27 @@
+"""The CLI entry point: exit codes and one-line errors."""
+
+from __future__ import annotations
+
+import pytest
+
+from deformap.cli.app import fail, main
+
+
+def test_help_exits_zero(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as info:
+        main(["--help"])
+    assert info.value.code == 0
+    assert "Deformable map matching" in capsys.readouterr().out
+
+
+def test_unknown_command_is_a_usage_error() -> None:
+    with pytest.raises(SystemExit) as info:
+        main(["no-such-command"])
+    assert info.value.code == 2
+
+
+def test_fail_prints_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as info:
+        fail("bad\nvalue   here", 2)
+    assert info.value.code == 2
+    assert capsys.readouterr().err == "deformap: error: bad value here\n"
