@@ -47,8 +47,21 @@ def save_map(path: str | os.PathLike[str], m: Map) -> Path:
     if m.image_names is not None:
         arrays["image_names"] = np.array(m.image_names, dtype=np.str_)
     with atomic_open(target, "wb") as handle:
-        np.savez(handle, **arrays)
+        _write_npz(handle, arrays)
     return target
+
+
+_FIXED_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
+
+
+def _write_npz(handle: Any, arrays: dict[str, Any]) -> None:
+    """``np.savez`` with a fixed member time stamp, so the same map always gives the same bytes
+    (a rebuilt benchmark is byte-identical); readable by ``np.load`` like any ``.npz``."""
+    with zipfile.ZipFile(handle, mode="w", compression=zipfile.ZIP_STORED, allowZip64=True) as archive:
+        for key, value in arrays.items():
+            info = zipfile.ZipInfo(f"{key}.npy", date_time=_FIXED_ZIP_TIME)
+            with archive.open(info, "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, np.asanyarray(value), allow_pickle=False)
 
 
 def load_map(path: str | os.PathLike[str]) -> Map:

@@ -1,0 +1,218 @@
+"""The benchmark report: the paper's Tables C and D layout, the paper's own numbers beside ours,
+the qualitative findings checked, the per-task F@1 figures (the paper's Figs. D/E) and a 3x3
+gallery of example tasks (the paper's Fig. B).
+
+Writes ``DIR/results.json``, ``DIR/report.md`` and ``DIR/figures/*.png``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from deformap.atomic import write_json, write_text
+from deformap.benchmark.build import SCENARIOS
+from deformap.benchmark.run import METHODS, load_results
+from deformap.evaluation import TopXSummary, mean_summaries
+
+PAPER_CITATION = (
+    'K. Tanaka, "Deformable Map Matching for Uncertain Loop-Less Maps" (NCLT benchmark, 100 tasks), '
+    "Tables C and D"
+)
+_P = "precision"
+_R = "recall"
+_F = "f_measure"
+
+
+def _row(p: list[float], r: list[float], f: list[float]) -> dict[str, dict[str, float]]:
+    keys = ("1", "2", "5", "10")
+    return {_P: dict(zip(keys, p)), _R: dict(zip(keys, r)), _F: dict(zip(keys, f))}
+
+
+PAPER_RESULTS: dict[str, dict[str, dict[str, dict[str, float]]]] = {
+    "uncertain": {
+        "naive": _row([.54, .51, .51, .49], [.18, .16, .16, .15], [.25, .22, .22, .21]),
+        "single": _row([.72, .71, .69, .67], [.57, .55, .51, .46], [.63, .61, .58, .53]),
+        "multiple": _row([.73, .73, .73, .73], [.63, .62, .62, .61], [.67, .66, .66, .66]),
+    },
+    "precise": {
+        "naive": _row([.54, .52, .51, .50], [.19, .18, .17, .18], [.25, .25, .23, .24]),
+        "single": _row([.68, .68, .68, .68], [.41, .41, .41, .41], [.49, .49, .49, .49]),
+        "multiple": _row([.68, .68, .68, .68], [.41, .41, .41, .41], [.49, .49, .49, .49]),
+    },
+}
+"""The paper's mean quality over its 100 NCLT tasks (SPEC section 7), for comparison only."""
+
+SIMILAR_F = 0.05
+"""Two F-measures within this are "about equal" (single ≈ multiple; multiple insensitive to X)."""
+
+
+def _summary(entry: dict[str, Any]) -> TopXSummary:
+    return TopXSummary(
+        precision={k: float(v) for k, v in entry[_P].items()},
+        recall={k: float(v) for k, v in entry[_R].items()},
+        f_measure={k: float(v) for k, v in entry[_F].items()},
+    )
+
+
+def aggregate(results: list[dict[str, Any]], methods: tuple[str, ...] = METHODS) -> dict[str, Any]:
+    """Per scenario and method: the mean over tasks (``{"scenarios": {sc: {"tasks", "methods"}}}``)."""
+    scenarios: dict[str, Any] = {}
+    for sc in SCENARIOS:
+        rs = [r for r in results if r["task"]["scenario"] == sc]
+        if not rs:
+            continue
+        entry: dict[str, Any] = {"tasks": len(rs), "methods": {}}
+        for m in methods:
+            mean = mean_summaries([_summary(r["methods"][m]) for r in rs]).to_dict()
+            entry["methods"][m] = {
+                **mean,
+                "hypotheses_per_task": float(np.mean([r["methods"][m]["hypotheses"] for r in rs])),
+                "seconds_per_task": float(np.mean([r["methods"][m]["seconds"] for r in rs])),
+            }
+        scenarios[sc] = entry
+    return scenarios
+
+
+def findings(scenarios: dict[str, Any]) -> dict[str, Any]:
+    """The paper's qualitative findings, checked on F-measure at every X.
+
+    - uncertain: F(multiple) > F(single) > F(naive) at every X;
+    - precise: |F(single) - F(multiple)| <= SIMILAR_F and both > F(naive) at every X;
+    - multiple insensitive to X: max - min of its F over X <= SIMILAR_F (in each scenario).
+    """
+    out: dict[str, Any] = {"similar_f": SIMILAR_F}
+    for sc, entry in scenarios.items():
+        f = {m: entry["methods"][m][_F] for m in entry["methods"]}
+        xs = list(f["multiple"])
+        order_ok = all(f["multiple"][x] > f["single"][x] > f["naive"][x] for x in xs)
+        similar = all(abs(f["single"][x] - f["multiple"][x]) <= SIMILAR_F for x in xs)
+        above = all(min(f["single"][x], f["multiple"][x]) > f["naive"][x] for x in xs)
+        spread = max(f["multiple"].values()) - min(f["multiple"].values())
+        res: dict[str, Any] = {
+            "multiple_gt_single_gt_naive": order_ok,
+            "single_about_multiple_gt_naive": similar and above,
+            "multiple_f_spread_over_x": round(spread, 4),
+            "multiple_insensitive_to_x": spread <= SIMILAR_F,
+        }
+        res["paper_finding_holds"] = (order_ok if sc == "uncertain" else similar and above) and res["multiple_insensitive_to_x"]
+        out[sc] = res
+    return out
+
+
+def _fmt(v: float) -> str:
+    return f"{v:.2f}".lstrip("0") if v < 1 else f"{v:.2f}"
+
+
+def table_markdown(methods_entry: dict[str, Any], paper: dict[str, Any] | None) -> str:
+    """One scenario's table in the paper's layout (P, R, F at X = 1, 2, 5, 10), paper rows beside."""
+    xs = ("1", "2", "5", "10")
+    head = "| method | " + " | ".join(f"{k}@{x}" for k in ("P", "R", "F") for x in xs) + " | hyp./task | s/task |"
+    sep = "|---" * (2 + 3 * len(xs) + 1) + "|"
+    lines = [head, sep]
+    for m, e in methods_entry.items():
+        vals = [_fmt(e[key][x]) for key in (_P, _R, _F) for x in xs]
+        lines.append(f"| {m} | " + " | ".join(vals) + f" | {e['hypotheses_per_task']:.0f} | {e['seconds_per_task']:.2f} |")
+        if paper and m in paper:
+            pv = [_fmt(paper[m][key][x]) for key in (_P, _R, _F) for x in xs]
+            lines.append(f"| {m} (paper) | " + " | ".join(pv) + " | | |")
+    return "\n".join(lines)
+
+
+def _pair_table(manifest: dict[str, Any]) -> str:
+    rows = manifest.get("session_pairs") or []
+    if not rows:
+        return ""
+    lines = ["| query | reference | tasks | mean query length (m) | mean reference length (m) | mean view overlap (m) |",
+             "|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['query']} | {r['reference']} | {r['tasks']} | {r.get('mean_query_length_m', '')} | "
+                     f"{r.get('mean_reference_length_m', '')} | {r['mean_view_overlap_m']} |")
+    return "\n".join(lines)
+
+
+def _session_table(manifest: dict[str, Any]) -> str:
+    rows = manifest.get("sessions") or []
+    if not rows:
+        return ""
+    lines = ["| session | poses after down-sampling | length (m) | candidate loop-less maps |", "|---|---|---|---|"]
+    for s in rows:
+        lines.append(f"| {s['name']} | {s['poses']} | {s['length_m']:.0f} | {s.get('candidate_maps', '')} |")
+    return "\n".join(lines)
+
+
+def write_report(bench_dir: str | Path, figures: bool = True) -> dict[str, Any]:
+    """Aggregate the task results of ``bench_dir`` into ``results.json``, ``report.md`` and figures."""
+    bench = Path(bench_dir)
+    manifest, results = load_results(bench)
+    scenarios = aggregate(results)
+    checks = findings(scenarios)
+    pairs = sorted({r["task"].get("pair", r["id"]) for r in results})
+    payload = {
+        "seed": manifest.get("seed"),
+        "config": manifest.get("config"),
+        "data": manifest.get("data"),
+        "build": manifest.get("build"),
+        "tasks": len(pairs),
+        "task_runs": len(results),
+        "scenarios": scenarios,
+        "findings": checks,
+        "paper": {"citation": PAPER_CITATION, "scenarios": PAPER_RESULTS},
+    }
+    figure_names: dict[str, str] = {}
+    if figures:
+        from deformap.plotting.bench import plot_gallery, plot_per_task_f1
+
+        fig_dir = bench / "figures"
+        for sc in scenarios:
+            name = f"figures/per_task_f1_{sc}.png"
+            plot_per_task_f1([r for r in results if r["task"]["scenario"] == sc], sc, bench / name)
+            figure_names[f"per_task_{sc}"] = name
+        gallery = [r for r in results if r["task"]["scenario"] == "uncertain"] or results
+        plot_gallery(bench, gallery, fig_dir / "gallery.png")
+        figure_names["gallery"] = "figures/gallery.png"
+        payload["figures"] = figure_names
+    write_json(bench / "results.json", payload)
+    write_text(bench / "report.md", report_markdown(manifest, payload, figure_names))
+    return payload
+
+
+def report_markdown(manifest: dict[str, Any], payload: dict[str, Any], figure_names: dict[str, str]) -> str:
+    """The report text (markdown)."""
+    title = {"uncertain": 'Table C: "uncertain map" scenario (both maps from noisy odometry)',
+             "precise": 'Table D: "precise map" scenario (reference from ground truth)'}
+    out = [f"# Benchmark report: {payload['data']}", "",
+           f"{payload['tasks']} tasks (query/reference pairs), each in {len(payload['scenarios'])} scenario(s); "
+           f"seed {payload['seed']}. Mean over tasks of precision (P), recall (R) and F-measure (F) over the "
+           "top-X ranked hypotheses (SPEC section 5). Rows marked (paper) are the paper's own numbers on its "
+           f"NCLT benchmark: {PAPER_CITATION}; they are a different data set, shown for the pattern, not as a target "
+           "of equality.", ""]
+    for sc, entry in payload["scenarios"].items():
+        out += [f"## {title.get(sc, sc)}", "", table_markdown(entry["methods"], PAPER_RESULTS.get(sc)), ""]
+        f = payload["findings"].get(sc, {})
+        if sc == "uncertain":
+            out.append(f"- multiple > single > naive (F at every X): **{'holds' if f.get('multiple_gt_single_gt_naive') else 'does not hold'}**")
+        else:
+            out.append(f"- single ≈ multiple (|ΔF| ≤ {SIMILAR_F}) > naive (F at every X): "
+                       f"**{'holds' if f.get('single_about_multiple_gt_naive') else 'does not hold'}**")
+        out.append(f"- multiple insensitive to X (F spread {f.get('multiple_f_spread_over_x')} ≤ {SIMILAR_F}): "
+                   f"**{'holds' if f.get('multiple_insensitive_to_x') else 'does not hold'}**")
+        out.append("")
+        if f"per_task_{sc}" in figure_names:
+            out += [f"![per-task F@1, {sc}]({figure_names[f'per_task_{sc}']})", ""]
+    if "gallery" in figure_names:
+        out += ["## Example tasks (the paper's Fig. B layout)", "",
+                "Each example: naive (top left), single (top right), multiple (bottom left), ground truth "
+                "(bottom right); query orange, reference red, correspondences blue.", "",
+                f"![gallery]({figure_names['gallery']})", ""]
+    sessions = _session_table(manifest)
+    if sessions:
+        out += ["## Sessions", "", sessions, ""]
+    pairs = _pair_table(manifest)
+    if pairs:
+        out += ["## Tasks per session pair", "", pairs, ""]
+    if manifest.get("covisibility_rule"):
+        out += [f"Image correspondence while building: {manifest['covisibility_rule']}.", ""]
+    return "\n".join(out)

@@ -1,0 +1,108 @@
+"""``deformap bench``: build the paper's benchmark, run every method on it, write the report."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import click
+
+from deformap.cli.common import config_option, console, load_config
+
+
+@click.command(name="bench")
+@click.option("--build", "build_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Build a benchmark into DIR (task maps + DIR/manifest.json).")
+@click.option("--run", "run_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Run every task of the benchmark in DIR; writes DIR/tasks/, DIR/results.json, DIR/report.md.")
+@click.option("--report", "report_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Only (re)write the report of a finished run in DIR.")
+@click.option("--data", type=click.Choice(["synthetic", "nclt-gps", "kitti", "nordland", "nclt"]),
+              default="synthetic", show_default=True, help="Where the sessions come from (with --build).")
+@click.option("--data-dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Data folder for nclt-gps, kitti, nordland and nclt (default: the shared data beside the checkout).")
+@click.option("--descriptors", "descriptor_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="nclt: folder of <date>.npz descriptor files (from `deformap features`) instead of simulated appearance.")
+@click.option("--pairs", type=int, default=10, show_default=True, help="Tasks kept per ordered session pair.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the world, appearance and odometry noise.")
+@click.option("--jobs", type=int, default=None, help="Worker processes for --run (default: the machine's cores).")
+@click.option("--resume", is_flag=True, help="With --run: keep finished task results, compute only the rest.")
+@config_option
+def bench(build_dir: Path | None, run_dir: Path | None, report_dir: Path | None, data: str, data_dir: Path | None,
+          descriptor_dir: Path | None, pairs: int, seed: int, jobs: int | None, resume: bool,
+          config_file: Path | None) -> None:
+    """Build (--build DIR) or run (--run DIR) the paper's map-matching benchmark.
+
+    --build cuts loop-less maps from the sessions, keeps the pairs with the largest view overlap
+    and saves them in two scenarios (uncertain, precise); --run matches every task with naive,
+    single and multiple and writes per-task results as they finish, then the report.
+    """
+    from deformap.errors import InputError
+
+    if sum(d is not None for d in (build_dir, run_dir, report_dir)) == 0:
+        raise InputError("bench: give --build DIR, --run DIR or --report DIR")
+    if build_dir is not None:
+        _build(build_dir, data, data_dir, descriptor_dir, pairs, seed, config_file)
+    if run_dir is not None:
+        _run(run_dir, jobs, resume)
+    elif report_dir is not None:
+        from deformap.benchmark.report import write_report
+
+        write_report(report_dir)
+        console.print(f"wrote {report_dir / 'report.md'} and {report_dir / 'results.json'}")
+
+
+def _build(out: Path, data: str, data_dir: Path | None, descriptor_dir: Path | None, pairs: int, seed: int,
+           config_file: Path | None) -> None:
+    from rich.table import Table
+
+    from deformap.benchmark.build import BuildParams, build_benchmark
+
+    config = load_config(config_file)
+    with console.status(f"building the {data} benchmark in {out} ..."):
+        manifest = build_benchmark(out, data=data, config=config, params=BuildParams(pairs=pairs), seed=seed,
+                                   data_dir=data_dir, descriptor_dir=descriptor_dir)
+    if manifest.get("sessions"):
+        t = Table(title="sessions (after down-sampling)")
+        for col in ("session", "poses", "length (m)", "candidate maps"):
+            t.add_column(col)
+        for s in manifest["sessions"]:
+            t.add_row(str(s["name"]), str(s["poses"]), f"{s['length_m']:.0f}", str(s.get("candidate_maps", "")))
+        console.print(t)
+    t = Table(title="tasks per ordered session pair")
+    for col in ("query", "reference", "tasks", "mean query m", "mean ref m", "mean overlap m"):
+        t.add_column(col)
+    for p in manifest.get("session_pairs", []):
+        t.add_row(str(p["query"]), str(p["reference"]), str(p["tasks"]), str(p.get("mean_query_length_m", "")),
+                  str(p.get("mean_reference_length_m", "")), str(p["mean_view_overlap_m"]))
+    console.print(t)
+    console.print(f"{len(manifest['tasks'])} task runs written to {out / 'manifest.json'}")
+
+
+def _run(bench_dir: Path, jobs: int | None, resume: bool) -> None:
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    from deformap.benchmark.report import write_report
+    from deformap.benchmark.run import run_benchmark
+
+    state: dict[str, Any] = {}
+    with Progress(TextColumn("[bold]bench"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                  TextColumn("ETA"), TimeRemainingColumn(), console=console) as progress:
+        def on_start(todo: int, kept: int) -> None:
+            state["bar"] = progress.add_task("tasks", total=todo)
+            if kept:
+                progress.console.print(f"resuming: {kept} finished task(s) kept, {todo} to compute")
+
+        summary = run_benchmark(bench_dir, jobs=jobs, resume=resume, on_start=on_start,
+                                on_done=lambda _id: progress.advance(state["bar"]))
+    payload = write_report(bench_dir)
+    console.print(f"computed {len(summary.computed)} task(s), kept {len(summary.skipped)}; "
+                  f"wrote {bench_dir / 'report.md'} and {bench_dir / 'results.json'}")
+    for sc, entry in payload["scenarios"].items():
+        f = {m: e["f_measure"]["1"] for m, e in entry["methods"].items()}
+        console.print(f"{sc}: F@1 " + ", ".join(f"{m} {v:.2f}" for m, v in f.items())
+                      + f"; paper finding holds: {payload['findings'][sc]['paper_finding_holds']}")
+
+
+def register(cli: click.Group) -> None:
+    cli.add_command(bench)
