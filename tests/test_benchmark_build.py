@@ -1,0 +1,101 @@
+"""The benchmark builder: task maps, scenarios, manifest, byte-identical rebuilds."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from deformap import se2
+from deformap.benchmark import build as build_mod
+from deformap.benchmark.build import BuildParams, build_benchmark, build_tasks, plan_pairs
+from deformap.benchmark.sessions import Session
+from deformap.config import Config
+from deformap.errors import ConfigError, InputError
+from deformap.mapfile import load_map
+from deformap.testing.bench import circuit_poses, grid_appearance
+
+RECT = [(0, 0), (100, 0), (100, 50), (0, 50)]
+PARAMS = BuildParams(pairs=2, stride_m=50.0, min_length_m=100.0, max_length_m=250.0)
+
+
+def small_sessions() -> list[Session]:
+    """Two sessions driving the same rectangle the same way, one driving it the other way."""
+    return [
+        Session("a", circuit_poses(RECT, laps=1.5), season=0),
+        Session("b", circuit_poses(RECT, laps=1.2, start_m=50.0), season=1),
+        Session("c", circuit_poses(RECT, laps=1.0, reverse=True), season=2),
+    ]
+
+
+def test_plan_pairs_only_pairs_sessions_that_see_each_other() -> None:
+    planned, segments = plan_pairs(small_sessions(), Config(), PARAMS)
+    assert {(p.query_session, p.reference_session) for p in planned} == {("a", "b"), ("b", "a")}
+    assert len(planned) == 4
+    assert all(p.view_overlap_m > 0 for p in planned)
+    assert all(segments[n].shape[0] > 0 for n in "abc")
+    overlaps = [p.view_overlap_m for p in planned if p.query_session == "a"]
+    assert overlaps == sorted(overlaps, reverse=True)
+
+
+def test_task_maps_and_scenarios(tmp_path: Path) -> None:
+    config = Config()
+    records, summary = build_tasks(tmp_path, small_sessions(), config, PARAMS, seed=3, describe=grid_appearance())
+    assert len(records) == 8  # 4 pairs x 2 scenarios
+    assert [s["poses"] for s in summary["sessions"]] == [450, 360, 300]
+    assert {(p["query"], p["reference"], p["tasks"]) for p in summary["session_pairs"]} == {("a", "b", 2), ("b", "a", 2)}
+    unc, pre = records[0], records[1]
+    assert (unc["scenario"], pre["scenario"]) == ("uncertain", "precise")
+    assert unc["query"] == pre["query"] == f"maps/{unc['pair']}_query.npz"
+    query = load_map(tmp_path / unc["query"])
+    ref_u = load_map(tmp_path / unc["reference"])
+    ref_p = load_map(tmp_path / pre["reference"])
+    session = {s.name: s for s in small_sessions()}[unc["query_session"]]
+    start, stop = unc["query_range"]
+    np.testing.assert_allclose(query.ground_truth, session.ground_truth[start:stop])
+    np.testing.assert_allclose(query.poses[0], [0.0, 0.0, 0.0])  # own frame
+    # precise reference: its estimate is the ground truth seen from its first pose
+    np.testing.assert_allclose(ref_p.poses, se2.compose(se2.inverse(ref_p.ground_truth[0]), ref_p.ground_truth), atol=1e-9)
+    # uncertain reference: same places and descriptors, noisy odometry that drifts
+    np.testing.assert_array_equal(ref_u.descriptors, ref_p.descriptors)
+    np.testing.assert_array_equal(ref_u.ground_truth, ref_p.ground_truth)
+    assert ref_u.drift_m() > 0.05 and ref_p.drift_m() < 1e-6
+    assert query.drift_m() > 0.05
+    seasons = {s.name: s.season for s in small_sessions()}
+    assert query.metadata["season"] == seasons[unc["query_session"]]
+    assert ref_u.metadata["season"] == seasons[unc["reference_session"]]
+
+
+def test_build_manifest_and_identical_rebuild(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(build_mod, "synthetic_sessions_for", lambda seed: small_sessions())
+    monkeypatch.setattr(build_mod, "simulated_appearance", lambda seed: grid_appearance(seed=seed))
+    m1 = build_benchmark(tmp_path / "one", data="synthetic", params=PARAMS, seed=5)
+    build_benchmark(tmp_path / "two", data="synthetic", params=PARAMS, seed=5)
+    manifest = json.loads((tmp_path / "one" / "manifest.json").read_text())
+    assert manifest["seed"] == 5 and manifest["data"] == "synthetic"
+    assert manifest["config"] == Config().to_dict() and manifest["build"]["pairs"] == 2
+    assert manifest == m1
+    for t in manifest["tasks"]:
+        assert {"id", "query", "reference", "scenario", "view_overlap_m"} <= set(t)
+        assert (tmp_path / "one" / t["reference"]).is_file()
+    files = sorted(p.relative_to(tmp_path / "one") for p in (tmp_path / "one").rglob("*") if p.is_file())
+    assert len(files) == 1 + 3 * 4
+    for rel in files:
+        assert (tmp_path / "one" / rel).read_bytes() == (tmp_path / "two" / rel).read_bytes(), rel
+    build_benchmark(tmp_path / "three", data="synthetic", params=PARAMS, seed=6)
+    assert (tmp_path / "three" / files[1]).read_bytes() != (tmp_path / "one" / files[1]).read_bytes()
+
+
+def test_bad_inputs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    with pytest.raises(ConfigError):
+        BuildParams(pairs=0)
+    with pytest.raises(InputError, match="unknown --data"):
+        build_benchmark(tmp_path, data="mars")
+    monkeypatch.setitem(sys.modules, "deformap.benchmark.nordland", None)
+    with pytest.raises(InputError, match="Nordland builder"):
+        build_benchmark(tmp_path, data="nordland")
+    with pytest.raises(InputError, match="no manifest"):
+        build_mod.load_manifest(tmp_path / "nothing")
