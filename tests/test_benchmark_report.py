@@ -1,0 +1,67 @@
+"""Benchmark report: aggregation over tasks, the paper's findings, table layout, per-task figure."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from deformap.benchmark.report import PAPER_RESULTS, aggregate, findings, table_markdown
+from deformap.plotting.bench import pick_gallery, plot_per_task_f1
+
+
+def result(task_id: str, scenario: str, f: dict[str, float], pair: str = "qa_rb_00") -> dict[str, Any]:
+    methods = {}
+    for m, v in f.items():
+        methods[m] = {
+            "precision": {x: v for x in ("1", "2", "5", "10")},
+            "recall": {x: v / 2 for x in ("1", "2", "5", "10")},
+            "f_measure": {"1": v, "2": v, "5": v - 0.01, "10": v - 0.02},
+            "hypotheses": {"naive": 10, "single": 10, "multiple": 110}[m],
+            "seconds": 1.0,
+        }
+    return {"id": task_id, "task": {"id": task_id, "pair": pair, "scenario": scenario, "query_session": "a",
+                                   "reference_session": pair[4]}, "methods": methods}
+
+
+def test_aggregate_is_the_mean_over_tasks_per_scenario() -> None:
+    rs = [result("t0", "uncertain", {"naive": 0.2, "single": 0.5, "multiple": 0.7}),
+          result("t1", "uncertain", {"naive": 0.4, "single": 0.6, "multiple": 0.8}),
+          result("t2", "precise", {"naive": 0.3, "single": 0.6, "multiple": 0.62})]
+    sc = aggregate(rs)
+    assert sc["uncertain"]["tasks"] == 2 and sc["precise"]["tasks"] == 1
+    assert sc["uncertain"]["methods"]["naive"]["precision"]["1"] == pytest.approx(0.3)
+    assert sc["uncertain"]["methods"]["multiple"]["recall"]["10"] == pytest.approx(0.375)
+    assert sc["uncertain"]["methods"]["multiple"]["hypotheses_per_task"] == 110
+    checks = findings(sc)
+    assert checks["uncertain"]["multiple_gt_single_gt_naive"] is True
+    assert checks["uncertain"]["multiple_insensitive_to_x"] is True  # F spread 0.02
+    assert checks["precise"]["single_about_multiple_gt_naive"] is True
+    assert checks["precise"]["paper_finding_holds"] is True
+
+
+def test_findings_fail_when_the_order_breaks() -> None:
+    sc = aggregate([result("t0", "uncertain", {"naive": 0.5, "single": 0.4, "multiple": 0.7}),
+                    result("t1", "precise", {"naive": 0.3, "single": 0.4, "multiple": 0.6})])
+    checks = findings(sc)
+    assert checks["uncertain"]["multiple_gt_single_gt_naive"] is False
+    assert checks["precise"]["single_about_multiple_gt_naive"] is False  # 0.2 apart
+
+
+def test_table_has_the_paper_layout_with_the_paper_rows() -> None:
+    sc = aggregate([result("t0", "uncertain", {"naive": 0.2, "single": 0.5, "multiple": 0.7})])
+    text = table_markdown(sc["uncertain"]["methods"], PAPER_RESULTS["uncertain"])
+    lines = text.splitlines()
+    assert lines[0].startswith("| method | P@1 | P@2 | P@5 | P@10 | R@1 |")
+    assert lines[2].startswith("| naive | .20 | .20 | .20 | .20 | .10 |")
+    assert lines[7].startswith("| multiple (paper) | .73 | .73 | .73 | .73 | .63 | .62 | .62 | .61 | .67 | .66 | .66 | .66 |")
+
+
+def test_per_task_plot_and_gallery_choice(tmp_path: Path) -> None:
+    rs = [result(f"t{k}", "uncertain", {"naive": 0.1 * k, "single": 0.5, "multiple": 0.7}, pair=f"qa_r{'bcd'[k % 3]}_0{k}")
+          for k in range(6)]
+    out = plot_per_task_f1(rs, "uncertain", tmp_path / "f1.png")
+    assert out.stat().st_size > 1000
+    chosen = pick_gallery(rs, count=4)
+    assert [r["id"] for r in chosen] == ["t0", "t1", "t2", "t3"]  # one per session pair, then fill
