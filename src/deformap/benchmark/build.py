@@ -63,8 +63,8 @@ class BuildParams:
     """... and face directions less than this apart."""
     stride_m: float = 25.0
     """Candidate maps start every this many metres of travel."""
-    min_length_m: float = 100.0
-    """Shorter candidate maps are dropped."""
+    min_length_m: float = 150.0
+    """Shorter candidate maps are dropped (and so are maps with fewer than ``Config.pca_dim`` poses)."""
     max_length_m: float = 400.0
     """Candidate maps are cut at this length (keeps a task's pose graph small)."""
     max_shared_fraction: float = 0.5
@@ -117,11 +117,12 @@ def plan_pairs(
         candidate segments.
     """
     covis = params.covisibility()
-    segments = {
-        s.name: loopless_segments(s.ground_truth, covis, config.loop_travel_m, params.stride_m,
-                                  params.min_length_m, params.max_length_m, run=s.run)
-        for s in sessions
-    }
+    segments = {}
+    for s in sessions:
+        segs = loopless_segments(s.ground_truth, covis, config.loop_travel_m, params.stride_m,
+                                 params.min_length_m, params.max_length_m, run=s.run)
+        # retrieval fits its PCA on the reference images, so a map needs at least pca_dim poses
+        segments[s.name] = segs[segs[:, 1] - segs[:, 0] >= config.pca_dim]
     by_name = {s.name: s for s in sessions}
     if same_session:
         combos = [(s.name, s.name) for s in sessions]
@@ -221,7 +222,7 @@ def write_pair_maps(
     paths = {}
     for key, m in maps.items():
         rel = f"maps/{pair_id}_{key}.npz"
-        save_map(out_dir / rel, m)
+        save_map(out_dir / rel, m, compress=True)
         paths[key] = rel
     return paths
 

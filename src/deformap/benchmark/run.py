@@ -59,7 +59,7 @@ def run_task(bench_dir: Path, task: dict[str, Any], config: Config, seed: int,
     the number of hypotheses, the seconds taken (retrieval included), the (tp, fp, fn) of the top
     hypotheses and the top hypothesis's merged poses (for the gallery).
     """
-    from deformap.evaluation import evaluate_hypothesis, top_x_means
+    from deformap.evaluation import top_x_means
     from deformap.mapfile import load_map
     from deformap.retrieval import retrieve
 
@@ -77,21 +77,17 @@ def run_task(bench_dir: Path, task: dict[str, Any], config: Config, seed: int,
         t0 = time.perf_counter()
         hypotheses = list(fn(query, reference, retrieval, config))
         seconds = time.perf_counter() - t0 + retrieval_s
-        qualities = [
-            evaluate_hypothesis(query.ground_truth, reference.ground_truth, h.merged_query, h.merged_reference,
-                                h.correspondences, config.match_radius_m)
-            for h in hypotheses[:depth]
-        ]
+        qualities = [_quality(query, reference, h, config) for h in hypotheses[:depth]]
         entry: dict[str, Any] = {
             **top_x_means(qualities, config.top_x).to_dict(),
             "hypotheses": len(hypotheses),
             "seconds": seconds,
             "quality": [[q.tp, q.fp, q.fn] for q in qualities],
         }
-        if hypotheses:
+        if hypotheses and getattr(hypotheses[0], "merged_query", None) is not None:
             top = hypotheses[0]
             entry["top"] = {
-                "score": float(top.score),
+                "score": None if top.score is None else float(top.score),
                 "merged_query": _rounded(top.merged_query),
                 "merged_reference": _rounded(top.merged_reference),
                 "correspondences": np.asarray(top.correspondences, dtype=np.int64).tolist(),
@@ -102,10 +98,32 @@ def run_task(bench_dir: Path, task: dict[str, Any], config: Config, seed: int,
         "task": task,
         "seed": seed,
         "config": config.to_dict(),
-        "retrieval": {"seconds": retrieval_s, "correspondences": int(np.asarray(retrieval.pairs).shape[0]),
-                      "seeds": int(np.asarray(retrieval.seeds).reshape(-1, 3).shape[0]) if np.size(retrieval.seeds) else 0},
+        "retrieval": {"seconds": retrieval_s, "correspondences": int(np.asarray(retrieval.pairs).reshape(-1, 2).shape[0]),
+                      "seeds": int(np.asarray(retrieval.seeds).reshape(-1, 2).shape[0]),
+                      "seed_precision": _seed_precision(query, reference, retrieval.seeds, config)},
         "methods": out_methods,
     }
+
+
+def _quality(query: Any, reference: Any, h: Any, config: Config) -> Any:
+    """A hypothesis's quality; one whose graph solve failed proposes nothing (every pair of G missed)."""
+    from deformap.evaluation import Quality, evaluate_hypothesis, ground_truth_correspondences
+
+    if h.merged_query is None or h.merged_reference is None:
+        gt = ground_truth_correspondences(query.ground_truth, reference.ground_truth, config.match_radius_m)
+        return Quality(tp=0, fp=0, fn=int((gt >= 0).sum()))
+    return evaluate_hypothesis(query.ground_truth, reference.ground_truth, h.merged_query, h.merged_reference,
+                               h.correspondences, config.match_radius_m)
+
+
+def _seed_precision(query: Any, reference: Any, seeds: Any, config: Config) -> float | None:
+    """Fraction of the seeds whose two poses are within D in ground truth (retrieval quality)."""
+    from deformap.scoring import consistent
+
+    pairs = np.asarray(seeds, dtype=np.int64).reshape(-1, 2)
+    if pairs.shape[0] == 0:
+        return None
+    return float(consistent(query.ground_truth, reference.ground_truth, pairs, config.match_radius_m).mean())
 
 
 def _run_and_write(bench_dir: str, task: dict[str, Any], config_dict: dict[str, Any], seed: int,
