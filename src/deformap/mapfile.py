@@ -9,6 +9,7 @@ float64, ``image_names`` (N,) unicode. Scalars: ``format`` ("deformap-map"), ``v
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import zipfile
@@ -62,12 +63,13 @@ def _write_npz(handle: Any, arrays: dict[str, Any], compress: bool = False) -> N
     """``np.savez`` with a fixed member time stamp, so the same map always gives the same bytes
     (a rebuilt benchmark is byte-identical); readable by ``np.load`` like any ``.npz``."""
     method = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
-    with zipfile.ZipFile(handle, mode="w", compression=method, compresslevel=1 if compress else None,
-                         allowZip64=True) as archive:
+    with zipfile.ZipFile(handle, mode="w", allowZip64=True) as archive:
         for key, value in arrays.items():
+            buffer = io.BytesIO()
+            np.lib.format.write_array(buffer, np.asanyarray(value), allow_pickle=False)
             info = zipfile.ZipInfo(f"{key}.npy", date_time=_FIXED_ZIP_TIME)
-            with archive.open(info, "w", force_zip64=True) as member:
-                np.lib.format.write_array(member, np.asanyarray(value), allow_pickle=False)
+            info.external_attr = 0o600 << 16
+            archive.writestr(info, buffer.getvalue(), compress_type=method, compresslevel=1 if compress else None)
 
 
 def load_map(path: str | os.PathLike[str]) -> Map:
