@@ -33,9 +33,10 @@ def plot_per_task_f1(results: list[dict[str, Any]], scenario: str, path: Path) -
             ax.axvline(k - 0.5, color="0.85", lw=0.8, zorder=0)
     ax.set_xlabel("task (grouped by session pair)")
     ax.set_ylabel("F-measure of the top hypothesis")
-    ax.set_ylim(-0.03, 1.03)
+    ax.set_ylim(-0.03, 1.22)  # headroom for the legend above the points
+    ax.set_yticks([0.0, 0.2, 0.4, 0.6, 0.8, 1.0])
     ax.set_title(f'Map-matching quality per task ("{scenario} map" scenario)')
-    ax.legend(loc="upper right", ncol=3, fontsize=8)
+    ax.legend(loc="upper center", ncol=3, fontsize=8, frameon=False)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -49,7 +50,7 @@ def _draw(ax: Any, q: np.ndarray, r: np.ndarray, corr: np.ndarray, title: str) -
     if qi.size:
         seg_x = np.stack([q[qi, 0], r[corr[qi], 0]])
         seg_y = np.stack([q[qi, 1], r[corr[qi], 1]])
-        ax.plot(seg_x, seg_y, color=LINK_COLOUR, lw=0.5, alpha=0.7)
+        ax.plot(seg_x, seg_y, color=LINK_COLOUR, lw=0.8, alpha=0.9)
     ax.set_title(title, fontsize=6, pad=2)
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xticks([])
@@ -75,6 +76,7 @@ def pick_gallery(results: list[dict[str, Any]], count: int = 9) -> list[dict[str
 
 def plot_gallery(bench_dir: Path, results: list[dict[str, Any]], path: Path) -> Path:
     """3x3 tasks, each as 2x2 panels: naive, single, multiple (top hypotheses) and ground truth."""
+    from deformap import se2
     from deformap.evaluation import ground_truth_correspondences
     from deformap.mapfile import load_map
 
@@ -96,7 +98,10 @@ def plot_gallery(bench_dir: Path, results: list[dict[str, Any]], path: Path) -> 
         reference = load_map(Path(bench_dir) / r["task"]["reference"])
         radius = float(r["config"]["match_radius_m"])
         gt_corr = ground_truth_correspondences(query.ground_truth, reference.ground_truth, radius)
-        _draw(axes[1, 1], query.ground_truth, reference.ground_truth, gt_corr, "ground truth")
+        # ground truth seen from the reference's first pose, the frame the hypotheses are drawn in
+        to_ref = se2.inverse(reference.ground_truth[0])
+        _draw(axes[1, 1], se2.compose(to_ref, query.ground_truth), se2.compose(to_ref, reference.ground_truth),
+              gt_corr, "ground truth")
         t = r["task"]
         cell.suptitle(f"query:{t.get('query_session')}, ref:{t.get('reference_session')}", fontsize=8, y=0.02, va="bottom")
     for cell in np.ravel(cells)[len(chosen):]:

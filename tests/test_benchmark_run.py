@@ -1,0 +1,115 @@
+"""The benchmark runner: per-task atomic results, resume, worker processes, report, CLI."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from deformap.benchmark import build as build_mod
+from deformap.benchmark import run as run_mod
+from deformap.benchmark.build import BuildParams, build_benchmark
+from deformap.benchmark.report import write_report
+from deformap.benchmark.run import run_benchmark, task_file
+from deformap.cli.app import main
+from deformap.config import Config
+from deformap.testing.bench import circuit_poses, grid_appearance
+
+RECT = [(0, 0), (100, 0), (100, 50), (0, 50)]
+# small and fast: 32-d descriptors, few seeds and rounds
+CONFIG = Config(pca_dim=16, code_bits=8, seeds=3, keep=2, iterations=2)
+PARAMS = BuildParams(pairs=1, stride_m=50.0, min_length_m=100.0, max_length_m=200.0)
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from deformap.benchmark.sessions import Session
+
+    sessions = [Session("a", circuit_poses(RECT, laps=1.5), season=0),
+                Session("b", circuit_poses(RECT, laps=1.2, start_m=50.0), season=1)]
+    out = tmp_path_factory.mktemp("bench")
+    mp = pytest.MonkeyPatch()
+    mp.setattr(build_mod, "synthetic_sessions_for", lambda seed: sessions)
+    mp.setattr(build_mod, "simulated_appearance", lambda seed: grid_appearance(seed=seed))
+    try:
+        build_benchmark(out, data="synthetic", config=CONFIG, params=PARAMS, seed=1)
+    finally:
+        mp.undo()
+    return out
+
+
+def fresh(built: Path, tmp_path: Path) -> Path:
+    target = tmp_path / "bench"
+    shutil.copytree(built, target)
+    return target
+
+
+def test_run_then_resume_recomputes_only_the_missing_task(built: Path, tmp_path: Path) -> None:
+    bench = fresh(built, tmp_path)
+    ids = [t["id"] for t in json.loads((bench / "manifest.json").read_text())["tasks"]]
+    assert len(ids) == 4
+    first = run_benchmark(bench, jobs=1)
+    assert sorted(first.computed) == sorted(ids) and first.skipped == []
+    result = json.loads(task_file(bench, ids[0]).read_text())
+    assert set(result["methods"]) == {"naive", "single", "multiple"}
+    assert result["methods"]["multiple"]["hypotheses"] == 3 + 2 * 2
+    assert 0.0 <= result["methods"]["multiple"]["f_measure"]["1"] <= 1.0
+    stamps = {i: task_file(bench, i).stat().st_mtime_ns for i in ids}
+    task_file(bench, ids[2]).unlink()
+    again = run_benchmark(bench, jobs=1, resume=True)
+    assert again.computed == [ids[2]]
+    assert sorted(again.skipped) == sorted(i for i in ids if i != ids[2])
+    for i in ids:
+        if i != ids[2]:
+            assert task_file(bench, i).stat().st_mtime_ns == stamps[i]
+    # a result computed under another config is not a finished task
+    record = json.loads(task_file(bench, ids[1]).read_text())
+    record["config"]["match_radius_m"] = 5.0
+    task_file(bench, ids[1]).write_text(json.dumps(record))
+    assert run_benchmark(bench, jobs=1, resume=True).computed == [ids[1]]
+
+
+def test_an_exception_mid_task_leaves_no_partial_file(built: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    bench = fresh(built, tmp_path)
+    real = run_mod.resolve_method
+
+    def failing(name: str):  # noqa: ANN202
+        if name == "multiple":
+            def boom(*args: object, **kwargs: object) -> None:
+                raise RuntimeError("solver exploded")
+            return boom
+        return real(name)
+
+    monkeypatch.setattr(run_mod, "resolve_method", failing)
+    with pytest.raises(RuntimeError, match="solver exploded"):
+        run_benchmark(bench, jobs=1)
+    tasks_dir = bench / "tasks"
+    assert not tasks_dir.exists() or list(tasks_dir.iterdir()) == []
+
+
+def test_worker_processes_report_and_cli(built: Path, tmp_path: Path) -> None:
+    bench = fresh(built, tmp_path)
+    summary = run_benchmark(bench, jobs=2)
+    assert len(summary.computed) == 4
+    payload = write_report(bench)
+    assert payload["tasks"] == 2 and payload["config"] == CONFIG.to_dict() and payload["seed"] == 1
+    for sc in ("uncertain", "precise"):
+        methods = payload["scenarios"][sc]["methods"]
+        assert set(methods) == {"naive", "single", "multiple"}
+        assert set(methods["naive"]) >= {"precision", "recall", "f_measure", "hypotheses_per_task", "seconds_per_task"}
+        assert set(methods["naive"]["precision"]) == {"1", "2", "5", "10"}
+    saved = json.loads((bench / "results.json").read_text())
+    assert saved["scenarios"] == payload["scenarios"]
+    report = (bench / "report.md").read_text()
+    assert "Table C" in report and "Table D" in report and "(paper)" in report
+    for name in ("per_task_f1_uncertain.png", "per_task_f1_precise.png", "gallery.png"):
+        assert (bench / "figures" / name).stat().st_size > 1000
+    # the CLI resumes a finished run without recomputing and rewrites the report
+    with pytest.raises(SystemExit) as info:
+        main(["bench", "--run", str(bench), "--resume", "--jobs", "1"])
+    assert info.value.code == 0
+    with pytest.raises(SystemExit) as info:
+        main(["bench", "--run", str(tmp_path / "missing")])
+    assert info.value.code == 2
