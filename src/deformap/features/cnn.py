@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -314,7 +315,9 @@ def export_onnx(weights: str | os.PathLike[str], out_path: str | os.PathLike[str
 
     example = torch.zeros(1, 3, CROP_PX, CROP_PX)
     target = Path(out_path)
-    with atomic_open(target, "wb") as handle:
+    # the TorchScript exporter: deprecated in torch 2.9+, but the new one needs onnxscript too
+    with atomic_open(target, "wb") as handle, warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
         torch.onnx.export(
             AllLayers().eval(),
             (example,),
