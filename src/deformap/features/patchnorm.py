@@ -107,6 +107,8 @@ def area_weights(source: int, target: int) -> NDArray[np.float64]:
 
 def area_resize(images: NDArray[np.float64], height: int, width: int) -> NDArray[np.float64]:
     """(N, height, width) box-filtered down-samples of (N, H, W) images."""
+    if images.shape[1:] == (height, width):
+        return images  # the weights would be the identity
     rows = area_weights(images.shape[1], height)
     cols = area_weights(images.shape[2], width)
     return np.einsum("hH,nHW,wW->nhw", rows, images, cols, optimize=True)
