@@ -20,8 +20,8 @@ from deformap.features.patchnorm import (
 TINY = np.array([[0, 2, 4, 4], [2, 4, 6, 6], [3, 1, 5, 5], [3, 1, 5, 5]], dtype=np.uint8)
 TINY_SPEC = PatchNormSpec(width=4, height=2, patch=2)
 # by hand: thumbnail [[1, 3, 5, 5], [3, 1, 5, 5]]; left 2x2 block mean 2, std 1 -> [[-1, 1], [1, -1]];
-# right block flat -> zeros; flattened row-major and divided by sqrt(4 * 2)
-TINY_EXPECTED = np.array([-1, 1, 0, 0, 1, -1, 0, 0], dtype=np.float32) / np.sqrt(8)
+# right block flat -> zeros; flattened row-major, then unit norm (the vector's norm is 2)
+TINY_EXPECTED = np.array([-1, 1, 0, 0, 1, -1, 0, 0], dtype=np.float32) / 2
 
 
 def test_tiny_image_by_hand() -> None:
@@ -40,7 +40,7 @@ def test_luma_weights_are_bt601() -> None:
     img = np.zeros((1, 2, 2, 3))
     img[0, :, 0, 0] = 100.0
     out = patchnorm_descriptors(img, PatchNormSpec(width=2, height=2, patch=2))
-    # grey [[29.9, 0], [29.9, 0]]: mean 14.95, std 14.95 -> [[1, -1], [1, -1]] / 2
+    # grey [[29.9, 0], [29.9, 0]]: mean 14.95, std 14.95 -> [[1, -1], [1, -1]], norm 2
     np.testing.assert_allclose(out[0], [0.5, -0.5, 0.5, -0.5], atol=1e-6)
 
 
@@ -81,6 +81,7 @@ def test_unit_norm_and_l2_is_patch_correlation() -> None:
 def test_flat_patches_are_zero() -> None:
     out = patch_normalise(np.full((1, 4, 4), 9.0), 2)
     assert np.array_equal(out, np.zeros((1, 4, 4)))
+    assert np.array_equal(patchnorm_descriptors(np.full((1, 4, 4), 9.0), TINY_SPEC), np.zeros((1, 8)))
 
 
 def test_extractor_handles_mixed_sizes_like_separate_calls() -> None:
@@ -93,7 +94,7 @@ def test_extractor_handles_mixed_sizes_like_separate_calls() -> None:
     assert out.shape == (3, 2048)
     np.testing.assert_allclose(out[1], patchnorm_descriptors(b[None])[0], atol=1e-6)
     np.testing.assert_allclose(out[[0, 2]], patchnorm_descriptors(np.stack([a, c])), atol=1e-6)
-    assert ext.record()["model_id"] == "patchnorm-64x32-p8-v1"
+    assert ext.record()["model_id"] == "patchnorm-64x32-p8-v2"
 
 
 @pytest.mark.parametrize("kwargs", [{"width": 60}, {"patch": 1}, {"height": 0}, {"patch": 5}])

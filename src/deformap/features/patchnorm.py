@@ -12,10 +12,12 @@ Steps for an (H, W) or (H, W, 3) uint8 image:
    it covers, fractional coverage weighted (an exact box filter, also for non-integer ratios);
 3. each ``patch`` x ``patch`` block becomes ``(x - mean) / std`` (population std); a flat block
    (std below 1e-6 grey levels, e.g. inside a tunnel) becomes zeros rather than amplified noise;
-4. the flattened thumbnail is divided by ``sqrt(height * width)``. A descriptor without flat
-   patches then has unit L2 norm, and the squared L2 distance of two such descriptors is
-   ``2 - 2 * (mean over patches of their correlation)``, so retrieval by L2 ranks images as
-   SeqSLAM's patch correlation does.
+4. the flattened thumbnail is scaled to unit L2 norm (an all-flat image stays all zeros). Then
+   the squared L2 distance of two descriptors is ``2 - 2 cos``, so retrieval by L2 (what the
+   pipeline uses) ranks by cosine similarity of the patch-normalised thumbnails. Without this step
+   images with many flat patches (tunnels, night) have short vectors and come out near every query:
+   on Nordland winter->summer, recall@1 was 0.037 with the fixed 1/sqrt(D) scale and 0.128 with
+   unit norm (benchmarks/nordland_retrieval.py and docs/features.md).
 
 Pure computation (numpy, no I/O); every function works on a batch of images at once.
 """
@@ -64,7 +66,7 @@ class PatchNormSpec:
     @property
     def model_id(self) -> str:
         """A name that identifies the descriptor exactly (used as the cache's model id)."""
-        return f"patchnorm-{self.width}x{self.height}-p{self.patch}-v1"
+        return f"patchnorm-{self.width}x{self.height}-p{self.patch}-v2"
 
     def record(self) -> dict[str, Any]:
         """JSON-ready description of the descriptor, recorded in every output."""
@@ -77,6 +79,7 @@ class PatchNormSpec:
             "patch": self.patch,
             "dim": self.dim,
             "reference": "Milford & Wyeth, SeqSLAM, ICRA 2012 (patch-normalised thumbnails)",
+            "normalisation": "unit L2 norm",
         }
 
 
@@ -137,7 +140,9 @@ def patchnorm_descriptors(images: NDArray[Any], spec: PatchNormSpec = PatchNormS
         return np.zeros((0, spec.dim), dtype=np.float32)
     thumbs = area_resize(grey, spec.height, spec.width)
     normed = patch_normalise(thumbs, spec.patch)
-    return (normed.reshape(normed.shape[0], -1) / np.sqrt(spec.dim)).astype(np.float32)
+    flat = normed.reshape(normed.shape[0], -1)
+    norm = np.linalg.norm(flat, axis=1, keepdims=True)
+    return (flat / np.where(norm > 0, norm, 1.0)).astype(np.float32)
 
 
 class PatchNormExtractor:
