@@ -1,7 +1,7 @@
 """The CNN descriptor run by ONNX Runtime: an exported AlexNet (see :func:`deformap.features.cnn.export_onnx`).
 
 Optional: needs onnxruntime (``pip install deformap[cnn]``); imported inside the class. On a
-two-core CPU ONNX Runtime ran AlexNet fc6 about 2.2 times as fast as PyTorch 2.13 and installs in
+two-core CPU ONNX Runtime ran AlexNet fc6 1.5-2.2 times as fast as PyTorch 2.13 and installs in
 a tenth of the space (see docs/features.md), which is why it is the runtime the ``cnn`` extra
 installs. Preprocessing is the same as the PyTorch extractor's (:func:`deformap.features.cnn.preprocess`).
 """
