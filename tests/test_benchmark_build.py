@@ -99,3 +99,45 @@ def test_bad_inputs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
         build_benchmark(tmp_path, data="nordland")
     with pytest.raises(InputError, match="no manifest"):
         build_mod.load_manifest(tmp_path / "nothing")
+
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+
+
+@pytest.mark.skipif(not (DATA / "kitti_odometry_poses" / "poses").is_dir(), reason="shared KITTI poses absent")
+def test_kitti_benchmark_pairs_passes_of_one_drive(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(build_mod, "simulated_appearance", lambda seed: grid_appearance(seed=seed))
+    manifest = build_benchmark(tmp_path, data="kitti", params=BuildParams(pairs=2), seed=0,
+                               data_dir=DATA / "kitti_odometry_poses")
+    tasks = manifest["tasks"]
+    assert {t["query_session"] for t in tasks} <= {"kitti00", "kitti02", "kitti05", "kitti06", "kitti09"}
+    assert all(t["query_session"] == t["reference_session"] for t in tasks)
+    # different passes: the two index ranges are disjoint (travel gap > loop_travel_m)
+    assert all(t["query_range"][1] <= t["reference_range"][0] or t["reference_range"][1] <= t["query_range"][0]
+               for t in tasks)
+    assert all(t["view_overlap_m"] > 0 for t in tasks)
+    query = load_map(tmp_path / tasks[0]["query"])
+    reference = load_map(tmp_path / tasks[0]["reference"])
+    assert query.metadata["season"] != reference.metadata["season"]
+
+
+@pytest.mark.skipif(not (DATA / "nclt_gps_2012-01-08" / "gps.csv").is_file(), reason="shared NCLT GPS log absent")
+def test_nclt_gps_benchmark_pairs_time_windows(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(build_mod, "simulated_appearance", lambda seed: grid_appearance(seed=seed))
+    manifest = build_benchmark(tmp_path, data="nclt-gps", params=BuildParams(pairs=1), seed=0,
+                               data_dir=DATA / "nclt_gps_2012-01-08")
+    assert [s["name"] for s in manifest["sessions"]] == ["w0", "w1", "w2", "w3"]
+    assert manifest["source"]["gps"]["dropped"]["jump"] > 0
+    tasks = manifest["tasks"]
+    assert len(tasks) >= 8 and all(t["query_session"] != t["reference_session"] for t in tasks)
+
+
+def test_cli_bench_usage_errors(tmp_path: Path) -> None:
+    from deformap.cli.app import main
+
+    with pytest.raises(SystemExit) as info:
+        main(["bench"])
+    assert info.value.code == 2
+    with pytest.raises(SystemExit) as info:
+        main(["bench", "--build", str(tmp_path / "b"), "--data", "kitti", "--data-dir", str(tmp_path / "none")])
+    assert info.value.code == 2

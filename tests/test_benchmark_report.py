@@ -7,7 +7,7 @@ from typing import Any
 
 import pytest
 
-from deformap.benchmark.report import PAPER_RESULTS, aggregate, findings, table_markdown
+from deformap.benchmark.report import PAPER_RESULTS, aggregate, findings, pair_of, table_markdown
 from deformap.plotting.bench import pick_gallery, plot_per_task_f1
 
 
@@ -65,3 +65,9 @@ def test_per_task_plot_and_gallery_choice(tmp_path: Path) -> None:
     assert out.stat().st_size > 1000
     chosen = pick_gallery(rs, count=4)
     assert [r["id"] for r in chosen] == ["t0", "t1", "t2", "t3"]  # one per session pair, then fill
+
+
+def test_pair_of_a_task() -> None:
+    assert pair_of({"id": "q01_r03_00_precise", "pair": "q01_r03_00", "scenario": "precise"}) == "q01_r03_00"
+    assert pair_of({"id": "nordland-004-uncertain", "scenario": "uncertain"}) == "nordland-004"
+    assert pair_of({"id": "x", "scenario": "precise"}) == "x"

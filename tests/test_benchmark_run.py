@@ -17,6 +17,9 @@ from deformap.cli.app import main
 from deformap.config import Config
 from deformap.testing.bench import circuit_poses, grid_appearance
 
+pytest.importorskip("deformap.retrieval", reason="retrieval not merged yet")
+pytest.importorskip("deformap.methods", reason="methods not merged yet")
+
 RECT = [(0, 0), (100, 0), (100, 50), (0, 50)]
 # small and fast: 32-d descriptors, few seeds and rounds
 CONFIG = Config(pca_dim=16, code_bits=8, seeds=3, keep=2, iterations=2)

@@ -49,6 +49,17 @@ SIMILAR_F = 0.05
 """Two F-measures within this are "about equal" (single ≈ multiple; multiple insensitive to X)."""
 
 
+def pair_of(task: dict[str, Any]) -> str:
+    """The query/reference pair a task belongs to (its id less the scenario, where no "pair" key)."""
+    if "pair" in task:
+        return str(task["pair"])
+    tid, sc = str(task["id"]), str(task.get("scenario", ""))
+    for sep in ("_", "-"):
+        if sc and tid.endswith(sep + sc):
+            return tid[: -len(sc) - 1]
+    return tid
+
+
 def _summary(entry: dict[str, Any]) -> TopXSummary:
     return TopXSummary(
         precision={k: float(v) for k, v in entry[_P].items()},
@@ -149,7 +160,7 @@ def write_report(bench_dir: str | Path, figures: bool = True) -> dict[str, Any]:
     manifest, results = load_results(bench)
     scenarios = aggregate(results)
     checks = findings(scenarios)
-    pairs = sorted({r["task"].get("pair", r["id"]) for r in results})
+    pairs = sorted({pair_of(r["task"]) for r in results})
     payload = {
         "seed": manifest.get("seed"),
         "config": manifest.get("config"),

@@ -27,7 +27,7 @@ def plot_per_task_f1(results: list[dict[str, Any]], scenario: str, path: Path) -
         y = [r["methods"][method]["f_measure"]["1"] for r in results if method in r["methods"]]
         if len(y) == len(results):
             ax.scatter(x, y, s=16, c=colour, marker=marker, label=method, alpha=0.8)
-    pairs = [r["task"].get("pair", r["id"]).rsplit("_", 1)[0] for r in results]
+    pairs = [(r["task"].get("query_session"), r["task"].get("reference_session")) for r in results]
     for k in range(1, len(pairs)):
         if pairs[k] != pairs[k - 1]:
             ax.axvline(k - 0.5, color="0.85", lw=0.8, zorder=0)
