@@ -195,3 +195,43 @@ def test_real_kitti_sequences() -> None:
     moving = np.linalg.norm(d, axis=1) > 0.5
     ang = np.arctan2(d[moving, 1], d[moving, 0]) - gt[:-1][moving, 2]
     assert np.median(np.abs((ang + np.pi) % (2 * np.pi) - np.pi)) < 0.05
+
+
+def write_long_nclt_session(root: Path, date: str, n: int = 300) -> tuple[str, ...]:
+    """Ground truth 1 m apart along x (a straight street), Cam5 images at the ground-truth times."""
+    t = T0 + np.arange(n) * 1_000_000
+    gt = np.column_stack([t, np.arange(n, dtype=float), np.zeros((n, 4)), np.zeros(n)])
+    np.savetxt(root / f"groundtruth_{date}.csv", gt, delimiter=",", fmt=["%d"] + ["%.6f"] * 6)
+    cam = root / date / "lb3" / "Cam5"
+    cam.mkdir(parents=True)
+    for u in t:
+        (cam / f"{u}.tiff").write_bytes(b"")
+    return tuple(f"{u}.tiff" for u in t)
+
+
+def test_benchmark_from_nclt_ground_truth_and_real_descriptors(tmp_path: Path) -> None:
+    from deformap.benchmark.build import BuildParams, build_benchmark
+    from deformap.config import Config
+
+    data, ddir = tmp_path / "nclt", tmp_path / "descriptors"
+    data.mkdir()
+    field = np.random.default_rng(0).standard_normal((300, 24)).astype(np.float32)
+    for date in ("2012-01-22", "2012-03-31"):
+        names = write_long_nclt_session(data, date)
+        odo, cov = exact_odometry(np.zeros((300, 3)))
+        save_map(ddir / f"{date}.npz", Map.from_odometry(date, odo, cov, field, image_names=names))
+    manifest = build_benchmark(tmp_path / "bench", data="nclt", config=Config(pca_dim=16, code_bits=8),
+                               params=BuildParams(pairs=1), seed=0, data_dir=data, descriptor_dir=ddir)
+    assert [s["name"] for s in manifest["sessions"]] == ["01", "03"]
+    assert [s["descriptors"] for s in manifest["sessions"]] == ["real", "real"]
+    assert len(manifest["tasks"]) == 4  # (01, 03) and (03, 01), two scenarios each
+    query = load_map_file(tmp_path / "bench" / manifest["tasks"][0]["query"])
+    start, stop = manifest["tasks"][0]["query_range"]
+    np.testing.assert_array_equal(query.descriptors, field[start:stop])
+    assert query.image_names[0] == f"{T0 + start * 1_000_000}.tiff"
+
+
+def load_map_file(path: Path) -> Map:
+    from deformap.mapfile import load_map
+
+    return load_map(path)

@@ -149,9 +149,12 @@ def _find(root: Path, pattern: str) -> Path | None:
 
 
 def nclt_sessions(
-    data_dir: Path, dates: tuple[str, ...] = NCLT_PAPER_SESSIONS, descriptor_dir: Path | None = None
+    data_dir: Path, dates: tuple[str, ...] | None = None, descriptor_dir: Path | None = None
 ) -> list[Session]:
     """NCLT sessions from ``groundtruth_<date>.csv`` files found under ``data_dir``.
+
+    ``dates`` default: every ``groundtruth_<date>.csv`` found (sorted); the paper used
+    :data:`NCLT_PAPER_SESSIONS`.
 
     Poses are the ground truth at the Cam5 image times when a ``<date>/lb3/Cam5`` folder exists
     (image names kept), else the ground-truth rows themselves. With ``descriptor_dir``, the file
@@ -162,6 +165,10 @@ def nclt_sessions(
     """
     from deformap.benchmark.nclt import interpolate_poses, list_cam5_images, read_ground_truth
 
+    if dates is None:
+        dates = tuple(sorted({p.stem[len("groundtruth_"):] for p in Path(data_dir).rglob("groundtruth_*.csv")}))
+        if not dates:
+            raise InputError(f"{data_dir}: no groundtruth_<date>.csv file found")
     out = []
     for k, date in enumerate(dates):
         gt_path = _find(Path(data_dir), f"groundtruth_{date}.csv")
