@@ -260,9 +260,10 @@ class AppearanceModel:
         wm = w * marked
         mass = wm.sum(axis=1)  # 1 at a marked vertex, 0 away from all
         norm = np.sqrt((wm**2).sum(axis=1))
-        alias = np.einsum("nk,nkcl->ncl", wm, proto) / np.where(norm > 0, norm, 1.0)[:, None, None]
-        alias = _heading_view(alias, heading, gamma)
-        a = (p.alias_weight * mass)[:, None]
+        # Prototypes look the same from every direction (only their A vector is used), so a
+        # repeated place is confused with its twins whichever way the roads through them run.
+        alias = np.einsum("nk,nkl->nl", wm, proto[:, :, 0]) / np.where(norm > 0, norm, 1.0)[:, None]
+        a = np.clip(p.alias_weight * mass, 0.0, 1.0)[:, None]
         return np.sqrt(1.0 - a) * own + np.sqrt(a) * alias
 
     # -- descriptors -------------------------------------------------------------------------

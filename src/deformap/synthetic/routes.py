@@ -12,7 +12,7 @@ revisits at least ``min_self_revisit_m`` of its own streets and shares at least
 sessions shares a street in the same direction and some pair in the opposite direction.
 
 The path is traced on the right-hand lane (``lane_offset_m`` right of the road's centre line),
-its corners rounded by a Gaussian smoothing along the path, and resampled at exactly
+its corners at intersections rounded by parabolic arcs tangent to both roads, and resampled at exactly
 ``spacing_m`` metres; the heading of every pose is the direction of the path's tangent, so it
 turns smoothly through curves and at intersections. Poses are ``(x, y, theta)`` in the world
 frame (metres, radians).
@@ -24,7 +24,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.ndimage import gaussian_filter1d
 
 from deformap.errors import ConfigError
 from deformap.se2 import wrap_angle
@@ -46,8 +45,10 @@ class RouteParams:
     """Distance travelled between consecutive poses."""
     lane_offset_m: float = 2.0
     """The vehicle drives this far right of the road's centre line (opposite lanes are twice apart)."""
-    corner_smoothing_m: float = 5.0
-    """Standard deviation (along the path) of the Gaussian that rounds corners at intersections."""
+    corner_radius_m: float = 12.0
+    """Size of the rounded corner at an intersection: the path leaves each road
+    ``corner_radius_m * tan(turn / 2)`` before the intersection (12 m for a right angle) and
+    joins the next one as far after it, along a parabolic arc."""
     popularity_sigma: float = 1.0
     """Spread (log-normal sigma) of the streets' popularity; larger concentrates traffic on main roads."""
     max_turn_rad: float = 1.9
@@ -71,7 +72,7 @@ class RouteParams:
         for p in self.poses:
             if not isinstance(p, (int, np.integer)) or p < 2:
                 raise ConfigError(f"route field 'poses': each session needs at least 2 poses, got {p!r}")
-        for name in ("spacing_m", "corner_smoothing_m", "revisit_penalty", "max_turn_rad"):
+        for name in ("spacing_m", "corner_radius_m", "revisit_penalty", "max_turn_rad"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and value > 0):
                 raise ConfigError(f"route field '{name}': must be a positive number, got {value!r}")
@@ -181,23 +182,51 @@ def shared_streets(a: tuple[Street, ...] | list[Street], b: tuple[Street, ...] |
     return same, opposite
 
 
+def _rounded_centre_line(network: RoadNetwork, streets: list[Street], radius: float) -> NDArray[np.float64]:
+    """The centre line along the streets with each intersection replaced by a parabolic arc.
+
+    The arc is the quadratic Bézier from the point ``t`` before the intersection to the point
+    ``t`` after it, with the intersection as control point; roads end straight, so the arc is
+    tangent to both and the heading stays continuous.
+    """
+    fine = 0.25
+    parts = [resample_polyline(network.polyline(e, f), fine) for e, f in streets]
+    cut = [0] * (len(parts) + 1)  # points trimmed at the junction before part k
+    arcs = []
+    for k in range(len(parts) - 1):
+        a, b = parts[k], parts[k + 1]
+        d_in, d_out = a[-1] - a[-9], b[8] - b[0]
+        turn = abs(float(wrap_angle(np.arctan2(d_out[1], d_out[0]) - np.arctan2(d_in[1], d_in[0]))))
+        t = min(radius * np.tan(turn / 2.0), 0.4 * len(a) * fine, 0.4 * len(b) * fine)
+        n = int(round(t / fine))
+        cut[k + 1] = n
+        if n == 0:
+            arcs.append(np.zeros((0, 2)))
+            continue
+        p0, p1, p2 = a[-1 - n], a[-1], b[n]
+        u = np.linspace(0.0, 1.0, max(int(4 * t / fine), 4))[1:-1, None]
+        arcs.append((1 - u) ** 2 * p0 + 2 * u * (1 - u) * p1 + u**2 * p2)
+    pieces = []
+    for k, part in enumerate(parts):
+        start = cut[k] if k > 0 else 0
+        stop = len(part) - cut[k + 1] if k < len(parts) - 1 else len(part)
+        pieces.append(part[start:stop] if k == 0 else part[start + (cut[k] == 0):stop])
+        if k < len(arcs):
+            pieces.append(arcs[k])
+    return np.concatenate(pieces)
+
+
 def trace(network: RoadNetwork, streets: list[Street], n_poses: int, params: RouteParams) -> NDArray[np.float64]:
     """(n_poses, 3) poses along the streets: right-hand lane, rounded corners, ``spacing_m`` apart.
 
     Raises:
         ConfigError: the streets are shorter than the poses asked for.
     """
-    parts = [network.polyline(e, f) for e, f in streets]
-    centre = np.concatenate([parts[0]] + [p[1:] for p in parts[1:]])
-    fine = 0.5
-    centre = resample_polyline(centre, fine)
-    # Rounding the corners: a Gaussian along the path turns every intersection into a smooth arc.
-    smooth = gaussian_filter1d(centre, params.corner_smoothing_m / fine, axis=0, mode="nearest")
-    tangent = np.gradient(smooth, axis=0)
+    centre = resample_polyline(_rounded_centre_line(network, streets, params.corner_radius_m), 0.5)
+    tangent = np.gradient(centre, axis=0)
     tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
     right = np.column_stack([tangent[:, 1], -tangent[:, 0]])
-    lane = smooth + params.lane_offset_m * right
-    path = resample_polyline(lane, params.spacing_m)
+    path = resample_polyline(centre + params.lane_offset_m * right, params.spacing_m)
     if len(path) < n_poses:
         raise ConfigError(f"route of {len(path)} poses is shorter than the {n_poses} asked for")
     path = path[:n_poses]
