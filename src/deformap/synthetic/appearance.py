@@ -74,7 +74,7 @@ class AppearanceParams:
 
     descriptor_dim: int = 4096
     """Length of each descriptor (AlexNet fc6 has 4,096 units)."""
-    latent_dim: int = 64
+    latent_dim: int = 128
     """Channels of the latent scene field before the projection."""
     place_cell_m: float = 12.0
     """Lattice spacing of the place field (metres): places decorrelate over about 1-1.4 cells."""
@@ -88,13 +88,13 @@ class AppearanceParams:
     """ρ: share of a place's latent variance that is redrawn in each season."""
     season_cell_m: float = 12.0
     """Lattice spacing of the seasonal change field (metres)."""
-    alias_fraction: float = 0.1
+    alias_fraction: float = 0.2
     """Share of the alias lattice's vertices that are repeated places (hold a shared prototype)."""
     alias_cell_m: float = 25.0
     """Lattice spacing of the aliasing field (metres): the size of a repeated place."""
-    alias_prototypes: int = 32
+    alias_prototypes: int = 6
     """Number of distinct prototypes the repeated places share."""
-    alias_weight: float = 0.8
+    alias_weight: float = 1.0
     """Share of the latent variance taken by the prototype at the centre of a repeated place."""
     prototype_season_change: float = 0.1
     """Share of a prototype's latent variance redrawn in each season (repeated places are stabler)."""
@@ -259,7 +259,9 @@ class AppearanceModel:
         proto = np.sqrt(1.0 - p.prototype_season_change) * base + np.sqrt(p.prototype_season_change) * change
         wm = w * marked
         mass = wm.sum(axis=1)  # 1 at a marked vertex, 0 away from all
-        norm = np.sqrt((wm**2).sum(axis=1))
+        # Unit variance of the blend: neighbouring vertices holding the same prototype add up coherently.
+        same = proto_id[:, :, None] == proto_id[:, None, :]
+        norm = np.sqrt(np.einsum("nk,nj,nkj->n", wm, wm, same))
         # Prototypes look the same from every direction (only their A vector is used), so a
         # repeated place is confused with its twins whichever way the roads through them run.
         alias = np.einsum("nk,nkl->nl", wm, proto[:, :, 0]) / np.where(norm > 0, norm, 1.0)[:, None]
