@@ -1,0 +1,71 @@
+"""Compact binary codes of descriptors (SPEC section 2, step 3).
+
+Method: the code of an image is made of its first ``bits`` PCA coordinates (the leading
+principal directions of the reference descriptors), each thresholded at the median of that
+coordinate over the reference images: bit ``j`` is 1 iff coordinate ``j`` is strictly above the
+reference median. Each bit therefore splits the reference set in two halves (exactly, when the
+coordinate has no ties at the median), so the reference codes spread over the hash table's
+buckets instead of piling into a few. Bit ``j`` is stored as bit ``j`` (value ``2**j``) of an
+int64 key, so a code of up to 62 bits is one integer and Hamming distances are popcounts of XORs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from deformap.retrieval.pca import Pca
+
+
+@dataclass(frozen=True, eq=False)
+class BinaryProjection:
+    """Descriptor -> ``bits``-bit code: leading PCA coordinates thresholded at reference medians.
+
+    Attributes:
+        pca: the PCA fitted on the reference descriptors (its first ``bits`` directions are used).
+        thresholds: (bits,) float32 reference median of each of those coordinates.
+    """
+
+    pca: Pca
+    thresholds: NDArray[np.float32]
+
+    @property
+    def bits(self) -> int:
+        return int(self.thresholds.shape[0])
+
+    def encode_projected(self, projected: ArrayLike) -> NDArray[np.int64]:
+        """(N,) int64 codes of (N, k) PCA coordinates (only the first ``bits`` columns are read)."""
+        z = np.asarray(projected)[:, : self.bits]
+        weights = np.left_shift(np.int64(1), np.arange(self.bits, dtype=np.int64))
+        return (z > self.thresholds).astype(np.int64) @ weights
+
+    def encode(self, descriptors: ArrayLike) -> NDArray[np.int64]:
+        """(N,) int64 codes of (N, D) descriptors."""
+        return self.encode_projected(self.pca.transform(descriptors))
+
+
+def fit_binary_projection(pca: Pca, reference_projected: ArrayLike, bits: int) -> BinaryProjection:
+    """Thresholds for a ``bits``-bit code from the reference images' PCA coordinates (N, k), k >= bits."""
+    z = np.asarray(reference_projected)
+    if not 1 <= bits <= min(z.shape[1], 62):
+        raise ValueError(f"code of {bits} bits from {z.shape[1]} PCA coordinates")
+    thresholds = np.median(z[:, :bits], axis=0).astype(np.float32)
+    thresholds.setflags(write=False)
+    return BinaryProjection(pca=pca, thresholds=thresholds)
+
+
+def popcount(values: ArrayLike) -> NDArray[np.int64]:
+    """Number of set bits of each non-negative int64."""
+    v = np.asarray(values, dtype=np.int64)
+    if hasattr(np, "bitwise_count"):  # numpy >= 2.0
+        return np.bitwise_count(v).astype(np.int64)
+    as_bytes = v.astype("<i8").view(np.uint8).reshape(*v.shape, 8)
+    table = np.array([bin(i).count("1") for i in range(256)], dtype=np.int64)
+    return table[as_bytes].sum(axis=-1)
+
+
+def hamming(a: ArrayLike, b: ArrayLike) -> NDArray[np.int64]:
+    """Hamming distance between codes (broadcasting)."""
+    return popcount(np.bitwise_xor(np.asarray(a, dtype=np.int64), np.asarray(b, dtype=np.int64)))

@@ -1,0 +1,64 @@
+"""L2 distances between full descriptors: for listed pairs (the re-rank) and exhaustively (the
+brute-force oracle). Both paths compute every reported distance with :func:`pair_l2`, so a pair
+found by both gets the same value to the last bit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+# Rows of gathered descriptors processed at once: bounds the temporary to about 32 MB.
+_CHUNK_BYTES = 1 << 25
+
+
+def pair_l2(query_descriptors: NDArray[np.float32], reference_descriptors: NDArray[np.float32],
+            query: ArrayLike, reference: ArrayLike) -> NDArray[np.float64]:
+    """(n,) float64 L2 distance between ``query_descriptors[query[i]]`` and
+    ``reference_descriptors[reference[i]]``.
+
+    Differences are taken in float32 (exact up to one rounding) and squared sums accumulated in
+    float64, so near-duplicates get accurate small distances (no |a|^2 + |b|^2 - 2ab cancellation).
+    """
+    qi = np.asarray(query, dtype=np.int64)
+    ri = np.asarray(reference, dtype=np.int64)
+    out = np.empty(qi.size, dtype=np.float64)
+    dim = query_descriptors.shape[1]
+    step = max(1, _CHUNK_BYTES // (4 * max(dim, 1)))
+    for start in range(0, qi.size, step):  # chunks of pairs, not a loop over query images
+        stop = start + step
+        diff = query_descriptors[qi[start:stop]] - reference_descriptors[ri[start:stop]]
+        np.square(diff, out=diff)
+        out[start:stop] = diff.sum(axis=1, dtype=np.float64)
+    return np.sqrt(out, out=out)
+
+
+def nearest_references(query_descriptors: NDArray[np.float32], reference_descriptors: NDArray[np.float32],
+                       k: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Exact k-NN (L2) of every query among all references, as candidate pairs (query, reference).
+
+    Returns a superset of each query's ``k`` nearest references (up to ``2k``, at most R): ranked by
+    a float64 matrix product on centred data, then to be re-scored by :func:`pair_l2` and cut to
+    ``k`` by the caller, so that ties and rounding are decided exactly as on the hash path.
+    """
+    n_q, n_r = query_descriptors.shape[0], reference_descriptors.shape[0]
+    keep = min(n_r, 2 * k)
+    if n_q == 0 or n_r == 0 or keep == 0:
+        empty = np.zeros(0, dtype=np.int64)
+        return empty, empty.copy()
+    # Centring on the reference mean leaves distances unchanged and shrinks the norms, so the
+    # expansion |q|^2 + |r|^2 - 2 q.r loses less to cancellation.
+    mean = reference_descriptors.mean(axis=0, dtype=np.float64)
+    ref = reference_descriptors.astype(np.float64) - mean
+    ref_sq = np.einsum("ij,ij->i", ref, ref)
+    rows = max(1, _CHUNK_BYTES // (8 * n_r))
+    picked = np.empty((n_q, keep), dtype=np.int64)
+    for start in range(0, n_q, rows):  # blocks of query rows bound the distance matrix's memory
+        q = query_descriptors[start : start + rows].astype(np.float64) - mean
+        sq = ref_sq[None, :] - 2.0 * (q @ ref.T)  # |q|^2 is constant per row: not needed to rank
+        if keep < n_r:
+            picked[start : start + rows] = np.argpartition(sq, keep - 1, axis=1)[:, :keep]
+        else:
+            picked[start : start + rows] = np.arange(n_r)[None, :]
+    query = np.repeat(np.arange(n_q, dtype=np.int64), keep)
+    return query, picked.reshape(-1)

@@ -1,0 +1,89 @@
+"""PCA of image descriptors, fitted on the reference map (SPEC section 2, step 2).
+
+Pure computation on arrays: descriptors in, a frozen projection out. The fit is exact (a
+symmetric eigendecomposition of the smaller of the two scatter matrices, only the leading
+eigenpairs), deterministic, and fixes each component's sign so that repeated fits agree bit for bit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+from numpy.typing import ArrayLike, NDArray
+
+# Eigenvalues below this fraction of the largest are treated as zero variance: their
+# components carry no information (fewer distinct reference images than dimensions).
+_RELATIVE_EIGEN_TOL = 1e-10
+
+
+@dataclass(frozen=True, eq=False)
+class Pca:
+    """A fitted PCA projection.
+
+    Attributes:
+        mean: (D,) float32 mean of the descriptors it was fitted on.
+        components: (D, k) float32 orthonormal principal directions, by decreasing variance;
+            a zero column where the fitted data had no variance left.
+        variances: (k,) float64 variance of the fitted data along each direction.
+    """
+
+    mean: NDArray[np.float32]
+    components: NDArray[np.float32]
+    variances: NDArray[np.float64]
+
+    @property
+    def dim(self) -> int:
+        """Output dimension k."""
+        return int(self.components.shape[1])
+
+    def transform(self, descriptors: ArrayLike) -> NDArray[np.float32]:
+        """Project (N, D) descriptors to (N, k) PCA coordinates (centred on the fitted mean)."""
+        x = np.asarray(descriptors, dtype=np.float32)
+        return (x - self.mean) @ self.components
+
+    @property
+    def nbytes(self) -> int:
+        """Memory held by the projection, in bytes."""
+        return int(self.mean.nbytes + self.components.nbytes + self.variances.nbytes)
+
+
+def fit_pca(descriptors: ArrayLike, dim: int) -> Pca:
+    """Fit a ``dim``-dimensional PCA on (N, D) descriptors (the reference map's).
+
+    With N <= D the N x N Gram matrix of the centred data is decomposed (dual PCA) and the
+    directions are recovered as ``X^T u / sqrt(lambda)``; otherwise the D x D scatter matrix is.
+    Only the ``dim`` leading eigenpairs are computed. Each direction's sign is chosen so that its
+    largest-magnitude entry is positive. Requires ``1 <= dim <= min(N, D)``; callers check the
+    inputs and raise a domain error first (see :func:`deformap.retrieval.index.build_index`).
+    """
+    x = np.asarray(descriptors, dtype=np.float32)
+    n, d = x.shape
+    if not 1 <= dim <= min(n, d):
+        raise ValueError(f"PCA dimension {dim} needs at least that many samples and features, got {x.shape}")
+    mean = x.mean(axis=0, dtype=np.float64).astype(np.float32)
+    xc = x - mean
+    if n <= d:
+        # float32 GEMM (fast) on centred data, eigendecomposition in float64 (accurate).
+        gram = (xc @ xc.T).astype(np.float64)
+        eigval, eigvec = scipy.linalg.eigh(gram, subset_by_index=(n - dim, n - 1), driver="evx")
+        eigval, eigvec = eigval[::-1], eigvec[:, ::-1]
+        live = eigval > _RELATIVE_EIGEN_TOL * max(float(eigval[0]), np.finfo(np.float64).tiny)
+        scale = np.where(live, 1.0 / np.sqrt(np.where(live, eigval, 1.0)), 0.0)
+        components = (xc.T @ (eigvec * scale).astype(np.float32)).astype(np.float64)
+    else:
+        scatter = (xc.T @ xc).astype(np.float64)
+        eigval, eigvec = scipy.linalg.eigh(scatter, subset_by_index=(d - dim, d - 1), driver="evx")
+        eigval, eigvec = eigval[::-1], eigvec[:, ::-1]
+        live = eigval > _RELATIVE_EIGEN_TOL * max(float(eigval[0]), np.finfo(np.float64).tiny)
+        components = np.where(live, eigvec, 0.0)
+    # Deterministic sign: the largest-magnitude loading of each direction is positive.
+    pivot = np.abs(components).argmax(axis=0)
+    signs = np.sign(components[pivot, np.arange(dim)])
+    components = components * np.where(signs == 0, 1.0, signs)
+    variances = np.where(live, np.clip(eigval, 0.0, None), 0.0) / max(n - 1, 1)
+    comps32 = np.ascontiguousarray(components, dtype=np.float32)
+    for arr in (mean, comps32, variances):
+        arr.setflags(write=False)
+    return Pca(mean=mean, components=comps32, variances=variances)

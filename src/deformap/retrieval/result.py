@@ -1,0 +1,63 @@
+"""The outcome of retrieval: image correspondences C, seeds and diagnostic counters."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+@dataclass(frozen=True)
+class RetrievalResult:
+    """Image correspondences between a query and a reference map (indices are pose indices).
+
+    Attributes:
+        pairs: (n, 2) int64 (query index, reference index): the image correspondences C, sorted
+            by L2 ascending (ties by query, then reference index).
+        distances: (n,) float64 L2 distance of each pair between the full descriptors.
+        seeds: (k, 2) int64, the k = min(config.seeds, n) pairs of C with the smallest L2, best first.
+        seed_distances: (k,) float64 their L2 distances.
+        queries: number of query images.
+        queries_with_candidates: query images with at least one pair in C.
+        buckets_probed: hash-table lookups, (query, bucket) pairs (0 on the brute-force path).
+        candidates_compared: (query, reference) pairs whose full-descriptor L2 was computed to
+            rank them (Q x R on the brute-force path).
+        buckets_dropped: lookups that found a bucket over ``bucket_cap`` and ignored it.
+    """
+
+    pairs: NDArray[np.int64]
+    distances: NDArray[np.float64]
+    seeds: NDArray[np.int64]
+    seed_distances: NDArray[np.float64]
+    queries: int
+    queries_with_candidates: int
+    buckets_probed: int
+    candidates_compared: int
+    buckets_dropped: int
+
+    def __post_init__(self) -> None:
+        for name in ("pairs", "distances", "seeds", "seed_distances"):
+            arr = getattr(self, name)
+            if arr.flags.writeable:
+                arr = arr.copy()
+                arr.setflags(write=False)
+                object.__setattr__(self, name, arr)
+
+    @property
+    def correspondences(self) -> int:
+        """|C|, the number of image correspondences."""
+        return int(self.pairs.shape[0])
+
+    def to_dict(self) -> dict[str, Any]:
+        """The SPEC section 9 counters and seeds, JSON-ready (``seeds`` as [[q, r, l2], ...])."""
+        return {
+            "queries": int(self.queries),
+            "queries_with_candidates": int(self.queries_with_candidates),
+            "correspondences": self.correspondences,
+            "seeds": [[int(q), int(r), float(d)] for (q, r), d in zip(self.seeds, self.seed_distances)],
+            "buckets_probed": int(self.buckets_probed),
+            "candidates_compared": int(self.candidates_compared),
+            "buckets_dropped": int(self.buckets_dropped),
+        }
