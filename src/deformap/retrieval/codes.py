@@ -2,11 +2,14 @@
 
 Method: the code of an image is made of its first ``bits`` PCA coordinates (the leading
 principal directions of the reference descriptors), each thresholded at the median of that
-coordinate over the reference images: bit ``j`` is 1 iff coordinate ``j`` is strictly above the
-reference median. Each bit therefore splits the reference set in two halves (exactly, when the
-coordinate has no ties at the median), so the reference codes spread over the hash table's
-buckets instead of piling into a few. Bit ``j`` is stored as bit ``j`` (value ``2**j``) of an
-int64 key, so a code of up to 62 bits is one integer and Hamming distances are popcounts of XORs.
+coordinate over the reference images: bit ``j`` is 1 iff coordinate ``j`` is above the reference
+median. Each bit therefore splits the reference set in two halves (exactly, when the coordinate
+has no ties at the median), so the reference codes spread over the hash table's buckets instead of
+piling into a few. The threshold is placed in the gap between the two middle reference values
+(:func:`median_split`), never on a value, so copies of one image share a code even when the
+projection rounds differently in the last bit. Bit ``j`` is stored as bit ``j`` (value ``2**j``)
+of an int64 key, so a code of up to 62 bits is one integer and Hamming distances are popcounts of
+XORs.
 """
 
 from __future__ import annotations
@@ -25,7 +28,8 @@ class BinaryProjection:
 
     Attributes:
         pca: the PCA fitted on the reference descriptors (its first ``bits`` directions are used).
-        thresholds: (bits,) float32 reference median of each of those coordinates.
+        thresholds: (bits,) float32 reference median of each of those coordinates (see
+            :func:`median_split`).
     """
 
     pca: Pca
@@ -51,9 +55,33 @@ def fit_binary_projection(pca: Pca, reference_projected: ArrayLike, bits: int) -
     z = np.asarray(reference_projected)
     if not 1 <= bits <= min(z.shape[1], 62):
         raise ValueError(f"code of {bits} bits from {z.shape[1]} PCA coordinates")
-    thresholds = np.median(z[:, :bits], axis=0).astype(np.float32)
+    thresholds = median_split(z[:, :bits])
     thresholds.setflags(write=False)
     return BinaryProjection(pca=pca, thresholds=thresholds)
+
+
+def median_split(values: ArrayLike) -> NDArray[np.float32]:
+    """Per column of (N, b) values, a threshold with (as near as possible) half the values above it.
+
+    The threshold lies midway between the two middle sorted values (the median, for even N);
+    where values tie there it moves to the nearest gap between distinct values, and a column with
+    a single value gets that value (every bit 0). No value ever sits on its threshold, so copies of
+    one image get one code even when rounding differs in the last bit between two computations.
+    """
+    z = np.sort(np.asarray(values, dtype=np.float32), axis=0)
+    n, b = z.shape
+    if n < 2:
+        return (z[0] if n else np.zeros(b, dtype=np.float32)).astype(np.float32)
+    gaps = z[1:] > z[:-1]  # gaps[j - 1]: a split is possible between sorted rows j-1 and j
+    split = np.arange(1, n)[:, None]
+    badness = np.where(gaps, np.abs(split - n // 2), n + 1)
+    j = badness.argmin(axis=0) + 1
+    cols = np.arange(b)
+    midpoint = 0.5 * (z[j - 1, cols].astype(np.float64) + z[j, cols].astype(np.float64))
+    # Rounding the midpoint to float32 may land on z[j-1]; step just above it then.
+    t = midpoint.astype(np.float32)
+    t = np.where(t <= z[j - 1, cols], np.nextafter(z[j - 1, cols], np.float32(np.inf)), t)
+    return np.where(gaps.any(axis=0), t, z[0]).astype(np.float32)
 
 
 def popcount(values: ArrayLike) -> NDArray[np.int64]:

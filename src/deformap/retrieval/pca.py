@@ -14,8 +14,10 @@ import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 # Eigenvalues below this fraction of the largest are treated as zero variance: their
-# components carry no information (fewer distinct reference images than dimensions).
-_RELATIVE_EIGEN_TOL = 1e-10
+# components carry no information (fewer distinct reference images than dimensions). The scatter
+# matrix is formed in float32, whose rounding leaves null eigenvalues near 1e-7 of the largest;
+# the tolerance sits well above that (a direction this weak has 0.3% of the top one's spread).
+_RELATIVE_EIGEN_TOL = 1e-5
 
 
 @dataclass(frozen=True, eq=False)
