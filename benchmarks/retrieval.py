@@ -80,7 +80,8 @@ def _probe_comparison(index: Any, query_codes: np.ndarray, config: Config, repea
         if got is None:
             return {"ours_s": ours_s, "faiss_s": None, "same_candidates": None}
         best = got if best is None or got[0] < best[0] else best
-    assert best is not None
+    if best is None:  # repeats < 1
+        raise ValueError("repeats must be at least 1")
     same = best[1] == set(zip(ours.query.tolist(), ours.reference.tolist()))
     return {"ours_s": ours_s, "faiss_s": best[0], "same_candidates": same}
 
@@ -92,6 +93,36 @@ def _stress_codes(seed: int = 0, references: int = 26_000, queries: int = 2_600)
     ref = centres[rng.integers(0, 60, references)] ^ ((1 << rng.integers(0, 20, references)) * (rng.random(references) < 0.3))
     qry = ref[rng.integers(0, references, queries)] ^ (1 << rng.integers(0, 20, queries))
     return ref.astype(np.int64), qry.astype(np.int64)
+
+
+def scale_check(config: Config, images: int = 2_600, dim: int = 4_096, seed: int = 0) -> dict[str, Any]:
+    """Wall time of one ``images`` x ``images`` retrieval of ``dim``-d descriptors, both paths.
+
+    Descriptors: 64 latent factors of decreasing strength plus isotropic noise; the query is a
+    noisy, shuffled copy of the reference (so every query has a true counterpart).
+    """
+    rng = np.random.default_rng(seed)
+    latent = rng.standard_normal((images, 64)).astype(np.float32) * np.linspace(3, 0.5, 64).astype(np.float32)
+    mixing = rng.standard_normal((64, dim)).astype(np.float32) / 8
+    reference = latent @ mixing + 0.3 * rng.standard_normal((images, dim)).astype(np.float32)
+    truth = rng.permutation(images)
+    query = reference[truth] + 0.3 * rng.standard_normal((images, dim)).astype(np.float32)
+    start = time.perf_counter()
+    index = build_index(reference, config)
+    build_s = time.perf_counter() - start
+    hashed = index.search(query)
+    hash_s = time.perf_counter() - start
+    start = time.perf_counter()
+    exact = brute_force_search(query, reference, config)
+    brute_s = time.perf_counter() - start
+    def top1(result: Any) -> float:  # the planted counterpart is each query's best pair in C
+        best = {}
+        for (q, r) in result.pairs.tolist():  # C is sorted by L2: the first pair of a query is its best
+            best.setdefault(q, r)
+        return sum(truth[q] == r for q, r in best.items()) / images
+    return {"images": images, "dim": dim, "hash_build_s": build_s, "hash_total_s": hash_s,
+            "brute_force_s": brute_s, "hash_candidates_per_query": hashed.candidates_compared / images,
+            "hash_top1_recall": top1(hashed), "brute_force_top1_recall": top1(exact)}
 
 
 def run_benchmark(sessions: dict[str, Map], config: Config, compare_faiss: bool = True) -> dict[str, Any]:
@@ -216,6 +247,13 @@ def print_table(result: dict[str, Any]) -> None:
               f"{stress['same_candidates']}")
 
 
+def print_scale(scale: dict[str, Any]) -> None:
+    print(f"scale: {scale['images']} x {scale['images']} images, {scale['dim']}-d: hash {scale['hash_total_s']:.2f} s "
+          f"(build {scale['hash_build_s']:.2f} s, {scale['hash_candidates_per_query']:.1f} candidates/query, "
+          f"top-1 recall {scale['hash_top1_recall']:.3f}); brute force {scale['brute_force_s']:.2f} s "
+          f"(top-1 recall {scale['brute_force_top1_recall']:.3f})")
+
+
 def load_sessions(world: Path | None, seed: int) -> dict[str, Map]:
     if world is not None:
         from deformap.mapfile import load_map
@@ -234,6 +272,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of the synthetic world (default 0)")
     parser.add_argument("--world", type=Path, default=None, help="folder of session map files instead of building the world")
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"JSON output (default {DEFAULT_OUT.name} in benchmarks/results)")
+    parser.add_argument("--no-scale", action="store_true", help="skip the 2,600 x 2,600 4,096-d timing")
     parser.add_argument("--no-faiss", action="store_true", help="skip the probe comparison with faiss IndexBinaryHash")
     args = parser.parse_args(argv)
     config = Config()
@@ -241,11 +280,15 @@ def main(argv: list[str] | None = None) -> None:
     sessions = load_sessions(args.world, args.seed)
     world_s = time.perf_counter() - start
     result = run_benchmark(sessions, config, compare_faiss=not args.no_faiss)
+    if not args.no_scale:
+        result["scale"] = scale_check(config)
     result["summary"] = summarise(result)
     result.update({"sessions": {k: len(v) for k, v in sessions.items()}, "world_seconds": world_s,
                    "total_seconds": time.perf_counter() - start, "config": config.to_dict(),
                    "seed": args.seed if args.world is None else None})
     print_table(result)
+    if "scale" in result:
+        print_scale(result["scale"])
     write_json(args.out, result)
     print(f"wrote {args.out} (total {result['total_seconds']:.1f} s)")
 

@@ -40,7 +40,8 @@ def test_pca_matches_svd_and_signs_are_fixed() -> None:
     pca = fit_pca(x, 4)
     centred = x.astype(np.float64) - x.astype(np.float64).mean(axis=0)
     _, s, vt = np.linalg.svd(centred, full_matrices=False)
-    np.testing.assert_allclose(pca.variances, s[:4] ** 2 / 79, rtol=1e-4)
+    # float32 fit: errors are relative to the largest variance
+    np.testing.assert_allclose(pca.variances, s[:4] ** 2 / 79, rtol=1e-4, atol=1e-6 * s[0] ** 2 / 79)
     for j in range(4):
         assert abs(abs(float(pca.components[:, j] @ vt[j])) - 1.0) < 1e-4
         assert pca.components[np.abs(pca.components[:, j]).argmax(), j] > 0

@@ -14,9 +14,9 @@ import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 # Eigenvalues below this fraction of the largest are treated as zero variance: their
-# components carry no information (fewer distinct reference images than dimensions). The scatter
-# matrix is formed in float32, whose rounding leaves null eigenvalues near 1e-7 of the largest;
-# the tolerance sits well above that (a direction this weak has 0.3% of the top one's spread).
+# components carry no information (fewer distinct reference images than dimensions). The fit
+# runs in float32, whose rounding leaves null eigenvalues near 1e-7 of the largest; the tolerance
+# sits well above that (a direction this weak has 0.3% of the top one's spread).
 _RELATIVE_EIGEN_TOL = 1e-5
 
 
@@ -66,25 +66,28 @@ def fit_pca(descriptors: ArrayLike, dim: int) -> Pca:
         raise ValueError(f"PCA dimension {dim} needs at least that many samples and features, got {x.shape}")
     mean = x.mean(axis=0, dtype=np.float64).astype(np.float32)
     xc = x - mean
+    # float32 throughout: the descriptors are float32, so a float64 eigensolver would only refine
+    # the eigenvectors of an already rounded scatter matrix, at twice the cost.
     if n <= d:
-        # float32 GEMM (fast) on centred data, eigendecomposition in float64 (accurate).
-        gram = (xc @ xc.T).astype(np.float64)
-        eigval, eigvec = scipy.linalg.eigh(gram, subset_by_index=(n - dim, n - 1), driver="evx")
-        eigval, eigvec = eigval[::-1], eigvec[:, ::-1]
-        live = eigval > _RELATIVE_EIGEN_TOL * max(float(eigval[0]), np.finfo(np.float64).tiny)
-        scale = np.where(live, 1.0 / np.sqrt(np.where(live, eigval, 1.0)), 0.0)
-        components = (xc.T @ (eigvec * scale).astype(np.float32)).astype(np.float64)
+        gram = xc @ xc.T
+        _, eigvec = scipy.linalg.eigh(gram, subset_by_index=(n - dim, n - 1), driver="evx")
+        components = (xc.T @ eigvec[:, ::-1]).astype(np.float64)
+        # |X^T u| = sqrt(lambda): normalising recovers the unit direction, and a null direction
+        # (rounding noise only) is recognised by its tiny norm instead of being blown up.
+        spread = np.einsum("ij,ij->j", components, components)
     else:
-        scatter = (xc.T @ xc).astype(np.float64)
+        scatter = xc.T @ xc
         eigval, eigvec = scipy.linalg.eigh(scatter, subset_by_index=(d - dim, d - 1), driver="evx")
-        eigval, eigvec = eigval[::-1], eigvec[:, ::-1]
-        live = eigval > _RELATIVE_EIGEN_TOL * max(float(eigval[0]), np.finfo(np.float64).tiny)
-        components = np.where(live, eigvec, 0.0)
+        components = eigvec[:, ::-1].astype(np.float64)
+        spread = eigval[::-1].astype(np.float64)
+    live = spread > _RELATIVE_EIGEN_TOL * max(float(spread.max()), np.finfo(np.float64).tiny)
+    norms = np.sqrt(np.einsum("ij,ij->j", components, components))
+    components = np.where(live, components / np.where(norms > 0, norms, 1.0), 0.0)
     # Deterministic sign: the largest-magnitude loading of each direction is positive.
     pivot = np.abs(components).argmax(axis=0)
     signs = np.sign(components[pivot, np.arange(dim)])
     components = components * np.where(signs == 0, 1.0, signs)
-    variances = np.where(live, np.clip(eigval, 0.0, None), 0.0) / max(n - 1, 1)
+    variances = np.where(live, np.clip(spread, 0.0, None), 0.0) / max(n - 1, 1)
     comps32 = np.ascontiguousarray(components, dtype=np.float32)
     for arr in (mean, comps32, variances):
         arr.setflags(write=False)
