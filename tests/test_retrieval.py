@@ -162,3 +162,15 @@ def test_ground_truth_precision_by_hand() -> None:
     assert ground_truth_precision(qgt, rgt, [[0, 0]], 4.0) == 0.0
     assert ground_truth_precision(qgt, rgt, np.zeros((0, 2)), 10.0) == 0.0
     assert ground_truth_precision(None, rgt, [[0, 0]], 10.0) is None
+
+
+def test_public_names_are_stable() -> None:
+    import dataclasses
+
+    import deformap.retrieval as retrieval
+
+    assert sorted(retrieval.__all__) == ["ReferenceIndex", "RetrievalResult", "brute_force_search", "build_index",
+                                         "ground_truth_precision", "retrieve", "retrieve_descriptors"]
+    assert [f.name for f in dataclasses.fields(RetrievalResult)] == [
+        "pairs", "distances", "seeds", "seed_distances", "queries", "queries_with_candidates", "buckets_probed",
+        "candidates_compared", "buckets_dropped"]
