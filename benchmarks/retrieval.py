@@ -8,8 +8,13 @@ index memory per reference image, and times the probe step of our hash table aga
 ``IndexBinaryHash`` (nflip probing, one thread; the bucket cap applied afterwards, since faiss
 has none), on the world and on a stress case of clustered codes where the cap bites.
 
+It also times one 2,600 x 2,600 retrieval of 4,096-d descriptors, and (when the shared data is
+beside the repository) runs Nordland winter queries against the summer reference (real images,
+patch-normalised pixels as descriptors).
+
 Usage (from the repository root):
     PYTHONPATH=src python benchmarks/retrieval.py [--seed 0] [--world DIR] [--out FILE]
+        [--no-scale] [--no-nordland] [--no-faiss]
 
 Without ``--world`` the synthetic world is built in memory with ``build_world(seed=SEED)``; with
 it, every ``*.npz`` map file in DIR (e.g. written by ``deformap world --out DIR``) is a session.
@@ -123,6 +128,55 @@ def scale_check(config: Config, images: int = 2_600, dim: int = 4_096, seed: int
     return {"images": images, "dim": dim, "hash_build_s": build_s, "hash_total_s": hash_s,
             "brute_force_s": brute_s, "hash_candidates_per_query": hashed.candidates_compared / images,
             "hash_top1_recall": top1(hashed), "brute_force_top1_recall": top1(exact)}
+
+
+NORDLAND = Path(__file__).resolve().parents[2] / "shared" / "data" / "nordland_64x32_summer_winter" / "nordland_64x32_gray.npz"
+
+
+def _patch_normalised(images: np.ndarray, patch: int = 8) -> np.ndarray:
+    """(N, 32, 64) uint8 -> (N, 2048) float32: each 8x8 patch to zero mean, unit spread; L2 = 1."""
+    x = images.astype(np.float32)
+    n, h, w = x.shape
+    tiles = x.reshape(n, h // patch, patch, w // patch, patch)
+    tiles = (tiles - tiles.mean(axis=(2, 4), keepdims=True)) / (tiles.std(axis=(2, 4), keepdims=True) + 1.0)
+    flat = tiles.reshape(n, -1)
+    return flat / np.maximum(np.linalg.norm(flat, axis=1, keepdims=True), 1e-6)
+
+
+def nordland_check(config: Config, tolerance: int = 2) -> dict[str, Any] | None:
+    """Real appearance: winter queries against the summer reference of Nordland (frame-aligned, so
+    query k's true match is reference k). Reports each path's top-1 hit rate (best pair of C within
+    ``tolerance`` frames), seed precision under the same rule, candidates per query and time.
+    None when the shared data is absent."""
+    if not NORDLAND.exists():
+        return None
+    with np.load(NORDLAND) as archive:
+        summer, winter = _patch_normalised(archive["summer"]), _patch_normalised(archive["winter"])
+    out: dict[str, Any] = {"queries": int(winter.shape[0]), "references": int(summer.shape[0]),
+                           "dim": int(summer.shape[1]), "tolerance_frames": tolerance}
+    results = {}
+    for path in ("hash", "brute_force"):
+        start = time.perf_counter()
+        if path == "hash":
+            result = build_index(summer, config, "summer").search(winter, "winter")
+        else:
+            result = brute_force_search(winter, summer, config, "winter", "summer")
+        seconds = time.perf_counter() - start
+        results[path] = result
+        first = np.unique(result.pairs[:, 0], return_index=True)[1]  # C is L2-sorted: first = best
+        best = result.pairs[first]
+        out[path] = {
+            "seconds": seconds,
+            "candidates_per_query": result.candidates_compared / winter.shape[0],
+            "queries_with_candidates": result.queries_with_candidates,
+            "top1_hit_rate": float((np.abs(best[:, 0] - best[:, 1]) <= tolerance).sum() / winter.shape[0]),
+            "seed_precision": float((np.abs(result.seeds[:, 0] - result.seeds[:, 1]) <= tolerance).mean())
+            if result.seeds.size else 0.0,
+        }
+    found = _pair_set(results["hash"].pairs)
+    exact = _pair_set(results["brute_force"].pairs)
+    out["recall_of_brute_force_top"] = sum(p in found for p in exact) / max(len(exact), 1)
+    return out
 
 
 def run_benchmark(sessions: dict[str, Map], config: Config, compare_faiss: bool = True) -> dict[str, Any]:
@@ -254,6 +308,15 @@ def print_scale(scale: dict[str, Any]) -> None:
           f"(top-1 recall {scale['brute_force_top1_recall']:.3f})")
 
 
+def print_nordland(nord: dict[str, Any]) -> None:
+    h, b = nord["hash"], nord["brute_force"]
+    print(f"nordland winter->summer ({nord['queries']} x {nord['references']}, {nord['dim']}-d, hit = within "
+          f"{nord['tolerance_frames']} frames): hash top-1 {h['top1_hit_rate']:.3f}, seeds {h['seed_precision']:.2f}, "
+          f"{h['candidates_per_query']:.1f} cand/q, {h['queries_with_candidates']} queries with candidates, "
+          f"{h['seconds']:.2f} s; brute force top-1 {b['top1_hit_rate']:.3f}, seeds {b['seed_precision']:.2f}, "
+          f"{b['seconds']:.2f} s; recall of the brute-force top-N {nord['recall_of_brute_force_top']:.3f}")
+
+
 def load_sessions(world: Path | None, seed: int) -> dict[str, Map]:
     if world is not None:
         from deformap.mapfile import load_map
@@ -273,6 +336,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--world", type=Path, default=None, help="folder of session map files instead of building the world")
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"JSON output (default {DEFAULT_OUT.name} in benchmarks/results)")
     parser.add_argument("--no-scale", action="store_true", help="skip the 2,600 x 2,600 4,096-d timing")
+    parser.add_argument("--no-nordland", action="store_true", help="skip the Nordland summer/winter real-data check")
     parser.add_argument("--no-faiss", action="store_true", help="skip the probe comparison with faiss IndexBinaryHash")
     args = parser.parse_args(argv)
     config = Config()
@@ -282,6 +346,8 @@ def main(argv: list[str] | None = None) -> None:
     result = run_benchmark(sessions, config, compare_faiss=not args.no_faiss)
     if not args.no_scale:
         result["scale"] = scale_check(config)
+    if not args.no_nordland:
+        result["nordland"] = nordland_check(config)
     result["summary"] = summarise(result)
     result.update({"sessions": {k: len(v) for k, v in sessions.items()}, "world_seconds": world_s,
                    "total_seconds": time.perf_counter() - start, "config": config.to_dict(),
@@ -289,6 +355,8 @@ def main(argv: list[str] | None = None) -> None:
     print_table(result)
     if "scale" in result:
         print_scale(result["scale"])
+    if result.get("nordland"):
+        print_nordland(result["nordland"])
     write_json(args.out, result)
     print(f"wrote {args.out} (total {result['total_seconds']:.1f} s)")
 

@@ -22,7 +22,7 @@ def test_benchmark_script_on_two_maps(tmp_path: Path) -> None:
     out = tmp_path / "bench.json"
     env = {**os.environ, "PYTHONPATH": str(REPO / "src")}
     run = subprocess.run([sys.executable, str(REPO / "benchmarks" / "retrieval.py"), "--world", str(world),
-                          "--out", str(out), "--no-scale"], capture_output=True, text=True, env=env, timeout=120)
+                          "--out", str(out), "--no-scale", "--no-nordland"], capture_output=True, text=True, env=env, timeout=120)
     assert run.returncode == 0, run.stderr
     result = json.loads(out.read_text())
     assert [(r["query"], r["reference"]) for r in result["pairs"]] == [("a", "b"), ("b", "a")]
