@@ -130,52 +130,55 @@ def scale_check(config: Config, images: int = 2_600, dim: int = 4_096, seed: int
             "hash_top1_recall": top1(hashed), "brute_force_top1_recall": top1(exact)}
 
 
-NORDLAND = Path(__file__).resolve().parents[2] / "shared" / "data" / "nordland_64x32_summer_winter" / "nordland_64x32_gray.npz"
+NORDLAND_DIR = Path(__file__).resolve().parents[2] / "shared" / "data" / "nordland_64x32_summer_winter"
 
 
-def _patch_normalised(images: np.ndarray, patch: int = 8) -> np.ndarray:
-    """(N, 32, 64) uint8 -> (N, 2048) float32: each 8x8 patch to zero mean, unit spread; L2 = 1."""
-    x = images.astype(np.float32)
-    n, h, w = x.shape
-    tiles = x.reshape(n, h // patch, patch, w // patch, patch)
-    tiles = (tiles - tiles.mean(axis=(2, 4), keepdims=True)) / (tiles.std(axis=(2, 4), keepdims=True) + 1.0)
-    flat = tiles.reshape(n, -1)
-    return flat / np.maximum(np.linalg.norm(flat, axis=1, keepdims=True), 1e-6)
-
-
-def nordland_check(config: Config, tolerance: int = 2) -> dict[str, Any] | None:
-    """Real appearance: winter queries against the summer reference of Nordland (frame-aligned, so
-    query k's true match is reference k). Reports each path's top-1 hit rate (best pair of C within
-    ``tolerance`` frames), seed precision under the same rule, candidates per query and time.
-    None when the shared data is absent."""
-    if not NORDLAND.exists():
+def nordland_check(config: Config, tolerance: int = 1) -> dict[str, Any] | None:
+    """Real appearance: Nordland winter queries against the summer reference, with the project's
+    weight-free patch-normalised descriptor (:mod:`deformap.features.patchnorm`) and the moving
+    frames of :mod:`deformap.benchmark.nordland`. Frames are aligned across seasons, so query k's
+    true match is reference k; a pair is right within ``tolerance`` frames (1 frame = D = 10 m at
+    the Nordland benchmark's 6 m spacing). Reports each path's top-1 hit rate (best pair of C
+    right), seed precision, candidates per query and time. None when the shared data is absent."""
+    if not (NORDLAND_DIR / "nordland_64x32_gray.npz").exists():
         return None
-    with np.load(NORDLAND) as archive:
-        summer, winter = _patch_normalised(archive["summer"]), _patch_normalised(archive["winter"])
-    out: dict[str, Any] = {"queries": int(winter.shape[0]), "references": int(summer.shape[0]),
-                           "dim": int(summer.shape[1]), "tolerance_frames": tolerance}
+    from deformap.benchmark.nordland import END_FRAME, FIRST_FRAME, load_nordland
+    from deformap.features.patchnorm import patchnorm_descriptors
+    from deformap.retrieval.codes import hamming
+
+    data = load_nordland(NORDLAND_DIR)
+    summer = patchnorm_descriptors(data.summer[FIRST_FRAME:END_FRAME])
+    winter = patchnorm_descriptors(data.winter[FIRST_FRAME:END_FRAME])
+    n = winter.shape[0]
+    out: dict[str, Any] = {"queries": n, "references": int(summer.shape[0]), "dim": int(summer.shape[1]),
+                           "tolerance_frames": tolerance}
     results = {}
     for path in ("hash", "brute_force"):
         start = time.perf_counter()
         if path == "hash":
-            result = build_index(summer, config, "summer").search(winter, "winter")
+            index = build_index(summer, config, "summer")
+            result = index.search(winter, "winter")
         else:
             result = brute_force_search(winter, summer, config, "winter", "summer")
         seconds = time.perf_counter() - start
         results[path] = result
         first = np.unique(result.pairs[:, 0], return_index=True)[1]  # C is L2-sorted: first = best
         best = result.pairs[first]
+        seeds_right = np.abs(result.seeds[:, 0] - result.seeds[:, 1]) <= tolerance
         out[path] = {
             "seconds": seconds,
-            "candidates_per_query": result.candidates_compared / winter.shape[0],
+            "candidates_per_query": result.candidates_compared / n,
             "queries_with_candidates": result.queries_with_candidates,
-            "top1_hit_rate": float((np.abs(best[:, 0] - best[:, 1]) <= tolerance).sum() / winter.shape[0]),
-            "seed_precision": float((np.abs(result.seeds[:, 0] - result.seeds[:, 1]) <= tolerance).mean())
-            if result.seeds.size else 0.0,
+            "top1_hit_rate": float((np.abs(best[:, 0] - best[:, 1]) <= tolerance).sum() / n),
+            "seed_precision": float(seeds_right.mean()) if seeds_right.size else 0.0,
         }
     found = _pair_set(results["hash"].pairs)
     exact = _pair_set(results["brute_force"].pairs)
     out["recall_of_brute_force_top"] = sum(p in found for p in exact) / max(len(exact), 1)
+    # Why the hash path finds little here: how many bits the true pair's codes differ by.
+    true_bits = hamming(index.projection.encode(winter), index.codes)
+    out["true_pair_hamming_quartiles"] = [float(v) for v in np.percentile(true_bits, [25, 50, 75])]
+    out["true_pair_within_radius"] = float((true_bits <= config.hamming_radius).mean())
     return out
 
 
@@ -314,7 +317,9 @@ def print_nordland(nord: dict[str, Any]) -> None:
           f"{nord['tolerance_frames']} frames): hash top-1 {h['top1_hit_rate']:.3f}, seeds {h['seed_precision']:.2f}, "
           f"{h['candidates_per_query']:.1f} cand/q, {h['queries_with_candidates']} queries with candidates, "
           f"{h['seconds']:.2f} s; brute force top-1 {b['top1_hit_rate']:.3f}, seeds {b['seed_precision']:.2f}, "
-          f"{b['seconds']:.2f} s; recall of the brute-force top-N {nord['recall_of_brute_force_top']:.3f}")
+          f"{b['seconds']:.2f} s; recall of the brute-force top-N {nord['recall_of_brute_force_top']:.3f}; "
+          f"true pairs' code distance quartiles {nord['true_pair_hamming_quartiles']} bits, "
+          f"{nord['true_pair_within_radius']:.3f} within the radius")
 
 
 def load_sessions(world: Path | None, seed: int) -> dict[str, Map]:
