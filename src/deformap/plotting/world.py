@@ -12,7 +12,7 @@ def plot_world(world: object, path: str | Path, title: str | None = None) -> Pat
     """Write a PNG of ``world`` (a :class:`deformap.synthetic.world.World`) to ``path``.
 
     Roads are grey; each session's ground-truth route (world frame, metres) is drawn in its own
-    colour with its start marked; axes are equal and in metres.
+    colour (later sessions thinner, on top) with its start (circle) and end (square) marked; axes are equal and in metres.
     """
     import matplotlib
 
@@ -23,16 +23,21 @@ def plot_world(world: object, path: str | Path, title: str | None = None) -> Pat
 
     roads = world.roads  # type: ignore[attr-defined]
     sessions = world.sessions  # type: ignore[attr-defined]
-    fig, ax = plt.subplots(figsize=(8, 8), dpi=120)
+    fig, ax = plt.subplots(figsize=(10, 8), dpi=120)
     for k, road in enumerate(roads.roads):
-        ax.plot(road.points[:, 0], road.points[:, 1], color="0.8", lw=6, solid_capstyle="round",
+        ax.plot(road.points[:, 0], road.points[:, 1], color="0.85", lw=9, solid_capstyle="round",
                 zorder=1, label="roads" if k == 0 else None)
+    n = max(len(sessions), 1)
     for k, (name, session) in enumerate(sessions.items()):
         gt = session.ground_truth
         colour = SESSION_COLOURS[k % len(SESSION_COLOURS)]
         label = f"{name}: {len(session)} poses, {session.length_m() / 1000:.2f} km"
-        ax.plot(gt[:, 0], gt[:, 1], color=colour, lw=1.4, alpha=0.9, zorder=2 + k, label=label)
+        # Later sessions are drawn thinner on top, so shared streets show every session's colour.
+        width = 1.2 + 4.8 * (n - 1 - k) / max(n - 1, 1)
+        ax.plot(gt[:, 0], gt[:, 1], color=colour, lw=width, zorder=2 + k, label=label,
+                solid_capstyle="butt")
         ax.plot(gt[0, 0], gt[0, 1], marker="o", color=colour, ms=7, mec="k", zorder=10)
+        ax.plot(gt[-1, 0], gt[-1, 1], marker="s", color=colour, ms=6, mec="k", zorder=10)
         # An arrow a little after the start shows the driving direction.
         i = min(40, len(gt) - 1)
         ax.annotate("", xy=(gt[i, 0], gt[i, 1]), xytext=(gt[max(i - 15, 0), 0], gt[max(i - 15, 0), 1]),

@@ -35,18 +35,44 @@ How a descriptor is made, for a pose ``(x, y, θ)`` (world frame, metres, radian
    the latent to ``descriptor_dim`` units, and ``ReLU(· + activation_bias)`` makes the descriptor
    non-negative and sparse like AlexNet fc6 activations.
 
-Calibration (SPEC section 6; retrieval statistics only, never a matching method's result): see
-:mod:`deformap.synthetic.calibration`, which measures on the built-in world's cross-season pairs
-the share of seeds (the K = 10 pairs with the smallest L2 among each query image's 10 nearest
-reference images, by brute-force L2) within D = 10 m in ground truth, and single-image recall@1.
-With the defaults below and the world's seed 0 (run
-``python -m deformap.synthetic.calibration --seed 0``):
+Calibration (SPEC section 6; retrieval statistics only, never a matching method's result).
+:mod:`deformap.synthetic.calibration` measures, on every ordered cross-season pair of the
+built-in world's sessions (12 pairs), by exact brute-force L2 on the full 4,096-d descriptors:
+the share of seeds (the K = 10 pairs with the smallest L2 among each query image's N_r = 10
+nearest reference images) within D = 10 m in ground truth, and single-image recall@1 (the
+nearest reference image within 10 m, over query images that have a reference pose within
+10 m). Both on full sessions and on 300 m query windows (every 150 m, kept where at least 30%
+of the window has a reference pose within 10 m, as benchmark tasks need view overlap) against
+each full reference session. Method: the target was a mean seed precision in 40-60% over the
+worlds of seeds 0-9 on both full sessions and windows; the parameters varied were
+``alias_fraction``, ``alias_prototypes``, ``alias_weight`` and ``latent_dim``: about twenty
+settings were screened at descriptor_dim 512 over the worlds of 3-10 seeds, the one inside the
+band on both measures and nearest its middle was kept (6 prototypes, 20% of alias vertices,
+weight 1, 128 latent channels), then measured at 4,096-d (below). Everything else was set from the physical picture
+(forward camera, 10-20 m place scale, fc6-like sparsity, half of a place's look changing with the
+season) and not tuned. ``python -m deformap.synthetic.calibration --seed 0 1 2 3 4 5 6 7 8 9``
+printed (defaults below, 4,096-d)::
 
-    CALIBRATION-TABLE
+    | seed | full: seed precision | full: recall@1 | windows | windows: seed precision | windows: recall@1 |
+    | 0    | 0.40 | 0.75 |  97 | 0.68 | 0.75 |
+    | 1    | 0.37 | 0.42 |  61 | 0.52 | 0.56 |
+    | 2    | 0.47 | 0.37 | 140 | 0.43 | 0.41 |
+    | 3    | 0.40 | 0.82 |  73 | 0.56 | 0.84 |
+    | 4    | 0.92 | 0.65 | 183 | 0.73 | 0.65 |
+    | 5    | 0.60 | 0.56 | 148 | 0.54 | 0.52 |
+    | 6    | 0.37 | 0.36 | 171 | 0.37 | 0.36 |
+    | 7    | 0.27 | 0.77 |  70 | 0.60 | 0.79 |
+    | 8    | 0.45 | 0.66 | 147 | 0.51 | 0.64 |
+    | 9    | 0.65 | 0.28 | 117 | 0.51 | 0.42 |
+    | mean | 0.49 | 0.56 | 121 | 0.54 | 0.59 |
 
-The calibrated parameters were ``alias_fraction``, ``alias_weight``, ``season_change`` and
-``image_noise``; the others are set from the physical picture (a forward camera, 10-20 m place
-scale, fc6-like sparsity) and were not tuned.
+The full-session seed precision of one world rests on a few query images (the ten best pairs
+cluster on neighbouring poses), hence its spread from world to world; the window figure averages
+about a hundred windows per world. Most wrong seeds are repeated places hundreds of metres
+apart (78% of the wrong window seeds of seeds 0-4); near misses of 10-50 m along a repeated
+stretch make 17%, chance likenesses of ordinary places 5%.
+Recall@1 is lower where sessions share streets in opposite directions (the counterpart within
+10 m then looks the other way).
 """
 
 from __future__ import annotations

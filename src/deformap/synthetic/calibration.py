@@ -181,15 +181,28 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--descriptor-dim", type=int, default=4096, help="descriptor length (default 4096)")
     parser.add_argument("--window-m", type=float, default=300.0, help="query window length, metres (default 300)")
     args = parser.parse_args(argv)
+    import dataclasses
+
     config = WorldConfig()
-    config = config.replace(appearance=type(config.appearance)(
-        **{**config.appearance.__dict__, "descriptor_dim": args.descriptor_dim}))
+    config = config.replace(appearance=dataclasses.replace(config.appearance, descriptor_dim=args.descriptor_dim))
+    rows = []
     for seed in args.seed:
         world = build_world(config, seed)
         report = calibration_report(world.sessions, window_m=args.window_m)
-        print(f"seed {seed}")
-        print(format_report(report))
-
+        s = report["summary"]
+        rows.append((s["full_seed_precision"], s["full_recall_at_1"], s["window_seed_precision"],
+                     s["window_recall_at_1"], s["windows"]))
+        if seed == args.seed[0]:
+            print(f"seed {seed}, descriptor_dim {args.descriptor_dim}")
+            print(format_report(report))
+            print()
+    print("| seed | full: seed precision | full: recall@1 | windows | windows: seed precision | windows: recall@1 |")
+    print("|---|---|---|---|---|---|")
+    for seed, (fp, fr, wp, wr, n) in zip(args.seed, rows):
+        print(f"| {seed} | {fp:.2f} | {fr:.2f} | {n} | {wp:.2f} | {wr:.2f} |")
+    if len(rows) > 1:
+        m = np.mean(np.array(rows, dtype=float), axis=0)
+        print(f"| **mean** | {m[0]:.2f} | {m[1]:.2f} | {m[4]:.0f} | {m[2]:.2f} | {m[3]:.2f} |")
 
 if __name__ == "__main__":
     main()
