@@ -96,3 +96,15 @@ def test_corrupt_member(tmp_path: Path) -> None:
     path.write_bytes(bytes(raw))
     with pytest.raises(MapFileError, match="descriptors"):
         load_map(path)
+
+
+def test_written_file_has_ordinary_permissions(tmp_path: Path) -> None:
+    import os
+    import stat
+
+    mask = os.umask(0o022)
+    try:
+        path = save_map(tmp_path / "m.npz", straight_road_map(length=5))
+    finally:
+        os.umask(mask)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o644
