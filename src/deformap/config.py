@@ -57,6 +57,9 @@ class Config:
     """Standard deviation (radians) of a loop constraint's rotation."""
     solver_max_iterations: int = 100
     """Iteration cap of the nonlinear least-squares solver."""
+    solver_optimizer: str = "gauss-newton"
+    """Optimizer of the merged pose graph: "gauss-newton" or "levenberg-marquardt" (docs/rerank.md
+    gives the measurement behind the default)."""
     extra: dict[str, Any] = field(default_factory=dict)
     """Free-form parameters of optional components, recorded with the rest."""
 
@@ -95,6 +98,11 @@ class Config:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and value >= 0):
                 raise ConfigError(f"config field '{name}': must be a non-negative number, got {value!r}")
+        if self.solver_optimizer not in ("gauss-newton", "levenberg-marquardt"):
+            raise ConfigError(
+                "config field 'solver_optimizer': must be 'gauss-newton' or 'levenberg-marquardt', "
+                f"got {self.solver_optimizer!r}"
+            )
         if not self.top_x or any((not isinstance(x, int)) or x < 1 for x in self.top_x):
             raise ConfigError(f"config field 'top_x': must be positive integers, got {self.top_x!r}")
 

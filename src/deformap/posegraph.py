@@ -1,0 +1,216 @@
+"""The merged pose graph of a hypothesis (SPEC section 4), built and solved with gtsam.
+
+Variables: all Q query poses (keys ``0..Q-1``) and R reference poses (keys ``Q..Q+R-1``), every
+one in the reference map's frame. Factors:
+
+- odometry of each map: ``BetweenFactorPose2(i, i+1, odometry[i])`` with the map's own
+  ``odometry_cov[i]`` (both maps);
+- a tight prior on the first reference pose at its reference-frame estimate, which fixes the
+  gauge (the merged map is expressed in the reference frame);
+- one loop factor per constraint ``(q, r)``: ``BetweenFactorPose2(q, Q + r, identity)`` with the
+  loop covariance ``diag(loop_sigma_xy_m², loop_sigma_xy_m², loop_sigma_theta_rad²)``: the two
+  images are assumed taken from the same pose.
+
+The odometry factors and the prior are the same for every hypothesis of a task, so
+:class:`MergedPoseGraph` builds them once and each solve only appends its loop factors to a
+shallow copy (gtsam shares the factor objects). Nothing here reads or writes files.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from enum import Enum
+
+import gtsam
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from deformap.config import Config
+from deformap.maps import Map
+
+PRIOR_SIGMA_XY_M = 1e-4
+"""Standard deviation of the gauge prior's translation: tight, so the reference frame stays put."""
+PRIOR_SIGMA_THETA_RAD = 1e-5
+"""Standard deviation of the gauge prior's heading."""
+RELATIVE_ERROR_TOL = 1e-5
+"""A solve has converged when an iteration lowers the error by less than this fraction."""
+ABSOLUTE_ERROR_TOL = 1e-5
+"""... or by less than this absolute amount (the error is half the sum of squared whitened residuals)."""
+DIVERGENCE_TOL = 1e-6
+"""An iteration that raises the error by more than this fraction means the solver is diverging."""
+
+
+class Optimizer(str, Enum):
+    """Nonlinear least-squares optimizer of the merged pose graph."""
+
+    GAUSS_NEWTON = "gauss-newton"
+    LEVENBERG_MARQUARDT = "levenberg-marquardt"
+
+
+@dataclass(frozen=True)
+class SolveOutcome:
+    """The result of one graph solve.
+
+    Attributes:
+        values: the solution (gtsam Values, keys as in the module docstring), or None if failed.
+        failed: why the solve failed (non-convergence, indeterminate system, non-finite result),
+            or None on success.
+        iterations: solver iterations run.
+        initial_error, final_error: the graph error before and after (half the sum of squared
+            whitened residuals; ``nan`` where not computed).
+        seconds: wall time of the solve, including appending the loop factors.
+    """
+
+    values: gtsam.Values | None
+    failed: str | None
+    iterations: int
+    initial_error: float
+    final_error: float
+    seconds: float
+
+
+def _diagonal_noise(sigma_xy_m: float, sigma_theta_rad: float) -> gtsam.noiseModel.Base:
+    return gtsam.noiseModel.Diagonal.Sigmas(np.array([sigma_xy_m, sigma_xy_m, sigma_theta_rad]))
+
+
+def _odometry_noise_models(cov: NDArray[np.float64]) -> list[gtsam.noiseModel.Base]:
+    """One gtsam noise model per odometry step; identical covariances share one model.
+
+    Diagonal covariances (the usual case) become cheap diagonal models; a full covariance
+    becomes a Gaussian model from its matrix.
+    """
+    models: dict[bytes, gtsam.noiseModel.Base] = {}
+    out = []
+    off_diagonal = np.abs(cov - cov * np.eye(3)).max(axis=(1, 2)) if cov.size else np.zeros(0)
+    for c, off in zip(cov, off_diagonal):
+        key = c.tobytes()
+        model = models.get(key)
+        if model is None:
+            if off == 0.0:
+                model = gtsam.noiseModel.Diagonal.Variances(np.diag(c).copy())
+            else:
+                model = gtsam.noiseModel.Gaussian.Covariance(c)
+            models[key] = model
+        out.append(model)
+    return out
+
+
+class MergedPoseGraph:
+    """The factors shared by every hypothesis of one (query, reference) task, and the solver.
+
+    Args:
+        query, reference: the two maps (poses in their own frames, odometry with covariances).
+        config: loop-constraint sigmas and the solver's iteration cap and optimizer.
+    """
+
+    def __init__(self, query: Map, reference: Map, config: Config) -> None:
+        self.query_size = len(query)
+        self.reference_size = len(reference)
+        self.optimizer = Optimizer(config.solver_optimizer)
+        self.max_iterations = config.solver_max_iterations
+        self.loop_noise = _diagonal_noise(config.loop_sigma_xy_m, config.loop_sigma_theta_rad)
+        self.identity = gtsam.Pose2()
+        self._reference_origin = np.asarray(reference.poses[0], dtype=np.float64)
+        self.base = self._shared_factors(query, reference)
+        self.solves = 0
+        self.solve_seconds = 0.0
+
+    def _shared_factors(self, query: Map, reference: Map) -> gtsam.NonlinearFactorGraph:
+        graph = gtsam.NonlinearFactorGraph()
+        x, y, th = self._reference_origin
+        graph.add(gtsam.PriorFactorPose2(self.query_size, gtsam.Pose2(x, y, th),
+                                         _diagonal_noise(PRIOR_SIGMA_XY_M, PRIOR_SIGMA_THETA_RAD)))
+        for offset, m in ((0, query), (self.query_size, reference)):
+            models = _odometry_noise_models(m.odometry_cov)
+            between, pose2 = gtsam.BetweenFactorPose2, gtsam.Pose2
+            for i, ((dx, dy, dth), model) in enumerate(zip(m.odometry.tolist(), models)):
+                graph.add(between(offset + i, offset + i + 1, pose2(dx, dy, dth), model))
+        return graph
+
+    # -- values <-> arrays --------------------------------------------------------------------
+
+    def values_from_poses(self, merged_query: ArrayLike, merged_reference: ArrayLike) -> gtsam.Values:
+        """gtsam Values from (Q, 3) query and (R, 3) reference poses in the reference frame."""
+        q = np.asarray(merged_query, dtype=np.float64)
+        r = np.asarray(merged_reference, dtype=np.float64)
+        if q.shape != (self.query_size, 3) or r.shape != (self.reference_size, 3):
+            raise ValueError(f"expected ({self.query_size}, 3) and ({self.reference_size}, 3) poses, "
+                             f"got {q.shape} and {r.shape}")
+        values = gtsam.Values()
+        pose2 = gtsam.Pose2
+        for k, (x, y, th) in enumerate(np.concatenate([q, r]).tolist()):
+            values.insert(k, pose2(x, y, th))
+        return values
+
+    def poses_from_values(self, values: gtsam.Values) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The (Q, 3) merged query and (R, 3) merged reference poses of a solution."""
+        # extractPose2 returns the poses in key order (Values is ordered by key).
+        poses = np.asarray(gtsam.utilities.extractPose2(values), dtype=np.float64)
+        return poses[: self.query_size].copy(), poses[self.query_size :].copy()
+
+    # -- solving -----------------------------------------------------------------------------
+
+    def graph_with(self, constraints: ArrayLike) -> gtsam.NonlinearFactorGraph:
+        """The merged graph: the shared factors plus one loop factor per constraint (q, r)."""
+        graph = gtsam.NonlinearFactorGraph()
+        graph.push_back(self.base)  # shares the factor objects: no copy of the odometry factors
+        between, offset = gtsam.BetweenFactorPose2, self.query_size
+        for q, r in np.asarray(constraints, dtype=np.int64).reshape(-1, 2).tolist():
+            graph.add(between(q, offset + r, self.identity, self.loop_noise))
+        return graph
+
+    def solve(self, constraints: ArrayLike, initial: gtsam.Values) -> SolveOutcome:
+        """Solve the merged graph of ``constraints`` from ``initial`` values.
+
+        Never raises for a numerical failure: a system gtsam finds indeterminate, a solve that does
+        not converge within ``solver_max_iterations`` or diverges, or a non-finite result gives an
+        outcome with ``failed`` set and no values.
+        """
+        start = time.perf_counter()
+        graph = self.graph_with(constraints)
+        outcome = self._iterate(graph, initial, start)
+        self.solves += 1
+        self.solve_seconds += outcome.seconds
+        return outcome
+
+    def _make_optimizer(self, graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values) -> gtsam.NonlinearOptimizer:
+        if self.optimizer is Optimizer.GAUSS_NEWTON:
+            params = gtsam.GaussNewtonParams()
+            params.setMaxIterations(self.max_iterations)
+            return gtsam.GaussNewtonOptimizer(graph, initial, params)
+        params = gtsam.LevenbergMarquardtParams()
+        params.setMaxIterations(self.max_iterations)
+        return gtsam.LevenbergMarquardtOptimizer(graph, initial, params)
+
+    def _iterate(self, graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values, start: float) -> SolveOutcome:
+        def failure(reason: str, iterations: int, err0: float, err: float) -> SolveOutcome:
+            return SolveOutcome(None, reason, iterations, err0, err, time.perf_counter() - start)
+
+        err0 = float(graph.error(initial))
+        if not math.isfinite(err0):
+            return failure("non-finite error at the initial values", 0, err0, err0)
+        optimizer = self._make_optimizer(graph, initial)
+        err = err0
+        # Iterating here rather than calling optimize() lets us tell convergence from hitting the
+        # iteration cap, and catch a Gauss-Newton step that raises the error (divergence).
+        for iteration in range(1, self.max_iterations + 1):
+            try:
+                optimizer.iterate()
+            except RuntimeError as exc:  # gtsam's IndeterminantLinearSystemException and kin
+                reason = " ".join(str(exc).split())[:200]
+                return failure(f"indeterminate linear system: {reason}", iteration, err0, err)
+            new_err = float(optimizer.error())
+            if not math.isfinite(new_err):
+                return failure(f"non-finite error after iteration {iteration}", iteration, err0, new_err)
+            if new_err > err * (1.0 + DIVERGENCE_TOL) + ABSOLUTE_ERROR_TOL:
+                return failure(f"diverged: error rose from {err:.6g} to {new_err:.6g} at iteration {iteration}",
+                               iteration, err0, new_err)
+            decrease = err - new_err
+            converged = decrease <= ABSOLUTE_ERROR_TOL or decrease <= RELATIVE_ERROR_TOL * err
+            err = new_err
+            if converged:
+                values = optimizer.values()
+                return SolveOutcome(values, None, iteration, err0, err, time.perf_counter() - start)
+        return failure(f"did not converge within {self.max_iterations} iterations", self.max_iterations, err0, err)
