@@ -39,7 +39,11 @@ RELATIVE_ERROR_TOL = 1e-5
 ABSOLUTE_ERROR_TOL = 1e-5
 """... or by less than this absolute amount (the error is half the sum of squared whitened residuals)."""
 DIVERGENCE_TOL = 1e-6
-"""An iteration that raises the error by more than this fraction means the solver is diverging."""
+"""A solve that settles at an error above the initial one by more than this fraction diverged."""
+
+
+DEFAULT_ORDERING = "COLAMD"
+DEFAULT_LINEAR_SOLVER = "MULTIFRONTAL_CHOLESKY"
 
 
 class Optimizer(str, Enum):
@@ -103,9 +107,16 @@ class MergedPoseGraph:
     Args:
         query, reference: the two maps (poses in their own frames, odometry with covariances).
         config: loop-constraint sigmas and the solver's iteration cap and optimizer.
+        ordering: gtsam's elimination ordering ("COLAMD", "METIS", "NATURAL").
+        linear_solver: gtsam's linear solver ("MULTIFRONTAL_CHOLESKY", "MULTIFRONTAL_QR",
+            "SEQUENTIAL_CHOLESKY", "SEQUENTIAL_QR"). The defaults are the fastest measured
+            (docs/rerank.md); the others exist for that measurement.
     """
 
-    def __init__(self, query: Map, reference: Map, config: Config) -> None:
+    def __init__(self, query: Map, reference: Map, config: Config, *, ordering: str = DEFAULT_ORDERING,
+                 linear_solver: str = DEFAULT_LINEAR_SOLVER) -> None:
+        self.ordering = ordering
+        self.linear_solver = linear_solver
         self.query_size = len(query)
         self.reference_size = len(reference)
         self.optimizer = Optimizer(config.solver_optimizer)
@@ -176,12 +187,13 @@ class MergedPoseGraph:
         return outcome
 
     def _make_optimizer(self, graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values) -> gtsam.NonlinearOptimizer:
-        if self.optimizer is Optimizer.GAUSS_NEWTON:
-            params = gtsam.GaussNewtonParams()
-            params.setMaxIterations(self.max_iterations)
-            return gtsam.GaussNewtonOptimizer(graph, initial, params)
-        params = gtsam.LevenbergMarquardtParams()
+        gauss_newton = self.optimizer is Optimizer.GAUSS_NEWTON
+        params = gtsam.GaussNewtonParams() if gauss_newton else gtsam.LevenbergMarquardtParams()
         params.setMaxIterations(self.max_iterations)
+        params.setOrderingType(self.ordering)
+        params.setLinearSolverType(self.linear_solver)
+        if gauss_newton:
+            return gtsam.GaussNewtonOptimizer(graph, initial, params)
         return gtsam.LevenbergMarquardtOptimizer(graph, initial, params)
 
     def _iterate(self, graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values, start: float) -> SolveOutcome:
@@ -193,8 +205,9 @@ class MergedPoseGraph:
             return failure("non-finite error at the initial values", 0, err0, err0)
         optimizer = self._make_optimizer(graph, initial)
         err = err0
-        # Iterating here rather than calling optimize() lets us tell convergence from hitting the
-        # iteration cap, and catch a Gauss-Newton step that raises the error (divergence).
+        # Iterating here rather than calling optimize() tells convergence from the iteration cap,
+        # and lets Gauss-Newton go on after a step that raised the error (gtsam's own loop stops
+        # there and calls it converged); Levenberg-Marquardt never accepts such a step.
         for iteration in range(1, self.max_iterations + 1):
             try:
                 optimizer.iterate()
@@ -204,13 +217,12 @@ class MergedPoseGraph:
             new_err = float(optimizer.error())
             if not math.isfinite(new_err):
                 return failure(f"non-finite error after iteration {iteration}", iteration, err0, new_err)
-            if new_err > err * (1.0 + DIVERGENCE_TOL) + ABSOLUTE_ERROR_TOL:
-                return failure(f"diverged: error rose from {err:.6g} to {new_err:.6g} at iteration {iteration}",
-                               iteration, err0, new_err)
-            decrease = err - new_err
-            converged = decrease <= ABSOLUTE_ERROR_TOL or decrease <= RELATIVE_ERROR_TOL * err
+            change = abs(err - new_err)
             err = new_err
-            if converged:
-                values = optimizer.values()
-                return SolveOutcome(values, None, iteration, err0, err, time.perf_counter() - start)
-        return failure(f"did not converge within {self.max_iterations} iterations", self.max_iterations, err0, err)
+            if change <= ABSOLUTE_ERROR_TOL or change <= RELATIVE_ERROR_TOL * err:
+                if err > err0 * (1.0 + DIVERGENCE_TOL) + ABSOLUTE_ERROR_TOL:
+                    return failure(f"diverged: settled at error {err:.6g} above the initial {err0:.6g}",
+                                   iteration, err0, err)
+                return SolveOutcome(optimizer.values(), None, iteration, err0, err, time.perf_counter() - start)
+        return failure(f"did not converge within {self.max_iterations} iterations "
+                       f"(error {err0:.6g} -> {err:.6g})", self.max_iterations, err0, err)
