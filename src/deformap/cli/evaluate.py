@@ -1,0 +1,65 @@
+"""``deformap evaluate F QUERY REF --json G``: precision, recall and F of a match output."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from deformap.cli.common import config_option, console, load_config, load_map_arg
+
+
+def register(cli: click.Group) -> None:
+    @cli.command("evaluate")
+    @click.argument("match_file", type=click.Path(dir_okay=False, path_type=Path))
+    @click.argument("query", type=click.Path(dir_okay=False, path_type=Path))
+    @click.argument("reference", type=click.Path(dir_okay=False, path_type=Path))
+    @click.option("--json", "json_out", type=click.Path(dir_okay=False, path_type=Path), required=True,
+                  help="JSON file of the top-X means.")
+    @config_option
+    def evaluate_command(match_file: Path, query: Path, reference: Path, json_out: Path,
+                         config_file: Path | None) -> None:
+        """Judge the ranked hypotheses of MATCH_FILE against the ground truth of QUERY and REF.
+
+        Uses the match's recorded parameters (the radius D) unless --config is given.
+        """
+        from rich.table import Table
+
+        from deformap.assessment import ranked_qualities, require_ground_truth
+        from deformap.atomic import write_json
+        from deformap.config import Config
+        from deformap.errors import ConfigError, InputError
+        from deformap.evaluation import top_x_means
+        from deformap.matchfile import read_match
+
+        stored = read_match(match_file)
+        if config_file is not None:
+            config = load_config(config_file)
+        else:
+            try:
+                config = Config.from_dict(stored.payload.get("config") or {})
+            except (ConfigError, TypeError) as exc:
+                raise InputError(f"{match_file}: field 'config': {exc}") from None
+        q, r = load_map_arg(query), load_map_arg(reference)
+        require_ground_truth(q, r)
+        for h in stored.hypotheses:
+            if h.correspondences.shape[0] != len(q):
+                raise InputError(f"{match_file}: rank {h.rank} has {h.correspondences.shape[0]} correspondences "
+                                 f"but the query map {query} has {len(q)} poses")
+        qualities = ranked_qualities(q, r, stored.hypotheses, config)
+        summary = top_x_means(qualities, config.top_x)
+        table = Table(title=f"{stored.method}: {len(qualities)} hypotheses judged")
+        table.add_column("X", justify="right")
+        for name in ("precision", "recall", "F"):
+            table.add_column(name, justify="right")
+        for x in config.top_x:
+            table.add_row(str(x), f"{summary.precision[x]:.3f}", f"{summary.recall[x]:.3f}", f"{summary.f_measure[x]:.3f}")
+        console.print(table)
+        payload = summary.to_dict()
+        payload.update({
+            "method": stored.method, "match_file": str(match_file), "hypotheses_judged": len(qualities),
+            "per_hypothesis": [{"rank": h.rank, "tp": qq.tp, "fp": qq.fp, "fn": qq.fn}
+                               for h, qq in zip(stored.hypotheses, qualities)],
+            "config": config.to_dict(), "seed": None,
+        })
+        write_json(json_out, payload)

@@ -1,0 +1,58 @@
+"""``deformap match QUERY REF --method M -o OUT [--plot PNG] [--keep-poses N]``: rank hypotheses."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from deformap.cli.common import config_option, console, load_config, load_map_arg
+
+
+def register(cli: click.Group) -> None:
+    @cli.command("match")
+    @click.argument("query", type=click.Path(dir_okay=False, path_type=Path))
+    @click.argument("reference", type=click.Path(dir_okay=False, path_type=Path))
+    @click.option("--method", type=click.Choice(["naive", "single", "multiple"]), default="multiple",
+                  show_default=True, help="naive: rigid seeds by L2; single: one deformation per seed; "
+                  "multiple: preemptive re-ranking (the paper's method).")
+    @click.option("-o", "--out", "out", type=click.Path(dir_okay=False, path_type=Path), required=True,
+                  help="JSON file of the ranked hypotheses.")
+    @click.option("--plot", "plot", type=click.Path(dir_okay=False, path_type=Path), default=None,
+                  help="PNG of the best hypothesis (and the ground truth where the maps have it).")
+    @click.option("--keep-poses", type=click.IntRange(min=0), default=10, show_default=True,
+                  help="Write merged poses for this many top hypotheses.")
+    @click.option("--brute-force", is_flag=True, help="Exhaustive retrieval instead of the hash table.")
+    @config_option
+    def match_command(query: Path, reference: Path, method: str, out: Path, plot: Path | None,
+                      keep_poses: int, brute_force: bool, config_file: Path | None) -> None:
+        """Match QUERY against REF (map files) and write the ranked hypotheses to OUT."""
+        from deformap.atomic import write_json
+        from deformap.matchfile import match_payload
+        from deformap.matching import match, retrieval_summary
+
+        config = load_config(config_file)
+        q, r = load_map_arg(query), load_map_arg(reference)
+        outcome = match(q, r, method, config, brute_force=brute_force)
+        ranked = outcome.ranked
+        extra = {
+            "query": {"file": str(query), "name": q.name, "poses": len(q)},
+            "reference": {"file": str(reference), "name": r.name, "poses": len(r)},
+            "retrieval": retrieval_summary(outcome.retrieval),
+        }
+        write_json(out, match_payload(ranked, config, keep_poses=keep_poses, extra=extra))
+        best = ranked[0] if len(ranked) else None
+        console.print(
+            f"{method}: {len(ranked)} hypotheses from {len(outcome.retrieval.pairs)} correspondences, "
+            f"{ranked.solves} solves in {ranked.solve_seconds:.2f} s"
+            + (f"; best score {best.score} with {len(best.constraints)} constraints" if best is not None else "")
+            + f" -> {out}"
+        )
+        if plot is not None:
+            from deformap.plotting.matching import plot_match
+
+            if best is None:
+                console.print("no hypothesis: no plot written")
+            else:
+                plot_match(plot, q, r, best.merged_query, best.merged_reference, best.constraints,
+                           f"{method}: best hypothesis (score {best.score})", config.match_radius_m)

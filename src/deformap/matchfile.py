@@ -1,0 +1,130 @@
+"""The match output file (SPEC section 9): ranked hypotheses as JSON, its writer and its reader.
+
+Layout: ``{"method", "hypotheses": [{"rank", "score", "constraints", "correspondences",
+"merged_poses"?, ...}], "config", "seed", ...}``. Ranks start at 1. ``correspondences`` holds the
+0-based reference index for each query pose, -1 for none. ``merged_poses`` (both maps in the
+reference frame, ``[[x, y, θ], ...]``) is written for the top ``keep_poses`` hypotheses only, to
+keep files small; a failed hypothesis has ``score`` null, no merged poses and its ``failed``
+reason. ``seed`` is null: matching draws no random numbers.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from deformap.config import Config
+from deformap.errors import InputError
+from deformap.hypotheses import Hypothesis
+from deformap.methods import RankedHypotheses
+
+DEFAULT_KEEP_POSES = 10
+
+
+def _pair(p: tuple[int, int] | None) -> list[int] | None:
+    return None if p is None else [int(p[0]), int(p[1])]
+
+
+def hypothesis_record(h: Hypothesis, rank: int, with_poses: bool) -> dict[str, Any]:
+    """One hypothesis as a JSON-ready dict (``rank`` 1-based)."""
+    record: dict[str, Any] = {
+        "rank": rank,
+        "score": h.score,
+        "constraints": h.constraints.tolist(),
+        "correspondences": h.correspondences.tolist(),
+        "index": h.index,
+        "origin": h.origin,
+        "parent": h.parent,
+        "added": _pair(h.added),
+        "seed_pair": _pair(h.seed_pair),
+        "seed_distance": h.seed_distance,
+        "generation": h.generation,
+        "failed": h.failed,
+        "solve_iterations": h.solve_iterations,
+        "solve_seconds": round(h.solve_seconds, 6),
+    }
+    if with_poses and h.merged_query is not None and h.merged_reference is not None:
+        record["merged_poses"] = {"query": h.merged_query.tolist(), "reference": h.merged_reference.tolist()}
+    return record
+
+
+def match_payload(
+    result: RankedHypotheses, config: Config, *, keep_poses: int = DEFAULT_KEEP_POSES,
+    extra: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The whole match output as a JSON-ready dict."""
+    if keep_poses < 0:
+        raise InputError(f"keep-poses: must be non-negative, got {keep_poses}")
+    payload: dict[str, Any] = {
+        "method": result.method,
+        "hypotheses": [hypothesis_record(h, i + 1, i < keep_poses) for i, h in enumerate(result)],
+        "keep_poses": keep_poses,
+        "solves": result.solves,
+        "solve_seconds": round(result.solve_seconds, 6),
+        "seconds": round(result.seconds, 6),
+        "exhausted": result.exhausted,
+        "failed": result.failed,
+    }
+    payload.update(extra or {})
+    payload["config"] = config.to_dict()
+    payload["seed"] = None
+    return payload
+
+
+@dataclass(frozen=True)
+class StoredHypothesis:
+    """A hypothesis read back from a match file (poses only where the file has them)."""
+
+    rank: int
+    score: int | None
+    constraints: np.ndarray
+    correspondences: np.ndarray
+    merged_query: np.ndarray | None
+    merged_reference: np.ndarray | None
+    failed: str | None
+
+
+@dataclass(frozen=True)
+class MatchFile:
+    """A match output read from disk."""
+
+    method: str
+    hypotheses: tuple[StoredHypothesis, ...]
+    payload: dict[str, Any]
+
+
+def read_match(path: str | Path) -> MatchFile:
+    """Read a match output; anything else raises :class:`InputError` naming the file and field."""
+    path = Path(path)
+    try:
+        payload = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: not a match output (not JSON: {exc})") from None
+    if not isinstance(payload, dict) or "method" not in payload or not isinstance(payload.get("hypotheses"), list):
+        raise InputError(f"{path}: not a match output (needs the keys 'method' and 'hypotheses')")
+    out = []
+    for i, rec in enumerate(payload["hypotheses"]):
+        where = f"{path}: hypotheses[{i}]"
+        if not isinstance(rec, dict) or "correspondences" not in rec or "rank" not in rec:
+            raise InputError(f"{where}: needs 'rank' and 'correspondences'")
+        try:
+            corr = np.asarray(rec["correspondences"], dtype=np.int64).reshape(-1)
+            constraints = np.asarray(rec.get("constraints", []), dtype=np.int64).reshape(-1, 2)
+            poses = rec.get("merged_poses")
+            mq = mr = None
+            if poses is not None:
+                mq = np.asarray(poses["query"], dtype=np.float64).reshape(-1, 3)
+                mr = np.asarray(poses["reference"], dtype=np.float64).reshape(-1, 3)
+        except (TypeError, ValueError, KeyError) as exc:
+            raise InputError(f"{where}: malformed field ({exc})") from None
+        if mq is not None and mq.shape[0] != corr.shape[0]:
+            raise InputError(f"{where}: {mq.shape[0]} merged query poses for {corr.shape[0]} correspondences")
+        out.append(StoredHypothesis(int(rec["rank"]), rec.get("score"), constraints, corr, mq, mr, rec.get("failed")))
+    out.sort(key=lambda h: h.rank)
+    return MatchFile(method=str(payload["method"]), hypotheses=tuple(out), payload=payload)
