@@ -42,6 +42,7 @@ DIVERGENCE_TOL = 1e-6
 """A solve that settles at an error above the initial one by more than this fraction diverged."""
 
 
+INDETERMINATE = "indeterminate linear system"
 DEFAULT_ORDERING = "COLAMD"
 DEFAULT_LINEAR_SOLVER = "MULTIFRONTAL_CHOLESKY"
 
@@ -107,7 +108,7 @@ class MergedPoseGraph:
     Args:
         query, reference: the two maps (poses in their own frames, odometry with covariances).
         config: loop-constraint sigmas and the solver's iteration cap and optimizer.
-        ordering: gtsam's elimination ordering ("COLAMD", "METIS", "NATURAL").
+        ordering: gtsam's elimination ordering ("COLAMD" or "METIS").
         linear_solver: gtsam's linear solver ("MULTIFRONTAL_CHOLESKY", "MULTIFRONTAL_QR",
             "SEQUENTIAL_CHOLESKY", "SEQUENTIAL_QR"). The defaults are the fastest measured
             (docs/rerank.md); the others exist for that measurement.
@@ -127,6 +128,7 @@ class MergedPoseGraph:
         self.base = self._shared_factors(query, reference)
         self.solves = 0
         self.solve_seconds = 0.0
+        self.qr_retries = 0
 
     def _shared_factors(self, query: Map, reference: Map) -> gtsam.NonlinearFactorGraph:
         graph = gtsam.NonlinearFactorGraph()
@@ -177,33 +179,46 @@ class MergedPoseGraph:
 
         Never raises for a numerical failure: a system gtsam finds indeterminate, a solve that does
         not converge within ``solver_max_iterations`` or diverges, or a non-finite result gives an
-        outcome with ``failed`` set and no values.
+        outcome with ``failed`` set and no values. A Cholesky solve that meets an indeterminate
+        system is retried once with QR before it is declared failed.
         """
         start = time.perf_counter()
         graph = self.graph_with(constraints)
-        outcome = self._iterate(graph, initial, start)
+        outcome = self._iterate(graph, initial, start, self.linear_solver)
+        if outcome.failed and outcome.failed.startswith(INDETERMINATE) and "CHOLESKY" in self.linear_solver:
+            # Cholesky squares the condition number: a long free tail of a map (hundreds of poses
+            # past the last constraint) has a bending mode soft enough that its pivots drown in
+            # roundoff although the system is well-posed. QR works on the Jacobian itself.
+            self.qr_retries += 1
+            outcome = self._iterate(graph, initial, start, "MULTIFRONTAL_QR")
         self.solves += 1
         self.solve_seconds += outcome.seconds
         return outcome
 
-    def _make_optimizer(self, graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values) -> gtsam.NonlinearOptimizer:
+    def _make_optimizer(self, graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values,
+                        linear_solver: str) -> gtsam.NonlinearOptimizer:
         gauss_newton = self.optimizer is Optimizer.GAUSS_NEWTON
         params = gtsam.GaussNewtonParams() if gauss_newton else gtsam.LevenbergMarquardtParams()
         params.setMaxIterations(self.max_iterations)
-        params.setOrderingType(self.ordering)
-        params.setLinearSolverType(self.linear_solver)
+        # One elimination ordering per solve instead of one per iteration (the graph's structure
+        # does not change between iterations).
+        make_ordering = (gtsam.Ordering.MetisNonlinearFactorGraph if self.ordering == "METIS"
+                         else gtsam.Ordering.ColamdNonlinearFactorGraph)
+        params.setOrdering(make_ordering(graph))
+        params.setLinearSolverType(linear_solver)
         if gauss_newton:
             return gtsam.GaussNewtonOptimizer(graph, initial, params)
         return gtsam.LevenbergMarquardtOptimizer(graph, initial, params)
 
-    def _iterate(self, graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values, start: float) -> SolveOutcome:
+    def _iterate(self, graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values, start: float,
+                 linear_solver: str) -> SolveOutcome:
         def failure(reason: str, iterations: int, err0: float, err: float) -> SolveOutcome:
             return SolveOutcome(None, reason, iterations, err0, err, time.perf_counter() - start)
 
         err0 = float(graph.error(initial))
         if not math.isfinite(err0):
             return failure("non-finite error at the initial values", 0, err0, err0)
-        optimizer = self._make_optimizer(graph, initial)
+        optimizer = self._make_optimizer(graph, initial, linear_solver)
         err = err0
         # Iterating here rather than calling optimize() tells convergence from the iteration cap,
         # and lets Gauss-Newton go on after a step that raised the error (gtsam's own loop stops
@@ -213,7 +228,7 @@ class MergedPoseGraph:
                 optimizer.iterate()
             except RuntimeError as exc:  # gtsam's IndeterminantLinearSystemException and kin
                 reason = " ".join(str(exc).split())[:200]
-                return failure(f"indeterminate linear system: {reason}", iteration, err0, err)
+                return failure(f"{INDETERMINATE}: {reason}", iteration, err0, err)
             new_err = float(optimizer.error())
             if not math.isfinite(new_err):
                 return failure(f"non-finite error after iteration {iteration}", iteration, err0, new_err)
