@@ -116,3 +116,22 @@ def test_values_shape_checked() -> None:
     graph = MergedPoseGraph(query, reference, Config())
     with pytest.raises(ValueError, match="expected"):
         graph.values_from_poses(query.poses[:-1], reference.poses)
+
+
+def test_long_free_tail_solves() -> None:
+    """A query with 500 poses past its constraints: Cholesky's pivots can drown in roundoff on
+    the tail's soft bending mode (seen on this very case); the solve must still succeed, and agree
+    with a QR solve."""
+    from deformap.testing.roads import road_pair
+
+    rp = road_pair(900.0, shape="straight", query_range=(0.1, 0.8), query_shift_m=0.3, descriptor_noise=0.2, seed=1)
+    config = Config()
+    seed_query = se2.compose(se2.rigid_alignment(rp.query.poses[578], rp.reference.poses[668]), rp.query.poses)
+    results = []
+    for linear in ("MULTIFRONTAL_CHOLESKY", "MULTIFRONTAL_QR"):
+        graph = MergedPoseGraph(rp.query, rp.reference, config, linear_solver=linear)
+        outcome = graph.solve([[578, 668], [506, 596]], graph.values_from_poses(seed_query, rp.reference.poses))
+        assert outcome.failed is None, outcome.failed
+        assert graph.qr_retries <= 1
+        results.append(graph.poses_from_values(outcome.values)[0])
+    np.testing.assert_allclose(results[0], results[1], atol=1e-3)
