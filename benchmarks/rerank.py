@@ -43,7 +43,7 @@ def demo_tasks(count: int, seed: int, config: Config):
     from deformap.retrieval import retrieve
     from deformap.synthetic.world import build_world
 
-    world = build_world(config, seed=seed)
+    world = build_world(seed=seed)  # the built-in campus (its own WorldConfig)
     return [(t.query.name + " vs " + t.reference.name, t.query, t.reference, retrieve(t.query, t.reference, config))
             for t in select_tasks(world.sessions, count, seed, config)]
 

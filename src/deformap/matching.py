@@ -33,6 +33,8 @@ def match(query: Map, reference: Map, method: str = "multiple", config: Config |
 
 def retrieval_summary(retrieval: Any) -> dict[str, Any]:
     """The facts of a retrieval result worth recording beside the hypotheses."""
+    if hasattr(retrieval, "to_dict"):
+        return dict(retrieval.to_dict())
     out: dict[str, Any] = {
         "correspondences": int(len(retrieval.pairs)),
         "seeds": [[int(q), int(r), float(d)] for (q, r), d in zip(retrieval.seeds.tolist(), retrieval.seed_distances.tolist())],

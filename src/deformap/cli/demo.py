@@ -32,7 +32,7 @@ def register(cli: click.Group) -> None:
         config = load_config(config_file)
         start = time.perf_counter()
         with console.status("building the synthetic campus"):
-            world = build_world(config, seed=seed)
+            world = build_world(seed=seed)  # the built-in campus (its own WorldConfig)
         console.print(f"world: {len(world.sessions)} sessions in {time.perf_counter() - start:.1f} s")
         tasks = select_tasks(world.sessions, n_tasks, seed, config)
         if len(tasks) < n_tasks:
@@ -72,5 +72,8 @@ def register(cli: click.Group) -> None:
         for name, r in results["methods"].items():
             table.add_row(name, *[f"{r[k][x]:.2f}" for k in ("precision", "recall", "f_measure") for x in xs],
                           f"{r['hypotheses_per_task']:.0f}", f"{r['seconds_per_task']:.2f}")
-        console.print(table)
+        # 15 columns do not fit 80 characters: print the table at its natural width.
+        from rich.console import Console
+
+        Console(stderr=True, highlight=False, width=max(console.width, 160)).print(table)
         console.print(f"total {results['seconds_total']:.1f} s -> {out_dir}")
