@@ -99,9 +99,11 @@ def test_empty_result_is_well_formed(files, tmp_path) -> None:
 def test_match_command(files, tmp_path) -> None:
     pytest.importorskip("deformap.retrieval")
     d, rp, _ = files
-    out, png = tmp_path / "m.json", tmp_path / "m.png"
+    out, png, cfg = tmp_path / "m.json", tmp_path / "m.png", tmp_path / "c.json"
+    # The maps are small (121 reference images, 32-d descriptors): a small PCA and code.
+    cfg.write_text(json.dumps(SMALL.replace(pca_dim=16, code_bits=8).to_dict()))
     code = _run(["match", str(d / "q.npz"), str(d / "r.npz"), "--method", "single", "-o", str(out),
-                 "--plot", str(png), "--keep-poses", "2", "--config", str(d / "config.json")])
+                 "--plot", str(png), "--keep-poses", "2", "--config", str(cfg)])
     assert code == 0
     payload = json.loads(out.read_text())
     assert payload["method"] == "single" and len(payload["hypotheses"]) <= SMALL.seeds
