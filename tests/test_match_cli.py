@@ -120,3 +120,18 @@ def test_plot_without_ground_truth(files, tmp_path) -> None:
     plot_match(path, rp.query.replace(ground_truth=None), rp.reference, res[0].merged_query,
                res[0].merged_reference, res[0].constraints, "best")
     assert path.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_evaluate_counts_failed_hypotheses_as_zero(files, tmp_path) -> None:
+    d, rp, _ = files
+    res = methods.single(rp.query, rp.reference, brute_force(rp.query, rp.reference), SMALL.replace(solver_max_iterations=1))
+    assert res.failed == len(res) == SMALL.seeds
+    write_json(tmp_path / "m.json", match_payload(res, SMALL))
+    payload = json.loads((tmp_path / "m.json").read_text())
+    assert all(h["score"] is None and h["failed"] and "merged_poses" not in h for h in payload["hypotheses"])
+    assert _run(["evaluate", str(tmp_path / "m.json"), str(d / "q.npz"), str(d / "r.npz"),
+                 "--json", str(tmp_path / "e.json")]) == 0
+    out = json.loads((tmp_path / "e.json").read_text())
+    assert out["hypotheses_judged"] == SMALL.seeds
+    assert out["precision"]["1"] == 0.0 and out["recall"]["10"] == 0.0
+    assert all(h["tp"] == 0 and h["fp"] == 0 and h["fn"] > 0 for h in out["per_hypothesis"])

@@ -135,3 +135,14 @@ def test_long_free_tail_solves() -> None:
         assert graph.qr_retries <= 1
         results.append(graph.poses_from_values(outcome.values)[0])
     np.testing.assert_allclose(results[0], results[1], atol=1e-3)
+
+
+def test_values_round_trip() -> None:
+    query, reference = _scaled_pair(10, 0.01, 0.05)
+    graph = MergedPoseGraph(query, reference, Config())
+    moved = se2.compose(np.array([3.0, -2.0, 0.4]), query.poses)
+    for ref in (reference.poses, reference.poses + 0.5):  # the cached reference part, and another
+        for _ in range(2):
+            q, r = graph.poses_from_values(graph.values_from_poses(moved, ref))
+            np.testing.assert_allclose(q, moved, atol=1e-12)
+            np.testing.assert_allclose(r, se2.compose(np.zeros(3), ref), atol=1e-12)

@@ -102,6 +102,14 @@ def _odometry_noise_models(cov: NDArray[np.float64]) -> list[gtsam.noiseModel.Ba
     return out
 
 
+def _insert(values: gtsam.Values, first_key: int, poses: NDArray[np.float64]) -> gtsam.Values:
+    """Insert (n, 3) poses as Pose2 under keys first_key.. (gtsam has no batch insert)."""
+    pose2, insert = gtsam.Pose2, values.insert
+    for k, (x, y, th) in enumerate(poses.tolist(), start=first_key):
+        insert(k, pose2(x, y, th))
+    return values
+
+
 class MergedPoseGraph:
     """The factors shared by every hypothesis of one (query, reference) task, and the solver.
 
@@ -125,6 +133,8 @@ class MergedPoseGraph:
         self.loop_noise = _diagonal_noise(config.loop_sigma_xy_m, config.loop_sigma_theta_rad)
         self.identity = gtsam.Pose2()
         self._reference_origin = np.asarray(reference.poses[0], dtype=np.float64)
+        self._reference_estimate = np.asarray(reference.poses, dtype=np.float64)
+        self._reference_values: gtsam.Values | None = None
         self.base = self._shared_factors(query, reference)
         self.solves = 0
         self.solve_seconds = 0.0
@@ -151,11 +161,15 @@ class MergedPoseGraph:
         if q.shape != (self.query_size, 3) or r.shape != (self.reference_size, 3):
             raise ValueError(f"expected ({self.query_size}, 3) and ({self.reference_size}, 3) poses, "
                              f"got {q.shape} and {r.shape}")
-        values = gtsam.Values()
-        pose2 = gtsam.Pose2
-        for k, (x, y, th) in enumerate(np.concatenate([q, r]).tolist()):
-            values.insert(k, pose2(x, y, th))
-        return values
+        # A seed's reference part is the reference's own estimate: insert it once per task and
+        # copy it (a C++ copy), so each seed only pays for its query poses.
+        if np.array_equal(r, self._reference_estimate):
+            if self._reference_values is None:
+                self._reference_values = _insert(gtsam.Values(), self.query_size, r)
+            values = gtsam.Values(self._reference_values)
+        else:
+            values = _insert(gtsam.Values(), self.query_size, r)
+        return _insert(values, 0, q)
 
     def poses_from_values(self, values: gtsam.Values) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The (Q, 3) merged query and (R, 3) merged reference poses of a solution."""
