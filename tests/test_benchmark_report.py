@@ -46,6 +46,7 @@ def test_findings_fail_when_the_order_breaks() -> None:
                     result("t1", "precise", {"naive": 0.3, "single": 0.4, "multiple": 0.6})])
     checks = findings(sc)
     assert checks["uncertain"]["multiple_gt_single_gt_naive"] is False
+    assert checks["uncertain"]["multiple_gt_single_gt_naive_at"] == {"1": False, "2": False, "5": False, "10": False}
     assert checks["precise"]["single_about_multiple_gt_naive"] is False  # 0.2 apart
 
 
@@ -71,3 +72,12 @@ def test_pair_of_a_task() -> None:
     assert pair_of({"id": "q01_r03_00_precise", "pair": "q01_r03_00", "scenario": "precise"}) == "q01_r03_00"
     assert pair_of({"id": "nordland-004-uncertain", "scenario": "uncertain"}) == "nordland-004"
     assert pair_of({"id": "x", "scenario": "precise"}) == "x"
+
+
+def test_findings_per_x() -> None:
+    # single beats naive at X = 1 but not deeper: naive's F stays flat, single's falls off
+    rs = [result("t0", "uncertain", {"naive": 0.5, "single": 0.51, "multiple": 0.7})]
+    rs[0]["methods"]["naive"]["f_measure"] = {"1": 0.5, "2": 0.5, "5": 0.5, "10": 0.5}
+    checks = findings(aggregate(rs))
+    assert checks["uncertain"]["multiple_gt_single_gt_naive_at"] == {"1": True, "2": True, "5": False, "10": False}
+    assert checks["uncertain"]["paper_finding_holds"] is False

@@ -98,17 +98,21 @@ def findings(scenarios: dict[str, Any]) -> dict[str, Any]:
     for sc, entry in scenarios.items():
         f = {m: entry["methods"][m][_F] for m in entry["methods"]}
         xs = list(f["multiple"])
-        order_ok = all(f["multiple"][x] > f["single"][x] > f["naive"][x] for x in xs)
-        similar = all(abs(f["single"][x] - f["multiple"][x]) <= SIMILAR_F for x in xs)
-        above = all(min(f["single"][x], f["multiple"][x]) > f["naive"][x] for x in xs)
+        order_at = {x: f["multiple"][x] > f["single"][x] > f["naive"][x] for x in xs}
+        similar_at = {x: abs(f["single"][x] - f["multiple"][x]) <= SIMILAR_F
+                      and min(f["single"][x], f["multiple"][x]) > f["naive"][x] for x in xs}
+        order_ok = all(order_at.values())
         spread = max(f["multiple"].values()) - min(f["multiple"].values())
         res: dict[str, Any] = {
             "multiple_gt_single_gt_naive": order_ok,
-            "single_about_multiple_gt_naive": similar and above,
+            "multiple_gt_single_gt_naive_at": order_at,
+            "single_about_multiple_gt_naive": all(similar_at.values()),
+            "single_about_multiple_gt_naive_at": similar_at,
             "multiple_f_spread_over_x": round(spread, 4),
             "multiple_insensitive_to_x": spread <= SIMILAR_F,
         }
-        res["paper_finding_holds"] = (order_ok if sc == "uncertain" else similar and above) and res["multiple_insensitive_to_x"]
+        main_finding = order_ok if sc == "uncertain" else res["single_about_multiple_gt_naive"]
+        res["paper_finding_holds"] = main_finding and res["multiple_insensitive_to_x"]
         out[sc] = res
     return out
 
@@ -190,6 +194,15 @@ def write_report(bench_dir: str | Path, figures: bool = True) -> dict[str, Any]:
     return payload
 
 
+def _where(at: dict[str, bool]) -> str:
+    """" (holds at X = 1, 2; not at X = 5, 10)" for a per-X check, empty when all agree."""
+    yes = [x for x, ok in at.items() if ok]
+    no = [x for x, ok in at.items() if not ok]
+    if not yes or not no:
+        return ""
+    return f" (holds at X = {', '.join(yes)}; not at X = {', '.join(no)})"
+
+
 def report_markdown(manifest: dict[str, Any], payload: dict[str, Any], figure_names: dict[str, str]) -> str:
     """The report text (markdown)."""
     title = {"uncertain": 'Table C: "uncertain map" scenario (both maps from noisy odometry)',
@@ -204,10 +217,12 @@ def report_markdown(manifest: dict[str, Any], payload: dict[str, Any], figure_na
         out += [f"## {title.get(sc, sc)}", "", table_markdown(entry["methods"], PAPER_RESULTS.get(sc)), ""]
         f = payload["findings"].get(sc, {})
         if sc == "uncertain":
-            out.append(f"- multiple > single > naive (F at every X): **{'holds' if f.get('multiple_gt_single_gt_naive') else 'does not hold'}**")
+            out.append(f"- multiple > single > naive (F at every X): **{'holds' if f.get('multiple_gt_single_gt_naive') else 'does not hold'}**"
+                       + _where(f.get("multiple_gt_single_gt_naive_at", {})))
         else:
             out.append(f"- single ≈ multiple (|ΔF| ≤ {SIMILAR_F}) > naive (F at every X): "
-                       f"**{'holds' if f.get('single_about_multiple_gt_naive') else 'does not hold'}**")
+                       f"**{'holds' if f.get('single_about_multiple_gt_naive') else 'does not hold'}**"
+                       + _where(f.get("single_about_multiple_gt_naive_at", {})))
         out.append(f"- multiple insensitive to X (F spread {f.get('multiple_f_spread_over_x')} ≤ {SIMILAR_F}): "
                    f"**{'holds' if f.get('multiple_insensitive_to_x') else 'does not hold'}**")
         out.append("")
