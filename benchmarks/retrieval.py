@@ -22,19 +22,28 @@ it, every ``*.npz`` map file in DIR (e.g. written by ``deformap world --out DIR`
 
 from __future__ import annotations
 
-import argparse
-import itertools
-import time
-from pathlib import Path
-from typing import Any
+import os
 
-import numpy as np
+# Single-threaded BLAS unless the caller says otherwise: on a shared machine, multithreaded
+# OpenBLAS stalls when its threads are descheduled (the PCA's eigensolver took 3-18 s instead of
+# under 1 s on our 2 shared cores), and one thread for both paths keeps the comparison fair.
+# Must be set before numpy is imported.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
-from deformap.atomic import write_json
-from deformap.config import Config
-from deformap.maps import Map
-from deformap.retrieval import brute_force_search, build_index, ground_truth_precision
-from deformap.retrieval.hashtable import HashTable
+import argparse  # noqa: E402
+import itertools  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from deformap.atomic import write_json  # noqa: E402
+from deformap.config import Config  # noqa: E402
+from deformap.maps import Map  # noqa: E402
+from deformap.retrieval import brute_force_search, build_index, ground_truth_precision  # noqa: E402
+from deformap.retrieval.hashtable import HashTable  # noqa: E402
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "retrieval.json"
 
@@ -236,7 +245,8 @@ def run_benchmark(sessions: dict[str, Map], config: Config, compare_faiss: bool 
             codes = indexes[rname].projection.encode(query.descriptors)
             row["probe"] = _probe_comparison(indexes[rname], codes, config)
         rows.append(row)
-    out: dict[str, Any] = {"pairs": rows, "index_build_seconds": build_seconds, "memory": memory}
+    out: dict[str, Any] = {"pairs": rows, "index_build_seconds": build_seconds, "memory": memory,
+                           "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS")}
     if compare_faiss:
         ref_codes, qry_codes = _stress_codes()
         table = HashTable.build(ref_codes, 20)
