@@ -53,7 +53,7 @@ def _pair_set(pairs: np.ndarray) -> set[tuple[int, int]]:
 
 
 def _faiss_probe(table: HashTable, reference_codes: np.ndarray, query_codes: np.ndarray, radius: int,
-                 cap: int) -> tuple[float, set[tuple[int, int]]] | None:
+                 cap: int) -> tuple[float, set[tuple[int, int]], int] | None:
     """Candidates from faiss IndexBinaryHash (range search within ``radius``, cap applied after)."""
     try:
         import faiss
@@ -76,7 +76,7 @@ def _faiss_probe(table: HashTable, reference_codes: np.ndarray, query_codes: np.
     query = np.repeat(np.arange(query_codes.size), np.diff(lims).astype(np.int64))
     keep = size_of[ids] <= cap
     seconds = time.perf_counter() - start
-    return seconds, set(zip(query[keep].tolist(), ids[keep].tolist()))
+    return seconds, set(zip(query[keep].tolist(), ids[keep].tolist())), int(ids.size)
 
 
 def _probe_comparison(index: Any, query_codes: np.ndarray, config: Config, repeats: int = 7) -> dict[str, Any]:
@@ -97,7 +97,8 @@ def _probe_comparison(index: Any, query_codes: np.ndarray, config: Config, repea
     if best is None:  # repeats < 1
         raise ValueError("repeats must be at least 1")
     same = best[1] == set(zip(ours.query.tolist(), ours.reference.tolist()))
-    return {"ours_s": ours_s, "faiss_s": best[0], "same_candidates": same}
+    return {"ours_s": ours_s, "faiss_s": best[0], "same_candidates": same, "candidates": int(ours.query.size),
+            "faiss_enumerated": best[2]}
 
 
 def _stress_codes(seed: int = 0, references: int = 26_000, queries: int = 2_600) -> tuple[np.ndarray, np.ndarray]:
@@ -311,7 +312,8 @@ def print_table(result: dict[str, Any]) -> None:
         print(f"probe stress ({stress['references']} references in clusters, {stress['oversized_buckets']} buckets over "
               f"the cap, {stress['queries']} queries): ours {1e3 * stress['ours_s']:.2f} ms, faiss "
               f"{_fmt(None if stress['faiss_s'] is None else 1e3 * stress['faiss_s'], '.2f')} ms, same candidates "
-              f"{stress['same_candidates']}")
+              f"{stress['same_candidates']} ({stress.get('faiss_enumerated')} enumerated by faiss to keep "
+              f"{stress.get('candidates')})")
 
 
 def print_scale(scale: dict[str, Any]) -> None:
