@@ -48,3 +48,8 @@ class ConfigError(InputError):
 
 class RetrievalError(InputError):
     """Maps that cannot be matched (empty, mismatched descriptor sizes, too few images)."""
+
+
+class OutputError(InputError):
+    """An output path that cannot be written (its folder is a file, missing rights, a folder
+    where a file is expected). The message names the path and the reason."""

@@ -55,3 +55,50 @@ def load_config(config_file: Path | None) -> Config:
         return Config.from_dict(values)
     except TypeError as exc:
         raise ConfigError(f"{config_file}: {exc}") from None
+
+
+def _nearest_existing(path: Path) -> Path:
+    here = path
+    while not here.exists() and here != here.parent:
+        here = here.parent
+    return here
+
+
+def _probe_folder(folder: Path, option: str, path: Path) -> None:
+    """Fail unless a file can be created in ``folder`` (or in the folders that would hold it)."""
+    import tempfile
+
+    from deformap.errors import OutputError
+
+    base = _nearest_existing(folder)
+    if not base.is_dir():
+        raise OutputError(f"{option} {path}: {base} is a file, not a folder")
+    try:
+        # A real probe: permission bits alone do not tell (root, read-only mounts, /proc).
+        with tempfile.TemporaryFile(dir=base):
+            pass
+    except OSError as exc:
+        raise OutputError(f"{option} {path}: cannot write in {base} ({exc.strerror or exc})") from None
+
+
+def check_output_file(path: Path | None, option: str) -> None:
+    """Before any work: fail with an :class:`~deformap.errors.OutputError` naming ``option`` and
+    ``path`` when the file could not be written, so no command stops half-way with partial output."""
+    if path is None:
+        return
+    from deformap.errors import OutputError
+
+    if path.is_dir():
+        raise OutputError(f"{option} {path}: is a folder, expected a file name")
+    _probe_folder(path.parent, option, path)
+
+
+def check_output_folder(path: Path | None, option: str) -> None:
+    """Before any work: fail when ``path`` cannot be (or become) a folder that files can be written in."""
+    if path is None:
+        return
+    from deformap.errors import OutputError
+
+    if path.exists() and not path.is_dir():
+        raise OutputError(f"{option} {path}: exists and is not a folder")
+    _probe_folder(path, option, path)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from deformap.cli.common import config_option, console, load_config
+from deformap.cli.common import check_output_folder, config_option, console, load_config
 
 
 def register(cli: click.Group) -> None:
@@ -29,6 +29,7 @@ def register(cli: click.Group) -> None:
         from deformap.plotting.matching import plot_match
         from deformap.synthetic.world import build_world
 
+        check_output_folder(out_dir, "--out")
         config = load_config(config_file)
         start = time.perf_counter()
         with console.status("building the synthetic campus"):

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from deformap.cli.common import config_option, console, load_config, load_map_arg
+from deformap.cli.common import check_output_file, config_option, console, load_config, load_map_arg
 
 
 def register(cli: click.Group) -> None:
@@ -32,6 +32,7 @@ def register(cli: click.Group) -> None:
         from deformap.evaluation import top_x_means
         from deformap.matchfile import read_match
 
+        check_output_file(json_out, "--json")
         stored = read_match(match_file)
         if config_file is not None:
             config = load_config(config_file)

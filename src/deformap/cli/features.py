@@ -7,7 +7,8 @@ from typing import Any
 
 import click
 
-from deformap.cli.common import config_option, console, load_config, load_map_arg
+from deformap.cli.common import (check_output_file, check_output_folder, config_option, console, load_config,
+                                  load_map_arg)
 
 CACHE_DIRNAME = ".deformap-cache"
 
@@ -68,6 +69,10 @@ def register(group: click.Group) -> None:
         from deformap.features.patchnorm import PatchNormSpec
         from deformap.mapfile import save_map
 
+        check_output_file(output, "--output")
+        check_output_file(json_file, "--json")
+        if not no_cache:
+            check_output_folder(cache_dir if cache_dir is not None else output.parent / CACHE_DIRNAME, "--cache")
         config = load_config(config_file)
         refs = list_images(sources)
         base_map = load_map_arg(map_file) if map_file is not None else None

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from deformap.cli.common import config_option, console, load_config, load_map_arg
+from deformap.cli.common import check_output_file, config_option, console, load_config, load_map_arg
 
 
 def register(cli: click.Group) -> None:
@@ -31,6 +31,8 @@ def register(cli: click.Group) -> None:
         from deformap.matchfile import match_payload
         from deformap.matching import match, retrieval_summary
 
+        check_output_file(out, "--out")
+        check_output_file(plot, "--plot")
         config = load_config(config_file)
         q, r = load_map_arg(query), load_map_arg(reference)
         outcome = match(q, r, method, config, brute_force=brute_force)

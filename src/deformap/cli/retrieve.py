@@ -7,7 +7,7 @@ from typing import Any
 
 import click
 
-from deformap.cli.common import config_option, console, load_config, load_map_arg
+from deformap.cli.common import check_output_file, config_option, console, load_config, load_map_arg
 
 
 def retrieval_report(query: Any, reference: Any, config: Any, brute_force: bool) -> dict[str, Any]:
@@ -59,6 +59,7 @@ def register(group: click.Group) -> None:
         """
         from deformap.atomic import write_json
 
+        check_output_file(json_file, "--json")
         config = load_config(config_file)
         query = load_map_arg(query_file)
         reference = load_map_arg(reference_file)

@@ -30,14 +30,11 @@ def world_command(out_dir: Path, seed: int, plot_path: Path | None, descriptor_d
 
     from rich.table import Table
 
-    from deformap.cli.common import console
-    from deformap.errors import InputError
+    from deformap.cli.common import check_output_file, check_output_folder, console
     from deformap.synthetic.world import WorldConfig, build_world, write_world
 
-    if out_dir.exists() and not out_dir.is_dir():
-        raise InputError(f"--out {out_dir}: exists and is not a folder")
-    if plot_path is not None and plot_path.exists() and plot_path.is_dir():
-        raise InputError(f"--plot {plot_path}: is a folder, expected a PNG file name")
+    check_output_folder(out_dir, "--out")
+    check_output_file(plot_path, "--plot")
     defaults = WorldConfig()
     config = defaults.replace(appearance=dataclasses.replace(defaults.appearance, descriptor_dim=descriptor_dim))
     start = time.perf_counter()
