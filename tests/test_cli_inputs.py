@@ -93,3 +93,20 @@ def test_atomic_open_names_the_path_it_cannot_write(files) -> None:
     with pytest.raises(OutputError, match="is a folder"):
         with atomic_open(d) as handle:
             handle.write(b"x")
+
+
+@pytest.mark.parametrize("content, words", [
+    ('{"match_radius": 3}', ["unknown", "match_radius"]),
+    ('{"match_radius_m": -3}', ["match_radius_m", "-3"]),
+    ("{nope", ["not valid JSON"]),
+])
+def test_bad_config_names_the_file_and_field(files, tmp_path, capsys, content, words) -> None:
+    d, _ = files
+    cfg = tmp_path / "cfg.json"
+    cfg.write_text(content)
+    code, err = _run(["retrieve", d / "q.npz", d / "r.npz", "--config", cfg], capsys)
+    assert code == 2
+    line = _one_line_error(err)
+    assert str(cfg) in line
+    for word in words:
+        assert word in line

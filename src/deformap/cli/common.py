@@ -53,7 +53,7 @@ def load_config(config_file: Path | None) -> Config:
         values = values["config"]
     try:
         return Config.from_dict(values)
-    except TypeError as exc:
+    except (TypeError, ConfigError) as exc:  # say which file holds the bad field
         raise ConfigError(f"{config_file}: {exc}") from None
 
 
