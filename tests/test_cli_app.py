@@ -25,3 +25,13 @@ def test_fail_prints_one_line(capsys: pytest.CaptureFixture[str]) -> None:
         fail("bad\nvalue   here", 2)
     assert info.value.code == 2
     assert capsys.readouterr().err == "deformap: error: bad value here\n"
+
+
+def test_usage_errors_are_one_line(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    # A folder where a map file is expected: click's own check, reported like every other input error.
+    with pytest.raises(SystemExit) as info:
+        main(["retrieve", str(tmp_path), str(tmp_path)])
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("deformap: error: ")
+    assert str(tmp_path) in err and "is a directory" in err and "deformap retrieve --help" in err

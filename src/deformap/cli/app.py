@@ -63,8 +63,11 @@ def main(argv: list[str] | None = None) -> None:
     except click.exceptions.Abort:
         fail("aborted", 1)
     except click.ClickException as exc:
-        exc.show()
-        raise SystemExit(2) from None
+        # A usage error (a folder given for a file, a value out of range) is bad input like any
+        # other: one line, pointing at the command's help rather than printing the usage block.
+        ctx = getattr(exc, "ctx", None)
+        hint = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+        fail(exc.format_message() + hint, 2)
     except InputError as exc:
         fail(str(exc), 2)
     except DeformapError as exc:
