@@ -35,3 +35,11 @@ def test_usage_errors_are_one_line(tmp_path, capsys: pytest.CaptureFixture[str])
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("deformap: error: ")
     assert str(tmp_path) in err and "is a directory" in err and "deformap retrieve --help" in err
+
+
+def test_bare_command_prints_the_help(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        main([])
+    captured = capsys.readouterr()
+    text = captured.out + captured.err
+    assert "Usage: deformap" in text and "Commands:" in text and "deformap: error" not in text

@@ -54,6 +54,11 @@ def fail(message: str, code: int) -> None:
     raise SystemExit(code)
 
 
+# click >= 8.2 raises this for a group called without a command; older click prints the help itself.
+_NO_ARGS_IS_HELP: tuple[type[BaseException], ...] = tuple(
+    e for e in (getattr(click.exceptions, "NoArgsIsHelpError", None),) if e is not None)
+
+
 def main(argv: list[str] | None = None) -> None:
     """Run the CLI; bad input exits 2 with one line, internal errors exit 1."""
     try:
@@ -62,6 +67,9 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(exc.exit_code) from None
     except click.exceptions.Abort:
         fail("aborted", 1)
+    except _NO_ARGS_IS_HELP as exc:  # bare ``deformap``: the help text, as click prints it
+        exc.show()
+        raise SystemExit(2) from None
     except click.ClickException as exc:
         # A usage error (a folder given for a file, a value out of range) is bad input like any
         # other: one line, pointing at the command's help rather than printing the usage block.
