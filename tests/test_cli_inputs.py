@@ -110,3 +110,32 @@ def test_bad_config_names_the_file_and_field(files, tmp_path, capsys, content, w
     assert str(cfg) in line
     for word in words:
         assert word in line
+
+
+def _edited_match(d: Path, tmp_path: Path, edit) -> Path:
+    payload = json.loads((d / "m.json").read_text())
+    edit(payload["hypotheses"][0])
+    out = tmp_path / "edited.json"
+    out.write_text(json.dumps(payload))
+    return out
+
+
+def test_evaluate_rejects_correspondences_outside_the_reference(files, tmp_path, capsys) -> None:
+    d, rp = files
+    m = _edited_match(d, tmp_path, lambda h: h["correspondences"].__setitem__(3, len(rp.reference) + 7))
+    code, err = _run(["evaluate", m, d / "q.npz", d / "r.npz", "--json", tmp_path / "e.json"], capsys)
+    assert code == 2
+    line = _one_line_error(err)
+    assert str(m) in line and "'correspondences'[3]" in line and str(len(rp.reference) + 7) in line
+    assert not (tmp_path / "e.json").exists()
+
+
+def test_evaluate_rejects_a_reference_of_another_size(files, tmp_path, capsys) -> None:
+    d, rp = files
+    other = tmp_path / "longer.npz"
+    save_map(other, rp.query)  # a map of another size given as the reference
+    code, err = _run(["evaluate", d / "m.json", d / "q.npz", other, "--json", tmp_path / "e.json"], capsys)
+    assert code == 2
+    line = _one_line_error(err)
+    assert str(d / "m.json") in line and str(other) in line and "merged_poses.reference" in line
+    assert not (tmp_path / "e.json").exists()

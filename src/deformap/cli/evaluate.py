@@ -23,6 +23,7 @@ def register(cli: click.Group) -> None:
 
         Uses the match's recorded parameters (the radius D) unless --config is given.
         """
+        import numpy as np
         from rich.table import Table
 
         from deformap.assessment import ranked_qualities, require_ground_truth
@@ -47,6 +48,15 @@ def register(cli: click.Group) -> None:
             if h.correspondences.shape[0] != len(q):
                 raise InputError(f"{match_file}: rank {h.rank} has {h.correspondences.shape[0]} correspondences "
                                  f"but the query map {query} has {len(q)} poses")
+            if h.merged_reference is not None and h.merged_reference.shape[0] != len(r):
+                raise InputError(f"{match_file}: rank {h.rank} field 'merged_poses.reference' has "
+                                 f"{h.merged_reference.shape[0]} poses but the reference map {reference} has {len(r)}")
+            outside = np.flatnonzero((h.correspondences < -1) | (h.correspondences >= len(r)))
+            if outside.size:
+                i = int(outside[0])
+                raise InputError(f"{match_file}: rank {h.rank} field 'correspondences'[{i}] = "
+                                 f"{int(h.correspondences[i])}: neither -1 nor a pose of the reference map "
+                                 f"{reference} ({len(r)} poses)")
         qualities = ranked_qualities(q, r, stored.hypotheses, config)
         summary = top_x_means(qualities, config.top_x)
         table = Table(title=f"{stored.method}: {len(qualities)} hypotheses judged")
