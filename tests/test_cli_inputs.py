@@ -139,3 +139,18 @@ def test_evaluate_rejects_a_reference_of_another_size(files, tmp_path, capsys) -
     line = _one_line_error(err)
     assert str(d / "m.json") in line and str(other) in line and "merged_poses.reference" in line
     assert not (tmp_path / "e.json").exists()
+
+
+@pytest.mark.parametrize("command", ["retrieve", "match"])
+def test_descriptor_sizes_that_differ_name_both_files(files, tmp_path, capsys, command) -> None:
+    d, rp = files
+    short = tmp_path / "short.npz"
+    save_map(short, rp.reference.replace(descriptors=np.ascontiguousarray(rp.reference.descriptors[:, :20])))
+    argv = [command, d / "q.npz", short, "--config", d / "small.json"]
+    argv += ["-o", tmp_path / "m.json"] if command == "match" else ["--json", tmp_path / "r.json"]
+    code, err = _run(argv, capsys)
+    assert code == 2
+    line = _one_line_error(err)
+    assert str(d / "q.npz") in line and str(short) in line and "'descriptors'" in line
+    assert f"{rp.query.descriptor_dim}-d" in line and "20-d" in line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["short.npz"]

@@ -22,6 +22,19 @@ def load_map_arg(path: str | Path) -> Map:
     return load_map(path)
 
 
+def load_map_pair(query_path: str | Path, reference_path: str | Path) -> tuple[Map, Map]:
+    """Load the query and reference map files; descriptors of different lengths are an
+    :class:`~deformap.errors.InputError` naming both files (before any retrieval work)."""
+    from deformap.errors import InputError
+
+    query, reference = load_map_arg(query_path), load_map_arg(reference_path)
+    if query.descriptor_dim != reference.descriptor_dim:
+        raise InputError(
+            f"field 'descriptors': the query {query_path} has {query.descriptor_dim}-d descriptors, the reference "
+            f"{reference_path} has {reference.descriptor_dim}-d (describe both maps' images the same way)")
+    return query, reference
+
+
 def config_option(func: Any) -> Any:
     """Add ``--config FILE`` (a JSON object of :class:`Config` fields; unknown keys are an error)."""
     return click.option(

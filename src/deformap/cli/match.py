@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from deformap.cli.common import check_output_file, config_option, console, load_config, load_map_arg
+from deformap.cli.common import check_output_file, config_option, console, load_config, load_map_pair
 
 
 def register(cli: click.Group) -> None:
@@ -34,7 +34,7 @@ def register(cli: click.Group) -> None:
         check_output_file(out, "--out")
         check_output_file(plot, "--plot")
         config = load_config(config_file)
-        q, r = load_map_arg(query), load_map_arg(reference)
+        q, r = load_map_pair(query, reference)
         outcome = match(q, r, method, config, brute_force=brute_force)
         ranked = outcome.ranked
         extra = {

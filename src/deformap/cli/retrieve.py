@@ -7,7 +7,7 @@ from typing import Any
 
 import click
 
-from deformap.cli.common import check_output_file, config_option, console, load_config, load_map_arg
+from deformap.cli.common import check_output_file, config_option, console, load_config, load_map_pair
 
 
 def retrieval_report(query: Any, reference: Any, config: Any, brute_force: bool) -> dict[str, Any]:
@@ -61,8 +61,7 @@ def register(group: click.Group) -> None:
 
         check_output_file(json_file, "--json")
         config = load_config(config_file)
-        query = load_map_arg(query_file)
-        reference = load_map_arg(reference_file)
+        query, reference = load_map_pair(query_file, reference_file)
         payload = retrieval_report(query, reference, config, brute_force)
         console.print(
             f"[bold]retrieve[/bold] {query.name} ({payload['queries']} images) -> {reference.name} "
