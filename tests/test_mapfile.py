@@ -108,3 +108,24 @@ def test_written_file_has_ordinary_permissions(tmp_path: Path) -> None:
     finally:
         os.umask(mask)
     assert stat.S_IMODE(path.stat().st_mode) == 0o644
+
+
+def test_files_that_are_not_map_archives_say_what_they_are(tmp_path: Path) -> None:
+    text = tmp_path / "notes.npz"
+    text.write_text("hello")
+    with pytest.raises(MapFileError, match="not a zip file") as info:
+        load_map(text)
+    assert "pickle" not in str(info.value)  # numpy's words for any non-zip file, misleading here
+    array = tmp_path / "poses.npy"
+    np.save(array, np.zeros((3, 3)))
+    with pytest.raises(MapFileError, match="not a zip file"):
+        load_map(array)
+    with pytest.raises(MapFileError, match="is a folder"):
+        load_map(tmp_path)
+
+
+def test_another_deformap_file_is_named_by_its_format(tmp_path: Path) -> None:
+    other = tmp_path / "desc.npz"
+    np.savez(other, format=np.array("deformap-descriptors"), descriptors=np.zeros((2, 4), np.float32))
+    with pytest.raises(MapFileError, match="field 'format': expected 'deformap-map', got 'deformap-descriptors'"):
+        load_map(other)

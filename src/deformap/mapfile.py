@@ -61,9 +61,17 @@ def load_map(path: str | os.PathLike[str]) -> Map:
     p = str(path)
     if not os.path.exists(p):
         raise MapFileError(p, "<file>", "no such file")
+    if os.path.isdir(p):
+        raise MapFileError(p, "<file>", "is a folder, expected a map file (.npz)")
+    # np.load reads any .npy or pickle too and then fails with misleading words: check the zip first.
+    if not zipfile.is_zipfile(p):
+        raise MapFileError(p, "<file>", "not a readable map archive (.npz): not a zip file, or cut short")
     try:
         with np.load(p, allow_pickle=False) as archive:
             keys = set(archive.files)
+            if "format" in keys and str(_read(archive, p, "format")) != FORMAT_NAME:
+                # another deformap file (a descriptor file, say): say what it is, not which key it lacks
+                raise MapFileError(p, "format", f"expected {FORMAT_NAME!r}, got {str(archive['format'])!r}")
             for key in _REQUIRED:
                 if key not in keys:
                     raise MapFileError(p, key, "missing from the file")
