@@ -43,3 +43,28 @@ def test_bare_command_prints_the_help(capsys: pytest.CaptureFixture[str]) -> Non
     captured = capsys.readouterr()
     text = captured.out + captured.err
     assert "Usage: deformap" in text and "Commands:" in text and "deformap: error" not in text
+
+
+def test_every_option_is_documented_and_arguments_are_named_as_in_the_spec() -> None:
+    import click
+
+    from deformap.cli.app import cli
+
+    for name, command in cli.commands.items():
+        for param in command.params:
+            if isinstance(param, click.Option):
+                assert param.help, f"{name} {param.opts}: no help text"
+                if not param.is_flag and not param.required and param.default is not None:
+                    assert param.show_default or "default" in param.help.lower(), f"{name} {param.opts}: default hidden"
+    usage = {name: " ".join(p.make_metavar(click.Context(c)) for p in c.params if isinstance(p, click.Argument))
+             for name, c in cli.commands.items()}
+    assert usage["retrieve"] == usage["match"] == "QUERY REF"
+    assert usage["evaluate"] == "MATCH_FILE QUERY REF"
+
+
+@pytest.mark.parametrize("argv", [["demo", "--seed", "-1"], ["features", "x.png", "-o", "x.npz", "--batch", "0"]])
+def test_out_of_range_counts_are_usage_errors(argv, capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as info:
+        main(argv)
+    assert info.value.code == 2
+    assert "is not in the range" in capsys.readouterr().err

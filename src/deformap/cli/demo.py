@@ -13,7 +13,7 @@ def register(cli: click.Group) -> None:
     @cli.command("demo")
     @click.option("--tasks", "n_tasks", type=click.IntRange(min=1), default=10, show_default=True,
                   help="Query/reference tasks to draw.")
-    @click.option("--seed", type=int, default=0, show_default=True, help="Seeds the world and the task draw.")
+    @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Seeds the world and the task draw.")
     @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("out/demo"),
                   show_default=True, help="Folder for results.json, table.md and the figures.")
     @config_option

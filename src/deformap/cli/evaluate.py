@@ -11,15 +11,16 @@ from deformap.cli.common import check_output_file, config_option, console, load_
 
 def register(cli: click.Group) -> None:
     @cli.command("evaluate")
-    @click.argument("match_file", type=click.Path(dir_okay=False, path_type=Path))
-    @click.argument("query", type=click.Path(dir_okay=False, path_type=Path))
-    @click.argument("reference", type=click.Path(dir_okay=False, path_type=Path))
+    @click.argument("match_file", metavar="MATCH_FILE", type=click.Path(dir_okay=False, path_type=Path))
+    @click.argument("query", metavar="QUERY", type=click.Path(dir_okay=False, path_type=Path))
+    @click.argument("reference", metavar="REF", type=click.Path(dir_okay=False, path_type=Path))
     @click.option("--json", "json_out", type=click.Path(dir_okay=False, path_type=Path), required=True,
                   help="JSON file of the top-X means.")
     @config_option
     def evaluate_command(match_file: Path, query: Path, reference: Path, json_out: Path,
                          config_file: Path | None) -> None:
-        """Judge the ranked hypotheses of MATCH_FILE against the ground truth of QUERY and REF.
+        """Judge the ranked hypotheses of MATCH_FILE (a match output) against the ground truth of
+        the map files QUERY and REF: mean precision, recall and F over the top-X hypotheses.
 
         Uses the match's recorded parameters (the radius D) unless --config is given.
         """

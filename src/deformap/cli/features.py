@@ -36,11 +36,11 @@ def register(group: click.Group) -> None:
                   help="CNN weights: AlexNet .pth state_dict (PyTorch) or exported .onnx (ONNX Runtime). "
                        "Default: the weight-free patch-normalised descriptor.")
     @click.option("--layer", default=None, help="CNN layer to read out (conv1..conv5, pool5, fc6, fc7, fc8); default fc6.")
-    @click.option("--batch", type=int, default=32, show_default=True, help="Images computed together.")
+    @click.option("--batch", type=click.IntRange(min=1), default=32, show_default=True, help="Images computed together.")
     @click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True,
                   help="Where the CNN runs (auto: a GPU when one is present).")
     @click.option("--size", "size", default=None, help="Weight-free descriptor: thumbnail WIDTHxHEIGHT (default 64x32).")
-    @click.option("--patch", type=int, default=None, help="Weight-free descriptor: patch side in pixels (default 8).")
+    @click.option("--patch", type=click.IntRange(min=1), default=None, help="Weight-free descriptor: patch side in pixels (default 8).")
     @click.option("--cache", "cache_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
                   help=f"Descriptor cache folder (default: {CACHE_DIRNAME} beside the output).")
     @click.option("--no-cache", is_flag=True, help="Neither read nor write the cache.")

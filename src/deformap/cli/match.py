@@ -11,8 +11,8 @@ from deformap.cli.common import check_output_file, config_option, console, load_
 
 def register(cli: click.Group) -> None:
     @cli.command("match")
-    @click.argument("query", type=click.Path(dir_okay=False, path_type=Path))
-    @click.argument("reference", type=click.Path(dir_okay=False, path_type=Path))
+    @click.argument("query", metavar="QUERY", type=click.Path(dir_okay=False, path_type=Path))
+    @click.argument("reference", metavar="REF", type=click.Path(dir_okay=False, path_type=Path))
     @click.option("--method", type=click.Choice(["naive", "single", "multiple"]), default="multiple",
                   show_default=True, help="naive: rigid seeds by L2; single: one deformation per seed; "
                   "multiple: preemptive re-ranking (the paper's method).")
