@@ -1,0 +1,70 @@
+"""The public names users import: a rename or a changed parameter list must fail here first.
+
+Changing one of these on purpose is fine: update this file in the same commit and say so in the
+docs, since scripts written against the old name break.
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+
+import pytest
+
+import deformap
+
+
+def test_package_exports() -> None:
+    assert sorted(deformap.__all__) == sorted(["Config", "DeformapError", "InputError", "Map", "MapFileError",
+                                               "__version__"])
+    for name in deformap.__all__:
+        assert hasattr(deformap, name), name
+    assert isinstance(deformap.__version__, str) and deformap.__version__.count(".") == 2
+
+
+# (module, function, its parameters in order)
+ENTRY_POINTS = [
+    ("deformap.retrieval", "retrieve", ["query", "reference", "config", "brute_force"]),
+    ("deformap.methods", "naive", ["query", "reference", "retrieval", "config"]),
+    ("deformap.methods", "single", ["query", "reference", "retrieval", "config"]),
+    ("deformap.methods", "multiple", ["query", "reference", "retrieval", "config"]),
+    ("deformap.methods", "run_method", ["name", "query", "reference", "retrieval", "config"]),
+    ("deformap.evaluation", "evaluate_hypothesis",
+     ["query_gt", "reference_gt", "merged_query", "merged_reference", "correspondences", "radius_m"]),
+    ("deformap.evaluation", "top_x_means", ["ranked", "top_x"]),
+    ("deformap.mapfile", "load_map", ["path"]),
+    ("deformap.mapfile", "save_map", ["path", "m"]),
+    ("deformap.synthetic.world", "build_world", ["config", "seed"]),
+    ("deformap.synthetic.world", "write_world", ["world", "out_dir"]),
+]
+
+
+@pytest.mark.parametrize("module, name, params", ENTRY_POINTS, ids=[f"{m}.{n}" for m, n, _ in ENTRY_POINTS])
+def test_entry_point_names_and_parameters(module: str, name: str, params: list[str]) -> None:
+    func = getattr(importlib.import_module(module), name)
+    assert callable(func)
+    assert list(inspect.signature(func).parameters) == params
+
+
+def test_method_registry_and_retrieval_exports() -> None:
+    from deformap import methods, retrieval
+
+    assert sorted(methods.METHODS) == ["multiple", "naive", "single"]
+    assert methods.METHODS["naive"] is methods.naive and methods.METHODS["multiple"] is methods.multiple
+    assert "retrieve" in retrieval.__all__
+
+
+def test_error_hierarchy() -> None:
+    from deformap import errors
+
+    for name in ("InputError", "MapFileError", "MapValidationError", "ConfigError", "RetrievalError", "OutputError"):
+        assert issubclass(getattr(errors, name), deformap.DeformapError), name
+    for name in ("MapFileError", "MapValidationError", "ConfigError", "RetrievalError", "OutputError"):
+        assert issubclass(getattr(errors, name), deformap.InputError), name  # the CLI's exit 2
+
+
+def test_cli_commands() -> None:
+    from deformap.cli.app import cli, main
+
+    assert callable(main)
+    assert {"world", "retrieve", "match", "evaluate", "demo", "features"} <= set(cli.commands)
