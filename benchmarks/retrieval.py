@@ -22,19 +22,28 @@ it, every ``*.npz`` map file in DIR (e.g. written by ``deformap world --out DIR`
 
 from __future__ import annotations
 
-import argparse
-import itertools
-import time
-from pathlib import Path
-from typing import Any
+import os
 
-import numpy as np
+# Single-threaded BLAS unless the caller says otherwise: on a shared machine, multithreaded
+# OpenBLAS stalls when its threads are descheduled (the PCA's eigensolver took 3-18 s instead of
+# under 1 s on our 2 shared cores), and one thread for both paths keeps the comparison fair.
+# Must be set before numpy is imported.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
-from deformap.atomic import write_json
-from deformap.config import Config
-from deformap.maps import Map
-from deformap.retrieval import brute_force_search, build_index, ground_truth_precision
-from deformap.retrieval.hashtable import HashTable
+import argparse  # noqa: E402
+import itertools  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from deformap.atomic import write_json  # noqa: E402
+from deformap.config import Config  # noqa: E402
+from deformap.maps import Map  # noqa: E402
+from deformap.retrieval import brute_force_search, build_index, ground_truth_precision  # noqa: E402
+from deformap.retrieval.hashtable import HashTable  # noqa: E402
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "retrieval.json"
 
@@ -44,7 +53,7 @@ def _pair_set(pairs: np.ndarray) -> set[tuple[int, int]]:
 
 
 def _faiss_probe(table: HashTable, reference_codes: np.ndarray, query_codes: np.ndarray, radius: int,
-                 cap: int) -> tuple[float, set[tuple[int, int]]] | None:
+                 cap: int) -> tuple[float, set[tuple[int, int]], int] | None:
     """Candidates from faiss IndexBinaryHash (range search within ``radius``, cap applied after)."""
     try:
         import faiss
@@ -67,7 +76,7 @@ def _faiss_probe(table: HashTable, reference_codes: np.ndarray, query_codes: np.
     query = np.repeat(np.arange(query_codes.size), np.diff(lims).astype(np.int64))
     keep = size_of[ids] <= cap
     seconds = time.perf_counter() - start
-    return seconds, set(zip(query[keep].tolist(), ids[keep].tolist()))
+    return seconds, set(zip(query[keep].tolist(), ids[keep].tolist())), int(ids.size)
 
 
 def _probe_comparison(index: Any, query_codes: np.ndarray, config: Config, repeats: int = 7) -> dict[str, Any]:
@@ -88,7 +97,8 @@ def _probe_comparison(index: Any, query_codes: np.ndarray, config: Config, repea
     if best is None:  # repeats < 1
         raise ValueError("repeats must be at least 1")
     same = best[1] == set(zip(ours.query.tolist(), ours.reference.tolist()))
-    return {"ours_s": ours_s, "faiss_s": best[0], "same_candidates": same}
+    return {"ours_s": ours_s, "faiss_s": best[0], "same_candidates": same, "candidates": int(ours.query.size),
+            "faiss_enumerated": best[2]}
 
 
 def _stress_codes(seed: int = 0, references: int = 26_000, queries: int = 2_600) -> tuple[np.ndarray, np.ndarray]:
@@ -236,7 +246,8 @@ def run_benchmark(sessions: dict[str, Map], config: Config, compare_faiss: bool 
             codes = indexes[rname].projection.encode(query.descriptors)
             row["probe"] = _probe_comparison(indexes[rname], codes, config)
         rows.append(row)
-    out: dict[str, Any] = {"pairs": rows, "index_build_seconds": build_seconds, "memory": memory}
+    out: dict[str, Any] = {"pairs": rows, "index_build_seconds": build_seconds, "memory": memory,
+                           "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS")}
     if compare_faiss:
         ref_codes, qry_codes = _stress_codes()
         table = HashTable.build(ref_codes, 20)
@@ -301,7 +312,8 @@ def print_table(result: dict[str, Any]) -> None:
         print(f"probe stress ({stress['references']} references in clusters, {stress['oversized_buckets']} buckets over "
               f"the cap, {stress['queries']} queries): ours {1e3 * stress['ours_s']:.2f} ms, faiss "
               f"{_fmt(None if stress['faiss_s'] is None else 1e3 * stress['faiss_s'], '.2f')} ms, same candidates "
-              f"{stress['same_candidates']}")
+              f"{stress['same_candidates']} ({stress.get('faiss_enumerated')} enumerated by faiss to keep "
+              f"{stress.get('candidates')})")
 
 
 def print_scale(scale: dict[str, Any]) -> None:

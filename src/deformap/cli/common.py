@@ -22,6 +22,19 @@ def load_map_arg(path: str | Path) -> Map:
     return load_map(path)
 
 
+def load_map_pair(query_path: str | Path, reference_path: str | Path) -> tuple[Map, Map]:
+    """Load the query and reference map files; descriptors of different lengths are an
+    :class:`~deformap.errors.InputError` naming both files (before any retrieval work)."""
+    from deformap.errors import InputError
+
+    query, reference = load_map_arg(query_path), load_map_arg(reference_path)
+    if query.descriptor_dim != reference.descriptor_dim:
+        raise InputError(
+            f"field 'descriptors': the query {query_path} has {query.descriptor_dim}-d descriptors, the reference "
+            f"{reference_path} has {reference.descriptor_dim}-d (describe both maps' images the same way)")
+    return query, reference
+
+
 def config_option(func: Any) -> Any:
     """Add ``--config FILE`` (a JSON object of :class:`Config` fields; unknown keys are an error)."""
     return click.option(
@@ -53,5 +66,52 @@ def load_config(config_file: Path | None) -> Config:
         values = values["config"]
     try:
         return Config.from_dict(values)
-    except TypeError as exc:
+    except (TypeError, ConfigError) as exc:  # say which file holds the bad field
         raise ConfigError(f"{config_file}: {exc}") from None
+
+
+def _nearest_existing(path: Path) -> Path:
+    here = path
+    while not here.exists() and here != here.parent:
+        here = here.parent
+    return here
+
+
+def _probe_folder(folder: Path, option: str, path: Path) -> None:
+    """Fail unless a file can be created in ``folder`` (or in the folders that would hold it)."""
+    import tempfile
+
+    from deformap.errors import OutputError
+
+    base = _nearest_existing(folder)
+    if not base.is_dir():
+        raise OutputError(f"{option} {path}: {base} is a file, not a folder")
+    try:
+        # A real probe: permission bits alone do not tell (root, read-only mounts, /proc).
+        with tempfile.TemporaryFile(dir=base):
+            pass
+    except OSError as exc:
+        raise OutputError(f"{option} {path}: cannot write in {base} ({exc.strerror or exc})") from None
+
+
+def check_output_file(path: Path | None, option: str) -> None:
+    """Before any work: fail with an :class:`~deformap.errors.OutputError` naming ``option`` and
+    ``path`` when the file could not be written, so no command stops half-way with partial output."""
+    if path is None:
+        return
+    from deformap.errors import OutputError
+
+    if path.is_dir():
+        raise OutputError(f"{option} {path}: is a folder, expected a file name")
+    _probe_folder(path.parent, option, path)
+
+
+def check_output_folder(path: Path | None, option: str) -> None:
+    """Before any work: fail when ``path`` cannot be (or become) a folder that files can be written in."""
+    if path is None:
+        return
+    from deformap.errors import OutputError
+
+    if path.exists() and not path.is_dir():
+        raise OutputError(f"{option} {path}: exists and is not a folder")
+    _probe_folder(path, option, path)

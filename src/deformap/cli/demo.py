@@ -6,14 +6,14 @@ from pathlib import Path
 
 import click
 
-from deformap.cli.common import config_option, console, load_config
+from deformap.cli.common import check_output_folder, config_option, console, load_config
 
 
 def register(cli: click.Group) -> None:
     @cli.command("demo")
     @click.option("--tasks", "n_tasks", type=click.IntRange(min=1), default=10, show_default=True,
                   help="Query/reference tasks to draw.")
-    @click.option("--seed", type=int, default=0, show_default=True, help="Seeds the world and the task draw.")
+    @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Seeds the world and the task draw.")
     @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("out/demo"),
                   show_default=True, help="Folder for results.json, table.md and the figures.")
     @config_option
@@ -29,6 +29,7 @@ def register(cli: click.Group) -> None:
         from deformap.plotting.matching import plot_match
         from deformap.synthetic.world import build_world
 
+        check_output_folder(out_dir, "--out")
         config = load_config(config_file)
         start = time.perf_counter()
         with console.status("building the synthetic campus"):

@@ -6,23 +6,25 @@ from pathlib import Path
 
 import click
 
-from deformap.cli.common import config_option, console, load_config, load_map_arg
+from deformap.cli.common import check_output_file, config_option, console, load_config, load_map_arg
 
 
 def register(cli: click.Group) -> None:
     @cli.command("evaluate")
-    @click.argument("match_file", type=click.Path(dir_okay=False, path_type=Path))
-    @click.argument("query", type=click.Path(dir_okay=False, path_type=Path))
-    @click.argument("reference", type=click.Path(dir_okay=False, path_type=Path))
+    @click.argument("match_file", metavar="MATCH_FILE", type=click.Path(dir_okay=False, path_type=Path))
+    @click.argument("query", metavar="QUERY", type=click.Path(dir_okay=False, path_type=Path))
+    @click.argument("reference", metavar="REF", type=click.Path(dir_okay=False, path_type=Path))
     @click.option("--json", "json_out", type=click.Path(dir_okay=False, path_type=Path), required=True,
                   help="JSON file of the top-X means.")
     @config_option
     def evaluate_command(match_file: Path, query: Path, reference: Path, json_out: Path,
                          config_file: Path | None) -> None:
-        """Judge the ranked hypotheses of MATCH_FILE against the ground truth of QUERY and REF.
+        """Judge the ranked hypotheses of MATCH_FILE (a match output) against the ground truth of
+        the map files QUERY and REF: mean precision, recall and F over the top-X hypotheses.
 
         Uses the match's recorded parameters (the radius D) unless --config is given.
         """
+        import numpy as np
         from rich.table import Table
 
         from deformap.assessment import ranked_qualities, require_ground_truth
@@ -32,6 +34,7 @@ def register(cli: click.Group) -> None:
         from deformap.evaluation import top_x_means
         from deformap.matchfile import read_match
 
+        check_output_file(json_out, "--json")
         stored = read_match(match_file)
         if config_file is not None:
             config = load_config(config_file)
@@ -46,6 +49,15 @@ def register(cli: click.Group) -> None:
             if h.correspondences.shape[0] != len(q):
                 raise InputError(f"{match_file}: rank {h.rank} has {h.correspondences.shape[0]} correspondences "
                                  f"but the query map {query} has {len(q)} poses")
+            if h.merged_reference is not None and h.merged_reference.shape[0] != len(r):
+                raise InputError(f"{match_file}: rank {h.rank} field 'merged_poses.reference' has "
+                                 f"{h.merged_reference.shape[0]} poses but the reference map {reference} has {len(r)}")
+            outside = np.flatnonzero((h.correspondences < -1) | (h.correspondences >= len(r)))
+            if outside.size:
+                i = int(outside[0])
+                raise InputError(f"{match_file}: rank {h.rank} field 'correspondences'[{i}] = "
+                                 f"{int(h.correspondences[i])}: neither -1 nor a pose of the reference map "
+                                 f"{reference} ({len(r)} poses)")
         qualities = ranked_qualities(q, r, stored.hypotheses, config)
         summary = top_x_means(qualities, config.top_x)
         table = Table(title=f"{stored.method}: {len(qualities)} hypotheses judged")

@@ -7,7 +7,8 @@ from typing import Any
 
 import click
 
-from deformap.cli.common import config_option, console, load_config, load_map_arg
+from deformap.cli.common import (check_output_file, check_output_folder, config_option, console, load_config,
+                                  load_map_arg)
 
 CACHE_DIRNAME = ".deformap-cache"
 
@@ -35,11 +36,11 @@ def register(group: click.Group) -> None:
                   help="CNN weights: AlexNet .pth state_dict (PyTorch) or exported .onnx (ONNX Runtime). "
                        "Default: the weight-free patch-normalised descriptor.")
     @click.option("--layer", default=None, help="CNN layer to read out (conv1..conv5, pool5, fc6, fc7, fc8); default fc6.")
-    @click.option("--batch", type=int, default=32, show_default=True, help="Images computed together.")
+    @click.option("--batch", type=click.IntRange(min=1), default=32, show_default=True, help="Images computed together.")
     @click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True,
                   help="Where the CNN runs (auto: a GPU when one is present).")
     @click.option("--size", "size", default=None, help="Weight-free descriptor: thumbnail WIDTHxHEIGHT (default 64x32).")
-    @click.option("--patch", type=int, default=None, help="Weight-free descriptor: patch side in pixels (default 8).")
+    @click.option("--patch", type=click.IntRange(min=1), default=None, help="Weight-free descriptor: patch side in pixels (default 8).")
     @click.option("--cache", "cache_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
                   help=f"Descriptor cache folder (default: {CACHE_DIRNAME} beside the output).")
     @click.option("--no-cache", is_flag=True, help="Neither read nor write the cache.")
@@ -68,6 +69,10 @@ def register(group: click.Group) -> None:
         from deformap.features.patchnorm import PatchNormSpec
         from deformap.mapfile import save_map
 
+        check_output_file(output, "--output")
+        check_output_file(json_file, "--json")
+        if not no_cache:
+            check_output_folder(cache_dir if cache_dir is not None else output.parent / CACHE_DIRNAME, "--cache")
         config = load_config(config_file)
         refs = list_images(sources)
         base_map = load_map_arg(map_file) if map_file is not None else None

@@ -6,13 +6,13 @@ from pathlib import Path
 
 import click
 
-from deformap.cli.common import config_option, console, load_config, load_map_arg
+from deformap.cli.common import check_output_file, config_option, console, load_config, load_map_pair
 
 
 def register(cli: click.Group) -> None:
     @cli.command("match")
-    @click.argument("query", type=click.Path(dir_okay=False, path_type=Path))
-    @click.argument("reference", type=click.Path(dir_okay=False, path_type=Path))
+    @click.argument("query", metavar="QUERY", type=click.Path(dir_okay=False, path_type=Path))
+    @click.argument("reference", metavar="REF", type=click.Path(dir_okay=False, path_type=Path))
     @click.option("--method", type=click.Choice(["naive", "single", "multiple"]), default="multiple",
                   show_default=True, help="naive: rigid seeds by L2; single: one deformation per seed; "
                   "multiple: preemptive re-ranking (the paper's method).")
@@ -31,8 +31,10 @@ def register(cli: click.Group) -> None:
         from deformap.matchfile import match_payload
         from deformap.matching import match, retrieval_summary
 
+        check_output_file(out, "--out")
+        check_output_file(plot, "--plot")
         config = load_config(config_file)
-        q, r = load_map_arg(query), load_map_arg(reference)
+        q, r = load_map_pair(query, reference)
         outcome = match(q, r, method, config, brute_force=brute_force)
         ranked = outcome.ranked
         extra = {
