@@ -33,7 +33,7 @@ ENTRY_POINTS = [
      ["query_gt", "reference_gt", "merged_query", "merged_reference", "correspondences", "radius_m"]),
     ("deformap.evaluation", "top_x_means", ["ranked", "top_x"]),
     ("deformap.mapfile", "load_map", ["path"]),
-    ("deformap.mapfile", "save_map", ["path", "m"]),
+    ("deformap.mapfile", "save_map", ["path", "m", "compress"]),
     ("deformap.synthetic.world", "build_world", ["config", "seed"]),
     ("deformap.synthetic.world", "write_world", ["world", "out_dir"]),
 ]
