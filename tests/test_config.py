@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from deformap.config import Config
@@ -32,3 +33,18 @@ def test_invalid_values_name_the_field(field: str, value: object) -> None:
 def test_unknown_key() -> None:
     with pytest.raises(ConfigError, match="unknown field"):
         Config.from_dict({"radius": 3})
+
+
+def test_brute_force_retrieval_from_config() -> None:
+    from deformap.retrieval import retrieve
+    from deformap.testing.retrieval_data import planted_maps
+
+    query, reference, _ = planted_maps(n_query=20, n_reference=300, dim=256, seed=0)
+    by_config = retrieve(query, reference, Config(brute_force_retrieval=True))
+    explicit = retrieve(query, reference, Config(), brute_force=True)
+    hashed = retrieve(query, reference, Config())
+    np.testing.assert_array_equal(by_config.pairs, explicit.pairs)
+    assert by_config.candidates_compared == 20 * 300
+    assert hashed.candidates_compared < 20 * 300
+    with pytest.raises(ConfigError, match="brute_force_retrieval"):
+        Config(brute_force_retrieval="yes")  # type: ignore[arg-type]

@@ -57,6 +57,9 @@ class Config:
     """Standard deviation (radians) of a loop constraint's rotation."""
     solver_max_iterations: int = 100
     """Iteration cap of the nonlinear least-squares solver."""
+    brute_force_retrieval: bool = False
+    """Retrieve by exact L2 k-NN over all reference images instead of the paper's hash table
+    (for descriptors whose leading principal directions are unstable across seasons)."""
     solver_optimizer: str = "gauss-newton"
     """Optimizer of the merged pose graph: "gauss-newton" or "levenberg-marquardt" (docs/rerank.md
     gives the measurement behind the default)."""
@@ -98,6 +101,10 @@ class Config:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and value >= 0):
                 raise ConfigError(f"config field '{name}': must be a non-negative number, got {value!r}")
+        if not isinstance(self.brute_force_retrieval, bool):
+            raise ConfigError(
+                f"config field 'brute_force_retrieval': must be true or false, got {self.brute_force_retrieval!r}"
+            )
         if self.solver_optimizer not in ("gauss-newton", "levenberg-marquardt"):
             raise ConfigError(
                 "config field 'solver_optimizer': must be 'gauss-newton' or 'levenberg-marquardt', "

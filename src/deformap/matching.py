@@ -22,7 +22,7 @@ class MatchOutcome:
 
 
 def match(query: Map, reference: Map, method: str = "multiple", config: Config | None = None,
-          brute_force: bool = False) -> MatchOutcome:
+          brute_force: bool | None = None) -> MatchOutcome:
     """Retrieve image correspondences (SPEC section 2) and rank hypotheses with ``method``."""
     from deformap.retrieval import retrieve
 

@@ -35,7 +35,7 @@ def register(cli: click.Group) -> None:
         check_output_file(plot, "--plot")
         config = load_config(config_file)
         q, r = load_map_pair(query, reference)
-        outcome = match(q, r, method, config, brute_force=brute_force)
+        outcome = match(q, r, method, config, brute_force=brute_force or config.brute_force_retrieval)
         ranked = outcome.ranked
         extra = {
             "query": {"file": str(query), "name": q.name, "poses": len(q)},

@@ -17,6 +17,7 @@ def retrieval_report(query: Any, reference: Any, config: Any, brute_force: bool)
     from deformap.retrieval import ground_truth_precision, retrieve
 
     start = time.perf_counter()
+    brute_force = brute_force or config.brute_force_retrieval
     result = retrieve(query, reference, config, brute_force=brute_force)
     seconds = time.perf_counter() - start
     radius = config.match_radius_m

@@ -171,14 +171,15 @@ def retrieve_descriptors(query_descriptors: ArrayLike, reference_descriptors: Ar
     return build_index(reference_descriptors, config, reference_name).search(query_descriptors, query_name)
 
 
-def retrieve(query: Map, reference: Map, config: Config, brute_force: bool = False) -> RetrievalResult:
+def retrieve(query: Map, reference: Map, config: Config, brute_force: bool | None = None) -> RetrievalResult:
     """Image correspondences C and seeds between two maps (SPEC section 2).
 
     Args:
         query: the query map (its descriptors are searched for).
         reference: the reference map (the PCA and codes are fitted on its descriptors).
         config: ``pca_dim``, ``code_bits``, ``hamming_radius``, ``bucket_cap``, ``per_query``, ``seeds``.
-        brute_force: exact L2 k-NN over all references instead of the hash table.
+        brute_force: exact L2 k-NN over all references instead of the hash table; None (the
+            default) takes ``config.brute_force_retrieval``.
 
     Raises:
         RetrievalError: descriptor dimensions differ, a map is empty, or (hash path) the reference
@@ -192,5 +193,7 @@ def retrieve(query: Map, reference: Map, config: Config, brute_force: bool = Fal
         >>> result.pairs.shape[1], len(result.seeds)
         (2, 10)
     """
+    if brute_force is None:
+        brute_force = config.brute_force_retrieval
     return retrieve_descriptors(query.descriptors, reference.descriptors, config, brute_force,
                                 query.name, reference.name)
