@@ -65,3 +65,29 @@ def test_report_covers_every_ordered_pair():
     assert rep["windows"]["a->b"]["windows"] == 4  # windows of 100 poses starting at 0, 100, 200, 300
     assert rep["summary"]["window_seed_precision"] == 1.0
     assert rep["summary"]["full_recall_at_1"] == 1.0
+
+
+def _sessions(desc_a: np.ndarray, desc_b: np.ndarray) -> list:
+    from deformap.benchmark.sessions import Session
+
+    gt = _line(desc_a.shape[0])
+    return [Session(name="a", ground_truth=gt, season=0, descriptors=desc_a),
+            Session(name="b", ground_truth=gt.copy(), season=1, descriptors=desc_b)]
+
+
+def test_benchmark_task_report_on_identical_and_swapped_looks():
+    from deformap.synthetic.calibration import benchmark_task_report
+
+    rng = np.random.default_rng(5)
+    desc = rng.random((300, 160)).astype(np.float32)
+    same = benchmark_task_report(_sessions(desc, desc.copy()))
+    assert same["tasks"] == same["pairs_planned"] >= 2  # a->b and b->a at least
+    assert same["hash_seed_precision"] == 1.0
+    assert same["brute_force_seed_precision"] == 1.0
+    assert same["recall_at_1"] == 1.0
+    # Reference looks of the two halves swapped: every best match is 150 m off.
+    swapped = benchmark_task_report(_sessions(desc, np.concatenate([desc[150:], desc[:150]])))
+    assert swapped["hash_seed_precision"] == 0.0
+    assert swapped["brute_force_seed_precision"] == 0.0
+    assert swapped["recall_at_1"] == 0.0
+    assert benchmark_task_report(_sessions(desc, desc.copy()), every=2)["tasks"] == (same["tasks"] + 1) // 2

@@ -64,9 +64,15 @@ def test_same_place_in_another_season_is_retrievable(world):
     # Cross-season: the nearest descriptor is often at the same place, far more often than chance.
     from deformap.synthetic.calibration import retrieval_statistics
 
-    stats = retrieval_statistics(world.sessions["01"], world.sessions["03"])
+    from scipy.spatial import cKDTree
+
+    q, r = world.sessions["01"], world.sessions["03"]
+    stats = retrieval_statistics(q, r)
     assert stats.queries_with_counterpart > 300
-    assert stats.recall_at_1 is not None and stats.recall_at_1 > 0.1
+    # Chance: a random reference image is within 10 m with probability (references within 10 m) / R.
+    near = np.array([len(n) for n in cKDTree(r.ground_truth[:, :2]).query_ball_point(q.ground_truth[:, :2], 10.0)])
+    chance = near[near > 0].mean() / len(r)
+    assert stats.recall_at_1 is not None and stats.recall_at_1 > 3 * chance
 
 
 def test_config_round_trip_and_validation():

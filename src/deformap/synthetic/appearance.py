@@ -36,43 +36,35 @@ How a descriptor is made, for a pose ``(x, y, θ)`` (world frame, metres, radian
    non-negative and sparse like AlexNet fc6 activations.
 
 Calibration (SPEC section 6; retrieval statistics only, never a matching method's result).
-:mod:`deformap.synthetic.calibration` measures, on every ordered cross-season pair of the
-built-in world's sessions (12 pairs), by exact brute-force L2 on the full 4,096-d descriptors:
-the share of seeds (the K = 10 pairs with the smallest L2 among each query image's N_r = 10
-nearest reference images) within D = 10 m in ground truth, and single-image recall@1 (the
-nearest reference image within 10 m, over query images that have a reference pose within
-10 m). Both on full sessions and on 300 m query windows (every 150 m, kept where at least 30%
-of the window has a reference pose within 10 m, as benchmark tasks need view overlap) against
-each full reference session. Method: the target was a mean seed precision in 40-60% over the
-worlds of seeds 0-9 on both full sessions and windows; the parameters varied were
-``alias_fraction``, ``alias_prototypes``, ``alias_weight`` and ``latent_dim``: about twenty
-settings were screened at descriptor_dim 512 over the worlds of 3-10 seeds, the one inside the
-band on both measures and nearest its middle was kept (6 prototypes, 20% of alias vertices,
-weight 1, 128 latent channels), then measured at 4,096-d (below). Everything else was set from the physical picture
-(forward camera, 10-20 m place scale, fc6-like sparsity, half of a place's look changing with the
-season) and not tuned. ``python -m deformap.synthetic.calibration --seed 0 1 2 3 4 5 6 7 8 9``
-printed (defaults below, 4,096-d)::
+:func:`deformap.synthetic.calibration.benchmark_task_report` measures on the synthetic
+benchmark's own task pairs (those ``deformap bench --build DIR --data synthetic`` writes: loop-less
+pieces of up to 400 m, 10 per ordered cross-season session pair) with the pipeline's own
+retrieval (hash path: PCA 128, 20-bit codes, Hamming radius 1, bucket cap 100): the share of the
+K = 10 seeds within D = 10 m in ground truth (target 40-60%, the paper's naive P@1 being 0.54),
+beside it the same for exact L2 and single-image recall@1 (nearest reference image within 10 m,
+over query images with a reference pose within 10 m). The earlier calibration, brute force on
+full sessions and 300 m windows (still :func:`calibration_report`), had put the band's middle
+there but gave 0.85 hash-path seed precision on the benchmark's tasks of world 0, so the model
+was recalibrated on the tasks. Sweep (hash seed precision on every 4th task of worlds 0 / 1,
+from ``season_change`` 0.5, ``alias_fraction`` 0.2): alias 0.35: 0.79 / 0.59; alias 0.5:
+0.74 / 0.54; season 0.7: 0.76 / 0.62; season 0.7 + alias 0.35: 0.78 / 0.52; season 0.8:
+0.67 / 0.42; season 0.8 + alias 0.5: 0.72 / 0.51; then season 0.85 on all tasks of worlds 0-2:
+0.62 / 0.49 / 0.66 (no better than 0.8, lower recall). Kept: ``season_change`` 0.8, the rest
+unchanged. ``python -m deformap.synthetic.calibration --tasks --seed N`` printed (all tasks,
+4,096-d)::
 
-    | seed | full: seed precision | full: recall@1 | windows | windows: seed precision | windows: recall@1 |
-    | 0    | 0.40 | 0.75 |  97 | 0.68 | 0.75 |
-    | 1    | 0.37 | 0.42 |  61 | 0.52 | 0.56 |
-    | 2    | 0.47 | 0.37 | 140 | 0.43 | 0.41 |
-    | 3    | 0.40 | 0.82 |  73 | 0.56 | 0.84 |
-    | 4    | 0.92 | 0.65 | 183 | 0.73 | 0.65 |
-    | 5    | 0.60 | 0.56 | 148 | 0.54 | 0.52 |
-    | 6    | 0.37 | 0.36 | 171 | 0.37 | 0.36 |
-    | 7    | 0.27 | 0.77 |  70 | 0.60 | 0.79 |
-    | 8    | 0.45 | 0.66 | 147 | 0.51 | 0.64 |
-    | 9    | 0.65 | 0.28 | 117 | 0.51 | 0.42 |
-    | mean | 0.49 | 0.56 | 121 | 0.54 | 0.59 |
+    | world seed | tasks | seed precision (hash) | seed precision (brute force) | recall@1 |
+    | 0          | 120   | 0.67 | 0.67 | 0.47 |
+    | 1          |  85   | 0.45 | 0.49 | 0.37 |
+    | 2          |  64   | 0.66 | 0.73 | 0.39 |
+    | 3          | 120   | 0.55 | 0.61 | 0.40 |
+    | mean       |       | 0.58 | 0.62 | 0.41 |
 
-The full-session seed precision of one world rests on a few query images (the ten best pairs
-cluster on neighbouring poses), hence its spread from world to world; the window figure averages
-about a hundred windows per world. Most wrong seeds are repeated places hundreds of metres
-apart (78% of the wrong window seeds of seeds 0-4); near misses of 10-50 m along a repeated
-stretch make 17%, chance likenesses of ordinary places 5%.
-Recall@1 is lower where sessions share streets in opposite directions (the counterpart within
-10 m then looks the other way).
+The mean over worlds 0-3 is in the band, worlds 0 and 2 above it: the ten seeds of a task
+cluster on a few neighbouring poses, so a task is nearly all right or all wrong and a world's
+figure varies by about ±0.1. Raising the season change further lowers recall@1 but hardly
+the seed precision (the most confident matches survive it); the aliasing share moves it
+inconsistently between worlds.
 """
 
 from __future__ import annotations
@@ -110,7 +102,7 @@ class AppearanceParams:
     """The camera reads the scene this far ahead along its heading (metres)."""
     heading_weight: float = 1.5
     """γ: weight of the heading-dependent part; opposite views correlate (1-γ²)/(1+γ²) = -0.38 at 1.5."""
-    season_change: float = 0.5
+    season_change: float = 0.8
     """ρ: share of a place's latent variance that is redrawn in each season."""
     season_cell_m: float = 12.0
     """Lattice spacing of the seasonal change field (metres)."""

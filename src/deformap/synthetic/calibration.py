@@ -1,7 +1,6 @@
 """Retrieval statistics that calibrate the appearance simulation (SPEC section 6).
 
-Only retrieval is measured here, by exact brute-force L2 over the full descriptors, never the
-result of a matching method. For a (query, reference) pair with ground truth:
+For a (query, reference) pair with ground truth:
 
 - **seed precision**: each query image keeps its ``per_query`` (N_r = 10) nearest reference
   images; of all those pairs the ``seeds`` (K = 10) with the smallest L2 distance are the seeds;
@@ -9,11 +8,19 @@ result of a matching method. For a (query, reference) pair with ground truth:
 - **recall@1**: over the query images that have a reference pose within ``radius_m`` in ground
   truth, the share whose single nearest reference image is within ``radius_m``.
 
-:func:`calibration_report` measures both on every ordered cross-season pair of a world's
-sessions, for the full sessions and for query windows of a few hundred metres (the size of a
-benchmark's pieces) against each full reference session. Run
-``python -m deformap.synthetic.calibration --seed 0`` to print the table quoted in
-:mod:`deformap.synthetic.appearance`.
+:func:`benchmark_task_report` is the calibration measure: it takes the synthetic benchmark's own
+task pairs (planned by :func:`deformap.benchmark.build.plan_pairs`, as ``deformap bench --build
+--data synthetic`` does) and runs the pipeline's own hash-path retrieval on each, beside exact L2
+for reference, because that is the retrieval on the tasks the benchmark scores.
+``python -m deformap.synthetic.calibration --tasks --seed 0 1 2 3`` prints the table quoted in
+:mod:`deformap.synthetic.appearance` and docs/world.md.
+
+:func:`calibration_report`, the earlier measure, runs exact L2 on every ordered cross-season pair
+of a world's full sessions and on query windows of a few hundred metres against each full
+reference session (``python -m deformap.synthetic.calibration --seed 0``). It read seed precision
+lower than the tasks do (likely because a full session holds many more look-alikes than a 400 m piece).
+
+Only retrieval is measured here, never the result of a matching method.
 """
 
 from __future__ import annotations
@@ -154,6 +161,64 @@ def calibration_report(sessions: dict[str, Map], window_m: float = 300.0, stride
     }
 
 
+def world_sessions(world_config: Any, seed: int) -> list[Any]:
+    """The benchmark's sessions of the synthetic world built with ``world_config`` and ``seed``.
+
+    The same conversion as :func:`deformap.benchmark.sessions.synthetic_sessions` (which uses the
+    default world config), so an appearance setting can be measured before it becomes the default.
+    """
+    from deformap.benchmark.sessions import Session
+    from deformap.synthetic.world import build_world
+
+    world = build_world(world_config, seed)
+    return [Session(name=name, ground_truth=m.ground_truth, season=int(m.metadata.get("season", k)),
+                    descriptors=m.descriptors)
+            for k, (name, m) in enumerate(sorted(world.sessions.items()))]
+
+
+def benchmark_task_report(sessions: list[Any], config: Any = None, params: Any = None,
+                          every: int = 1) -> dict[str, Any]:
+    """Retrieval statistics on the benchmark's own task pairs with the pipeline's own retrieval.
+
+    The pairs are those ``deformap bench --build`` writes (:func:`deformap.benchmark.build.plan_pairs`
+    on the down-sampled sessions, in its order), the uncertain scenario only (retrieval reads only
+    the descriptors, which both scenarios share). Per pair: the hash-path retrieval
+    (:func:`deformap.retrieval.retrieve_descriptors`, what :func:`deformap.retrieval.retrieve`
+    runs on two maps, with ``config``; default :class:`~deformap.config.Config`) gives the seed
+    precision; exact L2 gives the brute-force seed precision and recall@1 (nearest reference image
+    within D, over the query images with a reference pose within D). ``every`` keeps every n-th pair.
+    """
+    # Upper layers imported here only: the measurement is of the benchmark, the model stays below it.
+    from deformap.benchmark.build import BuildParams, plan_pairs
+    from deformap.benchmark.sessions import downsample_session
+    from deformap.config import Config
+    from deformap.retrieval.index import retrieve_descriptors
+
+    config = config or Config()
+    params = params or BuildParams()
+    radius = config.match_radius_m
+    sessions = [downsample_session(s, config.pose_spacing_m) for s in sessions]
+    by_name = {s.name: s for s in sessions}
+    planned, _ = plan_pairs(sessions, config, params)
+    hash_p, brute_p, recall = [], [], []
+    for p in planned[::every]:
+        qs, rs = by_name[p.query_session], by_name[p.reference_session]
+        (q0, q1), (r0, r1) = p.query_range, p.reference_range
+        qd, rd = qs.descriptors[q0:q1], rs.descriptors[r0:r1]
+        qxy, rxy = qs.ground_truth[q0:q1, :2], rs.ground_truth[r0:r1, :2]
+        seeds = retrieve_descriptors(qd, rd, config).seeds
+        hash_p.append(float((np.linalg.norm(qxy[seeds[:, 0]] - rxy[seeds[:, 1]], axis=1) < radius).mean())
+                      if len(seeds) else 0.0)
+        idx, dist = nearest_references(qd, rd, config.per_query)
+        stats = _statistics(qxy, rxy, idx, dist, config.seeds, radius)
+        brute_p.append(stats.seed_precision)
+        if stats.recall_at_1 is not None:
+            recall.append(stats.recall_at_1)
+    return {"tasks": len(hash_p), "pairs_planned": len(planned), "every": every,
+            "hash_seed_precision": _mean(hash_p), "brute_force_seed_precision": _mean(brute_p),
+            "recall_at_1": _mean(recall)}
+
+
 def format_report(report: dict[str, Any]) -> str:
     """The report as a Markdown table (per ordered pair, then the means)."""
     lines = ["| pair | full: seed precision | full: recall@1 | windows | windows: seed precision | windows: recall@1 |",
@@ -180,11 +245,30 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seed", type=int, nargs="+", default=[0], help="world seeds (default 0)")
     parser.add_argument("--descriptor-dim", type=int, default=4096, help="descriptor length (default 4096)")
     parser.add_argument("--window-m", type=float, default=300.0, help="query window length, metres (default 300)")
+    parser.add_argument("--tasks", action="store_true",
+                        help="measure on the synthetic benchmark's task pairs with the hash-path retrieval")
+    parser.add_argument("--every", type=int, default=1, help="with --tasks: keep every n-th task pair (default 1)")
     args = parser.parse_args(argv)
     import dataclasses
+    import time
 
     config = WorldConfig()
     config = config.replace(appearance=dataclasses.replace(config.appearance, descriptor_dim=args.descriptor_dim))
+    if args.tasks:
+        print("| world seed | tasks | seed precision (hash) | seed precision (brute force) | recall@1 | time (s) |")
+        print("|---|---|---|---|---|---|")
+        means = []
+        for seed in args.seed:
+            start = time.perf_counter()
+            rep = benchmark_task_report(world_sessions(config, seed), every=args.every)
+            row = (rep["hash_seed_precision"], rep["brute_force_seed_precision"], rep["recall_at_1"])
+            means.append(row)
+            print(f"| {seed} | {rep['tasks']} of {rep['pairs_planned']} | {row[0]:.2f} | {row[1]:.2f} | {row[2]:.2f} | "
+                  f"{time.perf_counter() - start:.0f} |", flush=True)
+        if len(means) > 1:
+            m = np.mean(np.array(means, dtype=float), axis=0)
+            print(f"| **mean** | | {m[0]:.2f} | {m[1]:.2f} | {m[2]:.2f} | |")
+        return
     rows = []
     for seed in args.seed:
         world = build_world(config, seed)
