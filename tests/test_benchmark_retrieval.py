@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import subprocess
@@ -30,6 +31,9 @@ def test_benchmark_script_on_two_maps(tmp_path: Path) -> None:
     assert first["brute_force"]["candidates_per_query"] == 300
     assert 0.0 < first["recall_of_brute_force_top"] <= 1.0
     assert first["hash"]["seed_precision"] == 1.0  # planted duplicates are the best pairs
-    assert first["probe"]["same_candidates"] is True and result["probe_stress"]["same_candidates"] is True
+    if importlib.util.find_spec("faiss") is not None:  # the 'bench' extra: our table and faiss agree
+        assert first["probe"]["same_candidates"] is True and result["probe_stress"]["same_candidates"] is True
+    else:  # without faiss the comparison is skipped, not faked
+        assert first["probe"]["same_candidates"] is None
     assert result["memory"]["b"]["index_bytes_per_reference"] > 0
     assert "recall of the brute-force top-N" in run.stdout
