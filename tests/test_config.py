@@ -48,3 +48,9 @@ def test_brute_force_retrieval_from_config() -> None:
     assert hashed.candidates_compared < 20 * 300
     with pytest.raises(ConfigError, match="brute_force_retrieval"):
         Config(brute_force_retrieval="yes")  # type: ignore[arg-type]
+
+
+def test_odometry_noise_model_from_config() -> None:
+    noise = Config(odometry_translation_noise=0.02, odometry_rotation_noise_per_m=0.005).odometry_noise()
+    # A 2 m straight step: sigma_xy = 0.02 * 2 = 0.04 m, sigma_theta = 0.005 * 2 + 0.01 * 0 = 0.01 rad.
+    np.testing.assert_allclose(noise.sigmas(np.array([[2.0, 0.0, 0.0]])), [[0.04, 0.04, 0.01]])

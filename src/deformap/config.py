@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from deformap.errors import ConfigError
+from deformap.odometry import OdometryNoise
 
 
 @dataclass(frozen=True)
@@ -112,6 +113,14 @@ class Config:
             )
         if not self.top_x or any((not isinstance(x, int)) or x < 1 for x in self.top_x):
             raise ConfigError(f"config field 'top_x': must be positive integers, got {self.top_x!r}")
+
+    def odometry_noise(self) -> OdometryNoise:
+        """The odometry noise model (SPEC section 6) these parameters describe."""
+        return OdometryNoise(
+            translation_noise=self.odometry_translation_noise,
+            rotation_noise_per_m=self.odometry_rotation_noise_per_m,
+            rotation_noise_fraction=self.odometry_rotation_noise_fraction,
+        )
 
     def to_dict(self) -> dict[str, Any]:
         """All parameters as a JSON-ready dict."""

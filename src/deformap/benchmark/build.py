@@ -37,7 +37,7 @@ from deformap.benchmark.tasks import (
 from deformap.config import Config
 from deformap.errors import ConfigError, InputError
 from deformap.maps import Map
-from deformap.odometry import OdometryNoise, exact_odometry, simulate_odometry
+from deformap.odometry import exact_odometry, simulate_odometry
 
 MANIFEST = "manifest.json"
 SCENARIOS = ("uncertain", "precise")
@@ -143,15 +143,6 @@ def plan_pairs(
     return planned, segments
 
 
-def noise_from_config(config: Config) -> OdometryNoise:
-    """The odometry noise model of a config."""
-    return OdometryNoise(
-        translation_noise=config.odometry_translation_noise,
-        rotation_noise_per_m=config.odometry_rotation_noise_per_m,
-        rotation_noise_fraction=config.odometry_rotation_noise_fraction,
-    )
-
-
 def task_map(
     session: Session,
     index_range: tuple[int, int],
@@ -200,7 +191,7 @@ def write_pair_maps(
     """Write the three maps of one pair; returns their paths relative to ``out_dir``."""
     from deformap.mapfile import save_map
 
-    noise = noise_from_config(config)
+    noise = config.odometry_noise()
     qs, rs = sessions[planned.query_session], sessions[planned.reference_session]
     q_gt = qs.ground_truth[planned.query_range[0]:planned.query_range[1]]
     r_gt = rs.ground_truth[planned.reference_range[0]:planned.reference_range[1]]

@@ -48,7 +48,7 @@ from deformap.errors import InputError
 from deformap.features.patchnorm import PatchNormSpec, patchnorm_descriptors
 from deformap.mapfile import save_map
 from deformap.maps import Map
-from deformap.odometry import OdometryNoise, exact_odometry, simulate_odometry
+from deformap.odometry import exact_odometry, simulate_odometry
 
 DATA_FILE = "nordland_64x32_gray.npz"
 DATASET = "nordland_64x32_summer_winter"
@@ -133,14 +133,6 @@ def plan_windows(pairs: int, rng: np.random.Generator) -> list[tuple[int, int, i
     return plans
 
 
-def _noise(config: Config) -> OdometryNoise:
-    return OdometryNoise(
-        translation_noise=config.odometry_translation_noise,
-        rotation_noise_per_m=config.odometry_rotation_noise_per_m,
-        rotation_noise_fraction=config.odometry_rotation_noise_fraction,
-    )
-
-
 def _window_map(
     name: str,
     season: str,
@@ -195,7 +187,7 @@ def build_nordland(out_dir: Path, config: Config, seed: int, pairs: int, data_di
     rng = np.random.default_rng(seed)
     truth = track_geometry(data.summer.shape[0], float(spacing), rng)
     plans = plan_windows(pairs, rng)
-    noise = _noise(config)
+    noise = config.odometry_noise()
     maps_dir = Path(out_dir) / "maps"
     geometry = {
         "frame_spacing_m": float(spacing),
