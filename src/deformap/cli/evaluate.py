@@ -75,3 +75,4 @@ def register(cli: click.Group) -> None:
             "config": config.to_dict(), "seed": None,
         })
         write_json(json_out, payload)
+        console.print(f"  wrote {json_out}")
