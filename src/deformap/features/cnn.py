@@ -197,6 +197,16 @@ def load_state_dict(path: str | os.PathLike[str]) -> dict[str, Any]:
     return {k.removeprefix("module."): v for k, v in obj.items()}
 
 
+def preprocessing_record() -> dict[str, Any]:
+    """The ImageNet preprocessing every CNN runtime here applies, as recorded in outputs."""
+    return {
+        "resize_shorter_px": RESIZE_PX,
+        "crop_px": CROP_PX,
+        "mean": list(IMAGENET_MEAN),
+        "std": list(IMAGENET_STD),
+    }
+
+
 def preprocess(images: Sequence[NDArray[np.uint8]], resize_px: int = RESIZE_PX, crop_px: int = CROP_PX) -> NDArray[np.float32]:
     """(B, 3, crop, crop) float32 network input from (H, W, 3) uint8 RGB images (see module docstring)."""
     from PIL import Image
@@ -268,12 +278,7 @@ class CnnExtractor:
             "weights_file": Path(self.weights_path).name,
             "weights_sha256": self.weights_sha256,
             "widths": list(self.widths),
-            "preprocessing": {
-                "resize_shorter_px": RESIZE_PX,
-                "crop_px": CROP_PX,
-                "mean": list(IMAGENET_MEAN),
-                "std": list(IMAGENET_STD),
-            },
+            "preprocessing": preprocessing_record(),
             "device": self.device,
             "runtime": f"torch {self._torch.__version__}",
             "dim": self.dim,

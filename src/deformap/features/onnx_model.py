@@ -18,15 +18,12 @@ from numpy.typing import NDArray
 
 from deformap.errors import InputError
 from deformap.features.cnn import (
-    CROP_PX,
     DEFAULT_LAYER,
-    IMAGENET_MEAN,
-    IMAGENET_STD,
     PREPROCESSING_VERSION,
-    RESIZE_PX,
     ModelFileError,
     file_sha256,
     preprocess,
+    preprocessing_record,
 )
 
 
@@ -84,12 +81,7 @@ class OnnxExtractor:
             "layer": self.layer,
             "weights_file": Path(self.model_path).name,
             "weights_sha256": self.model_sha256,
-            "preprocessing": {
-                "resize_shorter_px": RESIZE_PX,
-                "crop_px": CROP_PX,
-                "mean": list(IMAGENET_MEAN),
-                "std": list(IMAGENET_STD),
-            },
+            "preprocessing": preprocessing_record(),
             "device": self.device,
             "runtime": f"onnxruntime {self._ort_version}",
             "dim": self.dim,
