@@ -110,3 +110,22 @@ def test_wrap_angle_is_idempotent_and_equivalent(theta: float) -> None:
     assert se2.wrap_angle(w) == pytest.approx(w)
     assert np.cos(w) == pytest.approx(np.cos(theta), abs=1e-9)
     assert np.sin(w) == pytest.approx(np.sin(theta), abs=1e-9)
+
+
+def test_adjoint_and_logmap_match_gtsam() -> None:
+    import gtsam
+
+    rng = np.random.default_rng(0)
+    poses = np.column_stack([rng.uniform(-50, 50, (20, 2)), rng.uniform(-3.1, 3.1, 20)])
+    poses[0] = [3.0, -2.0, 1e-9]  # the small-angle series
+    for p, ad, log in zip(poses, se2.adjoint(poses), se2.logmap(poses)):
+        np.testing.assert_allclose(ad, gtsam.Pose2(*p).AdjointMap(), atol=1e-12)
+        np.testing.assert_allclose(log, gtsam.Pose2.Logmap(gtsam.Pose2(*p)), atol=1e-9)
+
+
+def test_adjoint_moves_a_local_perturbation_to_the_parent_frame() -> None:
+    # Pose at (2, 0) facing +90°: a local step 1 m ahead is +y in the parent frame, and a small
+    # local turn ω seen from the parent origin also shifts the pose by ω·(0, -2).
+    ad = se2.adjoint([2.0, 0.0, np.pi / 2])
+    np.testing.assert_allclose(ad @ [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(ad @ [0.0, 0.0, 1.0], [0.0, -2.0, 1.0], atol=1e-12)

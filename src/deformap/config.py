@@ -64,6 +64,10 @@ class Config:
     solver_optimizer: str = "gauss-newton"
     """Optimizer of the merged pose graph: "gauss-newton" or "levenberg-marquardt" (docs/rerank.md
     gives the measurement behind the default)."""
+    # --- PCM and GNC baselines (anchors): deformap.consistency, deformap.methods.pcm / gnc ---
+    pcm_probability: float = 0.99
+    """Probability (0 < p < 1) of the chi-square bound (3 dof) below which two correspondences'
+    cycle error (squared Mahalanobis norm, dimensionless) counts as pairwise consistent."""
     extra: dict[str, Any] = field(default_factory=dict)
     """Free-form parameters of optional components, recorded with the rest."""
 
@@ -111,6 +115,8 @@ class Config:
                 "config field 'solver_optimizer': must be 'gauss-newton' or 'levenberg-marquardt', "
                 f"got {self.solver_optimizer!r}"
             )
+        if not (isinstance(self.pcm_probability, (int, float)) and 0.0 < self.pcm_probability < 1.0):
+            raise ConfigError(f"config field 'pcm_probability': must be a number in (0, 1), got {self.pcm_probability!r}")
         if not self.top_x or any((not isinstance(x, int)) or x < 1 for x in self.top_x):
             raise ConfigError(f"config field 'top_x': must be positive integers, got {self.top_x!r}")
 

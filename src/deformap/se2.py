@@ -101,3 +101,37 @@ def travel_distance(poses: ArrayLike) -> FloatArray:
 def rigid_alignment(query_pose: ArrayLike, reference_pose: ArrayLike) -> FloatArray:
     """The transform ``T`` (query frame → reference frame) with ``compose(T, query_pose) = reference_pose``."""
     return compose(reference_pose, inverse(query_pose))
+
+
+def adjoint(poses: ArrayLike) -> FloatArray:
+    """The adjoint matrices ``Ad_T`` (..., 3, 3) of poses ``T = (x, y, theta)``.
+
+    Tangent vectors are ordered ``(v_x, v_y, omega)`` (metres, radians), as in gtsam's Pose2, and
+    ``T ⊕ Exp(xi) = Exp(Ad_T xi) ⊕ T``: ``Ad_T`` carries a perturbation expressed in the local
+    frame of ``T`` into ``T``'s parent frame. ``Ad_T = [[R, (y, -x)ᵀ], [0, 0, 1]]``.
+    """
+    poses = _as_poses(poses)
+    c, s = np.cos(poses[..., 2]), np.sin(poses[..., 2])
+    out = np.zeros(poses.shape[:-1] + (3, 3))
+    out[..., 0, 0], out[..., 0, 1], out[..., 0, 2] = c, -s, poses[..., 1]
+    out[..., 1, 0], out[..., 1, 1], out[..., 1, 2] = s, c, -poses[..., 0]
+    out[..., 2, 2] = 1.0
+    return out
+
+
+def logmap(poses: ArrayLike) -> FloatArray:
+    """The SE(2) logarithm (..., 3) of poses: the tangent vector ``(v_x, v_y, omega)`` with
+    ``Exp(xi) = T`` (gtsam's ``Pose2.Logmap``), metres and radians, ``omega`` in ``[-pi, pi)``.
+
+    ``v = V(omega)⁻¹ t`` with ``V = [[a, -b], [b, a]]``, ``a = sin(ω)/ω``, ``b = (1 - cos(ω))/ω``;
+    a series replaces ``a`` and ``b`` near ``ω = 0``.
+    """
+    poses = _as_poses(poses)
+    w = wrap_angle(poses[..., 2])
+    small = np.abs(w) < 1e-6
+    safe = np.where(small, 1.0, w)
+    a = np.where(small, 1.0 - w**2 / 6.0, np.sin(safe) / safe)
+    b = np.where(small, w / 2.0 - w**3 / 24.0, (1.0 - np.cos(safe)) / safe)
+    det = a**2 + b**2
+    x, y = poses[..., 0], poses[..., 1]
+    return np.stack([(a * x + b * y) / det, (-b * x + a * y) / det, w], axis=-1)
