@@ -4,7 +4,7 @@ For each winter frame, the summer frames are ranked by L2 distance of the weight
 (patch-normalised, SeqSLAM-style) descriptor; a query is correct at k when one of its k nearest
 summer frames lies within ``tolerance`` frames of the same frame index (frames are aligned across
 seasons). The primary tolerance is +-1 frame, which is the match radius D = 10 m under the
-Nordland benchmark's 6 m frame spacing (deformap.benchmark.nordland); 0 and +-5 frames are shown
+Nordland benchmark's 6 m frame spacing (deformap.experiment.nordland); 0 and +-5 frames are shown
 beside it. Queries are the moving frames 17..3561 (the train stands still before and after).
 
     PYTHONPATH=src python benchmarks/nordland_retrieval.py [--data DIR] [--json out/nordland_retrieval.json]
@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from deformap.atomic import write_json
-from deformap.benchmark.nordland import END_FRAME, FIRST_FRAME, load_nordland
+from deformap.experiment.nordland import END_FRAME, FIRST_FRAME, load_nordland
 from deformap.features.patchnorm import PatchNormSpec, patchnorm_descriptors
 
 KS = (1, 5, 10)

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from deformap.config import Config
-from deformap.methods import run_method
+from deformap.methods import method_names, run_method
 from deformap.posegraph import MergedPoseGraph
 
 
@@ -51,7 +51,7 @@ def demo_tasks(count: int, seed: int, config: Config):
 def time_methods(tasks, config: Config) -> dict:
     rows = []
     for name, q, r, c in tasks:
-        for method in ("naive", "single", "multiple"):
+        for method in method_names():
             t0 = time.perf_counter()
             res = run_method(method, q, r, c, config)
             seconds = time.perf_counter() - t0

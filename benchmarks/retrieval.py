@@ -146,13 +146,13 @@ NORDLAND_DIR = Path(__file__).resolve().parents[2] / "shared" / "data" / "nordla
 def nordland_check(config: Config, tolerance: int = 1) -> dict[str, Any] | None:
     """Real appearance: Nordland winter queries against the summer reference, with the project's
     weight-free patch-normalised descriptor (:mod:`deformap.features.patchnorm`) and the moving
-    frames of :mod:`deformap.benchmark.nordland`. Frames are aligned across seasons, so query k's
+    frames of :mod:`deformap.experiment.nordland`. Frames are aligned across seasons, so query k's
     true match is reference k; a pair is right within ``tolerance`` frames (1 frame = D = 10 m at
     the Nordland benchmark's 6 m spacing). Reports each path's top-1 hit rate (best pair of C
     right), seed precision, candidates per query and time. None when the shared data is absent."""
     if not (NORDLAND_DIR / "nordland_64x32_gray.npz").exists():
         return None
-    from deformap.benchmark.nordland import END_FRAME, FIRST_FRAME, load_nordland
+    from deformap.experiment.nordland import END_FRAME, FIRST_FRAME, load_nordland
     from deformap.features.patchnorm import patchnorm_descriptors
     from deformap.retrieval.codes import hamming
 

@@ -68,7 +68,7 @@ def test_report_covers_every_ordered_pair():
 
 
 def _sessions(desc_a: np.ndarray, desc_b: np.ndarray) -> list:
-    from deformap.benchmark.sessions import Session
+    from deformap.experiment.sessions import Session
 
     gt = _line(desc_a.shape[0])
     return [Session(name="a", ground_truth=gt, season=0, descriptors=desc_a),

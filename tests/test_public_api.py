@@ -49,8 +49,11 @@ def test_entry_point_names_and_parameters(module: str, name: str, params: list[s
 def test_method_registry_and_retrieval_exports() -> None:
     from deformap import methods, retrieval
 
-    assert sorted(methods.METHODS) == ["multiple", "naive", "single"]
-    assert methods.METHODS["naive"] is methods.naive and methods.METHODS["multiple"] is methods.multiple
+    assert methods.method_names()[:3] == ("naive", "single", "multiple")
+    assert methods.get_method("naive").function is methods.naive
+    assert methods.get_method("multiple").function is methods.multiple
+    for name in ("register_method", "get_method", "method_names", "run_method", "MethodSpec", "RankedHypotheses"):
+        assert name in methods.__all__, name
     assert "retrieve" in retrieval.__all__
 
 

@@ -8,8 +8,8 @@ The package reads top to bottom:
 - ``scoring`` and ``evaluation``: consistency, pose correspondences, precision/recall/F.
 - ``synthetic``: the built-in synthetic campus (embedded default data).
 - ``retrieval``: PCA, binary codes, hash table, seeds.
-- ``posegraph``, ``hypotheses``, ``methods``: merge, deform, preemptive re-ranking.
-- ``benchmark``, ``features``: the paper's experiment and image descriptors.
+- ``posegraph``, ``hypotheses``, ``methods`` (a registry of methods): merge, deform, preemptive re-ranking.
+- ``experiment``, ``features``: the paper's benchmark experiment and image descriptors.
 - ``plotting`` and ``cli``: figures and the command line on top.
 """
 

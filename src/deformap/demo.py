@@ -1,13 +1,13 @@
-"""The demo: the three methods on a few query/reference tasks drawn from the synthetic campus.
+"""The demo: every registered method on a few query/reference tasks drawn from the synthetic campus.
 
-Task selection (a simple one; the paper's full protocol lives in :mod:`deformap.benchmark`):
+Task selection (a simple one; the paper's full protocol lives in :mod:`deformap.experiment`):
 draw an ordered pair of different sessions and a query window of ``query_poses`` consecutive
 poses; the poses of the other session that are *co-visible* with the window in ground truth
 (closer than D and heading within ``COVISIBLE_HEADING_RAD``) locate its counterpart; the
 reference window of ``reference_poses`` poses is placed around their median at a random offset.
 A draw is kept when at least ``min_covisible`` query poses of the window have a co-visible pose
 in the reference window. Both windows are cut with :meth:`Map.slice`, so each is in its own frame.
-Every task then runs retrieval once and the three methods on the same correspondences.
+Every task then runs retrieval once and each registered method on the same correspondences.
 """
 
 from __future__ import annotations
@@ -24,9 +24,8 @@ from deformap.assessment import ranked_qualities
 from deformap.config import Config
 from deformap.evaluation import TopXSummary, mean_summaries, top_x_means
 from deformap.maps import Map
-from deformap.methods import RankedHypotheses, run_method
+from deformap.methods import RankedHypotheses, method_names, run_method
 
-METHOD_NAMES = ("naive", "single", "multiple")
 COVISIBLE_HEADING_RAD = np.pi / 4
 """Two poses see the same place when closer than D and facing within 45° of each other."""
 
@@ -124,7 +123,7 @@ class MethodTally:
 
 @dataclass(frozen=True)
 class TaskOutcome:
-    """One task's retrieval and the three methods' ranked hypotheses."""
+    """One task's retrieval and each method's ranked hypotheses."""
 
     task: Task
     retrieval: Any
@@ -133,16 +132,17 @@ class TaskOutcome:
     seed_precision: float
 
 
-def run_task(task: Task, config: Config, methods: Sequence[str] = METHOD_NAMES) -> tuple[TaskOutcome, dict[str, float]]:
-    """Retrieval once, then each method on the same correspondences; returns seconds per method
-    (retrieval time included in each, as each method needs it)."""
+def run_task(task: Task, config: Config, methods: Sequence[str] | None = None) -> tuple[TaskOutcome, dict[str, float]]:
+    """Retrieval once, then each method (default: every registered one) on the same
+    correspondences; returns seconds per method (retrieval time included in each, as each method
+    needs it)."""
     from deformap.retrieval import retrieve
 
     start = time.perf_counter()
     retrieval = retrieve(task.query, task.reference, config)
     retrieval_seconds = time.perf_counter() - start
     ranked, summaries, seconds = {}, {}, {}
-    for name in methods:
+    for name in method_names() if methods is None else methods:
         t0 = time.perf_counter()
         ranked[name] = run_method(name, task.query, task.reference, retrieval, config)
         seconds[name] = retrieval_seconds + time.perf_counter() - t0
@@ -171,16 +171,17 @@ def results_table(methods: dict[str, dict[str, Any]], top_x: Sequence[int]) -> s
 
 def run_demo(tasks: Sequence[Task], config: Config,
              on_task: Callable[[TaskOutcome], None] | None = None) -> dict[str, Any]:
-    """Run the three methods on every task; the ``results.json`` payload (less config and seed)."""
-    tallies = {name: MethodTally() for name in METHOD_NAMES}
+    """Run every registered method on every task; the ``results.json`` payload (less config and seed)."""
+    names = method_names()
+    tallies = {name: MethodTally() for name in names}
     described = []
     for task in tasks:
-        outcome, seconds = run_task(task, config)
-        for name in METHOD_NAMES:
+        outcome, seconds = run_task(task, config, names)
+        for name in names:
             tallies[name].add(outcome.summaries[name], outcome.ranked[name], seconds[name])
         described.append({**task.describe(), "correspondences": int(len(outcome.retrieval.pairs)),
                           "seed_precision": outcome.seed_precision,
-                          "f_measure_at_1": {n: outcome.summaries[n].f_measure[config.top_x[0]] for n in METHOD_NAMES}})
+                          "f_measure_at_1": {n: outcome.summaries[n].f_measure[config.top_x[0]] for n in names}})
         if on_task is not None:
             on_task(outcome)
     return {"tasks": described, "methods": {name: t.to_dict() for name, t in tallies.items()}}

@@ -1,4 +1,4 @@
-"""The whole matching pipeline in one call: retrieval, then one of the three methods.
+"""The whole matching pipeline in one call: retrieval, then one registered method.
 
 ``match(query, reference, "multiple")`` is what ``deformap match`` runs.
 """

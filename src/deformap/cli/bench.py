@@ -34,8 +34,9 @@ def bench(build_dir: Path | None, run_dir: Path | None, report_dir: Path | None,
     """Build (--build DIR) or run (--run DIR) the paper's map-matching benchmark.
 
     --build cuts loop-less maps from the sessions, keeps the pairs with the largest view overlap
-    and saves them in two scenarios (uncertain, precise); --run matches every task with naive,
-    single and multiple and writes per-task results as they finish, then the report.
+    and saves them in two scenarios (uncertain, precise); --run matches every task with every
+    registered method (see `deformap match --help`) and writes per-task results as they finish,
+    then the report.
     """
     from deformap.errors import InputError
 
@@ -46,7 +47,7 @@ def bench(build_dir: Path | None, run_dir: Path | None, report_dir: Path | None,
     if run_dir is not None:
         _run(run_dir, jobs, resume)
     elif report_dir is not None:
-        from deformap.benchmark.report import write_report
+        from deformap.experiment.report import write_report
 
         write_report(report_dir)
         console.print(f"wrote {report_dir / 'report.md'} and {report_dir / 'results.json'}")
@@ -56,7 +57,7 @@ def _build(out: Path, data: str, data_dir: Path | None, descriptor_dir: Path | N
            config_file: Path | None) -> None:
     from rich.table import Table
 
-    from deformap.benchmark.build import BuildParams, build_benchmark
+    from deformap.experiment.build import BuildParams, build_benchmark
 
     config = load_config(config_file)
     with console.status(f"building the {data} benchmark in {out} ..."):
@@ -82,8 +83,8 @@ def _build(out: Path, data: str, data_dir: Path | None, descriptor_dir: Path | N
 def _run(bench_dir: Path, jobs: int | None, resume: bool) -> None:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-    from deformap.benchmark.report import write_report
-    from deformap.benchmark.run import run_benchmark
+    from deformap.experiment.report import write_report
+    from deformap.experiment.run import run_benchmark
 
     state: dict[str, Any] = {}
     with Progress(TextColumn("[bold]bench"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),

@@ -115,3 +115,46 @@ def check_output_folder(path: Path | None, option: str) -> None:
     if path.exists() and not path.is_dir():
         raise OutputError(f"{option} {path}: exists and is not a folder")
     _probe_folder(path, option, path)
+
+
+class RegisteredMethod(click.Choice):
+    """``click.Choice`` over the registered methods, read when the option is shown or parsed
+    (not when the command is defined), so a method registered later is offered too."""
+
+    def __init__(self) -> None:  # no fixed list: see ``choices``
+        self.case_sensitive = True
+
+    @property
+    def choices(self) -> tuple[str, ...]:  # type: ignore[override]
+        from deformap.methods import method_names
+
+        return method_names()
+
+    @choices.setter
+    def choices(self, _value: Any) -> None:  # click's Choice.__init__ assigns it; the registry decides
+        pass
+
+
+class MethodHelpOption(click.Option):
+    """An option whose help lists each registered method with its one-line description."""
+
+    def __init__(self, *args: Any, lead: str = "", **kwargs: Any) -> None:
+        self._lead = lead
+        super().__init__(*args, **kwargs)
+
+    @property
+    def help(self) -> str:  # type: ignore[override]
+        from deformap.methods import get_method, method_names
+
+        listed = "; ".join(f"{n}: {get_method(n).description}" for n in method_names())
+        return f"{self._lead}{listed}."
+
+    @help.setter
+    def help(self, _value: Any) -> None:
+        pass
+
+
+def method_option(default: str, lead: str = "") -> Any:
+    """Add ``--method NAME``: one of the registered methods (the help lists them)."""
+    return click.option("--method", cls=MethodHelpOption, lead=lead, type=RegisteredMethod(), default=default,
+                        show_default=True)

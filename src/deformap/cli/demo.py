@@ -1,4 +1,4 @@
-"""``deformap demo [--tasks N] [--seed S] [--out DIR]``: the three methods on the synthetic campus."""
+"""``deformap demo [--tasks N] [--seed S] [--out DIR]``: every registered method on the synthetic campus."""
 
 from __future__ import annotations
 
@@ -18,14 +18,14 @@ def register(cli: click.Group) -> None:
                   show_default=True, help="Folder for results.json, table.md and the figures.")
     @config_option
     def demo_command(n_tasks: int, seed: int, out_dir: Path, config_file: Path | None) -> None:
-        """Build the synthetic campus, draw tasks, compare naive, single and multiple."""
+        """Build the synthetic campus, draw tasks, compare every registered method (see `deformap match --help`)."""
         import time
 
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
         from rich.table import Table
 
         from deformap.atomic import write_json, write_text
-        from deformap.demo import METHOD_NAMES, results_table, run_demo, select_tasks
+        from deformap.demo import results_table, run_demo, select_tasks
         from deformap.plotting.matching import plot_match
         from deformap.synthetic.world import build_world
 
@@ -45,8 +45,7 @@ def register(cli: click.Group) -> None:
 
             def on_task(outcome) -> None:
                 if outcome.task.id == 0:
-                    for name in METHOD_NAMES:
-                        ranked = outcome.ranked[name]
+                    for name, ranked in outcome.ranked.items():
                         if len(ranked):
                             best = ranked[0]
                             plot_match(out_dir / f"first_task_{name}.png", outcome.task.query, outcome.task.reference,

@@ -6,16 +6,14 @@ from pathlib import Path
 
 import click
 
-from deformap.cli.common import check_output_file, config_option, console, load_config, load_map_pair
+from deformap.cli.common import check_output_file, config_option, console, load_config, load_map_pair, method_option
 
 
 def register(cli: click.Group) -> None:
     @cli.command("match")
     @click.argument("query", metavar="QUERY", type=click.Path(dir_okay=False, path_type=Path))
     @click.argument("reference", metavar="REF", type=click.Path(dir_okay=False, path_type=Path))
-    @click.option("--method", type=click.Choice(["naive", "single", "multiple"]), default="multiple",
-                  show_default=True, help="naive: rigid seeds by L2; single: one deformation per seed; "
-                  "multiple: preemptive re-ranking (the paper's method).")
+    @method_option(default="multiple")
     @click.option("-o", "--out", "out", type=click.Path(dir_okay=False, path_type=Path), required=True,
                   help="JSON file of the ranked hypotheses.")
     @click.option("--plot", "plot", type=click.Path(dir_okay=False, path_type=Path), default=None,

@@ -9,7 +9,7 @@ For a (query, reference) pair with ground truth:
   truth, the share whose single nearest reference image is within ``radius_m``.
 
 :func:`benchmark_task_report` is the calibration measure: it takes the synthetic benchmark's own
-task pairs (planned by :func:`deformap.benchmark.build.plan_pairs`, as ``deformap bench --build
+task pairs (planned by :func:`deformap.experiment.build.plan_pairs`, as ``deformap bench --build
 --data synthetic`` does) and runs the pipeline's own hash-path retrieval on each, beside exact L2
 for reference, because that is the retrieval on the tasks the benchmark scores.
 ``python -m deformap.synthetic.calibration --tasks --seed 0 1 2 3`` prints the table quoted in
@@ -164,10 +164,10 @@ def calibration_report(sessions: dict[str, Map], window_m: float = 300.0, stride
 def world_sessions(world_config: Any, seed: int) -> list[Any]:
     """The benchmark's sessions of the synthetic world built with ``world_config`` and ``seed``.
 
-    The same conversion as :func:`deformap.benchmark.sessions.synthetic_sessions` (which uses the
+    The same conversion as :func:`deformap.experiment.sessions.synthetic_sessions` (which uses the
     default world config), so an appearance setting can be measured before it becomes the default.
     """
-    from deformap.benchmark.sessions import Session
+    from deformap.experiment.sessions import Session
     from deformap.synthetic.world import build_world
 
     world = build_world(world_config, seed)
@@ -180,7 +180,7 @@ def benchmark_task_report(sessions: list[Any], config: Any = None, params: Any =
                           every: int = 1) -> dict[str, Any]:
     """Retrieval statistics on the benchmark's own task pairs with the pipeline's own retrieval.
 
-    The pairs are those ``deformap bench --build`` writes (:func:`deformap.benchmark.build.plan_pairs`
+    The pairs are those ``deformap bench --build`` writes (:func:`deformap.experiment.build.plan_pairs`
     on the down-sampled sessions, in its order), the uncertain scenario only (retrieval reads only
     the descriptors, which both scenarios share). Per pair: the hash-path retrieval
     (:func:`deformap.retrieval.retrieve_descriptors`, what :func:`deformap.retrieval.retrieve`
@@ -189,8 +189,8 @@ def benchmark_task_report(sessions: list[Any], config: Any = None, params: Any =
     within D, over the query images with a reference pose within D). ``every`` keeps every n-th pair.
     """
     # Upper layers imported here only: the measurement is of the benchmark, the model stays below it.
-    from deformap.benchmark.build import BuildParams, plan_pairs
-    from deformap.benchmark.sessions import downsample_session
+    from deformap.experiment.build import BuildParams, plan_pairs
+    from deformap.experiment.sessions import downsample_session
     from deformap.config import Config
     from deformap.retrieval.index import retrieve_descriptors
 

@@ -11,6 +11,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from deformap import se2
+from deformap.config import Config
+
+CIRCUIT_CONFIG = Config(pca_dim=16, code_bits=8, seeds=3, keep=2, iterations=2)
+"""A small, fast config for benchmark tests on circuits: few PCA dimensions, seeds and rounds."""
 
 
 def circuit_poses(corners: ArrayLike, laps: float = 1.0, spacing_m: float = 1.0, start_m: float = 0.0,

@@ -8,39 +8,15 @@ from pathlib import Path
 
 import pytest
 
-from deformap.benchmark import build as build_mod
-from deformap.benchmark import run as run_mod
-from deformap.benchmark.build import BuildParams, build_benchmark
-from deformap.benchmark.report import write_report
-from deformap.benchmark.run import run_benchmark, task_file
+from deformap.experiment.report import write_report
+from deformap.experiment.run import run_benchmark, task_file
 from deformap.cli.app import main
-from deformap.config import Config
-from deformap.testing.bench import circuit_poses, grid_appearance
-
-pytest.importorskip("deformap.retrieval", reason="retrieval not merged yet")
-pytest.importorskip("deformap.methods", reason="methods not merged yet")
-
-RECT = [(0, 0), (100, 0), (100, 50), (0, 50)]
-# small and fast: 32-d descriptors, few seeds and rounds
-CONFIG = Config(pca_dim=16, code_bits=8, seeds=3, keep=2, iterations=2)
-PARAMS = BuildParams(pairs=1, stride_m=50.0, min_length_m=100.0, max_length_m=200.0)
+from deformap.testing.bench import CIRCUIT_CONFIG as CONFIG
 
 
-@pytest.fixture(scope="module")
-def built(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from deformap.benchmark.sessions import Session
-
-    sessions = [Session("a", circuit_poses(RECT, laps=1.5), season=0),
-                Session("b", circuit_poses(RECT, laps=1.2, start_m=50.0), season=1)]
-    out = tmp_path_factory.mktemp("bench")
-    mp = pytest.MonkeyPatch()
-    mp.setattr(build_mod, "synthetic_sessions_for", lambda seed: sessions)
-    mp.setattr(build_mod, "simulated_appearance", lambda seed: grid_appearance(seed=seed))
-    try:
-        build_benchmark(out, data="synthetic", config=CONFIG, params=PARAMS, seed=1)
-    finally:
-        mp.undo()
-    return out
+@pytest.fixture()
+def built(circuit_bench: Path) -> Path:
+    return circuit_bench
 
 
 def fresh(built: Path, tmp_path: Path) -> Path:
@@ -74,20 +50,19 @@ def test_run_then_resume_recomputes_only_the_missing_task(built: Path, tmp_path:
     assert run_benchmark(bench, jobs=1, resume=True).computed == [ids[1]]
 
 
-def test_an_exception_mid_task_leaves_no_partial_file(built: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_an_exception_mid_task_leaves_no_partial_file(built: Path, tmp_path: Path) -> None:
     bench = fresh(built, tmp_path)
-    real = run_mod.resolve_method
+    from deformap.methods import register_method, unregister_method
 
-    def failing(name: str):  # noqa: ANN202
-        if name == "multiple":
-            def boom(*args: object, **kwargs: object) -> None:
-                raise RuntimeError("solver exploded")
-            return boom
-        return real(name)
+    @register_method("exploding", "raises mid-task (test only)")
+    def boom(*args: object, **kwargs: object) -> None:
+        raise RuntimeError("solver exploded")
 
-    monkeypatch.setattr(run_mod, "resolve_method", failing)
-    with pytest.raises(RuntimeError, match="solver exploded"):
-        run_benchmark(bench, jobs=1)
+    try:
+        with pytest.raises(RuntimeError, match="solver exploded"):
+            run_benchmark(bench, jobs=1)
+    finally:
+        unregister_method("exploding")
     tasks_dir = bench / "tasks"
     assert not tasks_dir.exists() or list(tasks_dir.iterdir()) == []
 

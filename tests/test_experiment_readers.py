@@ -7,15 +7,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from deformap.benchmark.gps import GpsCleaning, clean_track, read_nclt_gps, resample_track, to_local_metric
-from deformap.benchmark.kitti import ground_plane_poses, read_kitti_ground_plane, read_kitti_poses
-from deformap.benchmark.nclt import (
+from deformap.experiment.gps import GpsCleaning, clean_track, read_nclt_gps, resample_track, to_local_metric
+from deformap.experiment.kitti import ground_plane_poses, read_kitti_ground_plane, read_kitti_poses
+from deformap.experiment.nclt import (
     interpolate_poses,
     list_cam5_images,
     read_ground_truth,
     read_odometry,
 )
-from deformap.benchmark.sessions import gps_sessions, kitti_sessions, nclt_sessions
+from deformap.experiment.sessions import gps_sessions, kitti_sessions, nclt_sessions
 from deformap.errors import InputError
 from deformap.mapfile import save_map
 from deformap.maps import Map
@@ -210,7 +210,7 @@ def write_long_nclt_session(root: Path, date: str, n: int = 300) -> tuple[str, .
 
 
 def test_benchmark_from_nclt_ground_truth_and_real_descriptors(tmp_path: Path) -> None:
-    from deformap.benchmark.build import BuildParams, build_benchmark
+    from deformap.experiment.build import BuildParams, build_benchmark
     from deformap.config import Config
 
     data, ddir = tmp_path / "nclt", tmp_path / "descriptors"

@@ -10,7 +10,7 @@ import pytest
 from scipy.spatial import cKDTree
 
 from deformap import se2
-from deformap.benchmark.nordland import (
+from deformap.experiment.nordland import (
     DATA_FILE,
     END_FRAME,
     FIRST_FRAME,

@@ -13,8 +13,8 @@ from typing import Any
 import numpy as np
 
 from deformap.atomic import write_json, write_text
-from deformap.benchmark.build import SCENARIOS
-from deformap.benchmark.run import METHODS, load_results
+from deformap.experiment.build import SCENARIOS
+from deformap.experiment.run import load_results
 from deformap.evaluation import TopXSummary, mean_summaries
 
 PAPER_CITATION = (
@@ -68,8 +68,23 @@ def _summary(entry: dict[str, Any]) -> TopXSummary:
     )
 
 
-def aggregate(results: list[dict[str, Any]], methods: tuple[str, ...] = METHODS) -> dict[str, Any]:
-    """Per scenario and method: the mean over tasks (``{"scenarios": {sc: {"tasks", "methods"}}}``)."""
+def result_methods(results: list[dict[str, Any]]) -> tuple[str, ...]:
+    """The methods every task result has, registered ones first in registration order, then the
+    others (a run by a method registered elsewhere) in the order of the first result."""
+    from deformap.methods import method_names
+
+    if not results:
+        return ()
+    common = set(results[0]["methods"]).intersection(*(r["methods"] for r in results[1:]))
+    registered = [m for m in method_names() if m in common]
+    return tuple(registered + [m for m in results[0]["methods"] if m in common and m not in registered])
+
+
+def aggregate(results: list[dict[str, Any]], methods: tuple[str, ...] | None = None) -> dict[str, Any]:
+    """Per scenario and method: the mean over tasks (``{"scenarios": {sc: {"tasks", "methods"}}}``).
+
+    ``methods`` defaults to :func:`result_methods` (those every result has)."""
+    methods = result_methods(results) if methods is None else methods
     scenarios: dict[str, Any] = {}
     for sc in SCENARIOS:
         rs = [r for r in results if r["task"]["scenario"] == sc]
@@ -97,6 +112,8 @@ def findings(scenarios: dict[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = {"similar_f": SIMILAR_F}
     for sc, entry in scenarios.items():
         f = {m: entry["methods"][m][_F] for m in entry["methods"]}
+        if not {"naive", "single", "multiple"} <= set(f):
+            continue  # the paper's findings compare its three methods
         xs = list(f["multiple"])
         order_at = {x: f["multiple"][x] > f["single"][x] > f["naive"][x] for x in xs}
         similar_at = {x: abs(f["single"][x] - f["multiple"][x]) <= SIMILAR_F
@@ -178,20 +195,36 @@ def write_report(bench_dir: str | Path, figures: bool = True) -> dict[str, Any]:
     }
     figure_names: dict[str, str] = {}
     if figures:
-        from deformap.plotting.bench import plot_gallery, plot_per_task_f1
+        from deformap.plotting.bench import pick_gallery, plot_gallery, plot_per_task_f1
 
+        methods = result_methods(results)
         fig_dir = bench / "figures"
         for sc in scenarios:
             name = f"figures/per_task_f1_{sc}.png"
-            plot_per_task_f1([r for r in results if r["task"]["scenario"] == sc], sc, bench / name)
+            plot_per_task_f1([r for r in results if r["task"]["scenario"] == sc], sc, bench / name, methods)
             figure_names[f"per_task_{sc}"] = name
-        gallery = [r for r in results if r["task"]["scenario"] == "uncertain"] or results
-        plot_gallery(bench, gallery, fig_dir / "gallery.png")
+        gallery = pick_gallery([r for r in results if r["task"]["scenario"] == "uncertain"] or results)
+        plot_gallery(gallery, [_ground_truth_view(bench, r) for r in gallery], fig_dir / "gallery.png", methods)
         figure_names["gallery"] = "figures/gallery.png"
         payload["figures"] = figure_names
     write_json(bench / "results.json", payload)
     write_text(bench / "report.md", report_markdown(manifest, payload, figure_names))
     return payload
+
+
+def _ground_truth_view(bench: Path, result: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A task's ground truth as the gallery draws it: both maps' ground-truth poses seen from the
+    reference's first pose (the frame the hypotheses are in) and the ground-truth correspondences."""
+    from deformap import se2
+    from deformap.evaluation import ground_truth_correspondences
+    from deformap.mapfile import load_map
+
+    query = load_map(bench / result["task"]["query"])
+    reference = load_map(bench / result["task"]["reference"])
+    radius = float(result["config"]["match_radius_m"])
+    gt_corr = ground_truth_correspondences(query.ground_truth, reference.ground_truth, radius)
+    to_ref = se2.inverse(reference.ground_truth[0])
+    return se2.compose(to_ref, query.ground_truth), se2.compose(to_ref, reference.ground_truth), gt_corr
 
 
 def _where(at: dict[str, bool]) -> str:
@@ -229,9 +262,10 @@ def report_markdown(manifest: dict[str, Any], payload: dict[str, Any], figure_na
         if f"per_task_{sc}" in figure_names:
             out += [f"![per-task F@1, {sc}]({figure_names[f'per_task_{sc}']})", ""]
     if "gallery" in figure_names:
+        methods = list(next(iter(payload["scenarios"].values()))["methods"]) if payload["scenarios"] else []
         out += ["## Example tasks (the paper's Fig. B layout)", "",
-                "Each example: naive (top left), single (top right), multiple (bottom left), ground truth "
-                "(bottom right); query orange, reference red, correspondences blue.", "",
+                f"Each example: the top hypothesis of {', '.join(methods)} (row by row), then the ground truth; "
+                "query orange, reference red, correspondences blue.", "",
                 f"![gallery]({figure_names['gallery']})", ""]
     sessions = _session_table(manifest)
     if sessions:

@@ -1,7 +1,7 @@
 """Running the benchmark: every task of a manifest with every method, one result file per task.
 
-Each task (one query/reference pair in one scenario) is matched by each method (naive, single,
-multiple) from one shared retrieval; its result is written atomically to ``DIR/tasks/<id>.json``
+Each task (one query/reference pair in one scenario) is matched by each registered method
+(:mod:`deformap.methods.registry`) from one shared retrieval; its result is written atomically to ``DIR/tasks/<id>.json``
 as soon as the task completes, so a run stopped at any point (killed, interrupted, an exception)
 leaves only complete task files. ``resume=True`` keeps every task file whose task record and
 config equal the manifest's and computes only the others. Tasks run in worker processes
@@ -22,25 +22,12 @@ from typing import Any
 import numpy as np
 
 from deformap.atomic import write_json
-from deformap.benchmark.build import load_manifest
+from deformap.experiment.build import load_manifest
 from deformap.config import Config
 from deformap.errors import InputError
 
-METHODS = ("naive", "single", "multiple")
 TASKS_DIR = "tasks"
 GALLERY_DECIMALS = 2
-
-
-def resolve_method(name: str) -> Callable[..., Any]:
-    """The matching function ``(query, reference, retrieval, config) -> ranked hypotheses``."""
-    import deformap.methods as methods
-
-    fn = getattr(methods, name, None)
-    if fn is None and hasattr(methods, "METHODS"):
-        fn = methods.METHODS.get(name)
-    if fn is None or not callable(fn):
-        raise InputError(f"unknown method {name!r}")
-    return fn
 
 
 def task_file(bench_dir: Path, task_id: str) -> Path:
@@ -52,16 +39,20 @@ def _rounded(a: Any) -> list[Any]:
 
 
 def run_task(bench_dir: Path, task: dict[str, Any], config: Config, seed: int,
-             methods: Sequence[str] = METHODS) -> dict[str, Any]:
+             methods: Sequence[str] | None = None) -> dict[str, Any]:
     """Match one task with every method and evaluate the top hypotheses against the ground truth.
 
+    ``methods``: names of registered methods (default: all, in registration order).
     Returns the task's result (JSON-ready): per method the top-X means of precision, recall and F,
     the number of hypotheses, the seconds taken (retrieval included), the (tp, fp, fn) of the top
     hypotheses and the top hypothesis's merged poses (for the gallery).
     """
     from deformap.evaluation import top_x_means
     from deformap.mapfile import load_map
+    from deformap.methods import get_method, method_names
     from deformap.retrieval import retrieve
+
+    specs = [get_method(name) for name in (method_names() if methods is None else methods)]
 
     query = load_map(Path(bench_dir) / task["query"])
     reference = load_map(Path(bench_dir) / task["reference"])
@@ -72,10 +63,10 @@ def run_task(bench_dir: Path, task: dict[str, Any], config: Config, seed: int,
     retrieval_s = time.perf_counter() - started
     depth = max(config.top_x)
     out_methods: dict[str, Any] = {}
-    for name in methods:
-        fn = resolve_method(name)
+    for spec in specs:
+        name = spec.name
         t0 = time.perf_counter()
-        hypotheses = list(fn(query, reference, retrieval, config))
+        hypotheses = list(spec.function(query, reference, retrieval, config))
         seconds = time.perf_counter() - t0 + retrieval_s
         qualities = [_quality(query, reference, h, config) for h in hypotheses[:depth]]
         entry: dict[str, Any] = {
@@ -84,7 +75,7 @@ def run_task(bench_dir: Path, task: dict[str, Any], config: Config, seed: int,
             "seconds": seconds,
             "quality": [[q.tp, q.fp, q.fn] for q in qualities],
         }
-        if hypotheses and getattr(hypotheses[0], "merged_query", None) is not None:
+        if hypotheses and hypotheses[0].merged_query is not None:
             top = hypotheses[0]
             entry["top"] = {
                 "score": None if top.score is None else float(top.score),
@@ -134,7 +125,7 @@ def _run_and_write(bench_dir: str, task: dict[str, Any], config_dict: dict[str, 
     return str(task["id"])
 
 
-def finished(bench_dir: Path, task: dict[str, Any], config: Config, methods: Sequence[str] = METHODS) -> bool:
+def finished(bench_dir: Path, task: dict[str, Any], config: Config, methods: Sequence[str]) -> bool:
     """Whether a complete result for exactly this task record and config is on disk."""
     path = task_file(bench_dir, task["id"])
     try:
@@ -163,7 +154,7 @@ def run_benchmark(
     resume: bool = False,
     on_start: Callable[[int, int], None] | None = None,
     on_done: Callable[[str], None] | None = None,
-    methods: Sequence[str] = METHODS,
+    methods: Sequence[str] | None = None,
 ) -> RunSummary:
     """Run every task of ``bench_dir/manifest.json`` not yet finished (with ``resume``) or all.
 
@@ -171,7 +162,11 @@ def run_benchmark(
         jobs: worker processes (default: the machine's cores); 1 runs in this process.
         on_start: called once with (tasks to compute, tasks kept).
         on_done: called with each task id as it completes.
+        methods: names of registered methods (default: all, in registration order).
     """
+    from deformap.methods import get_method, method_names
+
+    methods = method_names() if methods is None else tuple(get_method(name).name for name in methods)
     bench = Path(bench_dir)
     manifest = load_manifest(bench)
     config = Config.from_dict(manifest.get("config", {}))
@@ -188,7 +183,6 @@ def run_benchmark(
             todo.append(task)
     if on_start is not None:
         on_start(len(todo), len(summary.skipped))
-    methods = tuple(methods)
     if jobs == 1 or len(todo) <= 1:
         for task in todo:
             summary.computed.append(_run_and_write(str(bench), task, config.to_dict(), seed, methods))

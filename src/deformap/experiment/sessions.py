@@ -4,8 +4,8 @@ metres and radians), down-sampled to about one pose per metre, with real or simu
 Sources: the synthetic campus (:func:`synthetic_sessions`), NCLT ground truth with optional real
 descriptors (:func:`nclt_sessions`), the NCLT 2012-01-08 consumer GPS log split into time windows
 (:func:`gps_sessions`) and KITTI odometry ground truth (:func:`kitti_sessions`). Readers of the
-file formats live in :mod:`deformap.benchmark.nclt`, :mod:`~deformap.benchmark.gps` and
-:mod:`~deformap.benchmark.kitti`.
+file formats live in :mod:`deformap.experiment.nclt`, :mod:`~deformap.experiment.gps` and
+:mod:`~deformap.experiment.kitti`.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from deformap import se2
-from deformap.benchmark.tasks import downsample_by_distance
+from deformap.experiment.tasks import downsample_by_distance
 from deformap.errors import InputError
 
 
@@ -98,7 +98,7 @@ def synthetic_sessions(seed: int) -> list[Session]:
 
 def kitti_sessions(data_dir: Path, sequences: tuple[str, ...] | None = None) -> list[Session]:
     """KITTI sequences with revisits as sessions (one drive each; passes pair within a drive)."""
-    from deformap.benchmark.kitti import REVISIT_SEQUENCES, read_kitti_ground_plane
+    from deformap.experiment.kitti import REVISIT_SEQUENCES, read_kitti_ground_plane
 
     out = []
     for k, seq in enumerate(sequences or REVISIT_SEQUENCES):
@@ -114,7 +114,7 @@ def kitti_sessions(data_dir: Path, sequences: tuple[str, ...] | None = None) -> 
 def gps_sessions(data_dir: Path, windows: int, cleaning: Any = None) -> tuple[list[Session], dict[str, Any]]:
     """The NCLT 2012-01-08 GPS log, cleaned, resampled at 1 m and split into ``windows`` equal time
     windows ("w0", "w1", ...), each a session with its own season; returns the cleaning report too."""
-    from deformap.benchmark.gps import GpsCleaning, clean_track, read_nclt_gps, resample_track
+    from deformap.experiment.gps import GpsCleaning, clean_track, read_nclt_gps, resample_track
 
     params = cleaning or GpsCleaning()
     path = Path(data_dir) / "gps.csv"
@@ -163,7 +163,7 @@ def nclt_sessions(
     without a descriptor are dropped. Without it, appearance is simulated (season = session order).
     Session names are the paper's: "01" for 2012-01-22 and so on (month of the date).
     """
-    from deformap.benchmark.nclt import interpolate_poses, list_cam5_images, read_ground_truth
+    from deformap.experiment.nclt import interpolate_poses, list_cam5_images, read_ground_truth
 
     if dates is None:
         dates = tuple(sorted({p.stem[len("groundtruth_"):] for p in Path(data_dir).rglob("groundtruth_*.csv")}))

@@ -7,7 +7,7 @@ from typing import Any
 
 import pytest
 
-from deformap.benchmark.report import PAPER_RESULTS, aggregate, findings, pair_of, table_markdown
+from deformap.experiment.report import PAPER_RESULTS, aggregate, findings, pair_of, table_markdown
 from deformap.plotting.bench import pick_gallery, plot_per_task_f1
 
 
@@ -62,7 +62,7 @@ def test_table_has_the_paper_layout_with_the_paper_rows() -> None:
 def test_per_task_plot_and_gallery_choice(tmp_path: Path) -> None:
     rs = [result(f"t{k}", "uncertain", {"naive": 0.1 * k, "single": 0.5, "multiple": 0.7}, pair=f"qa_r{'bcd'[k % 3]}_0{k}")
           for k in range(6)]
-    out = plot_per_task_f1(rs, "uncertain", tmp_path / "f1.png")
+    out = plot_per_task_f1(rs, "uncertain", tmp_path / "f1.png", ("naive", "single", "multiple"))
     assert out.stat().st_size > 1000
     chosen = pick_gallery(rs, count=4)
     assert [r["id"] for r in chosen] == ["t0", "t1", "t2", "t3"]  # one per session pair, then fill

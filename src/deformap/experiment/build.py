@@ -1,7 +1,7 @@
 """Building the paper's benchmark (SPEC section 6): from sessions to saved task maps and a manifest.
 
 Steps: down-sample each session (about one pose per ``Config.pose_spacing_m``); cut it into
-loop-less candidate maps (:func:`deformap.benchmark.tasks.loopless_segments`, the 100 m rule with
+loop-less candidate maps (:func:`deformap.experiment.tasks.loopless_segments`, the 100 m rule with
 ground-truth co-visibility); for each ordered session pair keep the ``pairs`` candidate pairs with
 the largest view overlap (0 excluded); write each pair's maps: the query from noisy odometry, and
 the reference twice, noisy (``uncertain`` scenario) and exact (``precise`` scenario). Every random
@@ -26,8 +26,8 @@ from numpy.typing import NDArray
 
 from deformap import se2
 from deformap.atomic import write_json
-from deformap.benchmark.sessions import Session, downsample_session
-from deformap.benchmark.tasks import (
+from deformap.experiment.sessions import Session, downsample_session
+from deformap.experiment.tasks import (
     CoVisibility,
     loopless_segments,
     select_pairs,
@@ -354,15 +354,15 @@ def build_benchmark(
         if data == "synthetic":
             sessions = synthetic_sessions_for(seed)
         elif data == "nclt-gps":
-            from deformap.benchmark.sessions import gps_sessions
+            from deformap.experiment.sessions import gps_sessions
 
             sessions, source["gps"] = gps_sessions(folder, params.gps_windows)
         elif data == "kitti":
-            from deformap.benchmark.sessions import kitti_sessions
+            from deformap.experiment.sessions import kitti_sessions
 
             sessions, same_session = kitti_sessions(folder), True
         else:
-            from deformap.benchmark.sessions import nclt_sessions
+            from deformap.experiment.sessions import nclt_sessions
 
             sessions = nclt_sessions(folder, descriptor_dir=None if descriptor_dir is None else Path(descriptor_dir))
         describe = None if all(s.descriptors is not None for s in sessions) else simulated_appearance(seed)
@@ -390,17 +390,17 @@ def build_benchmark(
 
 def synthetic_sessions_for(seed: int) -> list[Session]:
     """The synthetic campus sessions (kept as a seam so tests can substitute small sessions)."""
-    from deformap.benchmark.sessions import synthetic_sessions
+    from deformap.experiment.sessions import synthetic_sessions
 
     return synthetic_sessions(seed)
 
 
 def _nordland(out: Path, config: Config, seed: int, pairs: int, data_dir: Path) -> list[dict[str, Any]]:
     try:
-        from deformap.benchmark.nordland import build_nordland
+        from deformap.experiment.nordland import build_nordland
     except ModuleNotFoundError as exc:
-        if exc.name in ("deformap.benchmark.nordland",):
-            raise InputError("--data nordland: the Nordland builder (deformap.benchmark.nordland) is not installed") from None
+        if exc.name in ("deformap.experiment.nordland",):
+            raise InputError("--data nordland: the Nordland builder (deformap.experiment.nordland) is not installed") from None
         raise
     return build_nordland(out, config, seed, pairs, data_dir)
 

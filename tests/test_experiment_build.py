@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from deformap import se2
-from deformap.benchmark import build as build_mod
-from deformap.benchmark.build import BuildParams, build_benchmark, build_tasks, plan_pairs
-from deformap.benchmark.sessions import Session
+from deformap.experiment import build as build_mod
+from deformap.experiment.build import BuildParams, build_benchmark, build_tasks, plan_pairs
+from deformap.experiment.sessions import Session
 from deformap.config import Config
 from deformap.errors import ConfigError, InputError
 from deformap.mapfile import load_map
@@ -94,7 +94,7 @@ def test_bad_inputs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
         BuildParams(pairs=0)
     with pytest.raises(InputError, match="unknown --data"):
         build_benchmark(tmp_path, data="mars")
-    monkeypatch.setitem(sys.modules, "deformap.benchmark.nordland", None)
+    monkeypatch.setitem(sys.modules, "deformap.experiment.nordland", None)
     with pytest.raises(InputError, match="Nordland builder"):
         build_benchmark(tmp_path, data="nordland")
     with pytest.raises(InputError, match="no manifest"):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from deformap.benchmark.tasks import (
+from deformap.experiment.tasks import (
     CoVisibility,
     downsample_by_distance,
     first_loop_partner,

@@ -1,0 +1,27 @@
+"""Map-matching methods: each is a function ``(query, reference, retrieval, config) ->
+RankedHypotheses`` registered in :mod:`deformap.methods.registry`.
+
+To add a method, write one module in this package that registers its function with
+``@register_method(name, description)`` and add one import line below; the command line, the
+demo, the benchmark, its report and its figures then list it.
+"""
+
+from deformap.methods.registry import (
+    MethodFunction,
+    MethodSpec,
+    get_method,
+    method_names,
+    register_method,
+    run_method,
+    unregister_method,
+)
+from deformap.methods.result import RankedHypotheses
+from deformap.methods.run_state import MethodRun, rank_by_score
+
+# Registered methods, in the order they are listed everywhere (one import line per method module).
+from deformap.methods.paper import multiple, naive, single  # noqa: E402  (registers naive, single, multiple)
+
+__all__ = [
+    "MethodFunction", "MethodRun", "MethodSpec", "RankedHypotheses", "get_method", "method_names", "multiple",
+    "naive", "rank_by_score", "register_method", "run_method", "single", "unregister_method",
+]

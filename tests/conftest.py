@@ -1,0 +1,33 @@
+"""Fixtures shared by several test modules."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from deformap.testing.bench import CIRCUIT_CONFIG
+
+
+@pytest.fixture(scope="session")
+def circuit_bench(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A built benchmark of 2 tasks x 2 scenarios from two sessions driving laps of a 100 m x 50 m
+    rectangle (grid appearance), in a folder tests copy before running it."""
+    from deformap.experiment import build as build_mod
+    from deformap.experiment.build import BuildParams, build_benchmark
+    from deformap.experiment.sessions import Session
+    from deformap.testing.bench import circuit_poses, grid_appearance
+
+    rect = [(0, 0), (100, 0), (100, 50), (0, 50)]
+    sessions = [Session("a", circuit_poses(rect, laps=1.5), season=0),
+                Session("b", circuit_poses(rect, laps=1.2, start_m=50.0), season=1)]
+    out = tmp_path_factory.mktemp("circuit_bench")
+    mp = pytest.MonkeyPatch()
+    mp.setattr(build_mod, "synthetic_sessions_for", lambda seed: sessions)
+    mp.setattr(build_mod, "simulated_appearance", lambda seed: grid_appearance(seed=seed))
+    try:
+        build_benchmark(out, data="synthetic", config=CIRCUIT_CONFIG,
+                        params=BuildParams(pairs=1, stride_m=50.0, min_length_m=100.0, max_length_m=200.0), seed=1)
+    finally:
+        mp.undo()
+    return out
