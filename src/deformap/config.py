@@ -67,7 +67,16 @@ class Config:
     # --- PCM and GNC baselines (anchors): deformap.consistency, deformap.methods.pcm / gnc ---
     pcm_probability: float = 0.99
     """Probability (0 < p < 1) of the chi-square bound (3 dof) below which two correspondences'
-    cycle error (squared Mahalanobis norm, dimensionless) counts as pairwise consistent."""
+    cycle error (squared Mahalanobis norm, dimensionless) counts as pairwise consistent; GNC's
+    inlier bound on a loop's whitened residual is the same quantile."""
+    pcm_cliques: int = 10
+    """Hypotheses of pcm: the maximum clique, then the maximum clique of the pairs left, and so on."""
+    pcm_time_cap_s: float = 5.0
+    """Seconds (wall clock) the exact maximum-clique searches of one task may take together; after
+    that pcm takes greedy cliques and flags them."""
+    gnc_max_candidates: int = 500
+    """Loop candidates of one gnc run: all of C up to this many pairs, else this many pairs of C
+    closest together in the seed's rigid alignment (keeps dense C tractable)."""
     extra: dict[str, Any] = field(default_factory=dict)
     """Free-form parameters of optional components, recorded with the rest."""
 
@@ -117,6 +126,14 @@ class Config:
             )
         if not (isinstance(self.pcm_probability, (int, float)) and 0.0 < self.pcm_probability < 1.0):
             raise ConfigError(f"config field 'pcm_probability': must be a number in (0, 1), got {self.pcm_probability!r}")
+        if not isinstance(self.pcm_cliques, int) or isinstance(self.pcm_cliques, bool) or self.pcm_cliques < 1:
+            raise ConfigError(f"config field 'pcm_cliques': must be a positive integer, got {self.pcm_cliques!r}")
+        if not (isinstance(self.pcm_time_cap_s, (int, float)) and self.pcm_time_cap_s >= 0):
+            raise ConfigError(f"config field 'pcm_time_cap_s': must be a non-negative number, got {self.pcm_time_cap_s!r}")
+        if not isinstance(self.gnc_max_candidates, int) or isinstance(self.gnc_max_candidates, bool) \
+                or self.gnc_max_candidates < 1:
+            raise ConfigError(
+                f"config field 'gnc_max_candidates': must be a positive integer, got {self.gnc_max_candidates!r}")
         if not self.top_x or any((not isinstance(x, int)) or x < 1 for x in self.top_x):
             raise ConfigError(f"config field 'top_x': must be positive integers, got {self.top_x!r}")
 

@@ -20,6 +20,9 @@ from deformap.methods.run_state import MethodRun, rank_by_score
 
 # Registered methods, in the order they are listed everywhere (one import line per method module).
 from deformap.methods.paper import multiple, naive, single  # noqa: E402  (registers naive, single, multiple)
+# The baselines' modules keep their module names (deformap.methods.pcm is the module, its function
+# deformap.methods.pcm.pcm), so their helpers stay importable.
+from deformap.methods import pcm, gnc  # noqa: E402,F401  (registers pcm, gnc)
 
 __all__ = [
     "MethodFunction", "MethodRun", "MethodSpec", "RankedHypotheses", "get_method", "method_names", "multiple",

@@ -1,0 +1,123 @@
+"""Maximum cliques of a consistency graph (for PCM, :mod:`deformap.methods.pcm`), exact within a
+time cap, with a greedy heuristic when the cap is hit.
+
+Why networkx: it is well kept, pure Python (no build step on any platform), already a default
+dependency, and its Bron–Kerbosch enumeration with Tomita pivoting (``networkx.find_cliques``) is
+exact and is a generator, so the search can stop at a deadline between two maximal cliques
+(``max_weight_clique`` is exact too but cannot be interrupted). Three things keep the exact
+search small: a greedy clique gives a lower bound ``w``; only the ``w``-core (vertices of degree
+at least ``w``) can hold a larger clique, so the search runs there; when that core has at most
+``w`` vertices the greedy clique is already maximum. Among maximal cliques of equal size the one
+with the smallest summed weight (the descriptor distances) wins, then the earlier found.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import networkx as nx
+import numpy as np
+from numpy.typing import NDArray
+
+GREEDY_STARTS = 20
+"""Start vertices (highest degree first) tried by the greedy heuristic."""
+
+
+@dataclass(frozen=True)
+class Clique:
+    """A clique of the consistency graph.
+
+    Attributes:
+        vertices: (k,) int64 vertex indices, ascending.
+        exact: True when it is a maximum clique of the graph searched (the search finished);
+            False when the time cap was hit and it is the best of the greedy heuristic and the
+            cliques enumerated so far.
+    """
+
+    vertices: NDArray[np.int64]
+    exact: bool
+
+
+def _k_core(adjacency: NDArray[np.bool_], active: NDArray[np.bool_], k: int) -> NDArray[np.bool_]:
+    """The vertices of the k-core of the subgraph on ``active`` (peeled until every degree >= k)."""
+    core = active.copy()
+    while True:
+        degree = adjacency[:, core].sum(axis=1) - 1  # the diagonal is True: no self-count
+        drop = core & (degree < k)
+        if not drop.any():
+            return core
+        core &= ~drop
+
+
+def greedy_clique(adjacency: NDArray[np.bool_], active: NDArray[np.bool_], weights: NDArray[np.float64]) -> NDArray[np.int64]:
+    """A maximal clique by greedy growth: from each of the :data:`GREEDY_STARTS` highest-degree
+    active vertices, add vertices in decreasing degree order while they are adjacent to all
+    members; the largest (then lightest) result. ``adjacency`` has a True diagonal."""
+    idx = np.flatnonzero(active)
+    if idx.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    degree = adjacency[np.ix_(idx, idx)].sum(axis=1)
+    order = idx[np.lexsort((weights[idx], -degree))]
+    best: NDArray[np.int64] = order[:1]
+    for start in order[:GREEDY_STARTS]:
+        allowed = adjacency[start] & active
+        members = []
+        for v in order:
+            if allowed[v]:
+                members.append(v)
+                allowed &= adjacency[v]
+        clique = np.array(sorted(members), dtype=np.int64)
+        if (clique.size, -weights[clique].sum()) > (best.size, -weights[best].sum()):
+            best = clique
+    return np.sort(best)
+
+
+def maximum_clique(adjacency: NDArray[np.bool_], active: NDArray[np.bool_], weights: NDArray[np.float64],
+                   deadline: float) -> Clique:
+    """A maximum clique of the subgraph of ``adjacency`` (n×n bool, True diagonal) on ``active``.
+
+    Args:
+        weights: (n,) tie-break among cliques of equal size: the smallest sum wins.
+        deadline: ``time.perf_counter()`` value after which the exact search stops.
+    """
+    best = greedy_clique(adjacency, active, weights)
+    if best.size == 0:
+        return Clique(best, exact=True)
+    core = _k_core(adjacency, active, best.size)  # a larger clique's vertices have degree >= best.size
+    idx = np.flatnonzero(core)
+    if idx.size <= best.size:
+        return Clique(best, exact=True)
+    sub = adjacency[np.ix_(idx, idx)].copy()
+    np.fill_diagonal(sub, False)
+    graph = nx.from_numpy_array(sub.astype(np.uint8))
+    key = (best.size, -weights[best].sum())
+    for found in nx.find_cliques(graph):
+        if time.perf_counter() > deadline:
+            return Clique(best, exact=False)
+        if len(found) >= best.size:
+            clique = np.sort(idx[np.asarray(found, dtype=np.int64)])
+            candidate = (clique.size, -weights[clique].sum())
+            if candidate > key:
+                best, key = clique, candidate
+    return Clique(best, exact=True)
+
+
+def peeled_cliques(adjacency: NDArray[np.bool_], weights: NDArray[np.float64], count: int,
+                   time_cap_s: float) -> list[Clique]:
+    """Up to ``count`` vertex-disjoint cliques: the maximum clique, then the maximum clique of the
+    graph without its vertices, and so on (each is a distinct answer, not a near-copy of the
+    first). The exact searches share ``time_cap_s`` seconds; after that, each remaining clique is
+    the greedy one (``exact=False``)."""
+    n = adjacency.shape[0]
+    active = np.ones(n, dtype=bool)
+    deadline = time.perf_counter() + time_cap_s
+    out: list[Clique] = []
+    while len(out) < count and active.any():
+        if time.perf_counter() > deadline:
+            clique = Clique(greedy_clique(adjacency, active, weights), exact=False)
+        else:
+            clique = maximum_clique(adjacency, active, weights, deadline)
+        out.append(clique)
+        active[clique.vertices] = False
+    return out

@@ -1,0 +1,75 @@
+"""Maximum cliques of small hand-made consistency graphs (deformap.methods.cliques)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from deformap.methods.cliques import greedy_clique, maximum_clique, peeled_cliques
+
+
+def _graph(n: int, edges: list[tuple[int, int]]) -> np.ndarray:
+    a = np.eye(n, dtype=bool)
+    for i, j in edges:
+        a[i, j] = a[j, i] = True
+    return a
+
+
+# 0-1-2-3 is a 4-clique; 4-5-6 a triangle; 3-4 and 2-5 tie the two; 7 is alone.
+EDGES = [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3), (4, 5), (4, 6), (5, 6), (3, 4), (2, 5)]
+
+
+def test_maximum_clique_of_a_hand_made_graph() -> None:
+    a = _graph(8, EDGES)
+    clique = maximum_clique(a, np.ones(8, dtype=bool), np.zeros(8), deadline=float("inf"))
+    assert clique.exact
+    assert clique.vertices.tolist() == [0, 1, 2, 3]
+
+
+def test_peeling_gives_disjoint_cliques_largest_first() -> None:
+    a = _graph(8, EDGES)
+    cliques = peeled_cliques(a, np.zeros(8), count=10, time_cap_s=60.0)
+    assert [c.vertices.tolist() for c in cliques] == [[0, 1, 2, 3], [4, 5, 6], [7]]
+    assert all(c.exact for c in cliques)
+    assert len(peeled_cliques(a, np.zeros(8), count=2, time_cap_s=60.0)) == 2
+
+
+def test_equal_sizes_go_to_the_lighter_clique() -> None:
+    # Two triangles sharing nothing: the one with the smaller summed weight (descriptor distance) wins.
+    a = _graph(6, [(0, 1), (0, 2), (1, 2), (3, 4), (3, 5), (4, 5)])
+    w = np.array([5.0, 5.0, 5.0, 1.0, 1.0, 1.0])
+    assert maximum_clique(a, np.ones(6, dtype=bool), w, float("inf")).vertices.tolist() == [3, 4, 5]
+    assert greedy_clique(a, np.ones(6, dtype=bool), w).tolist() == [3, 4, 5]
+
+
+def test_exact_search_beats_a_fooled_greedy() -> None:
+    # Vertex 0 has the highest degree but lies in no 4-clique: greedy from it finds a triangle;
+    # {4, 5, 6, 7} is the maximum clique.
+    edges = [(0, 1), (0, 2), (0, 3), (0, 4), (0, 5), (1, 2), (4, 5), (4, 6), (4, 7), (5, 6), (5, 7), (6, 7)]
+    a = _graph(8, edges)
+    clique = maximum_clique(a, np.ones(8, dtype=bool), np.zeros(8), float("inf"))
+    assert clique.exact and clique.vertices.tolist() == [4, 5, 6, 7]
+
+
+def test_time_cap_flags_the_heuristic() -> None:
+    a = _graph(8, EDGES)
+    cliques = peeled_cliques(a, np.zeros(8), count=3, time_cap_s=0.0)
+    assert not any(c.exact for c in cliques)
+    assert cliques[0].vertices.size >= 3  # greedy still returns a clique
+    for c in cliques:
+        sub = a[np.ix_(c.vertices, c.vertices)]
+        assert sub.all()
+
+
+def test_random_graphs_match_networkx_clique_number() -> None:
+    import networkx as nx
+
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        n = int(rng.integers(5, 30))
+        upper = np.triu(rng.random((n, n)) < 0.5, k=1)
+        a = upper | upper.T | np.eye(n, dtype=bool)
+        g = nx.from_numpy_array((a & ~np.eye(n, dtype=bool)).astype(np.uint8))
+        want = max(len(c) for c in nx.find_cliques(g))
+        clique = maximum_clique(a, np.ones(n, dtype=bool), np.zeros(n), float("inf"))
+        assert clique.exact and clique.vertices.size == want
+        assert a[np.ix_(clique.vertices, clique.vertices)].all()
