@@ -336,12 +336,12 @@ def print_nordland(nord: dict[str, Any]) -> None:
 
 def load_sessions(world: Path | None, seed: int) -> dict[str, Map]:
     if world is not None:
-        from deformap.mapfile import load_map
+        from deformap.io.map import read_map
 
         files = sorted(world.glob("*.npz"))
         if len(files) < 2:
             raise SystemExit(f"{world}: need at least two .npz map files, found {len(files)}")
-        return {f.stem: load_map(f) for f in files}
+        return {f.stem: read_map(f) for f in files}
     from deformap.synthetic.world import build_world
 
     return dict(build_world(seed=seed).sessions)

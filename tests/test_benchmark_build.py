@@ -15,7 +15,7 @@ from deformap.benchmark.build import BuildParams, build_benchmark, build_tasks, 
 from deformap.benchmark.sessions import Session
 from deformap.config import Config
 from deformap.errors import ConfigError, InputError
-from deformap.mapfile import load_map
+from deformap.io.map import read_map
 from deformap.testing.bench import circuit_poses, grid_appearance
 
 RECT = [(0, 0), (100, 0), (100, 50), (0, 50)]
@@ -50,9 +50,9 @@ def test_task_maps_and_scenarios(tmp_path: Path) -> None:
     unc, pre = records[0], records[1]
     assert (unc["scenario"], pre["scenario"]) == ("uncertain", "precise")
     assert unc["query"] == pre["query"] == f"maps/{unc['pair']}_query.npz"
-    query = load_map(tmp_path / unc["query"])
-    ref_u = load_map(tmp_path / unc["reference"])
-    ref_p = load_map(tmp_path / pre["reference"])
+    query = read_map(tmp_path / unc["query"])
+    ref_u = read_map(tmp_path / unc["reference"])
+    ref_p = read_map(tmp_path / pre["reference"])
     session = {s.name: s for s in small_sessions()}[unc["query_session"]]
     start, stop = unc["query_range"]
     np.testing.assert_allclose(query.ground_truth, session.ground_truth[start:stop])
@@ -116,8 +116,8 @@ def test_kitti_benchmark_pairs_passes_of_one_drive(tmp_path: Path, monkeypatch: 
     assert all(t["query_range"][1] <= t["reference_range"][0] or t["reference_range"][1] <= t["query_range"][0]
                for t in tasks)
     assert all(t["view_overlap_m"] > 0 for t in tasks)
-    query = load_map(tmp_path / tasks[0]["query"])
-    reference = load_map(tmp_path / tasks[0]["reference"])
+    query = read_map(tmp_path / tasks[0]["query"])
+    reference = read_map(tmp_path / tasks[0]["reference"])
     assert query.metadata["season"] != reference.metadata["season"]
 
 

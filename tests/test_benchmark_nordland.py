@@ -21,7 +21,7 @@ from deformap.benchmark.nordland import (
 from deformap.config import Config
 from deformap.errors import InputError
 from deformap.features.patchnorm import patchnorm_descriptors
-from deformap.mapfile import load_map
+from deformap.io.map import read_map
 
 REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "nordland_64x32_summer_winter"
 
@@ -60,7 +60,7 @@ def test_ground_truth_shared_by_frame_and_descriptors(built: tuple[Path, list[di
     out, records = built
     data = np.load(fake_data / DATA_FILE)
     r = records[0]
-    q, ref = load_map(out / r["query"]), load_map(out / r["reference"])
+    q, ref = read_map(out / r["query"]), read_map(out / r["reference"])
     (q0, q1), (r0, r1) = r["source"]["query_frames"], r["source"]["reference_frames"]
     shared = np.arange(max(q0, r0), min(q1, r1))
     np.testing.assert_array_equal(q.ground_truth[shared - q0], ref.ground_truth[shared - r0])
@@ -76,18 +76,18 @@ def test_scenarios_noise(built: tuple[Path, list[dict]]) -> None:
     out, records = built
     unc, pre = records[0], records[1]
     assert (unc["scenario"], pre["scenario"]) == ("uncertain", "precise")
-    q_unc, q_pre = load_map(out / unc["query"]), load_map(out / pre["query"])
+    q_unc, q_pre = read_map(out / unc["query"]), read_map(out / pre["query"])
     np.testing.assert_array_equal(q_unc.odometry, q_pre.odometry)  # the same noisy query
     assert q_unc.drift_m() > 1.0
-    ref_pre, ref_unc = load_map(out / pre["reference"]), load_map(out / unc["reference"])
+    ref_pre, ref_unc = read_map(out / pre["reference"]), read_map(out / unc["reference"])
     assert ref_pre.drift_m() < 1e-6 and ref_unc.drift_m() > 1.0
 
 
 def test_same_seed_same_tasks(fake_data: Path, built: tuple[Path, list[dict]], tmp_path: Path) -> None:
     again = build_nordland(tmp_path, Config(), 3, 1, fake_data)
     assert again == built[1]
-    np.testing.assert_array_equal(load_map(tmp_path / again[0]["query"]).poses,
-                                  load_map(built[0] / again[0]["query"]).poses)
+    np.testing.assert_array_equal(read_map(tmp_path / again[0]["query"]).poses,
+                                  read_map(built[0] / again[0]["query"]).poses)
 
 
 def test_track_is_smooth_and_loop_less() -> None:
@@ -122,7 +122,7 @@ def test_bad_inputs(tmp_path: Path, fake_data: Path) -> None:
 @pytest.mark.skipif(not (REAL / DATA_FILE).is_file(), reason="shared Nordland data not present")
 def test_real_data_same_frame_looks_closer(tmp_path: Path) -> None:
     r = build_nordland(tmp_path, Config(), 0, 1, REAL)[0]
-    q, ref = load_map(tmp_path / r["query"]), load_map(tmp_path / r["reference"])
+    q, ref = read_map(tmp_path / r["query"]), read_map(tmp_path / r["reference"])
     (q0, q1), (r0, r1) = r["source"]["query_frames"], r["source"]["reference_frames"]
     shared = np.arange(max(q0, r0), min(q1, r1))
     same = np.linalg.norm(q.descriptors[shared - q0] - ref.descriptors[shared - r0], axis=1)

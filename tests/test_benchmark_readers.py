@@ -17,7 +17,7 @@ from deformap.benchmark.nclt import (
 )
 from deformap.benchmark.sessions import gps_sessions, kitti_sessions, nclt_sessions
 from deformap.errors import InputError
-from deformap.mapfile import save_map
+from deformap.io.map import write_map
 from deformap.maps import Map
 from deformap.odometry import exact_odometry
 
@@ -93,7 +93,7 @@ def test_nclt_sessions_from_ground_truth_and_real_descriptors(tmp_path: Path) ->
     odo, cov = exact_odometry(gt)
     desc = np.arange(len(names) * 4, dtype=np.float32).reshape(-1, 4)
     ddir = tmp_path / "desc"
-    save_map(ddir / "2012-01-22.npz", Map.from_odometry("d", odo, cov, desc, image_names=names))
+    write_map(ddir / "2012-01-22.npz", Map.from_odometry("d", odo, cov, desc, image_names=names))
     (real,) = nclt_sessions(tmp_path, dates=("2012-01-22",), descriptor_dir=ddir)
     assert len(real) == len(names) and real.image_names == names
     np.testing.assert_array_equal(real.descriptors, desc)
@@ -219,7 +219,7 @@ def test_benchmark_from_nclt_ground_truth_and_real_descriptors(tmp_path: Path) -
     for date in ("2012-01-22", "2012-03-31"):
         names = write_long_nclt_session(data, date)
         odo, cov = exact_odometry(np.zeros((300, 3)))
-        save_map(ddir / f"{date}.npz", Map.from_odometry(date, odo, cov, field, image_names=names))
+        write_map(ddir / f"{date}.npz", Map.from_odometry(date, odo, cov, field, image_names=names))
     manifest = build_benchmark(tmp_path / "bench", data="nclt", config=Config(pca_dim=16, code_bits=8),
                                params=BuildParams(pairs=1), seed=0, data_dir=data, descriptor_dir=ddir)
     assert [s["name"] for s in manifest["sessions"]] == ["01", "03"]
@@ -232,6 +232,6 @@ def test_benchmark_from_nclt_ground_truth_and_real_descriptors(tmp_path: Path) -
 
 
 def load_map_file(path: Path) -> Map:
-    from deformap.mapfile import load_map
+    from deformap.io.map import read_map
 
-    return load_map(path)
+    return read_map(path)

@@ -9,7 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from deformap.mapfile import save_map
+from deformap.io.map import write_map
 from deformap.testing.retrieval_data import planted_maps
 
 REPO = Path(__file__).resolve().parents[1]
@@ -18,8 +18,8 @@ REPO = Path(__file__).resolve().parents[1]
 def test_benchmark_script_on_two_maps(tmp_path: Path) -> None:
     query, reference, _ = planted_maps(n_query=150, n_reference=300, dim=160, noise=0.02, seed=5)
     world = tmp_path / "world"
-    save_map(world / "a.npz", query)
-    save_map(world / "b.npz", reference)
+    write_map(world / "a.npz", query)
+    write_map(world / "b.npz", reference)
     out = tmp_path / "bench.json"
     env = {**os.environ, "PYTHONPATH": str(REPO / "src")}
     run = subprocess.run([sys.executable, str(REPO / "benchmarks" / "retrieval.py"), "--world", str(world),

@@ -14,8 +14,8 @@ from deformap.atomic import atomic_open, write_json
 from deformap.cli.app import main
 from deformap.config import Config
 from deformap.errors import OutputError
-from deformap.mapfile import save_map
-from deformap.matchfile import match_payload
+from deformap.io.map import write_map
+from deformap.io.match import match_payload
 from deformap.testing.correspondences import brute_force
 from deformap.testing.roads import road_pair
 
@@ -26,8 +26,8 @@ SMALL = Config(seeds=3, keep=2, iterations=2, pca_dim=16, code_bits=8)
 def files(tmp_path_factory):
     d = tmp_path_factory.mktemp("inputs")
     rp = road_pair(120.0, shape="l", query_range=(0.2, 0.9), descriptor_noise=0.2, seed=7)
-    save_map(d / "q.npz", rp.query)
-    save_map(d / "r.npz", rp.reference)
+    write_map(d / "q.npz", rp.query)
+    write_map(d / "r.npz", rp.reference)
     res = methods.multiple(rp.query, rp.reference, brute_force(rp.query, rp.reference), SMALL)
     write_json(d / "m.json", match_payload(res, SMALL, keep_poses=4))
     (d / "small.json").write_text(json.dumps(SMALL.to_dict()))
@@ -133,7 +133,7 @@ def test_evaluate_rejects_correspondences_outside_the_reference(files, tmp_path,
 def test_evaluate_rejects_a_reference_of_another_size(files, tmp_path, capsys) -> None:
     d, rp = files
     other = tmp_path / "longer.npz"
-    save_map(other, rp.query)  # a map of another size given as the reference
+    write_map(other, rp.query)  # a map of another size given as the reference
     code, err = _run(["evaluate", d / "m.json", d / "q.npz", other, "--json", tmp_path / "e.json"], capsys)
     assert code == 2
     line = _one_line_error(err)
@@ -145,7 +145,7 @@ def test_evaluate_rejects_a_reference_of_another_size(files, tmp_path, capsys) -
 def test_descriptor_sizes_that_differ_name_both_files(files, tmp_path, capsys, command) -> None:
     d, rp = files
     short = tmp_path / "short.npz"
-    save_map(short, rp.reference.replace(descriptors=np.ascontiguousarray(rp.reference.descriptors[:, :20])))
+    write_map(short, rp.reference.replace(descriptors=np.ascontiguousarray(rp.reference.descriptors[:, :20])))
     argv = [command, d / "q.npz", short, "--config", d / "small.json"]
     argv += ["-o", tmp_path / "m.json"] if command == "match" else ["--json", tmp_path / "r.json"]
     code, err = _run(argv, capsys)

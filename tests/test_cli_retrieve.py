@@ -9,7 +9,7 @@ import pytest
 
 from deformap.cli.app import main
 from deformap.config import Config
-from deformap.mapfile import save_map
+from deformap.io.map import write_map
 from deformap.testing.retrieval_data import planted_maps
 
 SPEC_KEYS = {"queries", "queries_with_candidates", "correspondences", "seeds", "buckets_probed",
@@ -20,9 +20,9 @@ SPEC_KEYS = {"queries", "queries_with_candidates", "correspondences", "seeds", "
 def map_files(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path]:
     folder = tmp_path_factory.mktemp("maps")
     query, reference, _ = planted_maps(n_query=30, n_reference=300, dim=160, noise=0.01, seed=3)
-    save_map(folder / "q.npz", query)
-    save_map(folder / "r.npz", reference)
-    save_map(folder / "q_nogt.npz", query.replace(ground_truth=None))
+    write_map(folder / "q.npz", query)
+    write_map(folder / "r.npz", reference)
+    write_map(folder / "q_nogt.npz", query.replace(ground_truth=None))
     return folder / "q.npz", folder / "r.npz", folder / "q_nogt.npz"
 
 

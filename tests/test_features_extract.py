@@ -13,11 +13,11 @@ from deformap.cli.app import main
 from deformap.errors import InputError
 from deformap.features import images as image_io
 from deformap.features.cache import DescriptorCache
-from deformap.features.descfile import DescriptorSet, load_descriptors
+from deformap.io.descriptors import DescriptorSet, read_descriptors
 from deformap.features.extract import attach_to_map, extract_descriptors, make_extractor
 from deformap.features.images import ImageReadError, list_images
 from deformap.features.patchnorm import PatchNormExtractor, patchnorm_descriptors
-from deformap.mapfile import load_map, save_map
+from deformap.io.map import read_map, write_map
 from deformap.testing.maps import straight_road_map
 
 
@@ -126,7 +126,7 @@ def test_cli_writes_descriptor_file_and_json(tmp_path: Path) -> None:
     arrays = _images(tmp_path / "im", 4)
     out, js = tmp_path / "out" / "d.npz", tmp_path / "g.json"
     assert _run(["features", str(tmp_path / "im"), "-o", str(out), "--json", str(js), "--batch", "3"]) == 0
-    ds = load_descriptors(out)
+    ds = read_descriptors(out)
     np.testing.assert_allclose(ds.descriptors, patchnorm_descriptors(arrays), atol=1e-6)
     assert ds.extractor["kind"] == "patchnorm"
     payload = json.loads(js.read_text())
@@ -147,21 +147,21 @@ def test_cli_bad_image_exits_2_naming_it(tmp_path: Path, capsys: pytest.CaptureF
     assert _run(["features", str(tmp_path / "im"), "-o", str(out), "--skip-bad", "--json", str(js)]) == 0
     payload = json.loads(js.read_text())
     assert payload["images"] == 2 and payload["skipped"][0]["name"] == "broken.png"
-    assert load_descriptors(out).skipped[0]["name"] == "broken.png"
+    assert read_descriptors(out).skipped[0]["name"] == "broken.png"
 
 
 def test_cli_map_replaces_descriptors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     arrays = _images(tmp_path / "im", 5)
     base = straight_road_map(length=5)
-    save_map(tmp_path / "m.npz", base)
+    write_map(tmp_path / "m.npz", base)
     out = tmp_path / "m2.npz"
     assert _run(["features", str(tmp_path / "im"), "--map", str(tmp_path / "m.npz"), "-o", str(out),
                  "--cache", str(tmp_path / "c")]) == 0
-    m = load_map(out)
+    m = read_map(out)
     np.testing.assert_allclose(m.descriptors, patchnorm_descriptors(arrays), atol=1e-6)
     np.testing.assert_array_equal(m.odometry, base.odometry)
     assert m.image_names == tuple(f"frame{i:03d}.png" for i in range(5))
-    save_map(tmp_path / "short.npz", straight_road_map(length=3))
+    write_map(tmp_path / "short.npz", straight_road_map(length=3))
     assert _run(["features", str(tmp_path / "im"), "--map", str(tmp_path / "short.npz"), "-o", str(out)]) == 2
     err = capsys.readouterr().err
     assert "3 poses" in err and "5 images" in err

@@ -13,8 +13,8 @@ from deformap.atomic import write_json
 from deformap.cli.app import main
 from deformap.config import Config
 from deformap.evaluation import evaluate_hypothesis
-from deformap.mapfile import save_map
-from deformap.matchfile import match_payload, read_match
+from deformap.io.map import write_map
+from deformap.io.match import match_payload, read_match
 from deformap.testing.correspondences import brute_force, from_pairs
 from deformap.testing.roads import road_pair
 
@@ -25,8 +25,8 @@ SMALL = Config(seeds=3, keep=2, iterations=2)
 def files(tmp_path_factory):
     d = tmp_path_factory.mktemp("match")
     rp = road_pair(120.0, shape="l", query_range=(0.2, 0.9), descriptor_noise=0.2, seed=7)
-    save_map(d / "q.npz", rp.query)
-    save_map(d / "r.npz", rp.reference)
+    write_map(d / "q.npz", rp.query)
+    write_map(d / "r.npz", rp.reference)
     c = brute_force(rp.query, rp.reference)
     res = methods.multiple(rp.query, rp.reference, c, SMALL)
     write_json(d / "m.json", match_payload(res, SMALL, keep_poses=4))
@@ -77,7 +77,7 @@ def test_evaluate_rejects_bad_inputs(files, tmp_path, capsys) -> None:
     (tmp_path / "x.json").write_text("[1, 2")
     assert _run(["evaluate", str(tmp_path / "x.json"), *args]) == 2
     no_gt = tmp_path / "nogt.npz"
-    save_map(no_gt, rp.query.replace(ground_truth=None))
+    write_map(no_gt, rp.query.replace(ground_truth=None))
     assert _run(["evaluate", str(d / "m.json"), str(no_gt), str(d / "r.npz"), "--json", str(tmp_path / "e.json")]) == 2
     assert "no ground truth" in capsys.readouterr().err
     # Maps that do not fit the match file (the reference as the query).

@@ -32,8 +32,8 @@ ENTRY_POINTS = [
     ("deformap.evaluation", "evaluate_hypothesis",
      ["query_gt", "reference_gt", "merged_query", "merged_reference", "correspondences", "radius_m"]),
     ("deformap.evaluation", "top_x_means", ["ranked", "top_x"]),
-    ("deformap.mapfile", "load_map", ["path"]),
-    ("deformap.mapfile", "save_map", ["path", "m", "compress"]),
+    ("deformap.io.map", "read_map", ["path"]),
+    ("deformap.io.map", "write_map", ["path", "m", "compress"]),
     ("deformap.synthetic.world", "build_world", ["config", "seed"]),
     ("deformap.synthetic.world", "write_world", ["world", "out_dir"]),
 ]

@@ -11,7 +11,7 @@ import pytest
 from deformap import se2
 from deformap.cli.app import main
 from deformap.errors import ConfigError
-from deformap.mapfile import load_map
+from deformap.io.map import read_map
 from deformap.synthetic.appearance import AppearanceParams
 from deformap.synthetic.world import WorldConfig, build_world, write_world
 
@@ -102,7 +102,7 @@ def test_write_world_files_and_json(world, tmp_path):
     assert [s["name"] for s in payload["sessions"]] == ["01", "03", "08", "11"]
     for entry in payload["sessions"]:
         assert set(entry) >= {"name", "file", "poses", "length_m", "drift_m"}
-        m = load_map(tmp_path / "w" / entry["file"])
+        m = read_map(tmp_path / "w" / entry["file"])
         original = world.sessions[entry["name"]]
         assert entry["poses"] == len(m) == len(original)
         assert entry["length_m"] == pytest.approx(original.length_m(), abs=1e-3)

@@ -2,8 +2,9 @@
 
 The package reads top to bottom:
 
-- ``se2``, ``maps``, ``mapfile``, ``config``, ``errors``, ``atomic``: geometry, the map type and
-  its file format, parameters, errors, safe file writing (no upper-layer imports).
+- ``se2``, ``maps``, ``config``, ``errors``, ``atomic``: geometry, the map type, parameters,
+  errors, safe file writing (no upper-layer imports).
+- ``io``: every file format, one module each (map, match, descriptors, trajectories, datasets).
 - ``odometry``: the odometry noise model shared by the synthetic world and the benchmark.
 - ``scoring`` and ``evaluation``: consistency, pose correspondences, precision/recall/F.
 - ``synthetic``: the built-in synthetic campus (embedded default data).

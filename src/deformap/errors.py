@@ -29,11 +29,38 @@ class MapFileError(InputError):
         super().__init__(f"{path}: field '{field}': {problem}")
 
 
+class DescriptorFileError(InputError):
+    """A descriptor file (``deformap features`` output) that cannot be read, or whose content is
+    invalid. The message names the file, the field and the problem."""
+
+    def __init__(self, path: str, field: str, problem: str) -> None:
+        self.path = path
+        self.field = field
+        self.problem = problem
+        super().__init__(f"{path}: field '{field}': {problem}")
+
+
+class TrajectoryFileError(InputError):
+    """A bad line of a trajectory or pose-graph text file (TUM, KITTI, g2o, CSV).
+
+    The message names the file, the 1-based line number (0 when the problem is the whole file),
+    the field and the problem: ``poses.txt:12: field 'qw': not a number ('abc')``.
+    """
+
+    def __init__(self, path: str, line: int, field: str, problem: str) -> None:
+        self.path = path
+        self.line = line
+        self.field = field
+        self.problem = problem
+        where = f"{path}:{line}" if line > 0 else f"{path}"
+        super().__init__(f"{where}: field '{field}': {problem}")
+
+
 class MapValidationError(InputError):
     """A :class:`deformap.maps.Map` built from inconsistent arrays.
 
     ``field`` names the array, ``problem`` says what is wrong (with the offending index where
-    there is one). :func:`deformap.mapfile.load_map` re-raises it as a :class:`MapFileError`.
+    there is one). :func:`deformap.io.map.read_map` re-raises it as a :class:`MapFileError`.
     """
 
     def __init__(self, field: str, problem: str) -> None:

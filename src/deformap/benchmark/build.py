@@ -189,7 +189,7 @@ def write_pair_maps(
     describe: Describe | None,
 ) -> dict[str, str]:
     """Write the three maps of one pair; returns their paths relative to ``out_dir``."""
-    from deformap.mapfile import save_map
+    from deformap.io.map import write_map
 
     noise = config.odometry_noise()
     qs, rs = sessions[planned.query_session], sessions[planned.reference_session]
@@ -213,7 +213,7 @@ def write_pair_maps(
     paths = {}
     for key, m in maps.items():
         rel = f"maps/{pair_id}_{key}.npz"
-        save_map(out_dir / rel, m, compress=True)
+        write_map(out_dir / rel, m, compress=True)
         paths[key] = rel
     return paths
 

@@ -46,7 +46,7 @@ from deformap import se2
 from deformap.config import Config
 from deformap.errors import InputError
 from deformap.features.patchnorm import PatchNormSpec, patchnorm_descriptors
-from deformap.mapfile import save_map
+from deformap.io.map import write_map
 from deformap.maps import Map
 from deformap.odometry import exact_odometry, simulate_odometry
 
@@ -218,8 +218,8 @@ def build_nordland(out_dir: Path, config: Config, seed: int, pairs: int, data_di
                                 data.frames, q_odo, meta)
             reference = _window_map(f"{task_id}-reference", REFERENCE_SEASON, (r0, r1), truth,
                                     descriptors[REFERENCE_SEASON], data.frames, r_odo, meta)
-            save_map(maps_dir / f"{task_id}_query.npz", query)
-            save_map(maps_dir / f"{task_id}_reference.npz", reference)
+            write_map(maps_dir / f"{task_id}_query.npz", query)
+            write_map(maps_dir / f"{task_id}_reference.npz", reference)
             records.append({
                 "id": task_id,
                 "query": f"maps/{task_id}_query.npz",

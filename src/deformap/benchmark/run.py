@@ -60,11 +60,11 @@ def run_task(bench_dir: Path, task: dict[str, Any], config: Config, seed: int,
     hypotheses and the top hypothesis's merged poses (for the gallery).
     """
     from deformap.evaluation import top_x_means
-    from deformap.mapfile import load_map
+    from deformap.io.map import read_map
     from deformap.retrieval import retrieve
 
-    query = load_map(Path(bench_dir) / task["query"])
-    reference = load_map(Path(bench_dir) / task["reference"])
+    query = read_map(Path(bench_dir) / task["query"])
+    reference = read_map(Path(bench_dir) / task["reference"])
     if query.ground_truth is None or reference.ground_truth is None:
         raise InputError(f"task {task['id']}: both maps need ground truth for evaluation")
     started = time.perf_counter()

@@ -187,9 +187,9 @@ def nclt_sessions(
             utime, poses = track.utime, track.poses
         descriptors = None
         if descriptor_dir is not None:
-            from deformap.mapfile import load_map
+            from deformap.io.map import read_map
 
-            dmap = load_map(Path(descriptor_dir) / f"{date}.npz")
+            dmap = read_map(Path(descriptor_dir) / f"{date}.npz")
             if dmap.image_names is None or names is None:
                 raise InputError(f"{descriptor_dir}/{date}.npz: descriptors need image_names and a Cam5 folder to match poses")
             lookup = {Path(n).name: i for i, n in enumerate(dmap.image_names)}

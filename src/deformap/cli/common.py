@@ -17,9 +17,9 @@ console = Console(stderr=True, highlight=False)
 
 def load_map_arg(path: str | Path) -> Map:
     """Load a map file named on the command line (errors name the file and the field)."""
-    from deformap.mapfile import load_map
+    from deformap.io.map import read_map
 
-    return load_map(path)
+    return read_map(path)
 
 
 def load_map_pair(query_path: str | Path, reference_path: str | Path) -> tuple[Map, Map]:

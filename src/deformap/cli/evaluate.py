@@ -32,7 +32,7 @@ def register(cli: click.Group) -> None:
         from deformap.config import Config
         from deformap.errors import ConfigError, InputError
         from deformap.evaluation import top_x_means
-        from deformap.matchfile import read_match
+        from deformap.io.match import read_match
 
         check_output_file(json_out, "--json")
         stored = read_match(match_file)

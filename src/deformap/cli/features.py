@@ -63,11 +63,11 @@ def register(group: click.Group) -> None:
 
         from deformap.atomic import write_json
         from deformap.features.cache import DescriptorCache
-        from deformap.features.descfile import save_descriptors
+        from deformap.io.descriptors import write_descriptors
         from deformap.features.extract import attach_to_map, check_map_images, extract_descriptors, make_extractor
         from deformap.features.images import list_images
         from deformap.features.patchnorm import PatchNormSpec
-        from deformap.mapfile import save_map
+        from deformap.io.map import write_map
 
         check_output_file(output, "--output")
         check_output_file(json_file, "--json")
@@ -94,9 +94,9 @@ def register(group: click.Group) -> None:
                                          progress=lambda n: bar.advance(task, n))
 
         if base_map is not None:
-            save_map(output, attach_to_map(base_map, result))
+            write_map(output, attach_to_map(base_map, result))
         else:
-            save_descriptors(output, result.to_descriptor_set())
+            write_descriptors(output, result.to_descriptor_set())
         record = result.extractor
         console.print(
             f"[bold]features[/bold] {len(result.image_names)} images -> {result.dim}-d {record['kind']} "

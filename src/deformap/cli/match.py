@@ -27,8 +27,7 @@ def register(cli: click.Group) -> None:
     def match_command(query: Path, reference: Path, method: str, out: Path, plot: Path | None,
                       keep_poses: int, brute_force: bool, config_file: Path | None) -> None:
         """Match QUERY against REF (map files) and write the ranked hypotheses to OUT."""
-        from deformap.atomic import write_json
-        from deformap.matchfile import match_payload
+        from deformap.io.match import write_match
         from deformap.matching import match, retrieval_summary
 
         check_output_file(out, "--out")
@@ -42,7 +41,7 @@ def register(cli: click.Group) -> None:
             "reference": {"file": str(reference), "name": r.name, "poses": len(r)},
             "retrieval": retrieval_summary(outcome.retrieval),
         }
-        write_json(out, match_payload(ranked, config, keep_poses=keep_poses, extra=extra))
+        write_match(out, ranked, config, keep_poses=keep_poses, extra=extra)
         best = ranked[0] if len(ranked) else None
         console.print(
             f"{method}: {len(ranked)} hypotheses from {len(outcome.retrieval.pairs)} correspondences, "

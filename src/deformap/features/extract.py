@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from deformap.errors import DeformapError, InputError
 from deformap.features import images as image_io
 from deformap.features.cache import DescriptorCache
-from deformap.features.descfile import DescriptorSet
+from deformap.io.descriptors import DescriptorSet
 from deformap.features.images import ImageReadError, ImageRef
 from deformap.features.patchnorm import PatchNormExtractor, PatchNormSpec
 from deformap.maps import Map

@@ -78,7 +78,7 @@ def plot_gallery(bench_dir: Path, results: list[dict[str, Any]], path: Path) -> 
     """3x3 tasks, each as 2x2 panels: naive, single, multiple (top hypotheses) and ground truth."""
     from deformap import se2
     from deformap.evaluation import ground_truth_correspondences
-    from deformap.mapfile import load_map
+    from deformap.io.map import read_map
 
     path.parent.mkdir(parents=True, exist_ok=True)
     chosen = pick_gallery(results)
@@ -94,8 +94,8 @@ def plot_gallery(bench_dir: Path, results: list[dict[str, Any]], path: Path) -> 
             f1 = r["methods"][method]["f_measure"]["1"]
             _draw(ax, np.asarray(top["merged_query"]), np.asarray(top["merged_reference"]),
                   np.asarray(top["correspondences"], dtype=np.int64), f"{method} F={f1:.2f}")
-        query = load_map(Path(bench_dir) / r["task"]["query"])
-        reference = load_map(Path(bench_dir) / r["task"]["reference"])
+        query = read_map(Path(bench_dir) / r["task"]["query"])
+        reference = read_map(Path(bench_dir) / r["task"]["reference"])
         radius = float(r["config"]["match_radius_m"])
         gt_corr = ground_truth_correspondences(query.ground_truth, reference.ground_truth, radius)
         # ground truth seen from the reference's first pose, the frame the hypotheses are drawn in

@@ -162,7 +162,7 @@ def write_world(world: World, out_dir: Path) -> dict:
     "drift_m"}]}`` (SPEC section 9), ``file`` relative to ``out_dir``.
     """
     from deformap.atomic import write_json
-    from deformap.mapfile import save_map
+    from deformap.io.map import write_map
 
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
@@ -171,7 +171,7 @@ def write_world(world: World, out_dir: Path) -> dict:
     entries = []
     for name, session in world.sessions.items():
         file = f"{name}.npz"
-        save_map(out / file, session)
+        write_map(out / file, session)
         entries.append({
             "name": name,
             "file": file,

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from deformap.errors import MapFileError
-from deformap.mapfile import load_map, save_map
+from deformap.io.map import read_map, write_map
 from deformap.odometry import OdometryNoise
 from deformap.testing.maps import straight_road_map
 
@@ -19,8 +19,8 @@ def test_round_trip_is_exact(tmp_path: Path) -> None:
     m = straight_road_map(length=30, noise=OdometryNoise(), seed=2).replace(
         image_names=tuple(f"img_{i:03d}.png" for i in range(30)), metadata={"season": 1}
     )
-    path = save_map(tmp_path / "m.npz", m)
-    back = load_map(path)
+    path = write_map(tmp_path / "m.npz", m)
+    back = read_map(path)
     for field in ("poses", "odometry", "odometry_cov", "descriptors", "ground_truth", "timestamps"):
         np.testing.assert_array_equal(getattr(back, field), getattr(m, field))
         assert getattr(back, field).dtype == getattr(m, field).dtype
@@ -28,16 +28,16 @@ def test_round_trip_is_exact(tmp_path: Path) -> None:
 
 
 def test_write_leaves_no_temporary_file(tmp_path: Path) -> None:
-    save_map(tmp_path / "m.npz", straight_road_map(length=5))
+    write_map(tmp_path / "m.npz", straight_road_map(length=5))
     assert [p.name for p in tmp_path.iterdir()] == ["m.npz"]
 
 
 def test_truncated_file(tmp_path: Path) -> None:
-    path = save_map(tmp_path / "m.npz", straight_road_map(length=20))
+    path = write_map(tmp_path / "m.npz", straight_road_map(length=20))
     data = path.read_bytes()
     path.write_bytes(data[: len(data) // 2])
     with pytest.raises(MapFileError, match=str(path)) as info:
-        load_map(path)
+        read_map(path)
     assert info.value.field == "<file>" or info.value.field in {"poses", "descriptors"}
 
 
@@ -45,12 +45,12 @@ def test_not_an_archive(tmp_path: Path) -> None:
     path = tmp_path / "m.npz"
     path.write_text("hello")
     with pytest.raises(MapFileError, match="not a readable map archive"):
-        load_map(path)
+        read_map(path)
 
 
 def test_missing_file(tmp_path: Path) -> None:
     with pytest.raises(MapFileError, match="no such file"):
-        load_map(tmp_path / "absent.npz")
+        read_map(tmp_path / "absent.npz")
 
 
 def _rewrite(path: Path, **changes: object) -> None:
@@ -63,31 +63,31 @@ def _rewrite(path: Path, **changes: object) -> None:
 
 
 def test_missing_field_is_named(tmp_path: Path) -> None:
-    path = save_map(tmp_path / "m.npz", straight_road_map(length=10))
+    path = write_map(tmp_path / "m.npz", straight_road_map(length=10))
     _rewrite(path, descriptors=None)
     with pytest.raises(MapFileError, match="field 'descriptors': missing"):
-        load_map(path)
+        read_map(path)
 
 
 def test_wrong_field_is_named(tmp_path: Path) -> None:
-    path = save_map(tmp_path / "m.npz", straight_road_map(length=10))
+    path = write_map(tmp_path / "m.npz", straight_road_map(length=10))
     _rewrite(path, odometry=np.zeros((4, 3)))
     with pytest.raises(MapFileError, match=r"field 'odometry': expected shape \(9, 3\)"):
-        load_map(path)
+        read_map(path)
 
 
 def test_bad_metadata_and_version(tmp_path: Path) -> None:
-    path = save_map(tmp_path / "m.npz", straight_road_map(length=10))
+    path = write_map(tmp_path / "m.npz", straight_road_map(length=10))
     _rewrite(path, metadata=np.array("{not json"))
     with pytest.raises(MapFileError, match="field 'metadata'"):
-        load_map(path)
+        read_map(path)
     _rewrite(path, metadata=np.array(json.dumps({})), version=np.array(99))
     with pytest.raises(MapFileError, match="field 'version'"):
-        load_map(path)
+        read_map(path)
 
 
 def test_corrupt_member(tmp_path: Path) -> None:
-    path = save_map(tmp_path / "m.npz", straight_road_map(length=200, descriptor_dim=64))
+    path = write_map(tmp_path / "m.npz", straight_road_map(length=200, descriptor_dim=64))
     raw = bytearray(path.read_bytes())
     with zipfile.ZipFile(path) as z:
         info = z.getinfo("descriptors.npy")
@@ -95,7 +95,7 @@ def test_corrupt_member(tmp_path: Path) -> None:
     raw[middle : middle + 16] = b"\xff" * 16
     path.write_bytes(bytes(raw))
     with pytest.raises(MapFileError, match="descriptors"):
-        load_map(path)
+        read_map(path)
 
 
 def test_written_file_has_ordinary_permissions(tmp_path: Path) -> None:
@@ -104,7 +104,7 @@ def test_written_file_has_ordinary_permissions(tmp_path: Path) -> None:
 
     mask = os.umask(0o022)
     try:
-        path = save_map(tmp_path / "m.npz", straight_road_map(length=5))
+        path = write_map(tmp_path / "m.npz", straight_road_map(length=5))
     finally:
         os.umask(mask)
     assert stat.S_IMODE(path.stat().st_mode) == 0o644
@@ -114,18 +114,18 @@ def test_files_that_are_not_map_archives_say_what_they_are(tmp_path: Path) -> No
     text = tmp_path / "notes.npz"
     text.write_text("hello")
     with pytest.raises(MapFileError, match="not a zip file") as info:
-        load_map(text)
+        read_map(text)
     assert "pickle" not in str(info.value)  # numpy's words for any non-zip file, misleading here
     array = tmp_path / "poses.npy"
     np.save(array, np.zeros((3, 3)))
     with pytest.raises(MapFileError, match="not a zip file"):
-        load_map(array)
+        read_map(array)
     with pytest.raises(MapFileError, match="is a folder"):
-        load_map(tmp_path)
+        read_map(tmp_path)
 
 
 def test_another_deformap_file_is_named_by_its_format(tmp_path: Path) -> None:
     other = tmp_path / "desc.npz"
     np.savez(other, format=np.array("deformap-descriptors"), descriptors=np.zeros((2, 4), np.float32))
     with pytest.raises(MapFileError, match="field 'format': expected 'deformap-map', got 'deformap-descriptors'"):
-        load_map(other)
+        read_map(other)

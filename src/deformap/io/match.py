@@ -1,4 +1,4 @@
-"""The match output file (SPEC section 9): ranked hypotheses as JSON, its writer and its reader.
+"""The match output file: ranked hypotheses as JSON, its writer and its reader.
 
 Layout: ``{"method", "hypotheses": [{"rank", "score", "constraints", "correspondences",
 "merged_poses"?, ...}], "config", "seed", ...}``. Ranks start at 1. ``correspondences`` holds the
@@ -11,12 +11,14 @@ reason. ``seed`` is null: matching draws no random numbers.
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from deformap.atomic import write_json
 from deformap.config import Config
 from deformap.errors import InputError
 from deformap.hypotheses import Hypothesis
@@ -73,6 +75,19 @@ def match_payload(
     payload["config"] = config.to_dict()
     payload["seed"] = None
     return payload
+
+
+def write_match(
+    path: str | os.PathLike[str], result: RankedHypotheses, config: Config, *,
+    keep_poses: int = DEFAULT_KEEP_POSES, extra: dict[str, Any] | None = None,
+) -> Path:
+    """Write :func:`match_payload` to ``path`` as JSON, atomically; returns the path.
+
+    The bytes depend only on the payload (keys in a fixed order, fixed indentation), so the same
+    result always gives the same file.
+    """
+    write_json(path, match_payload(result, config, keep_poses=keep_poses, extra=extra))
+    return Path(path)
 
 
 @dataclass(frozen=True)

@@ -4,12 +4,11 @@ Arrays: ``poses`` (N,3) float64, ``odometry`` (N-1,3) float64, ``odometry_cov`` 
 ``descriptors`` (N,D) float32, and optionally ``ground_truth`` (N,3) float64, ``timestamps`` (N,)
 float64, ``image_names`` (N,) unicode. Scalars: ``format`` ("deformap-map"), ``version`` (1),
 ``name`` (unicode), ``metadata`` (a JSON string). No pickles: files load with
-``allow_pickle=False``. Writing is atomic; reading checks every field and names the bad one.
+``allow_pickle=False``. Writing is atomic and byte-deterministic; reading checks every field and names the bad one.
 """
 
 from __future__ import annotations
 
-import io
 import json
 import os
 import zipfile
@@ -18,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from deformap.atomic import atomic_open
 from deformap.errors import MapFileError, MapValidationError
+from deformap.io.archive import write_npz
 from deformap.maps import Map
 
 FORMAT_NAME = "deformap-map"
@@ -28,7 +27,7 @@ _REQUIRED = ("format", "version", "name", "poses", "odometry", "odometry_cov", "
 _OPTIONAL = ("ground_truth", "timestamps", "image_names", "metadata")
 
 
-def save_map(path: str | os.PathLike[str], m: Map, compress: bool = False) -> Path:
+def write_map(path: str | os.PathLike[str], m: Map, compress: bool = False) -> Path:
     """Write ``m`` to ``path`` (``.npz``) atomically; returns the path written.
 
     ``compress`` deflates the members (fast level 1; sparse descriptors shrink 2-3x); the file reads
@@ -51,29 +50,12 @@ def save_map(path: str | os.PathLike[str], m: Map, compress: bool = False) -> Pa
         arrays["timestamps"] = m.timestamps
     if m.image_names is not None:
         arrays["image_names"] = np.array(m.image_names, dtype=np.str_)
-    with atomic_open(target, "wb") as handle:
-        _write_npz(handle, arrays, compress)
-    return target
+    # the same map always gives the same bytes (io.archive): a rebuilt benchmark is byte-identical
+    return write_npz(target, arrays, compress)
 
 
-_FIXED_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
-
-
-def _write_npz(handle: Any, arrays: dict[str, Any], compress: bool = False) -> None:
-    """``np.savez`` with a fixed member time stamp, so the same map always gives the same bytes
-    (a rebuilt benchmark is byte-identical); readable by ``np.load`` like any ``.npz``."""
-    method = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
-    with zipfile.ZipFile(handle, mode="w", allowZip64=True) as archive:
-        for key, value in arrays.items():
-            buffer = io.BytesIO()
-            np.lib.format.write_array(buffer, np.asanyarray(value), allow_pickle=False)
-            info = zipfile.ZipInfo(f"{key}.npy", date_time=_FIXED_ZIP_TIME)
-            info.external_attr = 0o600 << 16
-            archive.writestr(info, buffer.getvalue(), compress_type=method, compresslevel=1 if compress else None)
-
-
-def load_map(path: str | os.PathLike[str]) -> Map:
-    """Read a map file written by :func:`save_map`.
+def read_map(path: str | os.PathLike[str]) -> Map:
+    """Read a map file written by :func:`write_map`.
 
     Raises:
         MapFileError: the file is missing, truncated or corrupt, or a field is absent or invalid;

@@ -1,0 +1,14 @@
+"""Every file format deformap reads or writes, one module per format.
+
+Each module has ``read_<format>`` and, where deformap writes the format, ``write_<format>``; every
+write goes through :mod:`deformap.atomic` (a reader never sees half a file) and gives the same
+bytes for the same content. Readers name the file, the field (and the line, for text formats) of
+any bad input and raise an :class:`~deformap.errors.InputError`.
+
+- :mod:`~deformap.io.map`: the deformap map archive (``.npz``).
+- :mod:`~deformap.io.match`: the ranked hypotheses of ``deformap match`` (JSON).
+- :mod:`~deformap.io.descriptors`: image descriptors without poses (``.npz``).
+
+A new format is one new module here with its reader and writer (and its test,
+``tests/test_io_<format>.py``); nothing else needs to change to read it.
+"""
