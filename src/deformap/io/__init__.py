@@ -8,6 +8,10 @@ any bad input and raise an :class:`~deformap.errors.InputError`.
 - :mod:`~deformap.io.map`: the deformap map archive (``.npz``).
 - :mod:`~deformap.io.match`: the ranked hypotheses of ``deformap match`` (JSON).
 - :mod:`~deformap.io.descriptors`: image descriptors without poses (``.npz``).
+- trajectories: :mod:`~deformap.io.tum`, :mod:`~deformap.io.kitti` (poses and times),
+  :mod:`~deformap.io.g2o` (2-D pose graphs), :mod:`~deformap.io.csv` (``t,x,y,theta``); their
+  shared projection and parsing in :mod:`~deformap.io.poses`, format guessing in
+  :mod:`~deformap.io.trajectory`.
 
 A new format is one new module here with its reader and writer (and its test,
 ``tests/test_io_<format>.py``); nothing else needs to change to read it.

@@ -1,0 +1,65 @@
+"""``deformap export MATCH.json QUERY REF --rank N -o DIR --format F``: merged trajectories out."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from deformap.cli.common import check_output_folder, config_option, console, load_config, load_map_pair
+
+
+def register(group: click.Group) -> None:
+    """Add the ``export`` command to the CLI group."""
+
+    @group.command("export")
+    @click.argument("match_file", metavar="MATCH_FILE", type=click.Path(dir_okay=False, path_type=Path))
+    @click.argument("query", metavar="QUERY", type=click.Path(dir_okay=False, path_type=Path))
+    @click.argument("reference", metavar="REF", type=click.Path(dir_okay=False, path_type=Path))
+    @click.option("--rank", type=click.IntRange(min=1), default=1, show_default=True,
+                  help="Which hypothesis (1 = the best).")
+    @click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), required=True,
+                  help="Folder to write query.<ext>, reference.<ext> (and merged.g2o) into.")
+    @click.option("--format", "fmt", type=click.Choice(["tum", "kitti", "g2o", "csv"]), default="tum",
+                  show_default=True, help="Trajectory format of the files written.")
+    @click.option("--plane", default=None, help="Ground plane to write 3-D poses in (default: TUM xy, KITTI xz).")
+    @click.option("--forward", default=None, help="Body axis that points along the heading (default: TUM x, KITTI z).")
+    @config_option
+    def export_command(match_file: Path, query: Path, reference: Path, rank: int, out_dir: Path, fmt: str,
+                       plane: str | None, forward: str | None, config_file: Path | None) -> None:
+        """Write the merged query and reference trajectories of hypothesis --rank of MATCH_FILE, both
+        in the reference map's frame, with the maps' timestamps where they have them. For g2o,
+        also merged.g2o: both maps' odometry edges and the hypothesis's loop edges (loop
+        information from the match's config unless --config is given), readable by any g2o tool.
+        """
+        from deformap.config import Config
+        from deformap.errors import ConfigError, InputError
+        from deformap.exporter import export_hypothesis, pick_hypothesis
+        from deformap.io.match import read_match
+        from deformap.io.poses import parse_plane
+        from deformap.io.trajectory import DEFAULT_PLANES
+
+        check_output_folder(out_dir, "--out")
+        chosen = None
+        if fmt in DEFAULT_PLANES:
+            try:
+                chosen = parse_plane(plane, forward, DEFAULT_PLANES[fmt])
+            except ValueError as exc:
+                raise InputError(f"--plane/--forward: {exc}") from None
+        elif plane is not None or forward is not None:
+            raise InputError(f"--plane/--forward: {fmt} poses are planar already; the options apply to tum and kitti")
+        stored = read_match(match_file)
+        if config_file is not None:
+            config = load_config(config_file)
+        else:
+            try:
+                config = Config.from_dict(stored.payload.get("config") or {})
+            except (ConfigError, TypeError) as exc:
+                raise InputError(f"{match_file}: field 'config': {exc}") from None
+        q, r = load_map_pair(query, reference)
+        h = pick_hypothesis(stored, rank, str(match_file), q, r)
+        written = export_hypothesis(out_dir, fmt, h, q, r, config, chosen)
+        console.print(f"[bold]export[/bold] {stored.method} rank {rank} (score {h.score}, {len(h.constraints)} loop "
+                      f"constraints): {len(q)} query + {len(r)} reference poses in the reference frame, {fmt}")
+        for path in written:
+            console.print(f"  wrote {path}")
