@@ -19,8 +19,9 @@ from pathlib import Path
 import numpy as np
 
 from deformap.atomic import write_json
-from deformap.experiment.nordland import END_FRAME, FIRST_FRAME, load_nordland
+from deformap.experiment.nordland import END_FRAME, FIRST_FRAME
 from deformap.features.patchnorm import PatchNormSpec, patchnorm_descriptors
+from deformap.io.nordland import read_nordland
 
 KS = (1, 5, 10)
 TOLERANCES = (0, 1, 5)
@@ -43,7 +44,7 @@ def main() -> None:
     parser.add_argument("--json", type=Path, default=Path("out/nordland_retrieval.json"))
     args = parser.parse_args()
 
-    data = load_nordland(args.data)
+    data = read_nordland(args.data)
     frames = np.arange(FIRST_FRAME, END_FRAME)
     rows = []
     variants = [("patchnorm 64x32 p8 (default)", PatchNormSpec()), ("patchnorm 64x32 p16", PatchNormSpec(patch=16)),

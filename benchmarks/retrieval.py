@@ -152,11 +152,12 @@ def nordland_check(config: Config, tolerance: int = 1) -> dict[str, Any] | None:
     right), seed precision, candidates per query and time. None when the shared data is absent."""
     if not (NORDLAND_DIR / "nordland_64x32_gray.npz").exists():
         return None
-    from deformap.experiment.nordland import END_FRAME, FIRST_FRAME, load_nordland
+    from deformap.experiment.nordland import END_FRAME, FIRST_FRAME
     from deformap.features.patchnorm import patchnorm_descriptors
+    from deformap.io.nordland import read_nordland
     from deformap.retrieval.codes import hamming
 
-    data = load_nordland(NORDLAND_DIR)
+    data = read_nordland(NORDLAND_DIR)
     summer = patchnorm_descriptors(data.summer[FIRST_FRAME:END_FRAME])
     winter = patchnorm_descriptors(data.winter[FIRST_FRAME:END_FRAME])
     n = winter.shape[0]

@@ -1,4 +1,5 @@
-"""File readers of the benchmark: NCLT (ground truth, odometry, Cam5 images), NCLT GPS, KITTI."""
+"""The dataset readers (deformap.io: NCLT ground truth, odometry, Cam5 images; NCLT GPS; KITTI) and the
+benchmark sessions built from them (deformap.experiment.sessions, deformap.experiment.gps)."""
 
 from __future__ import annotations
 
@@ -7,17 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from deformap.experiment.gps import GpsCleaning, clean_track, read_nclt_gps, resample_track, to_local_metric
-from deformap.experiment.kitti import ground_plane_poses, read_kitti_ground_plane, read_kitti_poses
-from deformap.experiment.nclt import (
-    interpolate_poses,
-    list_cam5_images,
-    read_ground_truth,
-    read_odometry,
-)
-from deformap.experiment.sessions import gps_sessions, kitti_sessions, nclt_sessions
 from deformap.errors import InputError
+from deformap.experiment.gps import GpsCleaning, clean_track, resample_track, to_local_metric
+from deformap.experiment.sessions import gps_sessions, interpolate_poses, kitti_sessions, nclt_sessions
+from deformap.io.kitti import ground_plane_poses, read_kitti_ground_plane, read_kitti_poses
 from deformap.io.map import write_map
+from deformap.io.nclt import list_cam5_images, read_ground_truth, read_odometry
+from deformap.io.nclt_gps import read_nclt_gps
 from deformap.maps import Map
 from deformap.odometry import exact_odometry
 
@@ -180,7 +177,7 @@ def test_kitti_ground_plane_projection(tmp_path: Path) -> None:
     np.testing.assert_allclose(planar, [[0, 0, np.pi / 2], [0, 2, np.pi / 2], [3, 2, 0]], atol=1e-12)
     np.testing.assert_allclose(ground_plane_poses(read_kitti_poses(tmp_path / "00.txt")), planar)
     (tmp_path / "bad.txt").write_text("1 2 3\n")
-    with pytest.raises(InputError, match="12 numbers"):
+    with pytest.raises(InputError, match=r"bad.txt:1: field .tx.: too few numbers: expected 12"):
         read_kitti_poses(tmp_path / "bad.txt")
 
 

@@ -1,5 +1,6 @@
-"""Consumer GPS logs as ground-truth-like trajectories: reading NCLT ``gps.csv``, projecting
-latitude/longitude to a local metric frame, robust cleaning, and resampling along the path.
+"""Consumer GPS logs as ground-truth-like trajectories: projecting latitude/longitude to a local
+metric frame, robust cleaning, and resampling along the path (the log itself is read by
+:func:`deformap.io.nclt_gps.read_nclt_gps`).
 
 The local frame is east-north (x east, y north, metres) about a reference latitude/longitude, by
 the local tangent-plane (equirectangular) approximation with the WGS84 radii of curvature at the
@@ -23,7 +24,6 @@ of motion over ``heading_baseline_m`` metres.
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,39 +32,12 @@ from scipy.ndimage import median_filter
 
 from deformap import se2
 from deformap.errors import InputError
+from deformap.io.nclt_gps import GpsLog
 
 WGS84_A = 6378137.0
 WGS84_E2 = 6.69437999014e-3
 
 FloatArray = NDArray[np.float64]
-
-
-@dataclass(frozen=True)
-class GpsLog:
-    """Raw fixes: ``utime`` (microseconds since the Unix epoch), latitude and longitude (radians)."""
-
-    utime: NDArray[np.int64]
-    latitude_rad: FloatArray
-    longitude_rad: FloatArray
-    mode: NDArray[np.int64]
-
-
-def read_nclt_gps(path: str | os.PathLike[str]) -> GpsLog:
-    """Read an NCLT ``gps.csv``: headerless rows ``utime, mode, num_sats, lat, lng, alt, track,
-    speed`` with latitude and longitude in radians (NCLT devkit ``read_gps.py``)."""
-    try:
-        raw = np.genfromtxt(path, delimiter=",", dtype=np.float64)
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read GPS log ({exc})") from None
-    raw = np.atleast_2d(raw)
-    if raw.size == 0 or raw.shape[1] < 5:
-        raise InputError(f"{path}: expected at least 5 comma-separated columns (utime, mode, num_sats, lat, lng), got {raw.shape}")
-    return GpsLog(
-        utime=raw[:, 0].astype(np.int64),
-        latitude_rad=raw[:, 3],
-        longitude_rad=raw[:, 4],
-        mode=np.nan_to_num(raw[:, 1], nan=-1).astype(np.int64),
-    )
 
 
 def to_local_metric(

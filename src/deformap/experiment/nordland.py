@@ -47,11 +47,10 @@ from deformap.config import Config
 from deformap.errors import InputError
 from deformap.features.patchnorm import PatchNormSpec, patchnorm_descriptors
 from deformap.io.map import write_map
+from deformap.io.nordland import DATA_FILE, DATASET, read_nordland
 from deformap.maps import Map
 from deformap.odometry import exact_odometry, simulate_odometry
 
-DATA_FILE = "nordland_64x32_gray.npz"
-DATASET = "nordland_64x32_summer_winter"
 QUERY_SEASON = "winter"
 REFERENCE_SEASON = "summer"
 DEFAULT_FRAME_SPACING_M = 6.0
@@ -65,30 +64,6 @@ OVERLAP_FRACTION = (0.3, 0.8)
 HEADING_AMPLITUDE_RAD = 0.9
 WAVELENGTH_M = (1500.0, 8000.0)
 HEADING_TERMS = 4
-
-
-@dataclass(frozen=True, eq=False)
-class NordlandData:
-    """The two seasons' thumbnails: ``summer``/``winter`` (N, 32, 64) uint8, ``frames`` (N,) frame numbers."""
-
-    summer: NDArray[np.uint8]
-    winter: NDArray[np.uint8]
-    frames: NDArray[np.int64]
-
-
-def load_nordland(data_dir: str | Path) -> NordlandData:
-    """Read ``data_dir/nordland_64x32_gray.npz`` (InputError naming the file when absent or malformed)."""
-    path = Path(data_dir) / DATA_FILE
-    if not path.is_file():
-        raise InputError(f"{path}: Nordland data not found (expected the {DATASET} folder)")
-    try:
-        with np.load(path, allow_pickle=False) as archive:
-            summer, winter, frames = archive["summer"], archive["winter"], archive["frame"]
-    except (OSError, ValueError, KeyError) as exc:
-        raise InputError(f"{path}: not a readable Nordland archive ({type(exc).__name__}: {exc})") from None
-    if summer.shape != winter.shape or summer.ndim != 3 or frames.shape != (summer.shape[0],):
-        raise InputError(f"{path}: summer {summer.shape}, winter {winter.shape}, frame {frames.shape} do not align")
-    return NordlandData(summer=summer, winter=winter, frames=frames.astype(np.int64))
 
 
 def track_geometry(n_frames: int, spacing_m: float, rng: np.random.Generator) -> NDArray[np.float64]:
@@ -176,7 +151,7 @@ def build_nordland(out_dir: Path, config: Config, seed: int, pairs: int, data_di
     spacing = config.extra.get("nordland_frame_spacing_m", DEFAULT_FRAME_SPACING_M)
     if not isinstance(spacing, (int, float)) or not spacing > 0:
         raise InputError(f"config extra 'nordland_frame_spacing_m': must be a positive number, got {spacing!r}")
-    data = load_nordland(data_dir)
+    data = read_nordland(data_dir)
     if data.summer.shape[0] < END_FRAME:
         raise InputError(f"{Path(data_dir) / DATA_FILE}: {data.summer.shape[0]} frames, expected at least {END_FRAME}")
     spec = PatchNormSpec()

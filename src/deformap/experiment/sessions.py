@@ -4,8 +4,8 @@ metres and radians), down-sampled to about one pose per metre, with real or simu
 Sources: the synthetic campus (:func:`synthetic_sessions`), NCLT ground truth with optional real
 descriptors (:func:`nclt_sessions`), the NCLT 2012-01-08 consumer GPS log split into time windows
 (:func:`gps_sessions`) and KITTI odometry ground truth (:func:`kitti_sessions`). Readers of the
-file formats live in :mod:`deformap.experiment.nclt`, :mod:`~deformap.experiment.gps` and
-:mod:`~deformap.experiment.kitti`.
+file formats live in :mod:`deformap.io` (:mod:`~deformap.io.nclt`, :mod:`~deformap.io.nclt_gps`,
+:mod:`~deformap.io.kitti`); the GPS cleaning in :mod:`deformap.experiment.gps`.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 from deformap import se2
 from deformap.experiment.tasks import downsample_by_distance
 from deformap.errors import InputError
+from deformap.io.nclt import PlanarTrack
 
 
 @dataclass(frozen=True, eq=False)
@@ -96,9 +97,13 @@ def synthetic_sessions(seed: int) -> list[Session]:
     return out
 
 
+REVISIT_SEQUENCES = ("00", "02", "05", "06", "09")
+"""KITTI sequences whose drives pass the same streets again (the candidate maps of the kitti benchmark)."""
+
+
 def kitti_sessions(data_dir: Path, sequences: tuple[str, ...] | None = None) -> list[Session]:
     """KITTI sequences with revisits as sessions (one drive each; passes pair within a drive)."""
-    from deformap.experiment.kitti import REVISIT_SEQUENCES, read_kitti_ground_plane
+    from deformap.io.kitti import read_kitti_ground_plane
 
     out = []
     for k, seq in enumerate(sequences or REVISIT_SEQUENCES):
@@ -114,7 +119,8 @@ def kitti_sessions(data_dir: Path, sequences: tuple[str, ...] | None = None) -> 
 def gps_sessions(data_dir: Path, windows: int, cleaning: Any = None) -> tuple[list[Session], dict[str, Any]]:
     """The NCLT 2012-01-08 GPS log, cleaned, resampled at 1 m and split into ``windows`` equal time
     windows ("w0", "w1", ...), each a session with its own season; returns the cleaning report too."""
-    from deformap.experiment.gps import GpsCleaning, clean_track, read_nclt_gps, resample_track
+    from deformap.experiment.gps import GpsCleaning, clean_track, resample_track
+    from deformap.io.nclt_gps import read_nclt_gps
 
     params = cleaning or GpsCleaning()
     path = Path(data_dir) / "gps.csv"
@@ -140,6 +146,17 @@ def gps_sessions(data_dir: Path, windows: int, cleaning: Any = None) -> tuple[li
     return sessions, report
 
 
+def interpolate_poses(track: PlanarTrack, utime: NDArray[np.int64]) -> NDArray[np.float64]:
+    """Planar poses at ``utime`` by linear interpolation (yaw unwrapped), clamped at the ends."""
+    t = track.utime.astype(np.float64)
+    q = np.asarray(utime, dtype=np.float64)
+    yaw = np.unwrap(track.poses[:, 2])
+    out = np.column_stack([np.interp(q, t, track.poses[:, 0]), np.interp(q, t, track.poses[:, 1]),
+                           np.interp(q, t, yaw)])
+    out[:, 2] = (out[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    return out
+
+
 NCLT_PAPER_SESSIONS = ("2012-01-22", "2012-03-31", "2012-08-04", "2012-11-17")
 
 
@@ -163,7 +180,7 @@ def nclt_sessions(
     without a descriptor are dropped. Without it, appearance is simulated (season = session order).
     Session names are the paper's: "01" for 2012-01-22 and so on (month of the date).
     """
-    from deformap.experiment.nclt import interpolate_poses, list_cam5_images, read_ground_truth
+    from deformap.io.nclt import list_cam5_images, read_ground_truth
 
     if dates is None:
         dates = tuple(sorted({p.stem[len("groundtruth_"):] for p in Path(data_dir).rglob("groundtruth_*.csv")}))

@@ -1,5 +1,6 @@
-"""The NCLT dataset's file layout (University of Michigan North Campus Long-Term; Carlevaris-Bianco,
-Ushani and Eustice, IJRR 2016) read into planar sessions.
+"""The NCLT dataset's files (University of Michigan North Campus Long-Term; Carlevaris-Bianco,
+Ushani and Eustice, IJRR 2016) read into planar tracks. Reading only: interpolating the ground
+truth at image times is :func:`deformap.experiment.sessions.interpolate_poses`.
 
 Files (headerless CSV, ``utime`` first: microseconds since the Unix epoch):
 - ``groundtruth_<date>.csv``: ``utime, x, y, z, roll, pitch, yaw`` (metres, radians), the SLAM/RTK
@@ -100,24 +101,3 @@ def list_cam5_images(session_dir: str | os.PathLike[str]) -> tuple[NDArray[np.in
         raise InputError(f"{folder}: no <utime>.tiff images")
     entries.sort()
     return np.array([e[0] for e in entries], dtype=np.int64), [e[1] for e in entries]
-
-
-def nearest_times(source: NDArray[np.int64], targets: NDArray[np.int64]) -> NDArray[np.int64]:
-    """Index into sorted ``source`` of the time nearest to each of ``targets``."""
-    pos = np.clip(np.searchsorted(source, targets), 1, max(source.shape[0] - 1, 1))
-    if source.shape[0] == 1:
-        return np.zeros(targets.shape[0], dtype=np.int64)
-    before = source[pos - 1]
-    after = source[pos]
-    return np.where(np.abs(targets - before) <= np.abs(after - targets), pos - 1, pos).astype(np.int64)
-
-
-def interpolate_poses(track: PlanarTrack, utime: NDArray[np.int64]) -> NDArray[np.float64]:
-    """Planar poses at ``utime`` by linear interpolation (yaw unwrapped), clamped at the ends."""
-    t = track.utime.astype(np.float64)
-    q = np.asarray(utime, dtype=np.float64)
-    yaw = np.unwrap(track.poses[:, 2])
-    out = np.column_stack([np.interp(q, t, track.poses[:, 0]), np.interp(q, t, track.poses[:, 1]),
-                           np.interp(q, t, yaw)])
-    out[:, 2] = (out[:, 2] + np.pi) % (2 * np.pi) - np.pi
-    return out
