@@ -48,7 +48,8 @@ def register(group: click.Group) -> None:
     @click.option("--model", type=click.Path(dir_okay=False, path_type=Path), default=None,
                   help="CNN weights for the descriptors (.pth or .onnx; default: the weight-free descriptor).")
     @click.option("--layer", default=None, help="CNN layer (with --model; default fc6).")
-    @click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
+    @click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True,
+                  help="Where the CNN runs (auto: a GPU when one is present).")
     @click.option("--cache", "cache_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
                   help=f"Descriptor cache folder (default: {CACHE_DIRNAME} beside the output).")
     @click.option("--no-cache", is_flag=True, help="Neither read nor write the descriptor cache.")
