@@ -40,7 +40,13 @@ def test_retrieve_writes_the_spec_keys(map_files: tuple, tmp_path: Path, capsys:
     assert SPEC_KEYS <= set(payload)
     assert payload["queries"] == 30 and payload["buckets_probed"] == 30 * 21
     assert payload["config"] == Config().to_dict() and payload["seed"] is None
-    assert payload["method"] == "hash"
+    assert payload["method"] == "paper" and payload["front_end"] == "paper"
+    # All of C, sorted by distance, and the time split.
+    assert len(payload["pairs"]) == payload["correspondences"] == len(payload["distances"])
+    assert payload["distances"] == sorted(payload["distances"])
+    assert [p[:2] for p in payload["seeds"]] == payload["pairs"][:10]
+    assert payload["seconds_fit"] > 0.0 and payload["seconds_search"] > 0.0
+    assert payload["seconds_fit"] + payload["seconds_search"] <= payload["seconds"]
     # Planted duplicates sit 1 m from their query in ground truth and are the nearest images.
     assert payload["seed_precision"] == 1.0
     assert 0.0 < payload["correspondence_precision"] <= 1.0
@@ -57,7 +63,10 @@ def test_brute_force_and_no_ground_truth(map_files: tuple, tmp_path: Path) -> No
     payload = json.loads(out.read_text())
     assert payload["correspondence_precision"] is None and payload["seed_precision"] is None
     assert payload["candidates_compared"] == 30 * 300 and payload["correspondences"] == 300
-    assert payload["method"] == "brute_force"
+    assert payload["method"] == "exact" and payload["config"]["retrieval"] == "exact"
+    again = tmp_path / "exact.json"
+    assert _run(["retrieve", str(query_nogt), str(reference), "--retrieval", "exact", "--json", str(again)]) == 0
+    assert json.loads(again.read_text())["pairs"] == payload["pairs"]
 
 
 def test_bad_input_exits_2_with_one_line(map_files: tuple, tmp_path: Path,

@@ -35,19 +35,29 @@ def test_unknown_key() -> None:
         Config.from_dict({"radius": 3})
 
 
-def test_brute_force_retrieval_from_config() -> None:
+def test_retrieval_front_end_from_config() -> None:
     from deformap.retrieval import retrieve
     from deformap.testing.retrieval_data import planted_maps
 
     query, reference, _ = planted_maps(n_query=20, n_reference=300, dim=256, seed=0)
-    by_config = retrieve(query, reference, Config(brute_force_retrieval=True))
+    by_config = retrieve(query, reference, Config(retrieval="exact"))
     explicit = retrieve(query, reference, Config(), brute_force=True)
     hashed = retrieve(query, reference, Config())
     np.testing.assert_array_equal(by_config.pairs, explicit.pairs)
-    assert by_config.candidates_compared == 20 * 300
-    assert hashed.candidates_compared < 20 * 300
-    with pytest.raises(ConfigError, match="brute_force_retrieval"):
-        Config(brute_force_retrieval="yes")  # type: ignore[arg-type]
+    assert by_config.candidates_compared == 20 * 300 and by_config.front_end == "exact"
+    assert hashed.candidates_compared < 20 * 300 and hashed.front_end == "paper"
+    with pytest.raises(ConfigError, match="'retrieval'.*'hash'"):
+        Config(retrieval="hash")
+
+
+def test_the_old_brute_force_flag_is_read_as_retrieval() -> None:
+    assert Config.from_dict({"brute_force_retrieval": True}).retrieval == "exact"
+    assert Config.from_dict({"brute_force_retrieval": False}) == Config()
+    assert "brute_force_retrieval" not in Config().to_dict()
+    with pytest.raises(ConfigError, match="brute_force_retrieval.*true or false"):
+        Config.from_dict({"brute_force_retrieval": "yes"})
+    with pytest.raises(ConfigError, match="contradicts"):
+        Config.from_dict({"brute_force_retrieval": True, "retrieval": "paper"})
 
 
 def test_odometry_noise_model_from_config() -> None:

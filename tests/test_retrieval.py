@@ -119,7 +119,10 @@ def test_result_is_deterministic_read_only_and_serialisable(planted: tuple) -> N
     assert isinstance(a, RetrievalResult) and not a.pairs.flags.writeable
     payload = a.to_dict()
     assert set(payload) == {"queries", "queries_with_candidates", "correspondences", "seeds", "buckets_probed",
-                            "candidates_compared", "buckets_dropped"}
+                            "candidates_compared", "buckets_dropped", "front_end"}
+    full = a.to_dict(include_pairs=True, include_timing=True)
+    assert set(full) - set(payload) == {"pairs", "distances", "seconds_fit", "seconds_search"}
+    assert full["pairs"] == a.pairs.tolist() and full["distances"] == a.distances.tolist()
     assert payload["seeds"][0] == [int(a.seeds[0, 0]), int(a.seeds[0, 1]), float(a.seed_distances[0])]
     assert payload["correspondences"] == a.pairs.shape[0] == a.correspondences
 
@@ -170,7 +173,8 @@ def test_public_names_are_stable() -> None:
     import deformap.retrieval as retrieval
 
     assert sorted(retrieval.__all__) == ["ReferenceIndex", "RetrievalResult", "brute_force_search", "build_index",
-                                         "ground_truth_precision", "retrieve", "retrieve_descriptors"]
+                                         "front_end_names", "get_front_end", "ground_truth_precision", "retrieve",
+                                         "retrieve_descriptors"]
     assert [f.name for f in dataclasses.fields(RetrievalResult)] == [
         "pairs", "distances", "seeds", "seed_distances", "queries", "queries_with_candidates", "buckets_probed",
-        "candidates_compared", "buckets_dropped"]
+        "candidates_compared", "buckets_dropped", "front_end", "seconds_fit", "seconds_search"]

@@ -91,3 +91,25 @@ def test_median_split_by_hand() -> None:
     # column 0 sorted 1,2,2,2,3,4: ties at the middle, nearest gap is between 2 and 3 -> 2.5
     # column 1 sorted 1..6: between the third and fourth value -> 3.5; column 2 constant -> 7
     np.testing.assert_allclose(median_split(values), [2.5, 3.5, 7.0])
+
+
+@pytest.mark.parametrize("n, d, dim", [(600, 900, 20), (600, 900, 80), (700, 300, 20), (150, 400, 20)])
+def test_projections_match_a_reference_eigensolver_up_to_sign(n: int, d: int, dim: int) -> None:
+    """Lanczos (few directions of a large matrix) and the dense path both reproduce the float64
+    LAPACK eigenvectors of the covariance: projections equal up to each direction's sign."""
+    rng = np.random.default_rng(n + d + dim)
+    strengths = np.geomspace(30.0, 1.0, 40)  # distinct variances: well-defined leading directions
+    basis, _ = np.linalg.qr(rng.standard_normal((d, 40)))
+    x = (rng.standard_normal((n, 40)) * strengths) @ basis.T + 0.05 * rng.standard_normal((n, d)) + 2.0
+    x = x.astype(np.float32)
+    pca = fit_pca(x, dim)
+    centred = x.astype(np.float64) - x.astype(np.float64).mean(axis=0)
+    eigval, eigvec = np.linalg.eigh(centred.T @ centred)  # the reference eigensolver, float64
+    reference = centred @ eigvec[:, ::-1][:, :dim]
+    ours = pca.transform(x).astype(np.float64)
+    scale = np.abs(reference).max(axis=0)
+    signs = np.sign((ours * reference).sum(axis=0))
+    strong = eigval[::-1][:dim] > 4 * eigval[::-1][min(dim, 40)]  # directions above the noise floor
+    np.testing.assert_allclose((ours * signs)[:, strong] / scale[strong], reference[:, strong] / scale[strong],
+                               atol=2e-4)
+    np.testing.assert_allclose(pca.variances, eigval[::-1][:dim] / (n - 1), rtol=1e-3, atol=1e-4 * eigval[-1] / n + 1e-6)

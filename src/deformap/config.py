@@ -12,6 +12,11 @@ from typing import Any
 from deformap.errors import ConfigError
 from deformap.odometry import OdometryNoise
 
+RETRIEVAL_FRONT_ENDS: tuple[str, ...] = ("paper", "exact")
+"""Names of the retrieval front-ends (``Config.retrieval``). Each has one module in
+``deformap.retrieval`` registered under that name (docs/retrieval.md); a test checks that the
+registry and this list agree. Kept here because the config layer must not import retrieval."""
+
 
 @dataclass(frozen=True)
 class Config:
@@ -58,9 +63,11 @@ class Config:
     """Standard deviation (radians) of a loop constraint's rotation."""
     solver_max_iterations: int = 100
     """Iteration cap of the nonlinear least-squares solver."""
-    brute_force_retrieval: bool = False
-    """Retrieve by exact L2 k-NN over all reference images instead of the paper's hash table
-    (for descriptors whose leading principal directions are unstable across seasons)."""
+    # --- retrieval front-ends (docs/retrieval.md) ---
+    retrieval: str = "paper"
+    """Retrieval front-end: "paper" (the paper's 20-bit hash table, the default) or "exact"
+    (brute-force L2 k-NN over all reference images, for descriptors whose leading principal
+    directions are unstable across seasons); the list is ``RETRIEVAL_FRONT_ENDS``."""
     solver_optimizer: str = "gauss-newton"
     """Optimizer of the merged pose graph: "gauss-newton" or "levenberg-marquardt" (docs/rerank.md
     gives the measurement behind the default)."""
@@ -102,9 +109,9 @@ class Config:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and value >= 0):
                 raise ConfigError(f"config field '{name}': must be a non-negative number, got {value!r}")
-        if not isinstance(self.brute_force_retrieval, bool):
+        if self.retrieval not in RETRIEVAL_FRONT_ENDS:
             raise ConfigError(
-                f"config field 'brute_force_retrieval': must be true or false, got {self.brute_force_retrieval!r}"
+                f"config field 'retrieval': must be one of {', '.join(RETRIEVAL_FRONT_ENDS)}, got {self.retrieval!r}"
             )
         if self.solver_optimizer not in ("gauss-newton", "levenberg-marquardt"):
             raise ConfigError(
@@ -131,6 +138,7 @@ class Config:
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> Config:
         """Build a config from :meth:`to_dict` output; unknown keys raise :class:`ConfigError`."""
+        values = _legacy_retrieval(dict(values))
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(values) - known)
         if unknown:
@@ -143,3 +151,20 @@ class Config:
     def replace(self, **changes: Any) -> Config:
         """A copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
+
+
+def _legacy_retrieval(values: dict[str, Any]) -> dict[str, Any]:
+    """Read the boolean ``brute_force_retrieval`` of older config files and benchmark manifests as
+    ``retrieval``: true -> "exact", false -> the default (it was replaced by ``retrieval``)."""
+    if "brute_force_retrieval" not in values:
+        return values
+    legacy = values.pop("brute_force_retrieval")
+    if not isinstance(legacy, bool):
+        raise ConfigError(f"config field 'brute_force_retrieval': must be true or false, got {legacy!r} "
+                          "(it was replaced by 'retrieval': write {\"retrieval\": \"exact\"})")
+    if legacy:
+        if values.get("retrieval", "exact") != "exact":
+            raise ConfigError(f"config: 'brute_force_retrieval': true contradicts 'retrieval': "
+                              f"{values['retrieval']!r} (drop the old field)")
+        values["retrieval"] = "exact"
+    return values

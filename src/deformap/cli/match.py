@@ -22,7 +22,7 @@ def register(cli: click.Group) -> None:
                   help="PNG of the best hypothesis (and the ground truth where the maps have it).")
     @click.option("--keep-poses", type=click.IntRange(min=0), default=10, show_default=True,
                   help="Write merged poses for this many top hypotheses.")
-    @click.option("--brute-force", is_flag=True, help="Exhaustive retrieval instead of the hash table.")
+    @click.option("--brute-force", is_flag=True, help="Exhaustive retrieval (the 'exact' front-end) instead of the config's.")
     @config_option
     def match_command(query: Path, reference: Path, method: str, out: Path, plot: Path | None,
                       keep_poses: int, brute_force: bool, config_file: Path | None) -> None:
@@ -35,7 +35,9 @@ def register(cli: click.Group) -> None:
         check_output_file(plot, "--plot")
         config = load_config(config_file)
         q, r = load_map_pair(query, reference)
-        outcome = match(q, r, method, config, brute_force=brute_force or config.brute_force_retrieval)
+        if brute_force:  # recorded in the output's config, so the run can be reproduced from it
+            config = config.replace(retrieval="exact")
+        outcome = match(q, r, method, config)
         ranked = outcome.ranked
         extra = {
             "query": {"file": str(query), "name": q.name, "poses": len(q)},

@@ -8,30 +8,32 @@ from typing import Any
 import click
 
 from deformap.cli.common import check_output_file, config_option, console, load_config, load_map_pair
+from deformap.config import RETRIEVAL_FRONT_ENDS
 
 
-def retrieval_report(query: Any, reference: Any, config: Any, brute_force: bool) -> dict[str, Any]:
-    """Run retrieval and build the SPEC section 9 JSON payload (plus names, method and seconds)."""
+def retrieval_report(query: Any, reference: Any, config: Any) -> dict[str, Any]:
+    """Run retrieval with ``config.retrieval`` and build the JSON payload: the SPEC section 9 keys,
+    all of C (``pairs``, ``distances``), ``seconds_fit`` / ``seconds_search``, names and config."""
     import time
 
-    from deformap.retrieval import ground_truth_precision, retrieve
+    from deformap.retrieval import build_index, ground_truth_precision
 
     start = time.perf_counter()
-    brute_force = brute_force or config.brute_force_retrieval
-    result = retrieve(query, reference, config, brute_force=brute_force)
+    index = build_index(reference.descriptors, config, reference.name)
+    result = index.search(query.descriptors, query.name)
     seconds = time.perf_counter() - start
     radius = config.match_radius_m
-    payload = result.to_dict()
+    payload = result.to_dict(include_pairs=True, include_timing=True)
     payload["correspondence_precision"] = ground_truth_precision(
         query.ground_truth, reference.ground_truth, result.pairs, radius)
     payload["seed_precision"] = ground_truth_precision(query.ground_truth, reference.ground_truth, result.seeds, radius)
     payload.update({
         "query": query.name,
         "reference": reference.name,
-        "method": "brute_force" if brute_force else "hash",
+        "method": config.retrieval,
         "seconds": seconds,
         "config": config.to_dict(),
-        "seed": None,  # retrieval draws no random numbers
+        "seed": None,  # retrieval draws no random numbers from a generator it does not record
     })
     return payload
 
@@ -46,12 +48,14 @@ def register(group: click.Group) -> None:
     @group.command("retrieve")
     @click.argument("query_file", metavar="QUERY", type=click.Path(dir_okay=False, path_type=Path))
     @click.argument("reference_file", metavar="REF", type=click.Path(dir_okay=False, path_type=Path))
-    @click.option("--brute-force", is_flag=True, help="Exact L2 k-NN over all reference images instead of the hash table.")
+    @click.option("--retrieval", "front_end", type=click.Choice(RETRIEVAL_FRONT_ENDS), default=None,
+                  help="Front-end (overrides the config's 'retrieval'; docs/retrieval.md).")
+    @click.option("--brute-force", is_flag=True, help="Same as --retrieval exact: exact L2 k-NN over all reference images.")
     @click.option("--json", "json_file", type=click.Path(dir_okay=False, path_type=Path), default=None,
-                  help="Write the counters, seeds and precisions to this JSON file (atomically).")
+                  help="Write the counters, seeds, all pairs, timings and precisions to this JSON file (atomically).")
     @config_option
-    def retrieve_command(query_file: Path, reference_file: Path, brute_force: bool, json_file: Path | None,
-                         config_file: Path | None) -> None:
+    def retrieve_command(query_file: Path, reference_file: Path, front_end: str | None, brute_force: bool,
+                         json_file: Path | None, config_file: Path | None) -> None:
         """Retrieve image correspondences C and seeds of QUERY against REF (map files).
 
         Prints how many query images found candidates, how many correspondences there are and,
@@ -59,14 +63,20 @@ def register(group: click.Group) -> None:
         poses lie within match_radius_m in ground truth.
         """
         from deformap.atomic import write_json
+        from deformap.errors import InputError
 
         check_output_file(json_file, "--json")
         config = load_config(config_file)
+        if brute_force and front_end not in (None, "exact"):
+            raise InputError(f"--brute-force contradicts --retrieval {front_end}: give one of them")
+        if brute_force or front_end is not None:  # recorded in the output's config
+            config = config.replace(retrieval="exact" if brute_force else front_end)
         query, reference = load_map_pair(query_file, reference_file)
-        payload = retrieval_report(query, reference, config, brute_force)
+        payload = retrieval_report(query, reference, config)
         console.print(
             f"[bold]retrieve[/bold] {query.name} ({payload['queries']} images) -> {reference.name} "
-            f"({len(reference)} images), {payload['method'].replace('_', ' ')} in {payload['seconds']:.2f} s"
+            f"({len(reference)} images), front-end {payload['method']} in {payload['seconds']:.2f} s "
+            f"(fit {payload['seconds_fit']:.2f} s, search {payload['seconds_search']:.2f} s)"
         )
         console.print(f"  query images with candidates: {payload['queries_with_candidates']} / {payload['queries']}")
         console.print(f"  correspondences: {payload['correspondences']}   seeds: {len(payload['seeds'])}")

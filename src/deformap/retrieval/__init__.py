@@ -1,9 +1,16 @@
-"""Retrieval front-end (SPEC section 2): PCA, compact binary codes, a multi-probe hash table with a
-bucket cap, L2 re-rank to the image correspondences C, and the seeds.
+"""Retrieval front-ends (SPEC section 2): from two maps' image descriptors to the image
+correspondences C and the seeds.
+
+The config's ``retrieval`` names the front-end (docs/retrieval.md): ``paper`` (PCA, compact binary
+codes, a multi-probe hash table with a bucket cap, L2 re-rank; the paper's), ``exact`` (brute-force
+L2), and the approximate and sequence-aware ones registered below, one module each.
 
 Sits on the map type and the config; used by hypotheses, re-ranking, benchmark and CLI.
 """
 
+# One import line per front-end module: importing it registers the front-end (.registry).
+from deformap.retrieval import exact as _exact  # noqa: F401
+from deformap.retrieval import paper as _paper  # noqa: F401
 from deformap.retrieval.index import (
     ReferenceIndex,
     brute_force_search,
@@ -12,6 +19,7 @@ from deformap.retrieval.index import (
     retrieve_descriptors,
 )
 from deformap.retrieval.quality import ground_truth_precision
+from deformap.retrieval.registry import front_end_names, get_front_end
 from deformap.retrieval.result import RetrievalResult
 
 __all__ = [
@@ -19,6 +27,8 @@ __all__ = [
     "RetrievalResult",
     "brute_force_search",
     "build_index",
+    "front_end_names",
+    "get_front_end",
     "ground_truth_precision",
     "retrieve",
     "retrieve_descriptors",

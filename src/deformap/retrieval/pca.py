@@ -1,8 +1,18 @@
 """PCA of image descriptors, fitted on the reference map (SPEC section 2, step 2).
 
-Pure computation on arrays: descriptors in, a frozen projection out. The fit is exact (a
-symmetric eigendecomposition of the smaller of the two scatter matrices, only the leading
-eigenpairs), deterministic, and fixes each component's sign so that repeated fits agree bit for bit.
+Pure computation on arrays: descriptors in, a frozen projection out. The fit is exact (the leading
+eigenpairs of the smaller of the two scatter matrices: the N x N Gram matrix when N <= D),
+deterministic, and fixes each component's sign so that repeated fits agree bit for bit.
+
+Cost (docs/retrieval.md, "The PCA"): forming the scatter matrix is one matrix product; a dense
+symmetric eigensolver then reduces the whole m x m matrix to tridiagonal form (O(m^3), about 1 s
+for m = 2,600) however few eigenpairs are wanted, while a Lanczos solver (ARPACK through
+``scipy.sparse.linalg.eigsh``) needs only matrix-vector products for a few leading ones. So the
+fit uses Lanczos for up to ``_LANCZOS_MAX_DIM`` directions of a large matrix and the dense solver
+otherwise; both give the same directions to float32 rounding, hence the same codes. For the
+approximate front-ends, whose candidates are re-ranked on the full descriptors,
+:func:`fit_subspace` gives the leading subspace by a randomized range finder without the scatter
+matrix at all.
 """
 
 from __future__ import annotations
@@ -18,6 +28,11 @@ from numpy.typing import ArrayLike, NDArray
 # runs in float32, whose rounding leaves null eigenvalues near 1e-7 of the largest; the tolerance
 # sits well above that (a direction this weak has 0.3% of the top one's spread).
 _RELATIVE_EIGEN_TOL = 1e-5
+
+# Lanczos pays off for few directions of a large matrix (measured, docs/retrieval.md: 20 of a
+# 2,600 x 2,600 Gram matrix 5-8x faster than the dense solver; at 128 directions it is slower).
+_LANCZOS_MAX_DIM = 64
+_LANCZOS_MIN_SIZE = 256
 
 
 @dataclass(frozen=True, eq=False)
@@ -51,12 +66,38 @@ class Pca:
         return int(self.mean.nbytes + self.components.nbytes + self.variances.nbytes)
 
 
+def leading_eigenpairs(scatter: NDArray[np.float32], dim: int) -> tuple[NDArray[np.float64], NDArray[np.float32]]:
+    """The ``dim`` largest eigenvalues (descending) and eigenvectors (columns) of a symmetric
+    positive semi-definite (m, m) matrix.
+
+    Lanczos (ARPACK, restarted to convergence at machine precision, from a fixed start vector so
+    that the result is deterministic) when ``dim <= _LANCZOS_MAX_DIM`` and ``m`` is large enough;
+    the dense solver (LAPACK ``syevr`` on the wanted index range) otherwise or if Lanczos fails
+    to converge.
+    """
+    m = scatter.shape[0]
+    if dim <= _LANCZOS_MAX_DIM and m >= _LANCZOS_MIN_SIZE and 4 * dim < m:
+        from scipy.sparse.linalg import ArpackNoConvergence, eigsh
+
+        # Not the all-ones vector: it lies in the null space of a centred Gram matrix.
+        start = np.random.default_rng(0).standard_normal(m).astype(scatter.dtype)
+        try:
+            eigval, eigvec = eigsh(scatter, k=dim, which="LA", v0=start, tol=0)
+        except ArpackNoConvergence:
+            pass
+        else:
+            order = np.argsort(-eigval, kind="stable")
+            return eigval[order].astype(np.float64), np.ascontiguousarray(eigvec[:, order])
+    eigval, eigvec = scipy.linalg.eigh(scatter, subset_by_index=(m - dim, m - 1), driver="evr")
+    return eigval[::-1].astype(np.float64), np.ascontiguousarray(eigvec[:, ::-1])
+
+
 def fit_pca(descriptors: ArrayLike, dim: int) -> Pca:
     """Fit a ``dim``-dimensional PCA on (N, D) descriptors (the reference map's).
 
     With N <= D the N x N Gram matrix of the centred data is decomposed (dual PCA) and the
     directions are recovered as ``X^T u / sqrt(lambda)``; otherwise the D x D scatter matrix is.
-    Only the ``dim`` leading eigenpairs are computed. Each direction's sign is chosen so that its
+    Only the ``dim`` leading eigenpairs are computed (:func:`leading_eigenpairs`). Each direction's sign is chosen so that its
     largest-magnitude entry is positive. Requires ``1 <= dim <= min(N, D)``; callers check the
     inputs and raise a domain error first (see :func:`deformap.retrieval.index.build_index`).
     """
@@ -69,17 +110,15 @@ def fit_pca(descriptors: ArrayLike, dim: int) -> Pca:
     # float32 throughout: the descriptors are float32, so a float64 eigensolver would only refine
     # the eigenvectors of an already rounded scatter matrix, at twice the cost.
     if n <= d:
-        gram = xc @ xc.T
-        _, eigvec = scipy.linalg.eigh(gram, subset_by_index=(n - dim, n - 1), driver="evx")
-        components = (xc.T @ eigvec[:, ::-1]).astype(np.float64)
+        _, eigvec = leading_eigenpairs(xc @ xc.T, dim)
+        components = (xc.T @ eigvec).astype(np.float64)
         # |X^T u| = sqrt(lambda): normalising recovers the unit direction, and a null direction
         # (rounding noise only) is recognised by its tiny norm instead of being blown up.
         spread = np.einsum("ij,ij->j", components, components)
     else:
-        scatter = xc.T @ xc
-        eigval, eigvec = scipy.linalg.eigh(scatter, subset_by_index=(d - dim, d - 1), driver="evx")
-        components = eigvec[:, ::-1].astype(np.float64)
-        spread = eigval[::-1].astype(np.float64)
+        eigval, eigvec = leading_eigenpairs(xc.T @ xc, dim)
+        components = eigvec.astype(np.float64)
+        spread = eigval.astype(np.float64)
     live = spread > _RELATIVE_EIGEN_TOL * max(float(spread.max()), np.finfo(np.float64).tiny)
     norms = np.sqrt(np.einsum("ij,ij->j", components, components))
     components = np.where(live, components / np.where(norms > 0, norms, 1.0), 0.0)

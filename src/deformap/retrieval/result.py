@@ -16,7 +16,9 @@ class RetrievalResult:
     Attributes:
         pairs: (n, 2) int64 (query index, reference index): the image correspondences C, sorted
             by L2 ascending (ties by query, then reference index).
-        distances: (n,) float64 L2 distance of each pair between the full descriptors.
+        distances: (n,) float64 distance of each pair: the L2 distance between the full descriptors,
+            except for the ``sequence`` front-end, whose distance is the mean L2 over the best
+            matching window of neighbours (docs/retrieval.md).
         seeds: (k, 2) int64, the k = min(config.seeds, n) pairs of C with the smallest L2, best first.
         seed_distances: (k,) float64 their L2 distances.
         queries: number of query images.
@@ -25,6 +27,11 @@ class RetrievalResult:
         candidates_compared: (query, reference) pairs whose full-descriptor L2 was computed to
             rank them (Q x R on the brute-force path).
         buckets_dropped: lookups that found a bucket over ``bucket_cap`` and ignored it.
+        front_end: the registered name of the front-end that produced it (``Config.retrieval``).
+        seconds_fit: wall seconds spent building the reference index (PCA, codes, tables), once per
+            reference map: a search on a prebuilt index reports the build it used.
+        seconds_search: wall seconds spent searching all query images (projection, probing,
+            re-rank, selection).
     """
 
     pairs: NDArray[np.int64]
@@ -36,6 +43,9 @@ class RetrievalResult:
     buckets_probed: int
     candidates_compared: int
     buckets_dropped: int
+    front_end: str = "paper"
+    seconds_fit: float = 0.0
+    seconds_search: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("pairs", "distances", "seeds", "seed_distances"):
@@ -50,9 +60,15 @@ class RetrievalResult:
         """|C|, the number of image correspondences."""
         return int(self.pairs.shape[0])
 
-    def to_dict(self) -> dict[str, Any]:
-        """The SPEC section 9 counters and seeds, JSON-ready (``seeds`` as [[q, r, l2], ...])."""
-        return {
+    def to_dict(self, include_pairs: bool = False, include_timing: bool = False) -> dict[str, Any]:
+        """The counters, seeds and front-end name, JSON-ready (``seeds`` as [[q, r, distance], ...]).
+
+        With ``include_pairs`` also all of C: ``pairs`` ([[q, r], ...], sorted by distance) and
+        ``distances``; with ``include_timing`` ``seconds_fit`` and ``seconds_search`` (the
+        ``retrieve --json`` keys of docs/retrieval.md). Both are off by default so that the record
+        beside a match stays small and free of wall-clock values.
+        """
+        out: dict[str, Any] = {
             "queries": int(self.queries),
             "queries_with_candidates": int(self.queries_with_candidates),
             "correspondences": self.correspondences,
@@ -60,4 +76,12 @@ class RetrievalResult:
             "buckets_probed": int(self.buckets_probed),
             "candidates_compared": int(self.candidates_compared),
             "buckets_dropped": int(self.buckets_dropped),
+            "front_end": self.front_end,
         }
+        if include_timing:
+            out["seconds_fit"] = float(self.seconds_fit)
+            out["seconds_search"] = float(self.seconds_search)
+        if include_pairs:
+            out["pairs"] = self.pairs.tolist()
+            out["distances"] = self.distances.tolist()
+        return out

@@ -206,7 +206,7 @@ def benchmark_task_report(sessions: list[Any], config: Any = None, params: Any =
         (q0, q1), (r0, r1) = p.query_range, p.reference_range
         qd, rd = qs.descriptors[q0:q1], rs.descriptors[r0:r1]
         qxy, rxy = qs.ground_truth[q0:q1, :2], rs.ground_truth[r0:r1, :2]
-        seeds = retrieve_descriptors(qd, rd, config).seeds
+        seeds = retrieve_descriptors(qd, rd, config.replace(retrieval="paper")).seeds
         hash_p.append(float((np.linalg.norm(qxy[seeds[:, 0]] - rxy[seeds[:, 1]], axis=1) < radius).mean())
                       if len(seeds) else 0.0)
         idx, dist = nearest_references(qd, rd, config.per_query)

@@ -1,0 +1,64 @@
+"""The front-end registry: every configured name has a module, indexes are fitted once per
+reference map, and every front-end is deterministic."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from deformap.config import RETRIEVAL_FRONT_ENDS, Config
+from deformap.errors import ConfigError
+from deformap.retrieval import build_index, front_end_names, get_front_end, retrieve
+from deformap.retrieval import registry as registry_module
+from deformap.testing.retrieval_data import planted_maps
+
+
+@pytest.fixture(scope="module")
+def planted() -> tuple:
+    return planted_maps(n_query=60, n_reference=400, dim=192, noise=0.02, seed=11)
+
+
+def test_registry_and_config_list_the_same_front_ends() -> None:
+    assert sorted(front_end_names()) == sorted(RETRIEVAL_FRONT_ENDS)
+    for name in RETRIEVAL_FRONT_ENDS:
+        spec = get_front_end(name)
+        assert spec.name == name and spec.description
+    with pytest.raises(ConfigError, match="unknown front-end 'nope'.*paper"):
+        get_front_end("nope")
+
+
+@pytest.mark.parametrize("name", RETRIEVAL_FRONT_ENDS)
+def test_every_front_end_returns_the_same_pairs_on_identical_inputs(name: str, planted: tuple) -> None:
+    query, reference, _ = planted
+    config = Config(retrieval=name)
+    first = retrieve(query, reference, config)
+    second = retrieve(query.replace(), reference.replace(), config)  # fresh objects, same values
+    index = build_index(reference.descriptors.copy(), config, reference.name)
+    third = index.search(query.descriptors.copy(), query.name)
+    fourth = index.search(query.descriptors.copy(), query.name)
+    for other in (second, third, fourth):
+        np.testing.assert_array_equal(first.pairs, other.pairs)
+        np.testing.assert_array_equal(first.distances, other.distances)
+        np.testing.assert_array_equal(first.seeds, other.seeds)
+    assert first.front_end == name and first.seconds_search >= 0.0 and first.seconds_fit >= 0.0
+    assert index.front_end == name and index.size == len(reference)
+
+
+@pytest.mark.parametrize("name", RETRIEVAL_FRONT_ENDS)
+def test_the_index_is_built_once_per_reference_map(name: str, planted: tuple,
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    query, reference, _ = planted
+    spec = get_front_end(name)
+    builds: list[int] = []
+
+    def counting(descriptors, config, ref_name):  # type: ignore[no-untyped-def]
+        builds.append(1)
+        return spec.build(descriptors, config, ref_name)
+
+    monkeypatch.setitem(registry_module._REGISTRY, name, spec.__class__(spec.name, spec.description, counting))
+    config = Config(retrieval=name)
+    index = build_index(reference.descriptors, config, reference.name)
+    fit_seconds = index.seconds_fit
+    results = [index.search(query.descriptors[part], query.name) for part in (slice(0, 30), slice(30, 60))]
+    assert len(builds) == 1
+    assert all(r.seconds_fit == fit_seconds for r in results)  # every result reports the one build
