@@ -44,7 +44,7 @@ EXACT_FRONT_END = "exact"
 
 def configured_front_end(config: Config) -> str:
     """The retrieval front-end the config asks for (the default of every method)."""
-    return EXACT_FRONT_END if config.brute_force_retrieval else PAPER_FRONT_END
+    return config.retrieval
 
 
 @dataclass(frozen=True)
