@@ -64,6 +64,14 @@ class Config:
     solver_optimizer: str = "gauss-newton"
     """Optimizer of the merged pose graph: "gauss-newton" or "levenberg-marquardt" (docs/rerank.md
     gives the measurement behind the default)."""
+    # --- solver ---
+    solver: str = "chain"
+    """Solver of the merged pose graph's Gauss-Newton: "chain" (our exact solver exploiting the two
+    odometry chains, docs/rerank.md; it hands a solve it cannot finish over to gtsam) or "gtsam"
+    (gtsam's own Gauss-Newton, the reference). Levenberg-Marquardt always runs in gtsam."""
+    solver_handover: tuple[str, ...] = ("diverged", "max-iterations")
+    """Chain-solver outcomes, besides numerical failures, that are solved again by gtsam from the
+    same initial values: any of "diverged" and "max-iterations" (the iteration cap)."""
     extra: dict[str, Any] = field(default_factory=dict)
     """Free-form parameters of optional components, recorded with the rest."""
 
@@ -111,6 +119,15 @@ class Config:
                 "config field 'solver_optimizer': must be 'gauss-newton' or 'levenberg-marquardt', "
                 f"got {self.solver_optimizer!r}"
             )
+        if self.solver not in ("chain", "gtsam"):
+            raise ConfigError(f"config field 'solver': must be 'chain' or 'gtsam', got {self.solver!r}")
+        if not isinstance(self.solver_handover, tuple) or any(
+            h not in ("diverged", "max-iterations") for h in self.solver_handover
+        ):
+            raise ConfigError(
+                "config field 'solver_handover': must be a list of 'diverged' and 'max-iterations', "
+                f"got {self.solver_handover!r}"
+            )
         if not self.top_x or any((not isinstance(x, int)) or x < 1 for x in self.top_x):
             raise ConfigError(f"config field 'top_x': must be positive integers, got {self.top_x!r}")
 
@@ -126,6 +143,7 @@ class Config:
         """All parameters as a JSON-ready dict."""
         out = dataclasses.asdict(self)
         out["top_x"] = list(self.top_x)
+        out["solver_handover"] = list(self.solver_handover)
         return out
 
     @classmethod
@@ -138,6 +156,8 @@ class Config:
         values = dict(values)
         if "top_x" in values:
             values["top_x"] = tuple(values["top_x"])
+        if isinstance(values.get("solver_handover"), list):
+            values["solver_handover"] = tuple(values["solver_handover"])
         return cls(**values)
 
     def replace(self, **changes: Any) -> Config:

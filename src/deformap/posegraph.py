@@ -14,6 +14,13 @@ one in the reference map's frame. Factors:
 The odometry factors and the prior are the same for every hypothesis of a task, so
 :class:`MergedPoseGraph` builds them once and each solve only appends its loop factors to a
 shallow copy (gtsam shares the factor objects). Nothing here reads or writes files.
+
+Two solvers minimise this one graph: gtsam's Gauss-Newton (the reference), and the chain solver
+of :mod:`deformap.chainsolver`, an exact Gauss-Newton of our own that exploits the two chains
+(``Config.solver``, default ``"chain"``). The chain solver hands a solve over to gtsam, from the
+same initial values, when it meets a numerical failure or the cases listed by
+``Config.solver_handover``; a solve's values are then gtsam ``Values`` instead of
+:class:`~deformap.chainsolver.ChainValues`, and every method here accepts either.
 """
 
 from __future__ import annotations
@@ -27,6 +34,7 @@ import gtsam
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from deformap.chainsolver import ChainSolver, ChainValues
 from deformap.config import Config
 from deformap.maps import Map
 
@@ -59,21 +67,24 @@ class SolveOutcome:
     """The result of one graph solve.
 
     Attributes:
-        values: the solution (gtsam Values, keys as in the module docstring), or None if failed.
+        values: the solution, or None if failed: gtsam Values (keys as in the module docstring)
+            from gtsam, :class:`~deformap.chainsolver.ChainValues` from the chain solver.
         failed: why the solve failed (non-convergence, indeterminate system, non-finite result),
             or None on success.
         iterations: solver iterations run.
         initial_error, final_error: the graph error before and after (half the sum of squared
             whitened residuals; ``nan`` where not computed).
         seconds: wall time of the solve, including appending the loop factors.
+        solver: which solver gave the outcome: ``"chain"`` or ``"gtsam"`` (also after a handover).
     """
 
-    values: gtsam.Values | None
+    values: gtsam.Values | ChainValues | None
     failed: str | None
     iterations: int
     initial_error: float
     final_error: float
     seconds: float
+    solver: str = "gtsam"
 
 
 def _diagonal_noise(sigma_xy_m: float, sigma_theta_rad: float) -> gtsam.noiseModel.Base:
@@ -130,15 +141,28 @@ class MergedPoseGraph:
         self.reference_size = len(reference)
         self.optimizer = Optimizer(config.solver_optimizer)
         self.max_iterations = config.solver_max_iterations
+        # The chain solver is exact Gauss-Newton; Levenberg-Marquardt stays gtsam's.
+        self.use_chain = config.solver == "chain" and self.optimizer is Optimizer.GAUSS_NEWTON
+        self.handover_on = frozenset(config.solver_handover)
         self.loop_noise = _diagonal_noise(config.loop_sigma_xy_m, config.loop_sigma_theta_rad)
         self.identity = gtsam.Pose2()
         self._reference_origin = np.asarray(reference.poses[0], dtype=np.float64)
         self._reference_estimate = np.asarray(reference.poses, dtype=np.float64)
         self._reference_values: gtsam.Values | None = None
         self.base = self._shared_factors(query, reference)
+        self.chain = ChainSolver(
+            query.odometry, query.odometry_cov, reference.odometry, reference.odometry_cov,
+            np.diag([config.loop_sigma_xy_m**2, config.loop_sigma_xy_m**2, config.loop_sigma_theta_rad**2]),
+            self._reference_origin, np.diag([PRIOR_SIGMA_XY_M**2, PRIOR_SIGMA_XY_M**2, PRIOR_SIGMA_THETA_RAD**2]),
+            self.max_iterations, ABSOLUTE_ERROR_TOL, RELATIVE_ERROR_TOL, DIVERGENCE_TOL,
+        ) if self.use_chain else None
         self.solves = 0
         self.solve_seconds = 0.0
         self.qr_retries = 0
+        self.handovers = 0
+        """Chain solves handed over to gtsam."""
+        self.iterations = 0
+        """Solver iterations over all solves (a handed-over solve counts both solvers')."""
 
     def _shared_factors(self, query: Map, reference: Map) -> gtsam.NonlinearFactorGraph:
         graph = gtsam.NonlinearFactorGraph()
@@ -154,13 +178,20 @@ class MergedPoseGraph:
 
     # -- values <-> arrays --------------------------------------------------------------------
 
-    def values_from_poses(self, merged_query: ArrayLike, merged_reference: ArrayLike) -> gtsam.Values:
-        """gtsam Values from (Q, 3) query and (R, 3) reference poses in the reference frame."""
+    def values_from_poses(self, merged_query: ArrayLike, merged_reference: ArrayLike) -> gtsam.Values | ChainValues:
+        """Initial values from (Q, 3) query and (R, 3) reference poses in the reference frame:
+        :class:`~deformap.chainsolver.ChainValues` for the chain solver, else gtsam Values."""
         q = np.asarray(merged_query, dtype=np.float64)
         r = np.asarray(merged_reference, dtype=np.float64)
         if q.shape != (self.query_size, 3) or r.shape != (self.reference_size, 3):
             raise ValueError(f"expected ({self.query_size}, 3) and ({self.reference_size}, 3) poses, "
                              f"got {q.shape} and {r.shape}")
+        if self.use_chain:
+            return ChainValues(q.copy(), r.copy())
+        return self.gtsam_values(q, r)
+
+    def gtsam_values(self, q: NDArray[np.float64], r: NDArray[np.float64]) -> gtsam.Values:
+        """gtsam Values from (Q, 3) query and (R, 3) reference poses in the reference frame."""
         # A seed's reference part is the reference's own estimate: insert it once per task and
         # copy it (a C++ copy), so each seed only pays for its query poses.
         if np.array_equal(r, self._reference_estimate):
@@ -171,8 +202,10 @@ class MergedPoseGraph:
             values = _insert(gtsam.Values(), self.query_size, r)
         return _insert(values, 0, q)
 
-    def poses_from_values(self, values: gtsam.Values) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def poses_from_values(self, values: gtsam.Values | ChainValues) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The (Q, 3) merged query and (R, 3) merged reference poses of a solution."""
+        if isinstance(values, ChainValues):
+            return values.query.copy(), values.reference.copy()
         # extractPose2 returns the poses in key order (Values is ordered by key).
         poses = np.asarray(gtsam.utilities.extractPose2(values), dtype=np.float64)
         return poses[: self.query_size].copy(), poses[self.query_size :].copy()
@@ -188,15 +221,43 @@ class MergedPoseGraph:
             graph.add(between(q, offset + r, self.identity, self.loop_noise))
         return graph
 
-    def solve(self, constraints: ArrayLike, initial: gtsam.Values) -> SolveOutcome:
+    def solve(self, constraints: ArrayLike, initial: gtsam.Values | ChainValues) -> SolveOutcome:
         """Solve the merged graph of ``constraints`` from ``initial`` values.
 
         Never raises for a numerical failure: a system gtsam finds indeterminate, a solve that does
         not converge within ``solver_max_iterations`` or diverges, or a non-finite result gives an
         outcome with ``failed`` set and no values. A Cholesky solve that meets an indeterminate
-        system is retried once with QR before it is declared failed.
+        system is retried once with QR before it is declared failed. With the chain solver, a solve
+        it cannot finish (a numerical failure, or an outcome named in ``Config.solver_handover``)
+        is solved again by gtsam from the same initial values, and gtsam's outcome stands.
         """
         start = time.perf_counter()
+        cons = np.asarray(constraints, dtype=np.int64).reshape(-1, 2)
+        outcome = None
+        if self.chain is not None and cons.shape[0] > 0:
+            q0, r0 = self.poses_from_values(initial)
+            chained = self.chain.solve(cons, q0, r0)
+            self.iterations += chained.iterations
+            outcome = SolveOutcome(chained.values, chained.failed, chained.iterations, chained.initial_error,
+                                   chained.final_error, time.perf_counter() - start, "chain")
+            if chained.kind in self.handover_on or chained.kind in ("indeterminate", "non-finite"):
+                self.handovers += 1
+                outcome = self._gtsam_solve(cons, self.gtsam_values(q0, r0), start)
+        elif self.chain is not None:
+            # No constraint: the query floats (gtsam reports the indeterminate system).
+            outcome = self._gtsam_solve(cons, self._as_gtsam(initial), start)
+        else:
+            outcome = self._gtsam_solve(cons, self._as_gtsam(initial), start)
+        self.solves += 1
+        self.solve_seconds += outcome.seconds
+        return outcome
+
+    def _as_gtsam(self, values: gtsam.Values | ChainValues) -> gtsam.Values:
+        if isinstance(values, ChainValues):
+            return self.gtsam_values(values.query, values.reference)
+        return values
+
+    def _gtsam_solve(self, constraints: NDArray[np.int64], initial: gtsam.Values, start: float) -> SolveOutcome:
         graph = self.graph_with(constraints)
         outcome = self._iterate(graph, initial, start, self.linear_solver)
         if outcome.failed and outcome.failed.startswith(INDETERMINATE) and "CHOLESKY" in self.linear_solver:
@@ -205,8 +266,7 @@ class MergedPoseGraph:
             # roundoff although the system is well-posed. QR works on the Jacobian itself.
             self.qr_retries += 1
             outcome = self._iterate(graph, initial, start, "MULTIFRONTAL_QR")
-        self.solves += 1
-        self.solve_seconds += outcome.seconds
+        self.iterations += outcome.iterations
         return outcome
 
     def _make_optimizer(self, graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values,

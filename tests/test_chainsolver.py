@@ -1,0 +1,195 @@
+"""The chain solver against gtsam: the Lie-group pieces, full solves on generated maps with 1 to
+20 loops (and long free tails), and the handover to gtsam."""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from deformap import lie2, se2
+from deformap.chainsolver import ChainSolver, ChainValues
+from deformap.config import Config
+from deformap.maps import Map
+from deformap.odometry import OdometryNoise, simulate_odometry
+from deformap.posegraph import MergedPoseGraph
+
+finite = st.floats(-50.0, 50.0, allow_nan=False)
+angle = st.floats(-3.1, 3.1, allow_nan=False)
+
+
+@settings(max_examples=40, deadline=None)
+@given(vx=finite, vy=finite, w=st.one_of(angle, st.floats(-1e-3, 1e-3)))
+def test_exp_log_and_jacobians_are_gtsams(vx: float, vy: float, w: float) -> None:
+    xi = np.array([[vx, vy, w]])
+    pose = gtsam.Pose2.Expmap(xi[0])
+    np.testing.assert_allclose(lie2.exp(xi)[0], [pose.x(), pose.y(), pose.theta()], atol=1e-9)
+    np.testing.assert_allclose(lie2.log(lie2.exp(xi))[0], gtsam.Pose2.Logmap(pose), atol=1e-8)
+    np.testing.assert_allclose(lie2.adjoint(xi)[0], gtsam.Pose2(vx, vy, w).AdjointMap(), atol=1e-12)
+    jr = lie2.right_jacobian(xi)[0]
+    np.testing.assert_allclose(jr @ lie2.right_jacobian_inverse(xi)[0], np.eye(3), atol=1e-9)
+    # J_r by central differences: Exp(xi)⁻¹ ⊕ Exp(xi + d) ≈ Exp(J_r d).
+    h = 1e-6
+    numeric = np.column_stack([
+        (lie2.log(lie2.between(lie2.exp(xi), lie2.exp(xi + h * e)))[0]
+         - lie2.log(lie2.between(lie2.exp(xi), lie2.exp(xi - h * e)))[0]) / (2 * h)
+        for e in np.eye(3)[:, None, :]
+    ])
+    np.testing.assert_allclose(numeric, jr, atol=1e-5 * max(1.0, abs(vx) + abs(vy)))
+
+
+def test_right_jacobian_by_hand() -> None:
+    # omega = pi/2, v = (2, 0): a = 2/pi, b = 2/pi; f = (pi/2 - 1)/(pi²/4), g = 1/(pi²/4).
+    jr = lie2.right_jacobian(np.array([[2.0, 0.0, np.pi / 2]]))[0]
+    a = 2 / np.pi
+    f, g = (np.pi / 2 - 1) * 4 / np.pi**2, 4 / np.pi**2
+    np.testing.assert_allclose(jr, [[a, a, 2 * f], [-a, a, 2 * g], [0, 0, 1]], atol=1e-12)
+
+
+def _wiggly_truth(n: int, rng: np.random.Generator, start: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> np.ndarray:
+    """A smooth random drive of n poses, 1 m apart, turning up to ~0.1 rad per metre."""
+    turn = np.convolve(rng.normal(0.0, 0.08, n + 20), np.ones(20) / 20 ** 0.5, mode="same")[:n - 1]
+    motions = np.column_stack([np.ones(n - 1), np.zeros(n - 1), turn])
+    return se2.integrate(motions, np.array(start))
+
+
+def _task(seed: int, loops: int, q_len: int = 300, r_len: int = 380, tail: float = 0.6):
+    """Two noisy maps of one drive and ``loops`` true constraints in the query's first part,
+    leaving the last ``tail`` of the query (and the reference's end) as free tails."""
+    rng = np.random.default_rng(seed)
+    truth = _wiggly_truth(r_len, rng)
+    offset = int(rng.integers(10, 40))
+    q_truth = truth[offset : offset + q_len] + np.array([0.3, -0.2, 0.01])
+    noise = OdometryNoise(0.03, 0.02, 0.02)  # 3x the paper's: the loops bend the maps
+    maps = []
+    for name, t in (("query", q_truth), ("reference", truth)):
+        odo, cov = simulate_odometry(t, noise, rng)
+        desc = np.zeros((t.shape[0], 4), dtype=np.float32)
+        maps.append(Map.from_odometry(name, odo, cov, desc, ground_truth=t))
+    query, reference = maps
+    span = int(q_len * (1 - tail))
+    q_idx = np.sort(rng.choice(np.arange(5, span), size=loops, replace=False))
+    constraints = np.column_stack([q_idx, q_idx + offset]).astype(np.int64)
+    return query, reference, constraints
+
+
+def _tight_gtsam(graph: MergedPoseGraph, constraints: np.ndarray, initial: gtsam.Values):
+    """gtsam's Gauss-Newton run to a far tighter tolerance than the solver's: the true optimum."""
+    params = gtsam.GaussNewtonParams()
+    params.setRelativeErrorTol(1e-15)
+    params.setAbsoluteErrorTol(1e-15)
+    params.setMaxIterations(200)
+    params.setLinearSolverType("MULTIFRONTAL_QR")
+    result = gtsam.GaussNewtonOptimizer(graph.graph_with(constraints), initial, params).optimize()
+    return graph.poses_from_values(result)
+
+
+@pytest.mark.parametrize("loops", [1, 2, 3, 5, 8, 13, 20])
+def test_chain_solve_equals_gtsam_optimum(loops: int) -> None:
+    query, reference, constraints = _task(100 + loops, loops)
+    config = Config()
+    graph = MergedPoseGraph(query, reference, config)
+    assert graph.use_chain
+    # Start from the rigid alignment of the first constraint, as a seed's child does.
+    q0, r0 = constraints[0]
+    start = se2.compose(se2.rigid_alignment(query.poses[q0], reference.poses[r0]), query.poses)
+    start = se2.compose(np.array([0.5, -0.3, 0.02]), start)  # not at the optimum of one loop either
+    outcome = graph.solve(constraints, graph.values_from_poses(start, reference.poses))
+    assert outcome.failed is None, outcome.failed
+    assert outcome.solver == "chain"
+    assert isinstance(outcome.values, ChainValues)
+    mq, mr = graph.poses_from_values(outcome.values)
+    tq, tr = _tight_gtsam(graph, constraints, graph.gtsam_values(start, reference.poses))
+    assert np.abs(mq[:, :2] - tq[:, :2]).max() < 1e-3
+    assert np.abs(mr[:, :2] - tr[:, :2]).max() < 1e-3
+    assert np.abs(se2.wrap_angle(mq[:, 2] - tq[:, 2])).max() < 1e-5
+    # The solve moved the query (its start is 0.5 m off), and the gauge holds.
+    assert np.abs(mq[:, :2] - start[:, :2]).max() > 0.2
+    np.testing.assert_allclose(mr[0], reference.poses[0], atol=1e-6)
+    # The same error as gtsam's graph at the chain solver's poses.
+    gtsam_error = graph.graph_with(constraints).error(graph.gtsam_values(mq, mr))
+    assert outcome.final_error == pytest.approx(gtsam_error, rel=1e-6, abs=1e-6)
+
+
+def test_chain_iterates_like_gtsam() -> None:
+    """Same iterations and errors as gtsam's Gauss-Newton loop on the same graph."""
+    query, reference, constraints = _task(7, 6, tail=0.3)
+    start = se2.compose(se2.rigid_alignment(query.poses[constraints[0, 0]], reference.poses[constraints[0, 1]]),
+                        query.poses)
+    chain = MergedPoseGraph(query, reference, Config())
+    ref = MergedPoseGraph(query, reference, Config(solver="gtsam"))
+    a = chain.solve(constraints, chain.values_from_poses(start, reference.poses))
+    b = ref.solve(constraints, ref.values_from_poses(start, reference.poses))
+    assert (a.solver, b.solver) == ("chain", "gtsam")
+    assert a.iterations == b.iterations
+    assert a.initial_error == pytest.approx(b.initial_error, rel=1e-9)
+    assert a.final_error == pytest.approx(b.final_error, rel=1e-6)
+
+
+def test_free_ends_and_initial_values_off_the_odometry() -> None:
+    """Initial poses that do not follow the odometry (an estimate from elsewhere): the free ends
+    still end at zero odometry residual, as gtsam's optimum has them."""
+    query, reference, constraints = _task(11, 4, tail=0.7)
+    rng = np.random.default_rng(3)
+    start = se2.compose(se2.rigid_alignment(query.poses[constraints[0, 0]], reference.poses[constraints[0, 1]]),
+                        query.poses)
+    start = start + rng.normal(0, [0.2, 0.2, 0.005], start.shape)
+    ref_start = reference.poses + rng.normal(0, [0.2, 0.2, 0.005], reference.poses.shape)
+    ref_start[0] = reference.poses[0]
+    graph = MergedPoseGraph(query, reference, Config())
+    outcome = graph.solve(constraints, graph.values_from_poses(start, ref_start))
+    assert outcome.failed is None and outcome.solver == "chain"
+    mq, mr = graph.poses_from_values(outcome.values)
+    tq, tr = _tight_gtsam(graph, constraints, graph.gtsam_values(start, ref_start))
+    assert np.abs(mq[:, :2] - tq[:, :2]).max() < 1e-3
+    assert np.abs(mr[:, :2] - tr[:, :2]).max() < 1e-3
+    np.testing.assert_allclose(se2.relative_motions(mq[-50:]), query.odometry[-49:], atol=1e-9)
+
+
+def test_failure_hands_over_to_gtsam(monkeypatch) -> None:
+    query, reference, constraints = _task(5, 3)
+    start = se2.compose(se2.rigid_alignment(query.poses[constraints[0, 0]], reference.poses[constraints[0, 1]]),
+                        query.poses)
+    graph = MergedPoseGraph(query, reference, Config())
+    monkeypatch.setattr(ChainSolver, "_step", lambda self, *a: (None, "indeterminate"))
+    outcome = graph.solve(constraints, graph.values_from_poses(start, reference.poses))
+    assert outcome.solver == "gtsam" and outcome.failed is None
+    assert graph.handovers == 1
+    assert isinstance(outcome.values, gtsam.Values)
+    # Values of either kind are accepted downstream.
+    mq, mr = graph.poses_from_values(outcome.values)
+    monkeypatch.undo()
+    again = graph.solve(np.vstack([constraints, [[200, 200 + 0]]]), outcome.values)
+    assert again.solver == "chain"
+    tq, _ = _tight_gtsam(graph, constraints, graph.gtsam_values(start, reference.poses))
+    assert np.abs(mq[:, :2] - tq[:, :2]).max() < 1e-3
+
+
+@pytest.mark.parametrize("handover", [("max-iterations",), ()])
+def test_iteration_cap_handover_is_selectable(handover) -> None:
+    query, reference, constraints = _task(5, 3)
+    far = se2.compose(np.array([30.0, -20.0, 1.0]), query.poses)
+    graph = MergedPoseGraph(query, reference, Config(solver_max_iterations=1, solver_handover=handover))
+    outcome = graph.solve(constraints, graph.values_from_poses(far, reference.poses))
+    assert outcome.values is None
+    assert "did not converge within 1 iterations" in outcome.failed
+    assert outcome.solver == ("gtsam" if handover else "chain")
+    assert graph.handovers == (1 if handover else 0)
+
+
+def test_gtsam_solver_selectable_and_config_checked() -> None:
+    query, reference, _ = _task(5, 3)
+    graph = MergedPoseGraph(query, reference, Config(solver="gtsam"))
+    assert not graph.use_chain
+    assert isinstance(graph.values_from_poses(query.poses, reference.poses), gtsam.Values)
+    lm = MergedPoseGraph(query, reference, Config(solver_optimizer="levenberg-marquardt"))
+    assert not lm.use_chain  # Levenberg-Marquardt stays gtsam's
+    from deformap.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="'solver'"):
+        Config(solver="ceres")
+    with pytest.raises(ConfigError, match="'solver_handover'"):
+        Config(solver_handover=("always",))
+    assert Config.from_dict(Config().to_dict()) == Config()
