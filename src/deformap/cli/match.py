@@ -6,23 +6,21 @@ from pathlib import Path
 
 import click
 
-from deformap.cli.common import check_output_file, config_option, console, load_config, load_map_pair
+from deformap.cli.common import check_output_file, config_option, console, load_config, load_map_pair, method_option
 
 
 def register(cli: click.Group) -> None:
     @cli.command("match")
     @click.argument("query", metavar="QUERY", type=click.Path(dir_okay=False, path_type=Path))
     @click.argument("reference", metavar="REF", type=click.Path(dir_okay=False, path_type=Path))
-    @click.option("--method", type=click.Choice(["naive", "single", "multiple"]), default="multiple",
-                  show_default=True, help="naive: rigid seeds by L2; single: one deformation per seed; "
-                  "multiple: preemptive re-ranking (the paper's method).")
+    @method_option(default="multiple")
     @click.option("-o", "--out", "out", type=click.Path(dir_okay=False, path_type=Path), required=True,
                   help="JSON file of the ranked hypotheses.")
     @click.option("--plot", "plot", type=click.Path(dir_okay=False, path_type=Path), default=None,
                   help="PNG of the best hypothesis (and the ground truth where the maps have it).")
     @click.option("--keep-poses", type=click.IntRange(min=0), default=10, show_default=True,
                   help="Write merged poses for this many top hypotheses.")
-    @click.option("--brute-force", is_flag=True, help="Exhaustive retrieval instead of the hash table.")
+    @click.option("--brute-force", is_flag=True, help="Exhaustive retrieval (the 'exact' front-end) instead of the config's.")
     @config_option
     def match_command(query: Path, reference: Path, method: str, out: Path, plot: Path | None,
                       keep_poses: int, brute_force: bool, config_file: Path | None) -> None:
@@ -35,7 +33,9 @@ def register(cli: click.Group) -> None:
         check_output_file(plot, "--plot")
         config = load_config(config_file)
         q, r = load_map_pair(query, reference)
-        outcome = match(q, r, method, config, brute_force=brute_force or config.brute_force_retrieval)
+        if brute_force:  # recorded in the output's config, so the run can be reproduced from it
+            config = config.replace(retrieval="exact")
+        outcome = match(q, r, method, config)
         ranked = outcome.ranked
         extra = {
             "query": {"file": str(query), "name": q.name, "poses": len(q)},
