@@ -25,7 +25,8 @@ angle = st.floats(-3.1, 3.1, allow_nan=False)
 def test_exp_log_and_jacobians_are_gtsams(vx: float, vy: float, w: float) -> None:
     xi = np.array([[vx, vy, w]])
     pose = gtsam.Pose2.Expmap(xi[0])
-    np.testing.assert_allclose(lie2.exp(xi)[0], [pose.x(), pose.y(), pose.theta()], atol=1e-9)
+    # (gtsam rounds Exp to the identity's Jacobian below |w| ~ 1e-5: agreement to ~|v|·|w|/2.)
+    np.testing.assert_allclose(lie2.exp(xi)[0], [pose.x(), pose.y(), pose.theta()], atol=1e-8 * (1 + abs(vx) + abs(vy)))
     np.testing.assert_allclose(lie2.log(lie2.exp(xi))[0], gtsam.Pose2.Logmap(pose), atol=1e-8)
     np.testing.assert_allclose(lie2.adjoint(xi)[0], gtsam.Pose2(vx, vy, w).AdjointMap(), atol=1e-12)
     jr = lie2.right_jacobian(xi)[0]
@@ -153,7 +154,7 @@ def test_failure_hands_over_to_gtsam(monkeypatch) -> None:
     start = se2.compose(se2.rigid_alignment(query.poses[constraints[0, 0]], reference.poses[constraints[0, 1]]),
                         query.poses)
     graph = MergedPoseGraph(query, reference, Config())
-    monkeypatch.setattr(ChainSolver, "_step", lambda self, *a: (None, "indeterminate"))
+    monkeypatch.setattr(ChainSolver, "_step", lambda self, *a: "indeterminate")
     outcome = graph.solve(constraints, graph.values_from_poses(start, reference.poses))
     assert outcome.solver == "gtsam" and outcome.failed is None
     assert graph.handovers == 1

@@ -102,37 +102,79 @@ class _Chain:
         return out
 
 
-class _Topology:
-    """What is fixed during one solve: the cores, endpoints, segments and block numbering."""
+class _Plan:
+    """What is fixed during one solve, as index arrays over the *core*: the query's poses between
+    its first and last loop endpoint, then the reference's, concatenated (local indices).
 
-    def __init__(self, constraints: NDArray[np.int64]) -> None:
-        self.q_sep = np.unique(constraints[:, 0])
-        self.r_sep = np.unique(constraints[:, 1])
-        self.blocks = self.q_sep.size + self.r_sep.size
-        self.q_block = np.searchsorted(self.q_sep, constraints[:, 0])
-        self.r_block = self.q_sep.size + np.searchsorted(self.r_sep, constraints[:, 1])
-        self.gauge = self.q_sep.size  # the first reference endpoint is held fixed
+    Rows of the residual arrays: the core's odometry steps (query's, then reference's), then the
+    loops. Blocks of the reduced system: the query's endpoints, then the reference's; the first
+    reference endpoint is the gauge (held fixed).
+    """
+
+    def __init__(self, constraints: NDArray[np.int64], query: _Chain, reference: _Chain, loop_info: FloatArray,
+                 loop_cov: FloatArray) -> None:
+        q_sep, r_sep = np.unique(constraints[:, 0]), np.unique(constraints[:, 1])
+        self.q_lo, self.q_hi = int(q_sep[0]), int(q_sep[-1])
+        self.r_lo, self.r_hi = int(r_sep[0]), int(r_sep[-1])
+        nq, nr = self.q_hi - self.q_lo + 1, self.r_hi - self.r_lo + 1
+        self.nq, self.n = nq, nq + nr
+        sep_local = np.concatenate([q_sep - self.q_lo, nq + r_sep - self.r_lo]).astype(np.intp)
+        self.sep_local = sep_local
+        self.blocks = sep_local.size
+        self.gauge = q_sep.size
         keep = np.ones(3 * self.blocks, dtype=bool)
         keep[3 * self.gauge : 3 * self.gauge + 3] = False
         self.keep = keep
-        self.chains = [_SegmentIndex(self.q_sep, 0), _SegmentIndex(self.r_sep, self.q_sep.size)]
-
-
-class _SegmentIndex:
-    """Steps of one chain's core grouped by segment (between consecutive endpoints)."""
-
-    def __init__(self, sep: NDArray[np.int64], block_offset: int) -> None:
-        self.sep = sep
-        self.lo, self.hi = int(sep[0]), int(sep[-1])
-        self.block_offset = block_offset
-        steps = np.arange(self.lo, self.hi)
+        # Odometry steps of the core: step i joins local poses i and i + 1.
+        steps = np.concatenate([np.arange(nq - 1), nq + np.arange(nr - 1)]).astype(np.intp)
         self.steps = steps.size
-        seg = np.searchsorted(sep, steps + 1) - 1  # segment j holds steps sep[j]..sep[j+1]-1
+        self.step_from = steps
+        # Segment of each step: between consecutive endpoints of its chain (never across chains,
+        # as a chain's last endpoint is its last core pose).
+        seg = np.searchsorted(sep_local, steps + 1) - 1
         self.seg = seg
-        self.segments = sep.size - 1
-        self.starts = (sep[:-1] - self.lo).astype(np.intp)  # first step of each segment (local)
-        self.end_local = (sep[1:][seg] - self.lo).astype(np.intp)  # each step's segment end pose
-        self.sep_local = (sep - self.lo).astype(np.intp)
+        seg_ids = np.unique(seg)  # segments that hold steps: all pairs of consecutive endpoints
+        chain_break = q_sep.size - 1  # the (empty) "segment" from the query's last to the reference's first
+        self.seg_a = np.delete(np.arange(self.blocks - 1), chain_break)
+        assert np.array_equal(seg_ids, self.seg_a), "every segment holds steps"
+        self.seg_b = self.seg_a + 1
+        # Renumber segments 0..S-1 in step order for the reductions.
+        self.seg_of_step = np.searchsorted(self.seg_a, seg)
+        self.starts = np.searchsorted(seg, self.seg_a).astype(np.intp)
+        self.seg_end = sep_local[seg + 1]  # local index of each step's segment end
+        self.seg_a_local, self.seg_b_local = sep_local[self.seg_a], sep_local[self.seg_b]
+        # Residual rows: odometry then loops, as (from, to) local indices with measurements.
+        q_loc = (constraints[:, 0] - self.q_lo).astype(np.intp)
+        r_loc = (nq + constraints[:, 1] - self.r_lo).astype(np.intp)
+        self.loops = constraints.shape[0]
+        self.row_from = np.concatenate([steps, q_loc])
+        self.row_to = np.concatenate([steps + 1, r_loc])
+        z = np.concatenate([query.z[self.q_lo : self.q_hi], reference.z[self.r_lo : self.r_hi],
+                            np.zeros((self.loops, 3))])
+        self.z = z
+        self.z_cos, self.z_sin = np.cos(z[:, 2]), np.sin(z[:, 2])
+        self.info = np.concatenate([query.info[self.q_lo : self.q_hi], reference.info[self.r_lo : self.r_hi],
+                                    np.broadcast_to(loop_info, (self.loops, 3, 3))])
+        self.cov = np.concatenate([query.cov[self.q_lo : self.q_hi], reference.cov[self.r_lo : self.r_hi]])
+        self.q_block = np.searchsorted(q_sep, constraints[:, 0])
+        self.r_block = q_sep.size + np.searchsorted(r_sep, constraints[:, 1])
+        self.loop_info = loop_info
+        self.loop_cov = loop_cov
+
+
+def _residuals(plan: _Plan, x: FloatArray, c: FloatArray, s: FloatArray) -> tuple[FloatArray, float]:
+    """Every row's error ``Log(z⁻¹ ⊕ x_i⁻¹ ⊕ x_j)`` (rows: core odometry, then loops) and the
+    cost, half the sum of squared whitened errors."""
+    i, j = plan.row_from, plan.row_to
+    ci, si = c[i], s[i]
+    dx, dy = x[j, 0] - x[i, 0], x[j, 1] - x[i, 1]
+    hx, hy = ci * dx + si * dy - plan.z[:, 0], -si * dx + ci * dy - plan.z[:, 1]
+    zc, zs = plan.z_cos, plan.z_sin
+    rel = np.empty((i.size, 3))
+    rel[:, 0], rel[:, 1] = zc * hx + zs * hy, -zs * hx + zc * hy
+    rel[:, 2] = x[j, 2] - x[i, 2] - plan.z[:, 2]
+    e = lie2.log(rel)
+    return e, 0.5 * float(np.einsum("ni,nij,nj->", e, plan.info, e))
 
 
 class ChainSolver:
@@ -179,100 +221,88 @@ class ChainSolver:
 
     # -- one Gauss-Newton step ---------------------------------------------------------------
 
-    def _step(self, topo: _Topology, cores: list[FloatArray], constraints: NDArray[np.int64]
-              ) -> tuple[list[FloatArray] | None, str]:
-        """The Gauss-Newton step from ``cores``; returns the retracted cores, or None and why."""
-        nb = topo.blocks
-        rows: list[NDArray[np.intp]] = []
-        cols: list[NDArray[np.intp]] = []
-        mats: list[FloatArray] = []
-        grad = np.zeros((nb, 3))
-        per_chain = []
-        for chain, idx, x in zip((self.query, self.reference), topo.chains, cores):
-            if idx.steps == 0:
-                per_chain.append(None)
-                continue
-            lo, hi = idx.lo, idx.hi
-            e = lie2.log(lie2.between(chain.z[lo:hi], lie2.between(x[:-1], x[1:])))
-            g_k = lie2.adjoint(lie2.between(x[idx.end_local], x[1:])) @ lie2.right_jacobian(e)
-            sigma = np.add.reduceat(g_k @ chain.cov[lo:hi] @ g_k.transpose(0, 2, 1), idx.starts, axis=0)
-            s = np.add.reduceat(np.einsum("nij,nj->ni", g_k, e), idx.starts, axis=0)
-            phi = lie2.adjoint(lie2.between(x[idx.sep_local[1:]], x[idx.sep_local[:-1]]))
-            try:
-                lam = np.linalg.inv(sigma)
-            except np.linalg.LinAlgError:
-                return None, "indeterminate"
-            phi_t_lam = phi.transpose(0, 2, 1) @ lam
-            a = idx.block_offset + np.arange(idx.segments)
-            b = a + 1
-            rows += [a, b, a, b]
-            cols += [a, b, b, a]
-            mats += [phi_t_lam @ phi, lam, -phi_t_lam, -(phi_t_lam.transpose(0, 2, 1))]
-            np.add.at(grad, a, -np.einsum("nij,nj->ni", phi_t_lam, s))
-            np.add.at(grad, b, np.einsum("nij,nj->ni", lam, s))
-            per_chain.append((e, g_k, s, phi, lam))
-        # Loop factors: e = Log(x_q⁻¹ x_r); de = J_r(e)⁻¹ (δ_r - Ad(x_r⁻¹ x_q) δ_q).
-        xq = cores[0][constraints[:, 0] - topo.chains[0].lo]
-        xr = cores[1][constraints[:, 1] - topo.chains[1].lo]
-        relative, e_loop = self._loop_residuals(xq, xr)
-        j_r = lie2.right_jacobian_inverse(e_loop)
+    def _step(self, plan: _Plan, x: FloatArray, c: FloatArray, s: FloatArray, e: FloatArray
+              ) -> FloatArray | None | str:
+        """The Gauss-Newton step from core poses ``x`` (cosines ``c``, sines ``s``, row errors
+        ``e``): the retracted core poses, or why the step failed."""
+        ns, nb = plan.steps, plan.blocks
+        e_o, e_l = e[:ns], e[ns:]
+        j, end = plan.step_from + 1, plan.seg_end
+        # G_k = Ad(x_b⁻¹ x_{k+1}) J_r(e_k) = [[u, -v, g0], [v, u, g1], [0, 0, 1]].
+        w = e_o[:, 2]
+        a, b = lie2._ab(w)
+        f, g = lie2._fg(w)
+        p, q = e_o[:, 0] * f - e_o[:, 1] * g, e_o[:, 0] * g + e_o[:, 1] * f
+        ce, se = c[end], s[end]
+        dx, dy = x[j, 0] - x[end, 0], x[j, 1] - x[end, 1]
+        rx, ry = ce * dx + se * dy, -se * dx + ce * dy  # x_{k+1} in the frame of x_b
+        cr, sr = c[j] * ce + s[j] * se, s[j] * ce - c[j] * se
+        u, v = cr * a + sr * b, sr * a - cr * b
+        gk = np.zeros((ns, 3, 3))
+        gk[:, 0, 0], gk[:, 0, 1], gk[:, 0, 2] = u, -v, cr * p - sr * q + ry
+        gk[:, 1, 0], gk[:, 1, 1], gk[:, 1, 2] = v, u, sr * p + cr * q - rx
+        gk[:, 2, 2] = 1.0
+        ge = np.einsum("nij,nj->ni", gk, e_o)
+        if ns:
+            sigma = np.add.reduceat(gk @ plan.cov @ gk.transpose(0, 2, 1), plan.starts, axis=0)
+            s_seg = np.add.reduceat(ge, plan.starts, axis=0)
+        else:
+            sigma, s_seg = np.zeros((0, 3, 3)), np.zeros((0, 3))
+        xa, xb = x[plan.seg_a_local], x[plan.seg_b_local]
+        phi = lie2.adjoint(lie2.between(xb, xa))
+        try:
+            lam = np.linalg.inv(sigma)
+        except np.linalg.LinAlgError:
+            return "indeterminate"
+        phi_t_lam = phi.transpose(0, 2, 1) @ lam
+        # Loops: e = Log(x_q⁻¹ x_r); de = J_r(e)⁻¹ (δ_r - Ad(x_r⁻¹ x_q) δ_q).
+        xq, xr = x[plan.row_from[ns:]], x[plan.row_to[ns:]]
+        j_r = lie2.right_jacobian_inverse(e_l)
         j_q = -j_r @ lie2.adjoint(lie2.between(xr, xq))
-        w = self.loop_info
-        jq_t_w, jr_t_w = j_q.transpose(0, 2, 1) @ w, j_r.transpose(0, 2, 1) @ w
-        qb, rb = topo.q_block, topo.r_block
-        rows += [qb, rb, qb, rb]
-        cols += [qb, rb, rb, qb]
-        mats += [jq_t_w @ j_q, jr_t_w @ j_r, jq_t_w @ j_r, jr_t_w @ j_q]
-        np.add.at(grad, qb, np.einsum("nij,nj->ni", jq_t_w, e_loop))
-        np.add.at(grad, rb, np.einsum("nij,nj->ni", jr_t_w, e_loop))
-
+        jq_t_w, jr_t_w = j_q.transpose(0, 2, 1) @ plan.loop_info, j_r.transpose(0, 2, 1) @ plan.loop_info
+        sa, sb, qb, rb = plan.seg_a, plan.seg_b, plan.q_block, plan.r_block
+        rows = np.concatenate([sa, sb, sa, sb, qb, rb, qb, rb])
+        cols = np.concatenate([sa, sb, sb, sa, qb, rb, rb, qb])
+        mats = np.concatenate([phi_t_lam @ phi, lam, -phi_t_lam, -phi_t_lam.transpose(0, 2, 1),
+                               jq_t_w @ j_q, jr_t_w @ j_r, jq_t_w @ j_r, jr_t_w @ j_q])
         h4 = np.zeros((nb, nb, 3, 3))
-        np.add.at(h4, (np.concatenate(rows), np.concatenate(cols)), np.concatenate(mats))
-        hess = h4.transpose(0, 2, 1, 3).reshape(3 * nb, 3 * nb)[np.ix_(topo.keep, topo.keep)]
-        rhs = -grad.reshape(-1)[topo.keep]
+        np.add.at(h4, (rows, cols), mats)
+        grad = np.zeros((nb, 3))
+        np.add.at(grad, np.concatenate([sa, sb, qb, rb]), np.concatenate([
+            -np.einsum("nij,nj->ni", phi_t_lam, s_seg), np.einsum("nij,nj->ni", lam, s_seg),
+            np.einsum("nij,nj->ni", jq_t_w, e_l), np.einsum("nij,nj->ni", jr_t_w, e_l)]))
+        hess = h4.transpose(0, 2, 1, 3).reshape(3 * nb, 3 * nb)[np.ix_(plan.keep, plan.keep)]
+        rhs = -grad.reshape(-1)[plan.keep]
         if not (np.isfinite(hess).all() and np.isfinite(rhs).all()):
-            return None, "non-finite"
+            return "non-finite"
         try:
             factor = scipy.linalg.cho_factor(hess, lower=True, check_finite=False)
         except np.linalg.LinAlgError:
-            return None, "indeterminate"
+            return "indeterminate"
         delta = np.zeros(3 * nb)
-        delta[topo.keep] = scipy.linalg.cho_solve(factor, rhs, check_finite=False)
-        delta = delta.reshape(nb, 3)
+        delta[plan.keep] = scipy.linalg.cho_solve(factor, rhs, check_finite=False)
+        d_sep = delta.reshape(nb, 3)
 
-        out = []
-        for idx, x, pc in zip(topo.chains, cores, per_chain):
-            d = np.empty((x.shape[0], 3))
-            d_sep = delta[idx.block_offset : idx.block_offset + idx.sep.size]
-            if pc is not None:
-                e, g_k, s, phi, lam = pc
-                da, db = d_sep[:-1], d_sep[1:]
-                phi_da = np.einsum("nij,nj->ni", phi, da)
-                lagrange = np.einsum("nij,nj->ni", lam, db - phi_da + s)
-                # r_k = Σ_k G_kᵀ λ (least-norm residuals), then the chained increments.
-                chain = self.query if idx.block_offset == 0 else self.reference
-                lam_k = lagrange[idx.seg]
-                r_k = np.einsum("nij,nkj,nk->ni", chain.cov[idx.lo : idx.hi], g_k, lam_k)
-                v = np.einsum("nij,nj->ni", g_k, r_k - e)
-                csum = np.cumsum(v, axis=0)
-                before = np.concatenate([np.zeros((1, 3)), csum])[idx.starts]  # sum before each segment
-                inner = phi_da[idx.seg] + csum - before[idx.seg]  # δ_{k+1} in the frame of x_b
-                back = lie2.adjoint(lie2.between(x[1:], x[idx.end_local]))
-                d[1:] = np.einsum("nij,nj->ni", back, inner)
-            d[idx.sep_local] = d_sep
-            out.append(lie2.compose(x, lie2.exp(d)))
-        return out, "ok"
-
-    def _core_error(self, topo: _Topology, cores: list[FloatArray], constraints: NDArray[np.int64]) -> float:
-        err = 0.0
-        for chain, idx, x in zip((self.query, self.reference), topo.chains, cores):
-            if idx.steps:
-                e = lie2.log(lie2.between(chain.z[idx.lo : idx.hi], lie2.between(x[:-1], x[1:])))
-                err += 0.5 * float(np.einsum("ni,nij,nj->", e, chain.info[idx.lo : idx.hi], e))
-        xq = cores[0][constraints[:, 0] - topo.chains[0].lo]
-        xr = cores[1][constraints[:, 1] - topo.chains[1].lo]
-        _, e = self._loop_residuals(xq, xr)
-        return err + 0.5 * float(np.einsum("ni,ij,nj->", e, self.loop_info, e))
+        d = np.empty((plan.n, 3))
+        if ns:
+            # Interiors: λ = Σ_eff⁻¹ ρ, r_k = Σ_k G_kᵀ λ, then δ_{k+1} = Ad(x_{k+1}⁻¹ x_b) (Φ δ_a + Σ G (r - e)).
+            phi_da = np.einsum("nij,nj->ni", phi, d_sep[sa])
+            lagrange = np.einsum("nij,nj->ni", lam, d_sep[sb] - phi_da + s_seg)[plan.seg_of_step]
+            r_k = np.einsum("nij,nkj,nk->ni", plan.cov, gk, lagrange)
+            csum = np.cumsum(np.einsum("nij,nj->ni", gk, r_k) - ge, axis=0)
+            before = np.concatenate([np.zeros((1, 3)), csum])[plan.starts]
+            inner = phi_da[plan.seg_of_step] + csum - before[plan.seg_of_step]
+            # Ad(rel)⁻¹ y = (R(rel)ᵀ (y_xy - y_θ (ry, -rx)), y_θ).
+            tx, ty = inner[:, 0] - inner[:, 2] * ry, inner[:, 1] + inner[:, 2] * rx
+            d[j, 0], d[j, 1], d[j, 2] = cr * tx + sr * ty, -sr * tx + cr * ty, inner[:, 2]
+        d[plan.sep_local] = d_sep
+        # Retract as gtsam: x ⊕ Exp(δ).
+        step = lie2.exp(d)
+        out = np.empty_like(x)
+        out[:, 0] = x[:, 0] + c * step[:, 0] - s * step[:, 1]
+        out[:, 1] = x[:, 1] + s * step[:, 0] + c * step[:, 1]
+        out[:, 2] = x[:, 2] + step[:, 2]
+        return out
 
     # -- the solve ---------------------------------------------------------------------------
 
@@ -285,7 +315,7 @@ class ChainSolver:
         the initial error; failed after ``max_iterations``.
         """
         constraints = np.asarray(constraints, dtype=np.int64).reshape(-1, 2)
-        topo = _Topology(constraints)
+        plan = _Plan(constraints, self.query, self.reference, self.loop_info, self.loop_cov)
         err0 = self.full_error(query, reference, constraints)
 
         def failure(kind: str, reason: str, iteration: int, err: float) -> ChainOutcome:
@@ -293,16 +323,17 @@ class ChainSolver:
 
         if not math.isfinite(err0):
             return failure("non-finite", "non-finite error at the initial values", 0, err0)
-        qi, ri = topo.chains
-        cores = [np.array(query[qi.lo : qi.hi + 1], dtype=np.float64),
-                 np.array(reference[ri.lo : ri.hi + 1], dtype=np.float64)]
+        x = np.concatenate([query[plan.q_lo : plan.q_hi + 1], reference[plan.r_lo : plan.r_hi + 1]]).astype(np.float64)
+        c, s = np.cos(x[:, 2]), np.sin(x[:, 2])
+        e, _ = _residuals(plan, x, c, s)
         err = err0
         for iteration in range(1, self.max_iterations + 1):
-            stepped, kind = self._step(topo, cores, constraints)
-            if stepped is None:
-                return failure(kind, f"{kind} reduced system at iteration {iteration}", iteration, err)
-            cores = stepped
-            new_err = self._core_error(topo, cores, constraints)
+            stepped = self._step(plan, x, c, s, e)
+            if isinstance(stepped, str):
+                return failure(stepped, f"{stepped} reduced system at iteration {iteration}", iteration, err)
+            x = stepped
+            c, s = np.cos(x[:, 2]), np.sin(x[:, 2])
+            e, new_err = _residuals(plan, x, c, s)
             if not math.isfinite(new_err):
                 return failure("non-finite", f"non-finite error after iteration {iteration}", iteration, new_err)
             change = abs(err - new_err)
@@ -311,14 +342,13 @@ class ChainSolver:
                 if err > err0 * (1.0 + self.divergence_tol) + self.absolute_tol:
                     return failure("diverged", f"diverged: settled at error {err:.6g} above the initial {err0:.6g}",
                                    iteration, err)
-                return ChainOutcome(self._assemble(topo, cores), "ok", None, iteration, err0, err)
+                return ChainOutcome(self._assemble(plan, x), "ok", None, iteration, err0, err)
         return failure("max-iterations", f"did not converge within {self.max_iterations} iterations "
                        f"(error {err0:.6g} -> {err:.6g})", self.max_iterations, err)
 
-    def _assemble(self, topo: _Topology, cores: list[FloatArray]) -> ChainValues:
-        qi, ri = topo.chains
-        query = self.query.recompose(cores[0], qi.lo, qi.hi)
-        reference = self.reference.recompose(cores[1], ri.lo, ri.hi)
+    def _assemble(self, plan: _Plan, x: FloatArray) -> ChainValues:
+        query = self.query.recompose(x[: plan.nq], plan.q_lo, plan.q_hi)
+        reference = self.reference.recompose(x[plan.nq :], plan.r_lo, plan.r_hi)
         # The gauge: the rigid motion that puts reference pose 0 on its prior.
         motion = lie2.compose(self.prior_pose, se2.inverse(reference[0])[None])
         query = lie2.compose(motion, query)

@@ -25,6 +25,7 @@ from deformap.atomic import write_json
 from deformap.experiment.build import load_manifest
 from deformap.config import Config
 from deformap.errors import InputError
+from deformap.threads import threads_per_worker, worker_initializer
 
 TASKS_DIR = "tasks"
 GALLERY_DECIMALS = 2
@@ -189,7 +190,11 @@ def run_benchmark(
             if on_done is not None:
                 on_done(task["id"])
         return summary
-    with ProcessPoolExecutor(max_workers=min(jobs, len(todo))) as pool:
+    workers = min(jobs, len(todo))
+    # Each worker's BLAS pool gets its share of the cores (1 thread each on a 2-core machine under
+    # --jobs 2): otherwise every worker starts one thread per core and they oversubscribe.
+    with ProcessPoolExecutor(max_workers=workers, initializer=worker_initializer,
+                             initargs=(threads_per_worker(workers),)) as pool:
         pending = {pool.submit(_run_and_write, str(bench), t, config.to_dict(), seed, methods) for t in todo}
         try:
             while pending:
