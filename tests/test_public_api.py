@@ -35,8 +35,8 @@ ENTRY_POINTS = [
     ("deformap.consistency", "chain_covariance", ["m"]),
     ("deformap.consistency", "pairwise_mahalanobis_sq", ["query", "reference", "a_pairs", "b_pairs", "config"]),
     ("deformap.consistency", "consistency_matrix", ["query", "reference", "pairs", "config"]),
-    ("deformap.mapfile", "load_map", ["path"]),
-    ("deformap.mapfile", "save_map", ["path", "m", "compress"]),
+    ("deformap.io.map", "read_map", ["path"]),
+    ("deformap.io.map", "write_map", ["path", "m", "compress"]),
     ("deformap.synthetic.world", "build_world", ["config", "seed"]),
     ("deformap.synthetic.world", "write_world", ["world", "out_dir"]),
 ]
