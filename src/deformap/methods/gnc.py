@@ -71,7 +71,7 @@ def run_gnc(run: MethodRun, seed: Hypothesis, index: int) -> Hypothesis:
     loops = pairs[chosen]
     factors = graph.graph_with(loops)
     known = factors.size() - loops.shape[0]  # the shared factors come first in graph_with
-    initial = graph.values_from_poses(seed.merged_query, seed.merged_reference)
+    initial = graph.gtsam_values(seed.merged_query, seed.merged_reference)  # GNC is gtsam's, whatever the solver
     near = scoring.pair_distances(seed.merged_query, seed.merged_reference, loops) <= config.match_radius_m
     weights = np.concatenate([np.ones(known), near.astype(np.float64)])
     values, failed, accepted = None, None, np.zeros(0, dtype=np.int64)
