@@ -255,7 +255,7 @@ class ImportRequest:
 
     poses: Path
     format: str | None = None
-    plane: Plane | None = None
+    plane: Plane | None = None  # None: each file in its own format's plane (TUM xy, KITTI xz)
     times: Path | None = None
     name: str | None = None
     images: ImageList | None = None

@@ -20,7 +20,9 @@ def register(cli: click.Group) -> None:
     def evaluate_command(match_file: Path, query: Path, reference: Path, json_out: Path,
                          config_file: Path | None) -> None:
         """Judge the ranked hypotheses of MATCH_FILE (a match output) against the ground truth of
-        the map files QUERY and REF: mean precision, recall and F over the top-X hypotheses.
+        the map files QUERY and REF: mean precision, recall and F over the top-X hypotheses, and
+        the absolute trajectory error (m) of each merged map after one SE(2) alignment of the whole
+        merged map onto the ground truth (keys ate and per_hypothesis[].ate_*_m).
 
         Uses the match's recorded parameters (the radius D) unless --config is given.
         """
@@ -33,6 +35,7 @@ def register(cli: click.Group) -> None:
         from deformap.errors import ConfigError, InputError
         from deformap.evaluation import top_x_means
         from deformap.io.match import read_match
+        from deformap.trajectory_error import ALIGNMENT, merged_map_error, single_map_error
 
         check_output_file(json_out, "--json")
         stored = read_match(match_file)
@@ -67,11 +70,28 @@ def register(cli: click.Group) -> None:
         for x in config.top_x:
             table.add_row(str(x), f"{summary.precision[x]:.3f}", f"{summary.recall[x]:.3f}", f"{summary.f_measure[x]:.3f}")
         console.print(table)
+        # absolute trajectory error of each merged map (hypotheses with merged poses in the file)
+        assert q.ground_truth is not None and r.ground_truth is not None
+        errors = {h.rank: merged_map_error(h.merged_query, h.merged_reference, q.ground_truth, r.ground_truth)
+                  for h in stored.hypotheses if h.merged_query is not None and h.merged_reference is not None}
+        unmerged = {"query_m": single_map_error(q.poses, q.ground_truth),
+                    "reference_m": single_map_error(r.poses, r.ground_truth)}
+        best = errors.get(stored.hypotheses[0].rank) if stored.hypotheses else None
+        if best is not None:
+            console.print(f"ATE of the rank-1 merged map: query {best.query_m:.2f} m, reference {best.reference_m:.2f} m, "
+                          f"both {best.merged_m:.2f} m (one SE(2) alignment of the whole merged map); each map's "
+                          f"own estimate aligned alone: query {unmerged['query_m']:.2f} m, "
+                          f"reference {unmerged['reference_m']:.2f} m")
         payload = summary.to_dict()
         payload.update({
             "method": stored.method, "match_file": str(match_file), "hypotheses_judged": len(qualities),
-            "per_hypothesis": [{"rank": h.rank, "tp": qq.tp, "fp": qq.fp, "fn": qq.fn}
+            "per_hypothesis": [{"rank": h.rank, "tp": qq.tp, "fp": qq.fp, "fn": qq.fn,
+                                "ate_query_m": errors[h.rank].query_m if h.rank in errors else None,
+                                "ate_reference_m": errors[h.rank].reference_m if h.rank in errors else None,
+                                "ate_merged_m": errors[h.rank].merged_m if h.rank in errors else None}
                                for h, qq in zip(stored.hypotheses, qualities)],
+            "ate": {"alignment": ALIGNMENT, "rank_1": None if best is None else best.to_dict(),
+                    "unmerged": {**unmerged, "alignment": "each map's own poses aligned alone onto its ground truth"}},
             "config": config.to_dict(), "seed": None,
         })
         write_json(json_out, payload)

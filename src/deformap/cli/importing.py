@@ -42,7 +42,8 @@ def register(group: click.Group) -> None:
     @click.option("--downsample", is_flag=True, help="Keep about one pose per pose_spacing_m metres (config).")
     @click.option("--name", default=None, help="Map name (default: the file name of POSES without its ending).")
     @click.option("--ground-truth", "gt_file", type=click.Path(dir_okay=False, path_type=Path), default=None,
-                  help="Ground-truth trajectory (any of the formats, same plane), for evaluation.")
+                  help="Ground-truth trajectory (any of the formats; in its own format's plane unless "
+                       "--plane/--forward are given), for evaluation.")
     @click.option("--ground-truth-format", type=click.Choice(FORMATS), default=None,
                   help="Format of --ground-truth (default: guessed).")
     @click.option("--model", type=click.Path(dir_okay=False, path_type=Path), default=None,
@@ -88,10 +89,13 @@ def register(group: click.Group) -> None:
         actual = fmt or guess_format(poses_file)
         if times_file is not None and actual != "kitti":
             raise InputError(f"--times {times_file}: only KITTI pose files take a times file (POSES is {actual})")
-        chosen_plane = None
-        if actual in DEFAULT_PLANES or plane is not None or forward is not None:
+        chosen_plane = None  # None: each file in its own format's plane (TUM xy, KITTI xz)
+        if plane is not None or forward is not None:
+            if actual not in DEFAULT_PLANES:
+                raise InputError(f"--plane/--forward: {poses_file} is {actual}, planar already; the options apply "
+                                 "to TUM and KITTI poses")
             try:
-                chosen_plane = parse_plane(plane, forward, DEFAULT_PLANES.get(actual, DEFAULT_PLANES["tum"]))
+                chosen_plane = parse_plane(plane, forward, DEFAULT_PLANES[actual])
             except ValueError as exc:
                 raise InputError(f"--plane/--forward: {exc}") from None
         images = None
