@@ -12,7 +12,7 @@ and writes, for each pass, what a user with a visual-odometry system would have:
   (12 numbers a line, camera frame; times in seconds). The motion between consecutive ground-truth
   poses gets the deformap odometry noise model of the default config (1 % of the distance in x and
   y, 0.01 rad per metre plus 1 % of the turn in heading, docs/design.md), drawn from ``--seed``, and
-  is dead-reckoned from the pass's first ground-truth pose;
+  is dead-reckoned from the pass's first ground-truth pose (also as ``<pass>_est.tum``, for evo);
 - ``<pass>_gt.tum``: the ground truth of the pass as TUM (for ``--ground-truth`` and ``evo_ape``);
 - ``<pass>_desc.npz``: image descriptors. The shared data holds KITTI's poses but not its images,
   so the descriptors are **simulated**: deformap's procedural appearance model
@@ -56,6 +56,7 @@ def write_pass(out: Path, name: str, frames: tuple[int, int, int], poses: np.nda
     estimate = se2.integrate(odo, start=gt[0])
     write_kitti(out / f"{name}_est.txt", estimate)
     write_kitti_times(out / f"{name}_est.times.txt", times[start:stop])
+    write_tum(out / f"{name}_est.tum", estimate, times[start:stop])  # the same estimate, for evo_ape
     write_tum(out / f"{name}_gt.tum", gt, times[start:stop])
     describe = simulated_appearance(seed)
     desc = describe(gt, season, np.random.default_rng([seed, season, 1]))
