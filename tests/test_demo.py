@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from deformap.config import Config
-from deformap.demo import covisible, results_table, select_tasks
+from deformap.demo import covisible, select_tasks
+from deformap.experiment.summary import prf_table
 from deformap.testing.roads import road_pair
 
 
@@ -42,7 +43,7 @@ def test_select_tasks(sessions) -> None:
 def test_results_table() -> None:
     row = {"precision": {"1": 0.5, "2": 0.25}, "recall": {"1": 0.1, "2": 0.2}, "f_measure": {"1": 0.2, "2": 0.3},
            "hypotheses_per_task": 110.0, "seconds_per_task": 1.234}
-    text = results_table({"multiple": row}, (1, 2))
+    text = prf_table([("multiple", row)], (1, 2))
     lines = text.strip().splitlines()
-    assert lines[0].startswith("| method | P@1 | P@2 | R@1 | R@2 | F@1 | F@2 |")
+    assert lines[0] == "| method | P@1 | P@2 | R@1 | R@2 | F@1 | F@2 | hyp./task | s/task |"
     assert lines[2] == "| multiple | 0.50 | 0.25 | 0.10 | 0.20 | 0.20 | 0.30 | 110 | 1.23 |"

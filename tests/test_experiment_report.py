@@ -55,8 +55,13 @@ def test_table_has_the_paper_layout_with_the_paper_rows() -> None:
     text = table_markdown(sc["uncertain"]["methods"], PAPER_RESULTS["uncertain"])
     lines = text.splitlines()
     assert lines[0].startswith("| method | P@1 | P@2 | P@5 | P@10 | R@1 |")
-    assert lines[2].startswith("| naive | .20 | .20 | .20 | .20 | .10 |")
-    assert lines[7].startswith("| multiple (paper) | .73 | .73 | .73 | .73 | .63 | .62 | .62 | .61 | .67 | .66 | .66 | .66 |")
+    assert lines[2].startswith("| naive | 0.20 | 0.20 | 0.20 | 0.20 | 0.10 |")
+    assert lines[7] == ("| multiple (paper) | 0.73 | 0.73 | 0.73 | 0.73 | 0.63 | 0.62 | 0.62 | 0.61 | 0.67 | 0.66 | 0.66 "
+                        "| 0.66 |  |  |")
+    # the table follows the config's X: a row the paper lacks at an X is blank there
+    text = table_markdown(sc["uncertain"]["methods"], PAPER_RESULTS["uncertain"], top_x=(1, 3))
+    assert text.splitlines()[0].startswith("| method | P@1 | P@3 | R@1 | R@3 |")
+    assert text.splitlines()[3].startswith("| naive (paper) | 0.54 |  | 0.18 |  |")
 
 
 def test_per_task_plot_and_gallery_choice(tmp_path: Path) -> None:

@@ -91,3 +91,18 @@ def test_worker_processes_report_and_cli(built: Path, tmp_path: Path) -> None:
     with pytest.raises(SystemExit) as info:
         main(["bench", "--run", str(tmp_path / "missing")])
     assert info.value.code == 2
+
+
+def test_any_executor_runs_the_benchmark(built: Path, tmp_path: Path) -> None:
+    from concurrent.futures import ThreadPoolExecutor
+
+    bench = fresh(built, tmp_path)
+    reference = fresh(built, tmp_path / "inline")
+    run_benchmark(reference, jobs=1)
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        summary = run_benchmark(bench, executor=pool)
+    assert len(summary.computed) == 4
+    for task_id in summary.computed:
+        a = json.loads(task_file(bench, task_id).read_text())["methods"]
+        b = json.loads(task_file(reference, task_id).read_text())["methods"]
+        assert {m: e["f_measure"] for m, e in a.items()} == {m: e["f_measure"] for m, e in b.items()}

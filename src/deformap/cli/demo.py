@@ -21,11 +21,12 @@ def register(cli: click.Group) -> None:
         """Build the synthetic campus, draw tasks, compare every registered method (see `deformap match --help`)."""
         import time
 
+        import numpy as np
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-        from rich.table import Table
 
         from deformap.atomic import write_json, write_text
-        from deformap.demo import results_table, run_demo, select_tasks
+        from deformap.demo import run_demo, select_tasks
+        from deformap.experiment.summary import prf_table
         from deformap.plotting.matching import plot_match
         from deformap.synthetic.world import build_world
 
@@ -43,14 +44,15 @@ def register(cli: click.Group) -> None:
         with Progress(*columns, console=console, transient=False) as progress:
             bar = progress.add_task("tasks", total=len(tasks))
 
-            def on_task(outcome) -> None:
-                if outcome.task.id == 0:
-                    for name, ranked in outcome.ranked.items():
-                        if len(ranked):
-                            best = ranked[0]
-                            plot_match(out_dir / f"first_task_{name}.png", outcome.task.query, outcome.task.reference,
-                                       best.merged_query, best.merged_reference, best.constraints,
-                                       f"{name}: best of task 0 (score {best.score})", config.match_radius_m)
+            def on_task(task, result) -> None:  # noqa: ANN001
+                if task.id == 0:
+                    for name, entry in result["methods"].items():
+                        top = entry.get("top")
+                        if top is not None:
+                            plot_match(out_dir / f"first_task_{name}.png", task.query, task.reference,
+                                       np.asarray(top["merged_query"]), np.asarray(top["merged_reference"]),
+                                       np.asarray(top["constraints"], dtype=np.int64).reshape(-1, 2),
+                                       f"{name}: best of task 0 (score {top['score']:g})", config.match_radius_m)
                 progress.advance(bar)
 
             results = run_demo(tasks, config, on_task)
@@ -58,22 +60,12 @@ def register(cli: click.Group) -> None:
         results["config"] = config.to_dict()
         results["seed"] = seed
         write_json(out_dir / "results.json", results)
-        markdown = results_table(results["methods"], config.top_x)
+        markdown = prf_table(list(results["methods"].items()), config.top_x)
         write_text(out_dir / "table.md", f"Demo: {len(tasks)} tasks, seed {seed} (`deformap demo --tasks {n_tasks} "
                    f"--seed {seed}`)\n\n" + markdown)
-        table = Table(title=f"{len(tasks)} tasks: mean precision / recall / F over the top-X hypotheses")
-        xs = [str(x) for x in config.top_x]
-        table.add_column("method")
-        for key in ("P", "R", "F"):
-            for x in xs:
-                table.add_column(f"{key}@{x}", justify="right")
-        table.add_column("hyp/task", justify="right")
-        table.add_column("s/task", justify="right")
-        for name, r in results["methods"].items():
-            table.add_row(name, *[f"{r[k][x]:.2f}" for k in ("precision", "recall", "f_measure") for x in xs],
-                          f"{r['hypotheses_per_task']:.0f}", f"{r['seconds_per_task']:.2f}")
         # 15 columns do not fit 80 characters: print the table at its natural width.
         from rich.console import Console
 
-        Console(stderr=True, highlight=False, width=max(console.width, 160)).print(table)
+        Console(stderr=True, highlight=False, width=max(console.width, 160), markup=False).print(
+            f"{len(tasks)} tasks: mean precision / recall / F over the top-X hypotheses\n" + markdown)
         console.print(f"total {results['seconds_total']:.1f} s -> {out_dir}")

@@ -15,7 +15,8 @@ import numpy as np
 from deformap.atomic import write_json, write_text
 from deformap.experiment.build import SCENARIOS
 from deformap.experiment.run import load_results
-from deformap.evaluation import TopXSummary, mean_summaries
+from deformap.config import Config
+from deformap.experiment.summary import method_means, prf_table
 
 PAPER_CITATION = (
     'K. Tanaka, "Deformable Map Matching for Uncertain Loop-Less Maps" (NCLT benchmark, 100 tasks), '
@@ -60,14 +61,6 @@ def pair_of(task: dict[str, Any]) -> str:
     return tid
 
 
-def _summary(entry: dict[str, Any]) -> TopXSummary:
-    return TopXSummary(
-        precision={k: float(v) for k, v in entry[_P].items()},
-        recall={k: float(v) for k, v in entry[_R].items()},
-        f_measure={k: float(v) for k, v in entry[_F].items()},
-    )
-
-
 def result_methods(results: list[dict[str, Any]]) -> tuple[str, ...]:
     """The methods every task result has, registered ones first in registration order, then the
     others (a run by a method registered elsewhere) in the order of the first result."""
@@ -88,17 +81,8 @@ def aggregate(results: list[dict[str, Any]], methods: tuple[str, ...] | None = N
     scenarios: dict[str, Any] = {}
     for sc in SCENARIOS:
         rs = [r for r in results if r["task"]["scenario"] == sc]
-        if not rs:
-            continue
-        entry: dict[str, Any] = {"tasks": len(rs), "methods": {}}
-        for m in methods:
-            mean = mean_summaries([_summary(r["methods"][m]) for r in rs]).to_dict()
-            entry["methods"][m] = {
-                **mean,
-                "hypotheses_per_task": float(np.mean([r["methods"][m]["hypotheses"] for r in rs])),
-                "seconds_per_task": float(np.mean([r["methods"][m]["seconds"] for r in rs])),
-            }
-        scenarios[sc] = entry
+        if rs:
+            scenarios[sc] = {"tasks": len(rs), "methods": method_means(rs, methods)}
     return scenarios
 
 
@@ -134,23 +118,16 @@ def findings(scenarios: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _fmt(v: float) -> str:
-    return f"{v:.2f}".lstrip("0") if v < 1 else f"{v:.2f}"
-
-
-def table_markdown(methods_entry: dict[str, Any], paper: dict[str, Any] | None) -> str:
-    """One scenario's table in the paper's layout (P, R, F at X = 1, 2, 5, 10), paper rows beside."""
-    xs = ("1", "2", "5", "10")
-    head = "| method | " + " | ".join(f"{k}@{x}" for k in ("P", "R", "F") for x in xs) + " | hyp./task | s/task |"
-    sep = "|---" * (2 + 3 * len(xs) + 1) + "|"
-    lines = [head, sep]
+def table_markdown(methods_entry: dict[str, Any], paper: dict[str, Any] | None,
+                   top_x: tuple[int, ...] = Config().top_x) -> str:
+    """One scenario's table in the paper's layout (P, R, F at each X of ``top_x``), each method's
+    paper row beside it (blank at an X the paper does not report)."""
+    rows: list[tuple[str, dict[str, Any]]] = []
     for m, e in methods_entry.items():
-        vals = [_fmt(e[key][x]) for key in (_P, _R, _F) for x in xs]
-        lines.append(f"| {m} | " + " | ".join(vals) + f" | {e['hypotheses_per_task']:.0f} | {e['seconds_per_task']:.2f} |")
+        rows.append((m, e))
         if paper and m in paper:
-            pv = [_fmt(paper[m][key][x]) for key in (_P, _R, _F) for x in xs]
-            lines.append(f"| {m} (paper) | " + " | ".join(pv) + " | | |")
-    return "\n".join(lines)
+            rows.append((f"{m} (paper)", paper[m]))
+    return prf_table(rows, top_x).rstrip("\n")
 
 
 def _pair_table(manifest: dict[str, Any]) -> str:
@@ -247,7 +224,8 @@ def report_markdown(manifest: dict[str, Any], payload: dict[str, Any], figure_na
            f"NCLT benchmark: {PAPER_CITATION}; they are a different data set, shown for the pattern, not as a target "
            "of equality.", ""]
     for sc, entry in payload["scenarios"].items():
-        out += [f"## {title.get(sc, sc)}", "", table_markdown(entry["methods"], PAPER_RESULTS.get(sc)), ""]
+        top_x = Config.from_dict(payload.get("config") or {}).top_x
+        out += [f"## {title.get(sc, sc)}", "", table_markdown(entry["methods"], PAPER_RESULTS.get(sc), top_x), ""]
         f = payload["findings"].get(sc, {})
         if sc == "uncertain":
             out.append(f"- multiple > single > naive (F at every X): **{'holds' if f.get('multiple_gt_single_gt_naive') else 'does not hold'}**"

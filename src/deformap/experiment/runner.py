@@ -1,0 +1,247 @@
+"""The task runner: one function judges one task, and any ``concurrent.futures.Executor`` runs many.
+
+A task is a query map and a reference map, both with ground truth, plus the config and the
+methods to compare. :func:`judge_task` runs retrieval once per distinct front-end the methods
+need (:attr:`deformap.methods.MethodSpec.front_end`), each method on its front-end's
+correspondences, the evaluation at every X of ``config.top_x``, the seed precision, the per-task
+diagnostics (:mod:`deformap.experiment.diagnostics`) and the timings, and returns one JSON-ready
+record. ``deformap demo`` and ``deformap bench --run`` both use it.
+
+:func:`run_tasks` feeds :class:`TaskInput` records to an executor and yields each task's record as
+it completes. The inputs are self-contained (the maps themselves, not file names) and picklable,
+so a process pool (the default for more than one job), a thread pool, a distributed engine's
+``Executor`` or :class:`InlineExecutor` (this process, in order) can run them unchanged. Methods
+are named in the input and looked up in the worker's registry: a method registered at run time
+(outside ``deformap.methods``) reaches worker processes only when they are forked.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from deformap.assessment import ranked_qualities
+from deformap.config import Config
+from deformap.errors import InputError
+from deformap.evaluation import Quality, top_x_means
+from deformap.maps import Map
+from deformap.methods import RankedHypotheses, get_method
+from deformap.methods.registry import EXACT_FRONT_END, PAPER_FRONT_END, configured_front_end
+from deformap.retrieval import RetrievalResult, ground_truth_precision, retrieve
+
+GALLERY_DECIMALS = 2
+"""Merged poses of a method's top hypothesis are kept to the centimetre (they are drawn, not reused)."""
+
+
+@dataclass(frozen=True)
+class TaskInput:
+    """Everything one task needs, self-contained and picklable.
+
+    Attributes:
+        id: the task's id (its result file is named after it).
+        query, reference: the two maps; both need ground truth.
+        config: the parameters (``top_x``, ``match_radius_m``, retrieval and method settings).
+        methods: names of registered methods, in the order their results are listed.
+        record: the task's description, echoed as the result's ``task`` (JSON-ready).
+        seed: the seed the task was built with (recorded, not used).
+    """
+
+    id: str
+    query: Map
+    reference: Map
+    config: Config
+    methods: tuple[str, ...]
+    record: Mapping[str, Any] = field(default_factory=dict)
+    seed: int | None = None
+
+
+@dataclass(frozen=True)
+class JudgedTask:
+    """A task's live outcome, before it is written as JSON: what diagnostics read.
+
+    Attributes:
+        input: the task.
+        retrievals: retrieval result per front-end name, in the order they were run.
+        retrieval_seconds: seconds per front-end.
+        ranked: each method's ranked hypotheses.
+        method_seconds: each method's seconds (its retrieval not included).
+        qualities: each method's top ``max(config.top_x)`` hypotheses judged against ground truth.
+    """
+
+    input: TaskInput
+    retrievals: dict[str, RetrievalResult]
+    retrieval_seconds: dict[str, float]
+    ranked: dict[str, RankedHypotheses]
+    method_seconds: dict[str, float]
+    qualities: dict[str, list[Quality]]
+
+
+def retrieve_front_end(front_end: str, query: Map, reference: Map, config: Config) -> RetrievalResult:
+    """Retrieval between two maps with the named front-end (``paper`` or ``exact``)."""
+    if front_end not in (PAPER_FRONT_END, EXACT_FRONT_END):
+        raise InputError(f"retrieval front-end: expected one of {PAPER_FRONT_END}, {EXACT_FRONT_END}; "
+                         f"got {front_end!r}")
+    return retrieve(query, reference, config, brute_force=front_end == EXACT_FRONT_END)
+
+
+def seed_precision(query: Map, reference: Map, retrieval: RetrievalResult, config: Config) -> float | None:
+    """Fraction of the seeds whose two poses are within D in ground truth (the retrieval's quality);
+    0.0 without seeds, None without ground truth (:func:`deformap.retrieval.ground_truth_precision`)."""
+    return ground_truth_precision(query.ground_truth, reference.ground_truth, retrieval.seeds, config.match_radius_m)
+
+
+def _rounded(a: Any) -> list[Any]:
+    return np.round(np.asarray(a, dtype=np.float64), GALLERY_DECIMALS).tolist()
+
+
+def _retrieval_summary(query: Map, reference: Map, retrieval: RetrievalResult, seconds: float,
+                       config: Config) -> dict[str, Any]:
+    return {"seconds": seconds, "correspondences": int(retrieval.pairs.shape[0]),
+            "seeds": int(retrieval.seeds.shape[0]),
+            "seed_precision": seed_precision(query, reference, retrieval, config)}
+
+
+def _method_entry(ranked: RankedHypotheses, qualities: list[Quality], seconds: float, front_end: str,
+                  config: Config) -> dict[str, Any]:
+    entry: dict[str, Any] = {
+        **top_x_means(qualities, config.top_x).to_dict(),
+        "hypotheses": len(ranked),
+        "seconds": seconds,
+        "quality": [[q.tp, q.fp, q.fn] for q in qualities],
+        "front_end": front_end,
+        "solves": ranked.solves,
+        "solve_seconds": ranked.solve_seconds,
+        "failed": ranked.failed,
+        "exhausted": ranked.exhausted,
+    }
+    if len(ranked) and ranked[0].merged_query is not None:
+        top = ranked[0]
+        entry["top"] = {
+            "score": None if top.score is None else float(top.score),
+            "merged_query": _rounded(top.merged_query),
+            "merged_reference": _rounded(top.merged_reference),
+            "correspondences": np.asarray(top.correspondences, dtype=np.int64).tolist(),
+            "constraints": np.asarray(top.constraints, dtype=np.int64).reshape(-1, 2).tolist(),
+        }
+    return entry
+
+
+def judge(task: TaskInput) -> JudgedTask:
+    """Retrieval once per front-end, each method, the evaluation of its top hypotheses."""
+    query, reference, config = task.query, task.reference, task.config
+    if query.ground_truth is None or reference.ground_truth is None:
+        raise InputError(f"task {task.id}: both maps need ground truth for evaluation")
+    specs = [get_method(name) for name in task.methods]
+    retrievals: dict[str, RetrievalResult] = {}
+    retrieval_seconds: dict[str, float] = {}
+    for spec in specs:
+        front_end = spec.front_end(config)
+        if front_end not in retrievals:
+            started = time.perf_counter()
+            retrievals[front_end] = retrieve_front_end(front_end, query, reference, config)
+            retrieval_seconds[front_end] = time.perf_counter() - started
+    depth = max(config.top_x)
+    ranked: dict[str, RankedHypotheses] = {}
+    method_seconds: dict[str, float] = {}
+    qualities: dict[str, list[Quality]] = {}
+    for spec in specs:
+        started = time.perf_counter()
+        ranked[spec.name] = spec.function(query, reference, retrievals[spec.front_end(config)], config)
+        method_seconds[spec.name] = time.perf_counter() - started
+        qualities[spec.name] = ranked_qualities(query, reference, ranked[spec.name][:depth], config)
+    return JudgedTask(task, retrievals, retrieval_seconds, ranked, method_seconds, qualities)
+
+
+def task_record(judged: JudgedTask) -> dict[str, Any]:
+    """A judged task as its JSON-ready result (see :func:`judge_task`)."""
+    from deformap.experiment.diagnostics import compute_diagnostics
+
+    task, config = judged.input, judged.input.config
+    front_ends = {name: _retrieval_summary(task.query, task.reference, r, judged.retrieval_seconds[name], config)
+                  for name, r in judged.retrievals.items()}
+    methods = {}
+    for name, ranked in judged.ranked.items():
+        front_end = get_method(name).front_end(config)
+        seconds = judged.method_seconds[name] + judged.retrieval_seconds[front_end]
+        methods[name] = _method_entry(ranked, judged.qualities[name], seconds, front_end, config)
+    primary = configured_front_end(config)
+    return {
+        "id": task.id,
+        "task": dict(task.record),
+        "seed": task.seed,
+        "config": config.to_dict(),
+        "retrieval": front_ends.get(primary) or next(iter(front_ends.values()), {}),
+        "front_ends": front_ends,
+        "methods": methods,
+        "diagnostics": compute_diagnostics(judged),
+    }
+
+
+def judge_task(task: TaskInput) -> dict[str, Any]:
+    """Judge one task (see the module docstring); its JSON-ready result.
+
+    Keys: ``id``, ``task`` (the input's record), ``seed``, ``config``, ``retrieval`` (seconds,
+    correspondences, seeds and seed precision of the configured front-end, or of the first one run
+    when no method uses it), ``front_ends`` (the same per front-end run), ``methods`` (per method:
+    P, R and F at each X of ``config.top_x``, hypotheses, seconds with its front-end's retrieval
+    included, the (tp, fp, fn) of its top hypotheses, its front-end, solver counters, and its top
+    hypothesis's merged poses) and ``diagnostics``.
+    """
+    return task_record(judge(task))
+
+
+class InlineExecutor(Executor):
+    """An executor that runs each call in this process, at submission (one job, in order)."""
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future[Any]:
+        future: Future[Any] = Future()
+        try:
+            future.set_result(fn(*args, **kwargs))
+        except BaseException as exc:  # handed to the caller through the future, as a pool would
+            future.set_exception(exc)
+        return future
+
+
+def default_executor(jobs: int | None, tasks: int) -> Executor:
+    """A process pool of ``jobs`` workers (default: the machine's cores, at most one per task), or
+    an :class:`InlineExecutor` for one job or one task."""
+    jobs = jobs or os.cpu_count() or 1
+    if jobs < 1:
+        raise InputError(f"--jobs must be at least 1, got {jobs}")
+    if jobs == 1 or tasks <= 1:
+        return InlineExecutor()
+    return ProcessPoolExecutor(max_workers=min(jobs, tasks))
+
+
+def run_tasks(tasks: Iterable[TaskInput], executor: Executor, in_flight: int = 4,
+              judge_fn: Callable[[TaskInput], dict[str, Any]] = judge_task) -> Iterator[dict[str, Any]]:
+    """Judge every task on ``executor``; yields each result as it completes (not in input order).
+
+    At most ``in_flight`` tasks are submitted ahead (``tasks`` may be a generator that loads maps
+    lazily, so memory stays bounded). A task's exception cancels the tasks not yet started and is
+    raised here; the executor's lifetime is the caller's.
+    """
+    if in_flight < 1:
+        raise ValueError(f"in_flight must be at least 1, got {in_flight}")
+    source = iter(tasks)
+    pending: set[Future[dict[str, Any]]] = set()
+    try:
+        for task in source:
+            pending.add(executor.submit(judge_fn, task))
+            while len(pending) >= in_flight:
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for future in done:
+                    yield future.result()  # re-raises a worker's exception
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for future in done:
+                yield future.result()
+    finally:
+        for future in pending:
+            future.cancel()
