@@ -14,7 +14,6 @@ from deformap.experiment import runner
 from deformap.experiment.diagnostics import diagnostic_names, register_diagnostic, unregister_diagnostic
 from deformap.experiment.runner import InlineExecutor, TaskInput, judge_task, run_tasks
 from deformap.methods import method_names, naive, register_method, unregister_method
-from deformap.methods.registry import EXACT_FRONT_END
 from deformap.testing.roads import road_pair
 
 CONFIG = Config(pca_dim=16, code_bits=8, seeds=3, keep=2, iterations=2, top_x=(1, 3))
@@ -59,7 +58,7 @@ def test_inputs_are_picklable_and_every_executor_gives_the_same_numbers() -> Non
 
 @pytest.fixture()
 def exact_method() -> Iterator[str]:
-    @register_method("naive-exact", "naive on exhaustive retrieval (test only)", front_end=lambda c: EXACT_FRONT_END)
+    @register_method("naive-exact", "naive on exhaustive retrieval (test only)", front_end=lambda c: "exact")
     def naive_exact(query, reference, retrieval, config=None):  # noqa: ANN001, ANN202
         return naive(query, reference, retrieval, config)
 

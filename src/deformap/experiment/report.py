@@ -194,10 +194,10 @@ def _ground_truth_view(bench: Path, result: dict[str, Any]) -> tuple[np.ndarray,
     reference's first pose (the frame the hypotheses are in) and the ground-truth correspondences."""
     from deformap import se2
     from deformap.evaluation import ground_truth_correspondences
-    from deformap.mapfile import load_map
+    from deformap.io.map import read_map
 
-    query = load_map(bench / result["task"]["query"])
-    reference = load_map(bench / result["task"]["reference"])
+    query = read_map(bench / result["task"]["query"])
+    reference = read_map(bench / result["task"]["reference"])
     radius = float(result["config"]["match_radius_m"])
     gt_corr = ground_truth_correspondences(query.ground_truth, reference.ground_truth, radius)
     to_ref = se2.inverse(reference.ground_truth[0])

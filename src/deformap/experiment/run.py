@@ -36,10 +36,10 @@ def task_file(bench_dir: Path, task_id: str) -> Path:
 def task_input(bench_dir: Path, task: dict[str, Any], config: Config, seed: int,
                methods: Sequence[str]) -> TaskInput:
     """A manifest task as a self-contained runner input (its two maps loaded from ``bench_dir``)."""
-    from deformap.mapfile import load_map
+    from deformap.io.map import read_map
 
-    return TaskInput(id=str(task["id"]), query=load_map(Path(bench_dir) / task["query"]),
-                     reference=load_map(Path(bench_dir) / task["reference"]), config=config,
+    return TaskInput(id=str(task["id"]), query=read_map(Path(bench_dir) / task["query"]),
+                     reference=read_map(Path(bench_dir) / task["reference"]), config=config,
                      methods=tuple(methods), record=task, seed=seed)
 
 

@@ -32,7 +32,7 @@ from deformap.errors import InputError
 from deformap.evaluation import Quality, top_x_means
 from deformap.maps import Map
 from deformap.methods import RankedHypotheses, get_method
-from deformap.methods.registry import EXACT_FRONT_END, PAPER_FRONT_END, configured_front_end
+from deformap.methods.registry import configured_front_end
 from deformap.retrieval import RetrievalResult, ground_truth_precision, retrieve
 
 GALLERY_DECIMALS = 2
@@ -83,11 +83,8 @@ class JudgedTask:
 
 
 def retrieve_front_end(front_end: str, query: Map, reference: Map, config: Config) -> RetrievalResult:
-    """Retrieval between two maps with the named front-end (``paper`` or ``exact``)."""
-    if front_end not in (PAPER_FRONT_END, EXACT_FRONT_END):
-        raise InputError(f"retrieval front-end: expected one of {PAPER_FRONT_END}, {EXACT_FRONT_END}; "
-                         f"got {front_end!r}")
-    return retrieve(query, reference, config, brute_force=front_end == EXACT_FRONT_END)
+    """Retrieval between two maps with the named front-end (one of :func:`deformap.retrieval.front_end_names`)."""
+    return retrieve(query, reference, config.replace(retrieval=front_end))
 
 
 def seed_precision(query: Map, reference: Map, retrieval: RetrievalResult, config: Config) -> float | None:
