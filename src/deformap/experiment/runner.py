@@ -34,6 +34,7 @@ from deformap.maps import Map
 from deformap.methods import RankedHypotheses, get_method
 from deformap.methods.registry import configured_front_end
 from deformap.retrieval import RetrievalResult, ground_truth_precision, retrieve
+from deformap.threads import threads_per_worker, worker_initializer
 
 GALLERY_DECIMALS = 2
 """Merged poses of a method's top hypothesis are kept to the centimetre (they are drawn, not reused)."""
@@ -213,7 +214,11 @@ def default_executor(jobs: int | None, tasks: int) -> Executor:
         raise InputError(f"--jobs must be at least 1, got {jobs}")
     if jobs == 1 or tasks <= 1:
         return InlineExecutor()
-    return ProcessPoolExecutor(max_workers=min(jobs, tasks))
+    workers = min(jobs, tasks)
+    # Each worker's BLAS pool gets its share of the cores (1 thread each on a 2-core machine under
+    # --jobs 2): otherwise every worker starts one thread per core and they oversubscribe.
+    return ProcessPoolExecutor(max_workers=workers, initializer=worker_initializer,
+                               initargs=(threads_per_worker(workers),))
 
 
 def run_tasks(tasks: Iterable[TaskInput], executor: Executor, in_flight: int = 4,
