@@ -20,24 +20,24 @@ EDGES = [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3), (4, 5), (4, 6), (5, 6),
 
 def test_maximum_clique_of_a_hand_made_graph() -> None:
     a = _graph(8, EDGES)
-    clique = maximum_clique(a, np.ones(8, dtype=bool), np.zeros(8), deadline=float("inf"))
+    clique = maximum_clique(a, np.ones(8, dtype=bool), np.zeros(8), budget=None)
     assert clique.exact
     assert clique.vertices.tolist() == [0, 1, 2, 3]
 
 
 def test_peeling_gives_disjoint_cliques_largest_first() -> None:
     a = _graph(8, EDGES)
-    cliques = peeled_cliques(a, np.zeros(8), count=10, time_cap_s=60.0)
+    cliques = peeled_cliques(a, np.zeros(8), count=10, budget=10_000)
     assert [c.vertices.tolist() for c in cliques] == [[0, 1, 2, 3], [4, 5, 6], [7]]
     assert all(c.exact for c in cliques)
-    assert len(peeled_cliques(a, np.zeros(8), count=2, time_cap_s=60.0)) == 2
+    assert len(peeled_cliques(a, np.zeros(8), count=2, budget=10_000)) == 2
 
 
 def test_equal_sizes_go_to_the_lighter_clique() -> None:
     # Two triangles sharing nothing: the one with the smaller summed weight (descriptor distance) wins.
     a = _graph(6, [(0, 1), (0, 2), (1, 2), (3, 4), (3, 5), (4, 5)])
     w = np.array([5.0, 5.0, 5.0, 1.0, 1.0, 1.0])
-    assert maximum_clique(a, np.ones(6, dtype=bool), w, float("inf")).vertices.tolist() == [3, 4, 5]
+    assert maximum_clique(a, np.ones(6, dtype=bool), w).vertices.tolist() == [3, 4, 5]
     assert greedy_clique(a, np.ones(6, dtype=bool), w).tolist() == [3, 4, 5]
 
 
@@ -46,13 +46,13 @@ def test_exact_search_beats_a_fooled_greedy() -> None:
     # {4, 5, 6, 7} is the maximum clique.
     edges = [(0, 1), (0, 2), (0, 3), (0, 4), (0, 5), (1, 2), (4, 5), (4, 6), (4, 7), (5, 6), (5, 7), (6, 7)]
     a = _graph(8, edges)
-    clique = maximum_clique(a, np.ones(8, dtype=bool), np.zeros(8), float("inf"))
+    clique = maximum_clique(a, np.ones(8, dtype=bool), np.zeros(8))
     assert clique.exact and clique.vertices.tolist() == [4, 5, 6, 7]
 
 
-def test_time_cap_flags_the_heuristic() -> None:
+def test_work_cap_flags_the_heuristic() -> None:
     a = _graph(8, EDGES)
-    cliques = peeled_cliques(a, np.zeros(8), count=3, time_cap_s=0.0)
+    cliques = peeled_cliques(a, np.zeros(8), count=3, budget=0)
     assert not any(c.exact for c in cliques)
     assert cliques[0].vertices.size >= 3  # greedy still returns a clique
     for c in cliques:
@@ -70,6 +70,19 @@ def test_random_graphs_match_networkx_clique_number() -> None:
         a = upper | upper.T | np.eye(n, dtype=bool)
         g = nx.from_numpy_array((a & ~np.eye(n, dtype=bool)).astype(np.uint8))
         want = max(len(c) for c in nx.find_cliques(g))
-        clique = maximum_clique(a, np.ones(n, dtype=bool), np.zeros(n), float("inf"))
+        clique = maximum_clique(a, np.ones(n, dtype=bool), np.zeros(n))
         assert clique.exact and clique.vertices.size == want
         assert a[np.ix_(clique.vertices, clique.vertices)].all()
+
+
+def test_a_small_budget_stops_the_exact_search_and_counts_its_work() -> None:
+    # A graph with many maximal cliques (complement of a perfect matching on 12 vertices: 2^6).
+    n = 12
+    a = np.ones((n, n), dtype=bool)
+    for k in range(0, n, 2):
+        a[k, k + 1] = a[k + 1, k] = False
+    full = maximum_clique(a, np.ones(n, dtype=bool), np.zeros(n), budget=None)
+    assert full.exact and full.vertices.size == 6
+    capped = maximum_clique(a, np.ones(n, dtype=bool), np.zeros(n), budget=3)
+    assert capped.enumerated == 3 and capped.vertices.size == 6  # greedy already found one
+    assert not capped.exact

@@ -66,9 +66,9 @@ def test_pcm_rejects_the_far_off_loop_and_ranks_cliques(road_task) -> None:
     assert res[1].constraints.tolist() == [list(FAR_OFF)] and res[1].solve_iterations == 0
 
 
-def test_pcm_flags_greedy_cliques_when_the_cap_is_hit(road_task) -> None:
+def test_pcm_flags_greedy_cliques_when_the_work_cap_is_hit(road_task) -> None:
     query, reference, c = road_task
-    res = pcm(query, reference, c, Config(pcm_time_cap_s=0.0))
+    res = pcm(query, reference, c, Config(pcm_clique_budget=0))
     assert {h.origin for h in res} == {"greedy clique"}
     assert not _has(res[0].constraints, FAR_OFF)
 

@@ -86,9 +86,10 @@ class Config:
     inlier bound on a loop's whitened residual is the same quantile."""
     pcm_cliques: int = 10
     """Hypotheses of pcm: the maximum clique, then the maximum clique of the pairs left, and so on."""
-    pcm_time_cap_s: float = 5.0
-    """Seconds (wall clock) the exact maximum-clique searches of one task may take together; after
-    that pcm takes greedy cliques and flags them."""
+    pcm_clique_budget: int = 5_000
+    """Work cap of pcm's exact maximum-clique searches on one task: maximal cliques they may
+    enumerate together (a count, not seconds, so results do not depend on the machine's load);
+    after that pcm takes greedy cliques and flags them."""
     gnc_max_candidates: int = 500
     """Loop candidates of one gnc run: all of C up to this many pairs, else this many pairs of C
     closest together in the seed's rigid alignment (keeps dense C tractable)."""
@@ -152,8 +153,10 @@ class Config:
             raise ConfigError(f"config field 'pcm_probability': must be a number in (0, 1), got {self.pcm_probability!r}")
         if not isinstance(self.pcm_cliques, int) or isinstance(self.pcm_cliques, bool) or self.pcm_cliques < 1:
             raise ConfigError(f"config field 'pcm_cliques': must be a positive integer, got {self.pcm_cliques!r}")
-        if not (isinstance(self.pcm_time_cap_s, (int, float)) and self.pcm_time_cap_s >= 0):
-            raise ConfigError(f"config field 'pcm_time_cap_s': must be a non-negative number, got {self.pcm_time_cap_s!r}")
+        if not isinstance(self.pcm_clique_budget, int) or isinstance(self.pcm_clique_budget, bool) \
+                or self.pcm_clique_budget < 0:
+            raise ConfigError(
+                f"config field 'pcm_clique_budget': must be a non-negative integer, got {self.pcm_clique_budget!r}")
         if not isinstance(self.gnc_max_candidates, int) or isinstance(self.gnc_max_candidates, bool) \
                 or self.gnc_max_candidates < 1:
             raise ConfigError(

@@ -1,10 +1,12 @@
 """Maximum cliques of a consistency graph (for PCM, :mod:`deformap.methods.pcm`), exact within a
-time cap, with a greedy heuristic when the cap is hit.
+work cap, with a greedy heuristic when the cap is hit.
 
 Why networkx: it is well kept, pure Python (no build step on any platform), already a default
 dependency, and its Bron–Kerbosch enumeration with Tomita pivoting (``networkx.find_cliques``) is
-exact and is a generator, so the search can stop at a deadline between two maximal cliques
-(``max_weight_clique`` is exact too but cannot be interrupted). Three things keep the exact
+exact and is a generator, so the search can stop between two maximal cliques
+(``max_weight_clique`` is exact too but cannot be interrupted). The cap counts maximal cliques
+enumerated, not seconds: a wall-clock cap made results depend on the machine's load (the same
+task gave other hypotheses in a thread pool than inline), and results must be reproducible. Three things keep the exact
 search small: a greedy clique gives a lower bound ``w``; only the ``w``-core (vertices of degree
 at least ``w``) can hold a larger clique, so the search runs there; when that core has at most
 ``w`` vertices the greedy clique is already maximum. Among maximal cliques of equal size the one
@@ -13,7 +15,6 @@ with the smallest summed weight (the descriptor distances) wins, then the earlie
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import networkx as nx
@@ -31,12 +32,14 @@ class Clique:
     Attributes:
         vertices: (k,) int64 vertex indices, ascending.
         exact: True when it is a maximum clique of the graph searched (the search finished);
-            False when the time cap was hit and it is the best of the greedy heuristic and the
+            False when the work cap was hit and it is the best of the greedy heuristic and the
             cliques enumerated so far.
+        enumerated: maximal cliques the exact search enumerated (its work).
     """
 
     vertices: NDArray[np.int64]
     exact: bool
+    enumerated: int = 0
 
 
 def _k_core(adjacency: NDArray[np.bool_], active: NDArray[np.bool_], k: int) -> NDArray[np.bool_]:
@@ -74,12 +77,13 @@ def greedy_clique(adjacency: NDArray[np.bool_], active: NDArray[np.bool_], weigh
 
 
 def maximum_clique(adjacency: NDArray[np.bool_], active: NDArray[np.bool_], weights: NDArray[np.float64],
-                   deadline: float) -> Clique:
+                   budget: int | None = None) -> Clique:
     """A maximum clique of the subgraph of ``adjacency`` (n×n bool, True diagonal) on ``active``.
 
     Args:
         weights: (n,) tie-break among cliques of equal size: the smallest sum wins.
-        deadline: ``time.perf_counter()`` value after which the exact search stops.
+        budget: maximal cliques the exact search may enumerate (None: no cap); when it would
+            enumerate more, it stops and the result is flagged ``exact=False``.
     """
     best = greedy_clique(adjacency, active, weights)
     if best.size == 0:
@@ -88,36 +92,40 @@ def maximum_clique(adjacency: NDArray[np.bool_], active: NDArray[np.bool_], weig
     idx = np.flatnonzero(core)
     if idx.size <= best.size:
         return Clique(best, exact=True)
-    sub = adjacency[np.ix_(idx, idx)].copy()
-    np.fill_diagonal(sub, False)
-    graph = nx.from_numpy_array(sub.astype(np.uint8))
+    rows, cols = np.nonzero(np.triu(adjacency[np.ix_(idx, idx)], k=1))
+    graph = nx.Graph()
+    graph.add_nodes_from(range(idx.size))
+    graph.add_edges_from(zip(rows.tolist(), cols.tolist()))  # no edge attributes: half the build time
     key = (best.size, -weights[best].sum())
+    enumerated = 0
     for found in nx.find_cliques(graph):
-        if time.perf_counter() > deadline:
-            return Clique(best, exact=False)
+        if budget is not None and enumerated >= budget:
+            return Clique(best, exact=False, enumerated=enumerated)
+        enumerated += 1
         if len(found) >= best.size:
             clique = np.sort(idx[np.asarray(found, dtype=np.int64)])
             candidate = (clique.size, -weights[clique].sum())
             if candidate > key:
                 best, key = clique, candidate
-    return Clique(best, exact=True)
+    return Clique(best, exact=True, enumerated=enumerated)
 
 
 def peeled_cliques(adjacency: NDArray[np.bool_], weights: NDArray[np.float64], count: int,
-                   time_cap_s: float) -> list[Clique]:
+                   budget: int) -> list[Clique]:
     """Up to ``count`` vertex-disjoint cliques: the maximum clique, then the maximum clique of the
     graph without its vertices, and so on (each is a distinct answer, not a near-copy of the
-    first). The exact searches share ``time_cap_s`` seconds; after that, each remaining clique is
-    the greedy one (``exact=False``)."""
+    first). The exact searches share ``budget`` enumerated maximal cliques; once it is spent,
+    each remaining clique is the greedy one (``exact=False``)."""
     n = adjacency.shape[0]
     active = np.ones(n, dtype=bool)
-    deadline = time.perf_counter() + time_cap_s
+    left = budget
     out: list[Clique] = []
     while len(out) < count and active.any():
-        if time.perf_counter() > deadline:
+        if left <= 0:
             clique = Clique(greedy_clique(adjacency, active, weights), exact=False)
         else:
-            clique = maximum_clique(adjacency, active, weights, deadline)
+            clique = maximum_clique(adjacency, active, weights, left)
+            left -= clique.enumerated
         out.append(clique)
         active[clique.vertices] = False
     return out

@@ -5,7 +5,8 @@ Vasudevan, ICRA 2018) on deformap's tasks.
    pairs pass the pairwise test of :mod:`deformap.consistency` (SE(2) cycle through both maps'
    odometry and both loops, chi-square 3 dof at ``config.pcm_probability``).
 2. Its maximum clique (:mod:`deformap.methods.cliques`: exact, networkx, within
-   ``config.pcm_time_cap_s`` seconds per task; a greedy clique, flagged, once the cap is hit).
+   ``config.pcm_clique_budget`` enumerated maximal cliques per task; a greedy clique, flagged,
+   once the cap is hit).
 3. The merged pose graph solved with the clique's pairs as loops, from the rigid alignment of the
    clique's most similar pair (smallest descriptor distance).
 
@@ -13,7 +14,7 @@ Ranked output: up to ``config.pcm_cliques`` hypotheses from vertex-disjoint cliq
 peeling: the maximum clique, then the maximum clique of C without its pairs, and so on; ranked by
 clique size, then score (pairs of C within D in the merged map), then the order found. Each
 hypothesis's ``constraints`` are its clique's pairs (sorted by descriptor distance), its
-``origin`` is ``"clique"`` (proven maximum among the pairs left) or ``"greedy clique"`` (the time
+``origin`` is ``"clique"`` (proven maximum among the pairs left) or ``"greedy clique"`` (the work
 cap was hit), and its ``seed_pair`` the clique's most similar pair.
 """
 
@@ -44,7 +45,7 @@ def pcm(query: Map, reference: Map, retrieval: CorrespondenceSet, config: Config
     run = MethodRun(query, reference, retrieval, config)
     pairs, distances = run.correspondences.pairs, run.correspondences.distances
     adjacency = consistency_matrix(query, reference, pairs, config)
-    cliques = peeled_cliques(adjacency, distances, config.pcm_cliques, config.pcm_time_cap_s)
+    cliques = peeled_cliques(adjacency, distances, config.pcm_cliques, config.pcm_clique_budget)
     hypotheses: list[Hypothesis] = []
     sizes: list[int] = []
     for clique in cliques:
