@@ -68,6 +68,36 @@ class Config:
     pcm_probability: float = 0.99
     """Probability (0 < p < 1) of the chi-square bound (3 dof) below which two correspondences'
     cycle error (squared Mahalanobis norm, dimensionless) counts as pairwise consistent."""
+    # --- robust method (deformap.methods.robust; docs/robust.md gives the measurement behind each default) ---
+    robust_consistency: bool = True
+    """Loops of a robust hypothesis: a pairwise-consistent subset of C holding its seed (the PCM
+    cycle test of deformap.consistency); false: every pair of C within D in the seed's rigid
+    alignment (the paper's notion of consistency)."""
+    robust_neighbourhood_cap: int = 300
+    """Most pairs of C (those with the smallest cycle error with the seed) whose mutual
+    consistency is tested per seed: bounds the cost on a dense C to this many squared tests."""
+    robust_residual_gate: bool = True
+    """After each solve drop the loops whose whitened residual exceeds the chi-square bound
+    (3 dof, pcm_probability) and solve again; the seed's loop is always kept."""
+    robust_augment_rounds: int = 1
+    """Rounds of guided augmentation (0: off): loops beyond C between poses that the aligned
+    hypothesis puts within robust_augment_radius_m of each other and whose descriptors are close."""
+    robust_augment_radius_m: float = 10.0
+    """Search radius (metres, in the merged map) of guided augmentation."""
+    robust_augment_quantile: float = 1.0
+    """A guided pair's descriptor L2 distance must be at most this quantile (0 < q <= 1) of C's
+    distances (1: the largest distance retrieval accepted)."""
+    robust_loop_sigma_xy_m: float | None = None
+    """Loop position sigma (metres) of the robust method's test and solves; None: loop_sigma_xy_m."""
+    robust_loop_sigma_theta_rad: float | None = None
+    """Loop heading sigma (radians) of the robust method; None: loop_sigma_theta_rad."""
+    robust_score: str = "loops"
+    """Ranking of robust hypotheses: "loops" (loops held after the gate), "support" (pairs of C
+    among them) or "paper" (pairs of C within D in the merged map)."""
+    robust_distinct: bool = True
+    """Rank each constraint set once (a second seed that reaches the same set adds nothing)."""
+    robust_min_score_ratio: float = 0.0
+    """Drop hypotheses scoring below this fraction (0 <= f <= 1) of the best one's score."""
     extra: dict[str, Any] = field(default_factory=dict)
     """Free-form parameters of optional components, recorded with the rest."""
 
@@ -117,8 +147,34 @@ class Config:
             )
         if not (isinstance(self.pcm_probability, (int, float)) and 0.0 < self.pcm_probability < 1.0):
             raise ConfigError(f"config field 'pcm_probability': must be a number in (0, 1), got {self.pcm_probability!r}")
+        self._validate_robust()
         if not self.top_x or any((not isinstance(x, int)) or x < 1 for x in self.top_x):
             raise ConfigError(f"config field 'top_x': must be positive integers, got {self.top_x!r}")
+
+    def _validate_robust(self) -> None:
+        for name in ("robust_consistency", "robust_residual_gate", "robust_distinct"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"config field '{name}': must be true or false, got {getattr(self, name)!r}")
+        for name, low in (("robust_neighbourhood_cap", 1), ("robust_augment_rounds", 0)):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < low:
+                raise ConfigError(f"config field '{name}': must be an integer >= {low}, got {value!r}")
+        if not (isinstance(self.robust_augment_radius_m, (int, float)) and self.robust_augment_radius_m > 0):
+            raise ConfigError(f"config field 'robust_augment_radius_m': must be a positive number, "
+                              f"got {self.robust_augment_radius_m!r}")
+        if not (isinstance(self.robust_augment_quantile, (int, float)) and 0 < self.robust_augment_quantile <= 1):
+            raise ConfigError(f"config field 'robust_augment_quantile': must be a number in (0, 1], "
+                              f"got {self.robust_augment_quantile!r}")
+        for name in ("robust_loop_sigma_xy_m", "robust_loop_sigma_theta_rad"):
+            value = getattr(self, name)
+            if value is not None and not (isinstance(value, (int, float)) and value > 0):
+                raise ConfigError(f"config field '{name}': must be a positive number or null, got {value!r}")
+        if self.robust_score not in ("loops", "support", "paper"):
+            raise ConfigError(f"config field 'robust_score': must be 'loops', 'support' or 'paper', "
+                              f"got {self.robust_score!r}")
+        if not (isinstance(self.robust_min_score_ratio, (int, float)) and 0 <= self.robust_min_score_ratio <= 1):
+            raise ConfigError(f"config field 'robust_min_score_ratio': must be a number in [0, 1], "
+                              f"got {self.robust_min_score_ratio!r}")
 
     def odometry_noise(self) -> OdometryNoise:
         """The odometry noise model (SPEC section 6) these parameters describe."""

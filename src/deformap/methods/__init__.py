@@ -20,8 +20,9 @@ from deformap.methods.run_state import MethodRun, rank_by_score
 
 # Registered methods, in the order they are listed everywhere (one import line per method module).
 from deformap.methods.paper import multiple, naive, single  # noqa: E402  (registers naive, single, multiple)
+from deformap.methods.robust import robust  # noqa: E402  (registers robust)
 
 __all__ = [
     "MethodFunction", "MethodRun", "MethodSpec", "RankedHypotheses", "get_method", "method_names", "multiple",
-    "naive", "rank_by_score", "register_method", "run_method", "single", "unregister_method",
+    "naive", "rank_by_score", "register_method", "robust", "run_method", "single", "unregister_method",
 ]

@@ -1,0 +1,210 @@
+"""``robust``: deformable map matching that tells a true loop from a false one.
+
+It keeps the paper's idea (merge the two maps at a correspondence, deform both with pose-graph
+SLAM using further correspondences as loops) and replaces what makes the paper's ``multiple``
+rank false hypotheses first: its constraint choice (the nearest unexplained pair, true or false)
+and its score (pairs of C within D, which bending onto a false loop raises). For each seed:
+
+1. **Support** (``robust_consistency``, :mod:`deformap.methods.robust_support`): the pairs of C
+   pairwise consistent with the seed and with each other under both maps' odometry (the PCM cycle
+   test, :mod:`deformap.consistency`), a large clique found by a spectral relaxation restricted
+   to the seed's neighbourhood (``robust_neighbourhood_cap``). All of them become loops at once,
+   so the constraints are spread over the whole consistent overlap, not picked next to the seed.
+2. **Solve** the merged pose graph from the seed's rigid alignment with those loops, then the
+   **residual gate** (``robust_residual_gate``, :mod:`deformap.methods.robust_loops`): loops the
+   solution cannot satisfy within the chi-square bound are dropped and the graph solved again.
+3. **Guided augmentation** (``robust_augment_rounds``): pairs of poses that the aligned
+   hypothesis puts near each other and whose descriptors are close (beyond C) are added as loops,
+   gated and solved again; this extends the deformation to the parts of the overlap C missed.
+4. **Score** (``robust_score``): the loops the hypothesis holds after the gate, i.e. how much of
+   the overlap agrees with it under the odometry; hypotheses are ranked by it, each constraint set
+   once (``robust_distinct``), and those far below the best are dropped
+   (``robust_min_score_ratio``).
+
+The loop model of the test and the solves can be set apart from the paper's
+(``robust_loop_sigma_xy_m``, ``robust_loop_sigma_theta_rad``). Every ingredient is a config field
+so it can be switched off and measured; docs/robust.md has the ablation. Deterministic: no
+random draws; ties go to seed order.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from deformap import scoring
+from deformap.config import Config
+from deformap.consistency import chain_covariance, threshold
+from deformap.hypotheses import CHILD, SEED, CorrespondenceSet, Hypothesis, pair_codes, rigid_seed, score_merged
+from deformap.maps import Map
+from deformap.methods.registry import register_method
+from deformap.methods.result import RankedHypotheses
+from deformap.methods.robust_loops import DescriptorDistances, gate, guided_pairs
+from deformap.methods.robust_support import seed_support
+from deformap.methods.run_state import CheckedCorrespondences
+from deformap.posegraph import MergedPoseGraph
+
+GATE_ROUNDS = 3
+"""Most re-solves of the residual gate after one solve (each drops every loop over the bound)."""
+
+
+def loop_model(config: Config) -> Config:
+    """The config the robust method tests and solves with: its own loop sigmas where set."""
+    changes = {}
+    if config.robust_loop_sigma_xy_m is not None:
+        changes["loop_sigma_xy_m"] = float(config.robust_loop_sigma_xy_m)
+    if config.robust_loop_sigma_theta_rad is not None:
+        changes["loop_sigma_theta_rad"] = float(config.robust_loop_sigma_theta_rad)
+    return config.replace(**changes) if changes else config
+
+
+def _frozen(a: NDArray, dtype: type) -> NDArray:
+    arr = np.array(a, dtype=dtype, copy=True)
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass
+class _State:
+    """One hypothesis while it grows: its loops (which of them must stay), poses and solution."""
+
+    loops: NDArray[np.int64]
+    keep: NDArray[np.bool_]
+    merged_query: NDArray[np.float64]
+    merged_reference: NDArray[np.float64]
+    values: object | None
+    solved: bool = False
+    iterations: int = 0
+    seconds: float = 0.0
+
+
+class _Task:
+    """What every seed of one run shares: C, the chains, the graph, the descriptor distances."""
+
+    def __init__(self, query: Map, reference: Map, retrieval: CorrespondenceSet, config: Config) -> None:
+        self.query, self.reference, self.config = query, reference, config
+        self.model = loop_model(config)
+        c = CheckedCorrespondences(retrieval, query, reference, config)
+        self.seeds, self.seed_distances = c.seeds, c.seed_distances
+        # Seeds are normally the first pairs of C; one that is not gets appended so that every
+        # seed has an index into the pairs the support is drawn from.
+        codes = pair_codes(c.pairs, len(reference))
+        missing = ~np.isin(pair_codes(c.seeds, len(reference)), codes)
+        self.c_size = c.pairs.shape[0]
+        self.pairs = np.vstack([c.pairs, c.seeds[missing]]).astype(np.int64)
+        self.distances = np.concatenate([c.distances, c.seed_distances[missing]])
+        self.codes = pair_codes(self.pairs, len(reference))
+        self.chains = (chain_covariance(query), chain_covariance(reference))
+        self.bound = threshold(self.model)
+        self.graph = MergedPoseGraph(query, reference, self.model)
+        self.descriptors = DescriptorDistances(query, reference)
+        self.max_descriptor_distance = (float(np.quantile(self.distances, config.robust_augment_quantile))
+                                        if self.distances.size else 0.0)
+
+    def seed_index(self, seed: NDArray[np.int64]) -> int:
+        code = int(seed[0]) * len(self.reference) + int(seed[1])
+        return int(np.flatnonzero(self.codes == code)[0])
+
+    def support(self, seed_index: int, rigid: Hypothesis) -> NDArray[np.int64]:
+        """Indices into :attr:`pairs` of the seed's loops before solving."""
+        if self.config.robust_consistency:
+            return seed_support(self.query, self.reference, self.chains, self.pairs, seed_index, self.model,
+                                self.config.robust_neighbourhood_cap)
+        within = scoring.consistent(rigid.merged_query, rigid.merged_reference, self.pairs, self.config.match_radius_m)
+        within[seed_index] = True
+        return np.flatnonzero(within)
+
+    def solve(self, state: _State, loops: NDArray[np.int64], keep: NDArray[np.bool_]) -> _State:
+        """``state`` re-solved with ``loops`` (then gated); on a failed solve, ``state`` unchanged."""
+        cfg, graph = self.config, self.graph
+        initial = state.values if state.values is not None else graph.values_from_poses(
+            state.merged_query, state.merged_reference)
+        for _ in range(GATE_ROUNDS + 1):
+            outcome = graph.solve(loops, initial)
+            if outcome.values is None:
+                return state
+            mq, mr = graph.poses_from_values(outcome.values)
+            state = _State(loops, keep, mq, mr, outcome.values, True, state.iterations + outcome.iterations,
+                           state.seconds + outcome.seconds)
+            if not cfg.robust_residual_gate:
+                break
+            ok = gate(mq, mr, loops, keep, self.model.loop_sigma_xy_m, self.model.loop_sigma_theta_rad, self.bound)
+            if ok.all():
+                break
+            loops, keep, initial = loops[ok], keep[ok], outcome.values
+        return state
+
+    def grow(self, seed_index: int, rigid: Hypothesis, support: NDArray[np.int64]) -> _State:
+        """The hypothesis of one seed: support loops solved and gated, then guided augmentation."""
+        seed_code = self.codes[seed_index]
+        loops = self.pairs[support]
+        state = _State(loops=loops, keep=self.codes[support] == seed_code, merged_query=np.asarray(rigid.merged_query),
+                       merged_reference=np.asarray(rigid.merged_reference), values=None)
+        if loops.shape[0] > 1:  # a lone seed's rigid alignment is already its graph's optimum
+            state = self.solve(state, loops, state.keep)
+        for _ in range(self.config.robust_augment_rounds):
+            guided = guided_pairs(state.merged_query, state.merged_reference, self.descriptors,
+                                  self.config.robust_augment_radius_m, self.max_descriptor_distance)
+            merged = np.unique(np.vstack([state.loops, guided]), axis=0)
+            if merged.shape[0] == state.loops.shape[0]:
+                break  # nothing new: the next rounds would repeat this one
+            keep = pair_codes(merged, len(self.reference)) == seed_code
+            state = self.solve(state, merged, keep)
+        return state
+
+    def score(self, state: _State) -> int:
+        how = self.config.robust_score
+        if how == "loops":
+            return int(state.loops.shape[0])
+        if how == "support":
+            return int(np.isin(pair_codes(state.loops, len(self.reference)), self.codes[: self.c_size]).sum())
+        return scoring.consistency_score(state.merged_query, state.merged_reference, self.pairs[: self.c_size],
+                                         self.config.match_radius_m)
+
+
+@register_method("robust", "consistent loops per seed (PCM test), residual gate and guided augmentation; "
+                           "ranked by the loops each hypothesis holds (deformap's own method)")
+def robust(query: Map, reference: Map, retrieval: CorrespondenceSet, config: Config | None = None) -> RankedHypotheses:
+    """Rank hypotheses grown from each seed with pairwise-consistent loops (module docstring)."""
+    config = config or Config()
+    started = time.perf_counter()
+    task = _Task(query, reference, retrieval, config)
+    seen_supports: set[bytes] = set()
+    seen_loops: set[bytes] = set()
+    made: list[tuple[int, Hypothesis]] = []
+    for k, (seed, seed_distance) in enumerate(zip(task.seeds, task.seed_distances.tolist())):
+        seed_index = task.seed_index(seed)
+        rigid = rigid_seed(k, query, reference, (int(seed[0]), int(seed[1])), seed_distance,
+                           task.pairs[: task.c_size], config)
+        support = task.support(seed_index, rigid)
+        key = np.sort(task.codes[support]).tobytes()
+        if config.robust_distinct and key in seen_supports:
+            continue  # a second seed of one consistent set: the same hypothesis again
+        seen_supports.add(key)
+        state = task.grow(seed_index, rigid, support)
+        loops_key = np.sort(pair_codes(state.loops, len(reference))).tobytes()
+        if config.robust_distinct and loops_key in seen_loops:
+            continue
+        seen_loops.add(loops_key)
+        made.append((task.score(state), _hypothesis(len(made), rigid, state, task)))
+    best = max((s for s, _ in made), default=0)
+    kept = [(s, h) for s, h in made if s >= config.robust_min_score_ratio * best]
+    ranked = [h for _, h in sorted(kept, key=lambda sh: (-sh[0], sh[1].index))]
+    return RankedHypotheses(method="robust", hypotheses=tuple(ranked), solves=task.graph.solves,
+                            solve_seconds=task.graph.solve_seconds, seconds=time.perf_counter() - started)
+
+
+def _hypothesis(index: int, rigid: Hypothesis, state: _State, task: _Task) -> Hypothesis:
+    """The output record of one grown hypothesis (its score is the ranking score)."""
+    c = task.pairs[: task.c_size]
+    _, corr = score_merged(state.merged_query, state.merged_reference, c, task.config)
+    return Hypothesis(
+        index=index, constraints=_frozen(state.loops, np.int64), merged_query=_frozen(state.merged_query, np.float64),
+        merged_reference=_frozen(state.merged_reference, np.float64), correspondences=_frozen(corr, np.int64),
+        score=task.score(state), seed_pair=rigid.seed_pair, seed_distance=rigid.seed_distance,
+        origin=CHILD if state.solved else SEED, generation=1 if state.solved else 0,
+        solve_iterations=state.iterations, solve_seconds=state.seconds,
+    )

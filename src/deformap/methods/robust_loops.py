@@ -1,0 +1,84 @@
+"""Loops of a solved ``robust`` hypothesis: the residual gate and guided augmentation.
+
+- **Residual gate** (:func:`gate`): after a solve, a loop ``(q, r)`` whose whitened residual
+  ``‖Log(x_q⁻¹ x_r) / σ‖²`` (σ = the loop model's sigmas, x the solved merged poses) exceeds the
+  chi-square bound (3 dof, ``config.pcm_probability``) fights the odometry and the other loops: it
+  is dropped and the graph solved again. The seed's own loop is never dropped (the hypothesis is
+  defined by it).
+- **Guided augmentation** (:func:`guided_pairs`): once a hypothesis has aligned the two maps,
+  every query pose ``q`` whose merged position has reference poses within ``radius_m`` gets, as
+  a new loop candidate, the one of them with the smallest descriptor L2 distance, if that
+  distance is at most ``max_distance``. This looks beyond C (retrieval keeps only a few
+  candidates per query image, found without knowing where the maps overlap) and extends the
+  alignment along the whole overlap; the gate then removes the candidates that disagree.
+
+Poses are (N, 3) arrays (x m, y m, theta rad) in the reference frame; nothing here reads files.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from deformap import se2
+from deformap.maps import Map
+
+
+def loop_residuals_sq(merged_query: NDArray[np.float64], merged_reference: NDArray[np.float64],
+                      loops: NDArray[np.int64], sigma_xy_m: float, sigma_theta_rad: float) -> NDArray[np.float64]:
+    """(k,) squared whitened residual of each identity loop (q, r) at the given merged poses."""
+    if loops.shape[0] == 0:
+        return np.zeros(0)
+    err = se2.logmap(se2.between(merged_query[loops[:, 0]], merged_reference[loops[:, 1]]))
+    w = err / np.array([sigma_xy_m, sigma_xy_m, sigma_theta_rad])
+    return np.einsum("ij,ij->i", w, w)
+
+
+def gate(merged_query: NDArray[np.float64], merged_reference: NDArray[np.float64], loops: NDArray[np.int64],
+         keep: NDArray[np.bool_], sigma_xy_m: float, sigma_theta_rad: float, bound: float) -> NDArray[np.bool_]:
+    """Mask over ``loops``: True for loops within the chi-square ``bound`` or marked in ``keep``
+    (loops that are never dropped, i.e. the seed)."""
+    return (loop_residuals_sq(merged_query, merged_reference, loops, sigma_xy_m, sigma_theta_rad) <= bound) | keep
+
+
+class DescriptorDistances:
+    """Descriptor L2 distances of query and reference images, computed on first use for the whole
+    (Q, R) grid with one matrix product (float32) and then only looked up."""
+
+    def __init__(self, query: Map, reference: Map) -> None:
+        self._q = np.asarray(query.descriptors, dtype=np.float32)
+        self._r = np.asarray(reference.descriptors, dtype=np.float32)
+        self._grid: NDArray[np.float32] | None = None
+
+    @property
+    def grid(self) -> NDArray[np.float32]:
+        """(Q, R) L2 distances (descriptor units)."""
+        if self._grid is None:
+            qn = np.einsum("ij,ij->i", self._q, self._q)
+            rn = np.einsum("ij,ij->i", self._r, self._r)
+            sq = qn[:, None] + rn[None, :] - 2.0 * (self._q @ self._r.T)
+            self._grid = np.sqrt(np.maximum(sq, 0.0))
+        return self._grid
+
+
+def guided_pairs(merged_query: NDArray[np.float64], merged_reference: NDArray[np.float64],
+                 distances: DescriptorDistances, radius_m: float, max_distance: float) -> NDArray[np.int64]:
+    """(k, 2) pairs (q, r): for each query pose, the reference pose within ``radius_m`` of it in the
+    merged map with the smallest descriptor distance, kept if that distance is at most
+    ``max_distance``; sorted by q."""
+    tree = cKDTree(merged_reference[:, :2])
+    neighbours = tree.query_ball_point(merged_query[:, :2], radius_m)
+    sizes = np.fromiter((len(n) for n in neighbours), dtype=np.int64, count=len(neighbours))
+    if sizes.sum() == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    q = np.repeat(np.arange(len(neighbours)), sizes)
+    r = np.fromiter((j for n in neighbours for j in n), dtype=np.int64, count=int(sizes.sum()))
+    d = distances.grid[q, r]
+    # Per query pose, its smallest distance: sort by (q, d) and take each q's first entry.
+    order = np.lexsort((r, d, q))
+    q, r, d = q[order], r[order], d[order]
+    first = np.ones(q.size, dtype=bool)
+    first[1:] = q[1:] != q[:-1]
+    ok = first & (d <= max_distance)
+    return np.column_stack([q[ok], r[ok]]).astype(np.int64)

@@ -1,0 +1,97 @@
+"""The support of a seed for the ``robust`` method: the pairs of C that are pairwise consistent
+(the PCM cycle test of :mod:`deformap.consistency`) with the seed and with each other.
+
+For a seed ``s`` (one pair of C):
+
+1. its neighbourhood: the pairs of C whose cycle with ``s`` passes the pairwise test (O(n) tests);
+   at most ``cap`` of them, those with the smallest cycle error, so that a dense C (thousands of
+   pairs, e.g. Nordland with exact retrieval) costs at most ``cap²`` tests per seed;
+2. the consistency graph of the neighbourhood (``deformap.consistency.consistency_matrix``);
+3. a large clique of it that contains ``s``: the graph's leading eigenvector (power iteration, the
+   spectral relaxation of the maximum clique used by CLIPPER, Lusk, Fathian, How, ICRA 2021) orders
+   the pairs, and they are added greedily in that order while consistent with every pair chosen.
+
+The result is a set of pairs of which every two are mutually consistent under both maps'
+odometry: a false pair that happens to lie near the seed but bends the maps is left out.
+Frames and units: pair indices only (query index, reference index); nothing here solves a graph.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from deformap.config import Config
+from deformap.consistency import ChainCovariance, consistency_matrix, pairwise_mahalanobis_sq, threshold
+from deformap.maps import Map
+
+POWER_ITERATIONS = 100
+"""Cap on the power iterations of the spectral ordering (it converges in tens on our graphs)."""
+POWER_TOL = 1e-10
+"""Stop the power iteration when no entry of the unit eigenvector estimate moves more than this."""
+
+
+def spectral_order(adjacency: NDArray[np.bool_]) -> NDArray[np.int64]:
+    """Vertices ordered by their entry in the leading eigenvector of ``A + I`` (largest first).
+
+    ``A + I`` is non-negative with a positive diagonal, so the power iteration from the all-ones
+    vector converges to its Perron vector, whose mass sits on the densest consistent group.
+    Ties (e.g. a disconnected vertex) keep index order: the result is deterministic.
+    """
+    n = adjacency.shape[0]
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    a = adjacency.astype(np.float64)
+    x = np.full(n, 1.0 / np.sqrt(n))
+    for _ in range(POWER_ITERATIONS):
+        y = a @ x + x
+        y /= np.linalg.norm(y)
+        done = np.abs(y - x).max() <= POWER_TOL
+        x = y
+        if done:
+            break
+    return np.argsort(-np.round(x, 12), kind="stable").astype(np.int64)
+
+
+def greedy_clique(adjacency: NDArray[np.bool_], order: NDArray[np.int64], first: int) -> NDArray[np.int64]:
+    """A clique of ``adjacency`` holding ``first``, grown by adding vertices in ``order`` while
+    each is adjacent to all chosen; returned sorted."""
+    chosen = [int(first)]
+    allowed = adjacency[first].copy()
+    for v in order.tolist():
+        if v != first and allowed[v]:
+            chosen.append(v)
+            allowed &= adjacency[v]
+    return np.array(sorted(chosen), dtype=np.int64)
+
+
+def seed_support(
+    query: Map,
+    reference: Map,
+    chains: tuple[ChainCovariance, ChainCovariance],
+    pairs: NDArray[np.int64],
+    seed_index: int,
+    config: Config,
+    cap: int,
+) -> NDArray[np.int64]:
+    """Indices into ``pairs`` (C) of a pairwise-consistent set holding ``pairs[seed_index]``, sorted.
+
+    Args:
+        query, reference: the two maps.
+        chains: their :func:`deformap.consistency.chain_covariance`, computed once per task.
+        pairs: (n, 2) C.
+        seed_index: the seed's index into ``pairs``.
+        config: the loop model and ``pcm_probability`` of the test.
+        cap: most pairs in the seed's neighbourhood (the ``cap`` smallest cycle errors).
+    """
+    n = pairs.shape[0]
+    seed = pairs[seed_index]
+    d2 = pairwise_mahalanobis_sq(chains[0], chains[1], np.repeat(seed[None, :], n, axis=0), pairs, config)
+    d2[seed_index] = 0.0  # the seed's cycle with itself is the identity
+    near = np.flatnonzero(d2 <= threshold(config))
+    if near.size > cap:
+        near = near[np.argsort(d2[near], kind="stable")[:cap]]
+    near = np.sort(near)
+    adjacency = consistency_matrix(query, reference, pairs[near], config)
+    first = int(np.flatnonzero(near == seed_index)[0])
+    return near[greedy_clique(adjacency, spectral_order(adjacency), first)]

@@ -1,0 +1,163 @@
+"""The ``robust`` method: consistent loops per seed, residual gate, guided augmentation, ranking."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from deformap.config import Config
+from deformap.errors import ConfigError
+from deformap.hypotheses import pair_codes
+from deformap.methods import get_method, method_names
+from deformap.methods.robust import robust
+from deformap.methods.robust_loops import DescriptorDistances, gate, guided_pairs, loop_residuals_sq
+from deformap.methods.robust_support import greedy_clique, spectral_order
+from deformap.odometry import OdometryNoise
+from deformap.testing.correspondences import from_pairs
+from deformap.testing.maps import straight_road_map
+
+NO_AUGMENT = Config(robust_augment_rounds=0)
+
+
+def _road_pair(noise: OdometryNoise | None = None, length: int = 60):
+    """Two passes of one straight road, both starting at x = 0 (pose i of each is at x = i m)."""
+    return (straight_road_map("q", length=length, noise=noise, seed=1),
+            straight_road_map("r", length=length, noise=noise, seed=2))
+
+
+def _constraint_set(h) -> set[tuple[int, int]]:
+    return {tuple(p) for p in np.asarray(h.constraints).tolist()}
+
+
+def test_registered_after_the_paper_methods():
+    assert method_names()[:3] == ("naive", "single", "multiple")
+    assert "robust" in method_names()
+    assert get_method("robust").function is robust
+
+
+def test_false_candidate_of_equal_descriptor_distance_rejected_true_one_kept():
+    # Seed (10, 10) is true. Candidates (40, 40) (true) and (40, 33) (false: 7 m off along the
+    # road, so within D of the seed's rigid alignment) have the same descriptor distance; only
+    # the odometry tells them apart: the cycle of (40, 33) with the seed is 7 m long.
+    query, reference = _road_pair()
+    c = from_pairs([[10, 10], [40, 40], [40, 33]], [1.0, 2.0, 2.0], seeds=1)
+    ranked = robust(query, reference, c, NO_AUGMENT)
+    top = _constraint_set(ranked[0])
+    assert (40, 40) in top
+    assert (40, 33) not in top
+    assert top == {(10, 10), (40, 40)}
+    assert ranked[0].score == 2
+    # Without the consistency test (the paper's notion: within D) and the gate, it is taken.
+    naive = robust(query, reference, c, NO_AUGMENT.replace(robust_consistency=False, robust_residual_gate=False))
+    assert (40, 33) in _constraint_set(naive[0])
+
+
+def test_false_seed_ranks_below_the_true_hypothesis():
+    query, reference = _road_pair()
+    # Two true pairs and a false one; all three are seeds.
+    c = from_pairs([[40, 33], [10, 10], [40, 40]], [1.0, 2.0, 2.0], seeds=3)
+    ranked = robust(query, reference, c, NO_AUGMENT)
+    assert _constraint_set(ranked[0]) == {(10, 10), (40, 40)}
+    assert all((40, 33) not in _constraint_set(h) or len(h.constraints) == 1 for h in ranked)
+    assert ranked[-1].score < ranked[0].score
+
+
+@settings(max_examples=8, deadline=None)
+@given(st.lists(st.integers(min_value=0, max_value=59), min_size=2, max_size=8, unique=True))
+def test_consistent_constraints_are_never_gated_away(indices):
+    # Every pair (i, i) is true on the two noisy passes: the hypothesis keeps all of them.
+    noise = OdometryNoise(translation_noise=0.01, rotation_noise_per_m=0.001, rotation_noise_fraction=0.01)
+    query, reference = _road_pair(noise)
+    pairs = [[i, i] for i in indices]
+    c = from_pairs(pairs, np.arange(len(pairs), dtype=float), seeds=len(pairs))
+    ranked = robust(query, reference, c, NO_AUGMENT)
+    assert _constraint_set(ranked[0]) == {(i, i) for i in indices}
+
+
+def test_deterministic():
+    noise = OdometryNoise(translation_noise=0.02, rotation_noise_per_m=0.002, rotation_noise_fraction=0.01)
+    query, reference = _road_pair(noise)
+    rng = np.random.default_rng(0)
+    true = [[i, i] for i in range(0, 60, 7)]
+    false = rng.integers(0, 60, size=(6, 2)).tolist()
+    c = from_pairs(true + false, rng.random(len(true) + len(false)), seeds=8)
+    a, b = robust(query, reference, c), robust(query, reference, c)
+    assert len(a) == len(b)
+    for x, y in zip(a, b):
+        assert np.array_equal(x.constraints, y.constraints)
+        assert np.array_equal(x.merged_query, y.merged_query)
+        assert np.array_equal(x.merged_reference, y.merged_reference)
+        assert x.score == y.score and x.seed_pair == y.seed_pair
+
+
+def test_ranked_hypotheses_have_distinct_constraint_sets():
+    query, reference = _road_pair()
+    # Every seed is true and consistent with every other: all reach the same set, ranked once.
+    c = from_pairs([[i, i] for i in range(5, 55, 5)], np.arange(10, dtype=float), seeds=10)
+    ranked = robust(query, reference, c, NO_AUGMENT)
+    keys = [tuple(sorted(pair_codes(h.constraints, len(reference)).tolist())) for h in ranked]
+    assert len(keys) == len(set(keys)) == 1
+    repeated = robust(query, reference, c, NO_AUGMENT.replace(robust_distinct=False))
+    assert len(repeated) == 10
+
+
+def test_guided_augmentation_adds_loops_beyond_c():
+    query, reference = _road_pair()
+    c = from_pairs([[10, 10], [20, 20]], [1.0, 2.0], seeds=2)
+    ranked = robust(query, reference, c, Config(robust_augment_rounds=1))
+    held = _constraint_set(ranked[0])
+    assert {(10, 10), (20, 20)} <= held
+    # The road's descriptors are a function of position: the guided pairs are the true (i, i).
+    assert len(held) > 2
+    assert all(q == r for q, r in held)
+
+
+def test_spectral_clique_of_a_hand_made_graph():
+    # Vertices 0-3 form a clique, 4 is adjacent to 0 and 1 only, 5 to nobody.
+    a = np.eye(6, dtype=bool)
+    for i, j in [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3), (4, 0), (4, 1)]:
+        a[i, j] = a[j, i] = True
+    order = spectral_order(a)
+    assert set(order[:4].tolist()) == {0, 1, 2, 3}
+    assert greedy_clique(a, order, 0).tolist() == [0, 1, 2, 3]
+    assert greedy_clique(a, order, 4).tolist() == [0, 1, 4]
+    assert greedy_clique(a, order, 5).tolist() == [5]
+
+
+def test_residual_gate_by_hand():
+    mq = np.array([[0.0, 0.0, 0.0], [10.0, 0.0, 0.0]])
+    mr = np.array([[0.5, 0.0, 0.0], [10.0, 5.0, 0.0]])
+    loops = np.array([[0, 0], [1, 1]])
+    # Residuals: 0.5 m -> 0.25 whitened with sigma 1; 5 m -> 25.
+    assert loop_residuals_sq(mq, mr, loops, 1.0, 0.5) == pytest.approx([0.25, 25.0])
+    assert gate(mq, mr, loops, np.array([False, False]), 1.0, 0.5, 11.34).tolist() == [True, False]
+    assert gate(mq, mr, loops, np.array([False, True]), 1.0, 0.5, 11.34).tolist() == [True, True]
+
+
+def test_guided_pairs_by_hand():
+    query, reference = _road_pair(length=5)
+    dist = DescriptorDistances(query, reference)
+    mq = np.column_stack([np.arange(5.0), np.zeros(5), np.zeros(5)])
+    mr = mq.copy()
+    mr[:, 1] = 100.0  # nothing within reach
+    assert guided_pairs(mq, mr, dist, 2.0, 1e9).shape == (0, 2)
+    got = guided_pairs(mq, mq, dist, 1.5, 1e9)
+    assert got.tolist() == [[i, i] for i in range(5)]  # the nearest descriptor is the same place
+    assert guided_pairs(mq, mq, dist, 1.5, -1.0).shape == (0, 2)  # every distance above the bound
+
+
+@pytest.mark.parametrize("field,value", [
+    ("robust_augment_rounds", -1), ("robust_neighbourhood_cap", 0), ("robust_augment_quantile", 0.0),
+    ("robust_augment_radius_m", 0.0), ("robust_loop_sigma_xy_m", -1.0), ("robust_score", "best"),
+    ("robust_min_score_ratio", 1.5), ("robust_consistency", "yes"),
+])
+def test_config_rejects_bad_robust_fields(field, value):
+    with pytest.raises(ConfigError, match=field):
+        Config(**{field: value})
+
+
+def test_config_round_trip_with_robust_fields():
+    c = Config(robust_loop_sigma_xy_m=3.0, robust_score="support", robust_augment_rounds=2)
+    assert Config.from_dict(c.to_dict()) == c
