@@ -10,6 +10,7 @@ import pytest
 
 from deformap.experiment.report import write_report
 from deformap.experiment.run import run_benchmark, task_file
+from deformap.methods import method_names
 from deformap.cli.app import main
 from deformap.testing.bench import CIRCUIT_CONFIG as CONFIG
 
@@ -32,7 +33,7 @@ def test_run_then_resume_recomputes_only_the_missing_task(built: Path, tmp_path:
     first = run_benchmark(bench, jobs=1)
     assert sorted(first.computed) == sorted(ids) and first.skipped == []
     result = json.loads(task_file(bench, ids[0]).read_text())
-    assert set(result["methods"]) == {"naive", "single", "multiple"}
+    assert set(result["methods"]) == set(method_names())
     assert result["methods"]["multiple"]["hypotheses"] == 3 + 2 * 2
     assert 0.0 <= result["methods"]["multiple"]["f_measure"]["1"] <= 1.0
     stamps = {i: task_file(bench, i).stat().st_mtime_ns for i in ids}
@@ -75,7 +76,7 @@ def test_worker_processes_report_and_cli(built: Path, tmp_path: Path) -> None:
     assert payload["tasks"] == 2 and payload["config"] == CONFIG.to_dict() and payload["seed"] == 1
     for sc in ("uncertain", "precise"):
         methods = payload["scenarios"][sc]["methods"]
-        assert set(methods) == {"naive", "single", "multiple"}
+        assert set(methods) == set(method_names())
         assert set(methods["naive"]) >= {"precision", "recall", "f_measure", "hypotheses_per_task", "seconds_per_task"}
         assert set(methods["naive"]["precision"]) == {"1", "2", "5", "10"}
     saved = json.loads((bench / "results.json").read_text())

@@ -87,6 +87,9 @@ class Config:
     robust_augment_quantile: float = 1.0
     """A guided pair's descriptor L2 distance must be at most this quantile (0 < q <= 1) of C's
     distances (1: the largest distance retrieval accepted)."""
+    robust_augment_rank: int = 0
+    """A guided pair (q, r) needs r among q's this many nearest reference images by descriptor L2
+    over the whole reference map (0: no such test)."""
     robust_loop_sigma_xy_m: float | None = None
     """Loop position sigma (metres) of the robust method's test and solves; None: loop_sigma_xy_m."""
     robust_loop_sigma_theta_rad: float | None = None
@@ -155,7 +158,7 @@ class Config:
         for name in ("robust_consistency", "robust_residual_gate", "robust_distinct"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"config field '{name}': must be true or false, got {getattr(self, name)!r}")
-        for name, low in (("robust_neighbourhood_cap", 1), ("robust_augment_rounds", 0)):
+        for name, low in (("robust_neighbourhood_cap", 1), ("robust_augment_rounds", 0), ("robust_augment_rank", 0)):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < low:
                 raise ConfigError(f"config field '{name}': must be an integer >= {low}, got {value!r}")

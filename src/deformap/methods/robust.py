@@ -147,7 +147,8 @@ class _Task:
             state = self.solve(state, loops, state.keep)
         for _ in range(self.config.robust_augment_rounds):
             guided = guided_pairs(state.merged_query, state.merged_reference, self.descriptors,
-                                  self.config.robust_augment_radius_m, self.max_descriptor_distance)
+                                  self.config.robust_augment_radius_m, self.max_descriptor_distance,
+                                  self.config.robust_augment_rank)
             merged = np.unique(np.vstack([state.loops, guided]), axis=0)
             if merged.shape[0] == state.loops.shape[0]:
                 break  # nothing new: the next rounds would repeat this one
