@@ -1,4 +1,5 @@
-"""File readers of the benchmark: NCLT (ground truth, odometry, Cam5 images), NCLT GPS, KITTI."""
+"""The dataset readers (deformap.io: NCLT ground truth, odometry, Cam5 images; NCLT GPS; KITTI) and the
+benchmark sessions built from them (deformap.experiment.sessions, deformap.experiment.gps)."""
 
 from __future__ import annotations
 
@@ -7,17 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from deformap.experiment.gps import GpsCleaning, clean_track, read_nclt_gps, resample_track, to_local_metric
-from deformap.experiment.kitti import ground_plane_poses, read_kitti_ground_plane, read_kitti_poses
-from deformap.experiment.nclt import (
-    interpolate_poses,
-    list_cam5_images,
-    read_ground_truth,
-    read_odometry,
-)
-from deformap.experiment.sessions import gps_sessions, kitti_sessions, nclt_sessions
 from deformap.errors import InputError
-from deformap.mapfile import save_map
+from deformap.experiment.gps import GpsCleaning, clean_track, resample_track, to_local_metric
+from deformap.experiment.sessions import gps_sessions, interpolate_poses, kitti_sessions, nclt_sessions
+from deformap.io.kitti import ground_plane_poses, read_kitti_ground_plane, read_kitti_poses
+from deformap.io.map import write_map
+from deformap.io.nclt import list_cam5_images, read_ground_truth, read_odometry
+from deformap.io.nclt_gps import read_nclt_gps
 from deformap.maps import Map
 from deformap.odometry import exact_odometry
 
@@ -93,7 +90,7 @@ def test_nclt_sessions_from_ground_truth_and_real_descriptors(tmp_path: Path) ->
     odo, cov = exact_odometry(gt)
     desc = np.arange(len(names) * 4, dtype=np.float32).reshape(-1, 4)
     ddir = tmp_path / "desc"
-    save_map(ddir / "2012-01-22.npz", Map.from_odometry("d", odo, cov, desc, image_names=names))
+    write_map(ddir / "2012-01-22.npz", Map.from_odometry("d", odo, cov, desc, image_names=names))
     (real,) = nclt_sessions(tmp_path, dates=("2012-01-22",), descriptor_dir=ddir)
     assert len(real) == len(names) and real.image_names == names
     np.testing.assert_array_equal(real.descriptors, desc)
@@ -180,7 +177,7 @@ def test_kitti_ground_plane_projection(tmp_path: Path) -> None:
     np.testing.assert_allclose(planar, [[0, 0, np.pi / 2], [0, 2, np.pi / 2], [3, 2, 0]], atol=1e-12)
     np.testing.assert_allclose(ground_plane_poses(read_kitti_poses(tmp_path / "00.txt")), planar)
     (tmp_path / "bad.txt").write_text("1 2 3\n")
-    with pytest.raises(InputError, match="12 numbers"):
+    with pytest.raises(InputError, match=r"bad.txt:1: field .tx.: too few numbers: expected 12"):
         read_kitti_poses(tmp_path / "bad.txt")
 
 
@@ -219,7 +216,7 @@ def test_benchmark_from_nclt_ground_truth_and_real_descriptors(tmp_path: Path) -
     for date in ("2012-01-22", "2012-03-31"):
         names = write_long_nclt_session(data, date)
         odo, cov = exact_odometry(np.zeros((300, 3)))
-        save_map(ddir / f"{date}.npz", Map.from_odometry(date, odo, cov, field, image_names=names))
+        write_map(ddir / f"{date}.npz", Map.from_odometry(date, odo, cov, field, image_names=names))
     manifest = build_benchmark(tmp_path / "bench", data="nclt", config=Config(pca_dim=16, code_bits=8),
                                params=BuildParams(pairs=1), seed=0, data_dir=data, descriptor_dir=ddir)
     assert [s["name"] for s in manifest["sessions"]] == ["01", "03"]
@@ -232,6 +229,6 @@ def test_benchmark_from_nclt_ground_truth_and_real_descriptors(tmp_path: Path) -
 
 
 def load_map_file(path: Path) -> Map:
-    from deformap.mapfile import load_map
+    from deformap.io.map import read_map
 
-    return load_map(path)
+    return read_map(path)
