@@ -10,8 +10,8 @@ import pytest
 
 from deformap.experiment.report import write_report
 from deformap.experiment.run import run_benchmark, task_file
-from deformap.cli.app import main
 from deformap.methods import method_names
+from deformap.cli.app import main
 from deformap.testing.bench import CIRCUIT_CONFIG as CONFIG
 
 
@@ -33,7 +33,7 @@ def test_run_then_resume_recomputes_only_the_missing_task(built: Path, tmp_path:
     first = run_benchmark(bench, jobs=1)
     assert sorted(first.computed) == sorted(ids) and first.skipped == []
     result = json.loads(task_file(bench, ids[0]).read_text())
-    assert set(result["methods"]) == set(method_names())  # every registered method
+    assert set(result["methods"]) == set(method_names())
     assert result["methods"]["multiple"]["hypotheses"] == 3 + 2 * 2
     assert 0.0 <= result["methods"]["multiple"]["f_measure"]["1"] <= 1.0
     stamps = {i: task_file(bench, i).stat().st_mtime_ns for i in ids}

@@ -23,8 +23,9 @@ from deformap.methods.paper import multiple, naive, single  # noqa: E402  (regis
 # The baselines' modules keep their module names (deformap.methods.pcm is the module, its function
 # deformap.methods.pcm.pcm), so their helpers stay importable.
 from deformap.methods import pcm, gnc  # noqa: E402,F401  (registers pcm, gnc)
+from deformap.methods.robust import robust  # noqa: E402  (registers robust)
 
 __all__ = [
     "MethodFunction", "MethodRun", "MethodSpec", "RankedHypotheses", "get_method", "method_names", "multiple",
-    "naive", "rank_by_score", "register_method", "run_method", "single", "unregister_method",
+    "naive", "rank_by_score", "register_method", "robust", "run_method", "single", "unregister_method",
 ]
