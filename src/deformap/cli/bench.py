@@ -26,10 +26,14 @@ from deformap.cli.common import config_option, console, load_config
 @click.option("--pairs", type=int, default=10, show_default=True, help="Tasks kept per ordered session pair.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the world, appearance and odometry noise.")
 @click.option("--jobs", type=int, default=None, help="Worker processes for --run (default: the machine's cores).")
-@click.option("--resume", is_flag=True, help="With --run: keep finished task results, compute only the rest.")
+@click.option("--resume", is_flag=True,
+              help="With --run: keep finished task results and compute only what they lack (methods "
+                   "missing from a task's result are added to it, the others' entries kept).")
+@click.option("--methods", "methods", type=str, default=None,
+              help="With --run: comma-separated registered methods to run (default: every registered method).")
 @config_option
 def bench(build_dir: Path | None, run_dir: Path | None, report_dir: Path | None, data: str, data_dir: Path | None,
-          descriptor_dir: Path | None, pairs: int, seed: int, jobs: int | None, resume: bool,
+          descriptor_dir: Path | None, pairs: int, seed: int, jobs: int | None, resume: bool, methods: str | None,
           config_file: Path | None) -> None:
     """Build (--build DIR) or run (--run DIR) the paper's map-matching benchmark.
 
@@ -45,7 +49,7 @@ def bench(build_dir: Path | None, run_dir: Path | None, report_dir: Path | None,
     if build_dir is not None:
         _build(build_dir, data, data_dir, descriptor_dir, pairs, seed, config_file)
     if run_dir is not None:
-        _run(run_dir, jobs, resume)
+        _run(run_dir, jobs, resume, _method_list(methods))
     elif report_dir is not None:
         from deformap.experiment.report import write_report
 
@@ -80,7 +84,20 @@ def _build(out: Path, data: str, data_dir: Path | None, descriptor_dir: Path | N
     console.print(f"{len(manifest['tasks'])} task runs written to {out / 'manifest.json'}")
 
 
-def _run(bench_dir: Path, jobs: int | None, resume: bool) -> None:
+def _method_list(methods: str | None) -> tuple[str, ...] | None:
+    """``--methods a,b``: registered names (an unknown one is bad input naming the registered ones)."""
+    if methods is None:
+        return None
+    from deformap.errors import InputError
+    from deformap.methods import get_method
+
+    names = tuple(m.strip() for m in methods.split(",") if m.strip())
+    if not names:
+        raise InputError(f"--methods: expected comma-separated method names, got {methods!r}")
+    return tuple(get_method(name).name for name in names)
+
+
+def _run(bench_dir: Path, jobs: int | None, resume: bool, methods: tuple[str, ...] | None = None) -> None:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     from deformap.experiment.report import write_report
@@ -94,15 +111,16 @@ def _run(bench_dir: Path, jobs: int | None, resume: bool) -> None:
             if kept:
                 progress.console.print(f"resuming: {kept} finished task(s) kept, {todo} to compute")
 
-        summary = run_benchmark(bench_dir, jobs=jobs, resume=resume, on_start=on_start,
+        summary = run_benchmark(bench_dir, jobs=jobs, resume=resume, on_start=on_start, methods=methods,
                                 on_done=lambda _id: progress.advance(state["bar"]))
     payload = write_report(bench_dir)
     console.print(f"computed {len(summary.computed)} task(s), kept {len(summary.skipped)}; "
                   f"wrote {bench_dir / 'report.md'} and {bench_dir / 'results.json'}")
     for sc, entry in payload["scenarios"].items():
         f = {m: e["f_measure"]["1"] for m, e in entry["methods"].items()}
+        finding = payload["findings"].get(sc, {}).get("paper_finding_holds")  # needs the paper's three
         console.print(f"{sc}: F@1 " + ", ".join(f"{m} {v:.2f}" for m, v in f.items())
-                      + f"; paper finding holds: {payload['findings'][sc]['paper_finding_holds']}")
+                      + ("" if finding is None else f"; paper finding holds: {finding}"))
 
 
 def register(cli: click.Group) -> None:

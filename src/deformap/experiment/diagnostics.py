@@ -61,3 +61,7 @@ def correspondence_precision(judged: JudgedTask) -> dict[str, float | None]:
     return {name: ground_truth_precision(task.query.ground_truth, task.reference.ground_truth, r.pairs,
                                          task.config.match_radius_m)
             for name, r in judged.retrievals.items()}
+
+
+# The diagnostics of where accuracy is lost (oracle, ceilings, loss attribution) register themselves.
+from deformap.experiment import accuracy  # noqa: E402,F401

@@ -16,6 +16,7 @@ from deformap.atomic import write_json, write_text
 from deformap.experiment.build import SCENARIOS
 from deformap.experiment.run import load_results
 from deformap.config import Config
+from deformap.experiment.accuracy import aggregate_diagnostics, diagnostics_markdown
 from deformap.experiment.summary import method_means, prf_table
 
 PAPER_CITATION = (
@@ -83,6 +84,9 @@ def aggregate(results: list[dict[str, Any]], methods: tuple[str, ...] | None = N
         rs = [r for r in results if r["task"]["scenario"] == sc]
         if rs:
             scenarios[sc] = {"tasks": len(rs), "methods": method_means(rs, methods)}
+            diagnostics = aggregate_diagnostics(rs, methods)
+            if diagnostics:
+                scenarios[sc]["diagnostics"] = diagnostics
     return scenarios
 
 
@@ -237,6 +241,12 @@ def report_markdown(manifest: dict[str, Any], payload: dict[str, Any], figure_na
         out.append(f"- multiple insensitive to X (F spread {f.get('multiple_f_spread_over_x')} ≤ {SIMILAR_F}): "
                    f"**{'holds' if f.get('multiple_insensitive_to_x') else 'does not hold'}**")
         out.append("")
+        if entry.get("diagnostics"):
+            out += [f"### Where accuracy is lost ({sc})", "",
+                    "From ground truth, never seen by a method (docs/baselines.md defines each figure): oracle F = "
+                    "the best F among all of a method's hypotheses; loss = its 1 - F@1 attributed to retrieval "
+                    "(no true seed or fewer than 5 true pairs in C), generation (oracle below 0.9), ranking "
+                    "(oracle above F@1 by more than 0.1) or other.", "", diagnostics_markdown(entry["diagnostics"])]
         if f"per_task_{sc}" in figure_names:
             out += [f"![per-task F@1, {sc}]({figure_names[f'per_task_{sc}']})", ""]
     if "gallery" in figure_names:

@@ -5,7 +5,9 @@ Each task (one query/reference pair in one scenario) is judged by the task runne
 one retrieval per front-end); its result is written atomically to ``DIR/tasks/<id>.json`` as soon
 as the task completes, so a run stopped at any point (killed, interrupted, an exception) leaves
 only complete task files. ``resume=True`` keeps every task file whose task record and config
-equal the manifest's and computes only the others. Tasks run on any
+equal the manifest's and computes only what it lacks: a task file holding some of the methods
+asked for gets the missing ones added (its other methods' entries kept), so ``--methods X
+--resume`` adds X to a finished run without recomputing the rest. Tasks run on any
 ``concurrent.futures.Executor`` (default: a process pool of ``jobs`` workers, or this process for
 one job); each receives its maps in memory and the result files are written here.
 """
@@ -43,19 +45,48 @@ def task_input(bench_dir: Path, task: dict[str, Any], config: Config, seed: int,
                      methods=tuple(methods), record=task, seed=seed)
 
 
-def finished(bench_dir: Path, task: dict[str, Any], config: Config, methods: Sequence[str]) -> bool:
-    """Whether a complete result for exactly this task record and config is on disk."""
+def stored_result(bench_dir: Path, task: dict[str, Any], config: Config) -> dict[str, Any] | None:
+    """The task's result on disk if it was computed for exactly this task record and config."""
     path = task_file(bench_dir, task["id"])
     try:
         result = json.loads(path.read_text())
     except (FileNotFoundError, json.JSONDecodeError, UnicodeDecodeError):
-        return False
-    return (
-        isinstance(result, dict)
-        and result.get("task") == task
-        and result.get("config") == config.to_dict()
-        and set(methods) <= set(result.get("methods", {}))
-    )
+        return None
+    if (isinstance(result, dict) and result.get("task") == task and result.get("config") == config.to_dict()
+            and isinstance(result.get("methods"), dict)):
+        return result
+    return None
+
+
+def finished(bench_dir: Path, task: dict[str, Any], config: Config, methods: Sequence[str]) -> bool:
+    """Whether a complete result for exactly this task record and config is on disk."""
+    result = stored_result(bench_dir, task, config)
+    return result is not None and set(methods) <= set(result["methods"])
+
+
+def merge_results(old: dict[str, Any], new: dict[str, Any]) -> dict[str, Any]:
+    """A task result holding ``old``'s methods and ``new``'s (new ones win; registration order).
+
+    Per-method and per-front-end dicts (``methods``, ``front_ends`` and each dict-valued
+    diagnostic such as ``oracle`` or ``loss``) are merged key by key; other diagnostics (the
+    ceilings, which do not depend on the methods) take the new value; ``retrieval`` (the configured
+    front-end's summary) keeps the old one when the new run did not use that front-end."""
+    from deformap.methods import method_names
+
+    order = {m: i for i, m in enumerate(method_names())}
+    merged = {**old, **new}
+    methods = {**old.get("methods", {}), **new.get("methods", {})}
+    merged["methods"] = dict(sorted(methods.items(), key=lambda kv: order.get(kv[0], len(order))))
+    merged["front_ends"] = {**old.get("front_ends", {}), **new.get("front_ends", {})}
+    primary = old.get("retrieval")
+    if primary and primary not in new.get("front_ends", {}).values():
+        merged["retrieval"] = primary
+    diagnostics = dict(old.get("diagnostics", {}))
+    for key, value in new.get("diagnostics", {}).items():
+        before = diagnostics.get(key)
+        diagnostics[key] = {**before, **value} if isinstance(before, dict) and isinstance(value, dict) else value
+    merged["diagnostics"] = diagnostics
+    return merged
 
 
 @dataclass
@@ -96,20 +127,23 @@ def run_benchmark(
     if jobs is not None and jobs < 1:
         raise InputError(f"--jobs must be at least 1, got {jobs}")
     summary = RunSummary()
-    todo = []
+    todo: list[tuple[dict[str, Any], tuple[str, ...], dict[str, Any] | None]] = []
     for task in manifest["tasks"]:
-        if resume and finished(bench, task, config, methods):
+        stored = stored_result(bench, task, config) if resume else None
+        missing = tuple(m for m in methods if stored is None or m not in stored["methods"])
+        if not missing:
             summary.skipped.append(task["id"])
         else:
-            todo.append(task)
+            todo.append((task, missing, stored))
     if on_start is not None:
         on_start(len(todo), len(summary.skipped))
     if not todo:
         return summary
+    kept = {str(task["id"]): stored for task, _, stored in todo if stored is not None}
 
     def inputs() -> Iterator[TaskInput]:
-        for task in todo:  # loaded as they are submitted, a few ahead of the workers
-            yield task_input(bench, task, config, seed, methods)
+        for task, missing, _ in todo:  # loaded as they are submitted, a few ahead of the workers
+            yield task_input(bench, task, config, seed, missing)
 
     own = executor is None
     pool = default_executor(jobs, len(todo)) if executor is None else executor
@@ -118,6 +152,8 @@ def run_benchmark(
     in_flight = 1 if isinstance(pool, InlineExecutor) else 2 * (jobs or os.cpu_count() or 1)
     try:
         for result in run_tasks(inputs(), pool, in_flight=in_flight):
+            if result["id"] in kept:  # --resume with methods added: keep the others' entries
+                result = merge_results(kept.pop(result["id"]), result)
             write_json(task_file(bench, result["id"]), result)
             summary.computed.append(result["id"])
             if on_done is not None:
