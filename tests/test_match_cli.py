@@ -60,8 +60,10 @@ def test_evaluate_command(files, capsys) -> None:
     d, rp, res = files
     assert _run(["evaluate", str(d / "m.json"), str(d / "q.npz"), str(d / "r.npz"), "--json", str(d / "e.json")]) == 0
     out = json.loads((d / "e.json").read_text())
-    assert set(out["precision"]) == {"1", "2", "5", "10"} and "config" in out and "seed" in out
-    assert out["hypotheses_judged"] == 4  # merged poses stored for the top 4 only
+    # merged poses stored for the top 4 of 7 only: X = 5 and 10 cannot be judged and are not reported
+    assert set(out["precision"]) == {"1", "2"} and out["x_not_judged"] == [5, 10]
+    assert "config" in out and "seed" in out
+    assert out["hypotheses_judged"] == 4
     q1 = evaluate_hypothesis(rp.query.ground_truth, rp.reference.ground_truth, res[0].merged_query,
                              res[0].merged_reference, res[0].correspondences, 10.0)
     assert out["precision"]["1"] == pytest.approx(q1.precision)

@@ -9,6 +9,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
+from deformap.config_checks import check_field_types, tuple_fields
 from deformap.errors import ConfigError
 from deformap.odometry import OdometryNoise
 
@@ -68,6 +69,9 @@ class Config:
     """Free-form parameters of optional components, recorded with the rest."""
 
     def __post_init__(self) -> None:
+        # Types first (integers that are not booleans, finite numbers, lists where lists are
+        # meant), so the range checks below never see a value of the wrong kind.
+        check_field_types(self)
         positive_ints = ("pca_dim", "code_bits", "per_query", "seeds", "solver_max_iterations")
         for name in positive_ints:
             value = getattr(self, name)
@@ -136,8 +140,9 @@ class Config:
         if unknown:
             raise ConfigError(f"config: unknown field(s) {', '.join(unknown)}")
         values = dict(values)
-        if "top_x" in values:
-            values["top_x"] = tuple(values["top_x"])
+        for name in tuple_fields(cls):  # JSON lists -> tuples; anything else is left to the type check
+            if isinstance(values.get(name), list):
+                values[name] = tuple(values[name])
         return cls(**values)
 
     def replace(self, **changes: Any) -> Config:

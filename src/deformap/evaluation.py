@@ -106,6 +106,19 @@ def top_x_means(ranked: Sequence[Quality], top_x: Iterable[int] = (1, 2, 5, 10))
     return TopXSummary(precision=p, recall=r, f_measure=f)
 
 
+def judgeable_depths(top_x: Iterable[int], total: int, judged: int) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """Split the depths X into those a ranked list can be judged at and those it cannot.
+
+    ``total`` hypotheses were ranked; the first ``judged`` of them can be judged (a match file
+    keeps merged poses for its top N only). The top-X mean needs the first ``min(X, total)``
+    hypotheses judged; a list shorter than X is judged over those there are (see
+    :func:`top_x_means`), a list whose poses were not kept is not.
+    """
+    xs = tuple(top_x)
+    ok = tuple(x for x in xs if min(x, total) <= judged)
+    return ok, tuple(x for x in xs if x not in ok)
+
+
 def mean_summaries(summaries: Sequence[TopXSummary]) -> TopXSummary:
     """Mean of per-task summaries (the benchmark's table: mean over tasks)."""
     if not summaries:

@@ -25,7 +25,8 @@ from deformap.cli.common import config_option, console, load_config
               help="nclt: folder of <date>.npz descriptor files (from `deformap features`) instead of simulated appearance.")
 @click.option("--pairs", type=int, default=10, show_default=True, help="Tasks kept per ordered session pair.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the world, appearance and odometry noise.")
-@click.option("--jobs", type=int, default=None, help="Worker processes for --run (default: the machine's cores).")
+@click.option("--jobs", type=click.IntRange(min=1), default=None,
+              help="Worker processes for --run, at least 1 (default: the machine's cores).")
 @click.option("--resume", is_flag=True, help="With --run: keep finished task results, compute only the rest.")
 @config_option
 def bench(build_dir: Path | None, run_dir: Path | None, report_dir: Path | None, data: str, data_dir: Path | None,
@@ -39,8 +40,7 @@ def bench(build_dir: Path | None, run_dir: Path | None, report_dir: Path | None,
     """
     from deformap.errors import InputError
 
-    if sum(d is not None for d in (build_dir, run_dir, report_dir)) == 0:
-        raise InputError("bench: give --build DIR, --run DIR or --report DIR")
+    _check_one_step(click.get_current_context(), build_dir, run_dir, report_dir)
     if build_dir is not None:
         _build(build_dir, data, data_dir, descriptor_dir, pairs, seed, config_file)
     if run_dir is not None:
@@ -50,6 +50,39 @@ def bench(build_dir: Path | None, run_dir: Path | None, report_dir: Path | None,
 
         write_report(report_dir)
         console.print(f"wrote {report_dir / 'report.md'} and {report_dir / 'results.json'}")
+
+
+_BUILD_ONLY = ("data", "data_dir", "descriptor_dir", "pairs", "seed", "config_file")
+_RUN_ONLY = ("jobs", "resume")
+
+
+def _check_one_step(ctx: click.Context, build_dir: Path | None, run_dir: Path | None, report_dir: Path | None) -> None:
+    """One step per call, by design: ``--build`` and ``--run`` together (or with ``--report``) are bad
+    input, so a mistyped command never starts a whole benchmark run; an option of another step
+    (``--seed`` with ``--run``, ``--jobs`` with ``--build``) is bad input instead of being ignored."""
+    from click.core import ParameterSource
+
+    from deformap.errors import InputError
+
+    given = [f"--{n} {d}" for n, d in (("build", build_dir), ("run", run_dir), ("report", report_dir)) if d is not None]
+    if not given:
+        raise InputError("bench: give one of --build DIR, --run DIR or --report DIR")
+    if len(given) > 1:
+        raise InputError(f"bench: {' and '.join(given)}: one step per call (build, then run: "
+                         "`deformap bench --build DIR` and then `deformap bench --run DIR`)")
+
+    def explicit(name: str) -> bool:
+        return ctx.get_parameter_source(name) not in (None, ParameterSource.DEFAULT)
+
+    step, wrong = (("--build", _RUN_ONLY) if build_dir is not None else
+                   ("--run", _BUILD_ONLY) if run_dir is not None else ("--report", _BUILD_ONLY + _RUN_ONLY))
+    for name in wrong:
+        if explicit(name):
+            option = "--config" if name == "config_file" else "--" + name.replace("_dir", "-dir").replace("_", "-")
+            if name == "descriptor_dir":
+                option = "--descriptors"
+            raise InputError(f"bench: {option} has no effect with {step} (it belongs to "
+                             f"{'--run' if name in _RUN_ONLY else '--build'})")
 
 
 def _build(out: Path, data: str, data_dir: Path | None, descriptor_dir: Path | None, pairs: int, seed: int,

@@ -27,12 +27,22 @@ def load_map_pair(query_path: str | Path, reference_path: str | Path) -> tuple[M
     :class:`~deformap.errors.InputError` naming both files (before any retrieval work)."""
     from deformap.errors import InputError
 
+    from deformap.diagnostics import check_informative_descriptors
+
     query, reference = load_map_arg(query_path), load_map_arg(reference_path)
+    check_informative_descriptors(query, f"the query {query_path}")
+    check_informative_descriptors(reference, f"the reference {reference_path}")
     if query.descriptor_dim != reference.descriptor_dim:
         raise InputError(
             f"field 'descriptors': the query {query_path} has {query.descriptor_dim}-d descriptors, the reference "
             f"{reference_path} has {reference.descriptor_dim}-d (describe both maps' images the same way)")
     return query, reference
+
+
+def print_warnings(lines: list[str]) -> None:
+    """Print each line as a warning on the terminal (stderr)."""
+    for line in lines:
+        console.print(f"[yellow]warning:[/yellow] {line}")
 
 
 def config_option(func: Any) -> Any:
@@ -96,14 +106,26 @@ def _probe_folder(folder: Path, option: str, path: Path) -> None:
 
 def check_output_file(path: Path | None, option: str) -> None:
     """Before any work: fail with an :class:`~deformap.errors.OutputError` naming ``option`` and
-    ``path`` when the file could not be written, so no command stops half-way with partial output."""
+    ``path`` when the file could not be written, so no command stops half-way with partial output.
+
+    A symlink is checked at its target; a character device or FIFO (``/dev/stdout``) only needs
+    write permission, since it is written directly (see :mod:`deformap.atomic`)."""
     if path is None:
         return
+    import os
+
+    from deformap.atomic import resolve_output
     from deformap.errors import OutputError
 
-    if path.is_dir():
-        raise OutputError(f"{option} {path}: is a folder, expected a file name")
-    _probe_folder(path.parent, option, path)
+    try:
+        target, kind = resolve_output(path)
+    except OutputError as exc:
+        raise OutputError(f"{option} {exc}") from None
+    if kind == "direct":
+        if not os.access(target, os.W_OK):
+            raise OutputError(f"{option} {path}: cannot be written (permission denied)")
+        return
+    _probe_folder(target.parent, option, path)
 
 
 def check_output_folder(path: Path | None, option: str) -> None:
@@ -115,3 +137,57 @@ def check_output_folder(path: Path | None, option: str) -> None:
     if path.exists() and not path.is_dir():
         raise OutputError(f"{option} {path}: exists and is not a folder")
     _probe_folder(path, option, path)
+
+
+def check_plot_file(path: Path | None, option: str = "--plot") -> None:
+    """Before any work: the figure file must be writable and its extension a known format
+    (.png, .pdf, .svg); anything else is an :class:`~deformap.errors.OutputError`."""
+    if path is None:
+        return
+    from deformap.errors import OutputError
+    from deformap.plotting import figure_format
+
+    try:
+        figure_format(path)
+    except OutputError as exc:
+        raise OutputError(f"{option} {exc}") from None
+    check_output_file(path, option)
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    import os
+
+    try:
+        return os.path.samefile(a, b)
+    except OSError:  # one of them does not exist yet: compare where they would land
+        return os.path.realpath(a) == os.path.realpath(b)
+
+
+def check_distinct_paths(inputs: dict[str, Path | None], outputs: dict[str, Path | None]) -> None:
+    """Before any work: no output may be one of the command's inputs (it would be overwritten
+    with the result) or another output. ``inputs`` and ``outputs`` map a label (the argument or
+    option, e.g. ``"QUERY"``, ``"--out"``) to its path; ``None`` entries are skipped. Character
+    devices and FIFOs (``/dev/null``, ``/dev/stdout``) may appear more than once."""
+    import stat
+
+    from deformap.errors import OutputError
+
+    def is_stream(p: Path) -> bool:
+        try:
+            mode = p.stat().st_mode
+        except OSError:
+            return False
+        return stat.S_ISCHR(mode) or stat.S_ISFIFO(mode)
+
+    outs = [(label, p) for label, p in outputs.items() if p is not None]
+    ins = [(label, p) for label, p in inputs.items() if p is not None]
+    for i, (out_label, out) in enumerate(outs):
+        if is_stream(out):
+            continue
+        for in_label, src in ins:
+            if _same_file(out, src):
+                raise OutputError(f"{out_label} {out}: is the input {in_label} {src}; "
+                                  "refusing to overwrite an input (choose another output name)")
+        for other_label, other in outs[i + 1:]:
+            if _same_file(out, other):
+                raise OutputError(f"{out_label} {out}: is also given as {other_label}; each output needs its own file")

@@ -6,7 +6,8 @@ from pathlib import Path
 
 import click
 
-from deformap.cli.common import check_output_file, config_option, console, load_config, load_map_arg
+from deformap.cli.common import (check_distinct_paths, check_output_file, config_option, console, load_config,
+                                 load_map_arg, print_warnings)
 
 
 def register(cli: click.Group) -> None:
@@ -31,10 +32,13 @@ def register(cli: click.Group) -> None:
         from deformap.atomic import write_json
         from deformap.config import Config
         from deformap.errors import ConfigError, InputError
-        from deformap.evaluation import top_x_means
+        from deformap.evaluation import judgeable_depths, top_x_means
+        from deformap.fingerprint import check_recorded_map
         from deformap.matchfile import read_match
 
         check_output_file(json_out, "--json")
+        check_distinct_paths({"MATCH_FILE": match_file, "QUERY": query, "REF": reference, "--config": config_file},
+                             {"--json": json_out})
         stored = read_match(match_file)
         if config_file is not None:
             config = load_config(config_file)
@@ -44,6 +48,11 @@ def register(cli: click.Group) -> None:
             except (ConfigError, TypeError) as exc:
                 raise InputError(f"{match_file}: field 'config': {exc}") from None
         q, r = load_map_arg(query), load_map_arg(reference)
+        verified = [check_recorded_map(stored.payload.get(role), m, role, path, match_file)
+                    for role, m, path in (("query", q, query), ("reference", r, reference))]
+        if not all(verified):
+            print_warnings([f"{match_file} records no content hash of its maps (written by an older deformap): "
+                            "only the pose counts were checked against the maps given"])
         require_ground_truth(q, r)
         for h in stored.hypotheses:
             if h.correspondences.shape[0] != len(q):
@@ -59,17 +68,29 @@ def register(cli: click.Group) -> None:
                                  f"{int(h.correspondences[i])}: neither -1 nor a pose of the reference map "
                                  f"{reference} ({len(r)} poses)")
         qualities = ranked_qualities(q, r, stored.hypotheses, config)
-        summary = top_x_means(qualities, config.top_x)
+        judged_x, unjudged_x = judgeable_depths(config.top_x, len(stored.hypotheses), len(qualities))
+        if unjudged_x:
+            kept = stored.payload.get("keep_poses")
+            why = (f"only the top {len(qualities)} of {len(stored.hypotheses)} hypotheses carry merged poses"
+                   + (f" (the match was written with --keep-poses {kept})" if isinstance(kept, int) else ""))
+            if not judged_x:
+                raise InputError(f"{match_file}: field 'hypotheses': nothing to judge at X = "
+                                 f"{', '.join(map(str, unjudged_x))}: {why}; rerun match with "
+                                 f"--keep-poses {max(config.top_x)}")
+            print_warnings([f"X = {', '.join(map(str, unjudged_x))} not judged: {why}; rerun match with "
+                            f"--keep-poses {max(config.top_x)} to judge them"])
+        summary = top_x_means(qualities, judged_x)
         table = Table(title=f"{stored.method}: {len(qualities)} hypotheses judged")
         table.add_column("X", justify="right")
         for name in ("precision", "recall", "F"):
             table.add_column(name, justify="right")
-        for x in config.top_x:
+        for x in judged_x:
             table.add_row(str(x), f"{summary.precision[x]:.3f}", f"{summary.recall[x]:.3f}", f"{summary.f_measure[x]:.3f}")
         console.print(table)
         payload = summary.to_dict()
         payload.update({
             "method": stored.method, "match_file": str(match_file), "hypotheses_judged": len(qualities),
+            "x_not_judged": list(unjudged_x), "maps_verified": all(verified),
             "per_hypothesis": [{"rank": h.rank, "tp": qq.tp, "fp": qq.fp, "fn": qq.fn}
                                for h, qq in zip(stored.hypotheses, qualities)],
             "config": config.to_dict(), "seed": None,

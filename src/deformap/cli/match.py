@@ -6,7 +6,8 @@ from pathlib import Path
 
 import click
 
-from deformap.cli.common import check_output_file, config_option, console, load_config, load_map_pair
+from deformap.cli.common import (check_distinct_paths, check_output_file, check_plot_file, config_option, console,
+                                 load_config, load_map_pair, print_warnings)
 
 
 def register(cli: click.Group) -> None:
@@ -19,7 +20,7 @@ def register(cli: click.Group) -> None:
     @click.option("-o", "--out", "out", type=click.Path(dir_okay=False, path_type=Path), required=True,
                   help="JSON file of the ranked hypotheses.")
     @click.option("--plot", "plot", type=click.Path(dir_okay=False, path_type=Path), default=None,
-                  help="PNG of the best hypothesis (and the ground truth where the maps have it).")
+                  help="Figure (.png, .pdf or .svg) of the best hypothesis (and the ground truth where the maps have it).")
     @click.option("--keep-poses", type=click.IntRange(min=0), default=10, show_default=True,
                   help="Write merged poses for this many top hypotheses.")
     @click.option("--brute-force", is_flag=True, help="Exhaustive retrieval instead of the hash table.")
@@ -28,18 +29,23 @@ def register(cli: click.Group) -> None:
                       keep_poses: int, brute_force: bool, config_file: Path | None) -> None:
         """Match QUERY against REF (map files) and write the ranked hypotheses to OUT."""
         from deformap.atomic import write_json
+        from deformap.diagnostics import retrieval_warnings
+        from deformap.fingerprint import map_fingerprint
         from deformap.matchfile import match_payload
         from deformap.matching import match, retrieval_summary
 
         check_output_file(out, "--out")
-        check_output_file(plot, "--plot")
+        check_plot_file(plot, "--plot")
+        check_distinct_paths({"QUERY": query, "REF": reference, "--config": config_file},
+                             {"--out": out, "--plot": plot})
         config = load_config(config_file)
         q, r = load_map_pair(query, reference)
         outcome = match(q, r, method, config, brute_force=brute_force or config.brute_force_retrieval)
         ranked = outcome.ranked
-        extra = {
-            "query": {"file": str(query), "name": q.name, "poses": len(q)},
-            "reference": {"file": str(reference), "name": r.name, "poses": len(r)},
+        print_warnings(retrieval_warnings(outcome.retrieval, config))
+        extra = {  # which maps the match was made from: evaluate refuses any others
+            "query": {"file": str(query), **map_fingerprint(q)},
+            "reference": {"file": str(reference), **map_fingerprint(r)},
             "retrieval": retrieval_summary(outcome.retrieval),
         }
         write_json(out, match_payload(ranked, config, keep_poses=keep_poses, extra=extra))

@@ -7,7 +7,8 @@ from typing import Any
 
 import click
 
-from deformap.cli.common import check_output_file, config_option, console, load_config, load_map_pair
+from deformap.cli.common import (check_distinct_paths, check_output_file, config_option, console, load_config,
+                                 load_map_pair, print_warnings)
 
 
 def retrieval_report(query: Any, reference: Any, config: Any, brute_force: bool) -> dict[str, Any]:
@@ -59,8 +60,10 @@ def register(group: click.Group) -> None:
         poses lie within match_radius_m in ground truth.
         """
         from deformap.atomic import write_json
+        from deformap.diagnostics import count_warnings
 
         check_output_file(json_file, "--json")
+        check_distinct_paths({"QUERY": query_file, "REF": reference_file, "--config": config_file}, {"--json": json_file})
         config = load_config(config_file)
         query, reference = load_map_pair(query_file, reference_file)
         payload = retrieval_report(query, reference, config, brute_force)
@@ -75,6 +78,8 @@ def register(group: click.Group) -> None:
         console.print(f"  correspondences within {config.match_radius_m:g} m in ground truth: "
                       f"{_fraction(payload['correspondence_precision'])}")
         console.print(f"  seeds within {config.match_radius_m:g} m in ground truth: {_fraction(payload['seed_precision'])}")
+        print_warnings(count_warnings(payload["correspondences"], payload["buckets_probed"],
+                                      payload["buckets_dropped"], config.bucket_cap))
         if json_file is not None:
             write_json(json_file, payload)
             console.print(f"  wrote {json_file}")

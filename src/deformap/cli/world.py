@@ -13,7 +13,7 @@ import click
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="Seed of everything random in the world (roads, routes, odometry noise, appearance).")
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Also write a PNG of the road network and the four ground-truth routes (metres).")
+              help="Also write a figure (.png, .pdf or .svg) of the road network and the four ground-truth routes (metres).")
 @click.option("--descriptor-dim", type=click.IntRange(min=1), default=4096, show_default=True,
               help="Length of each simulated image descriptor (number of units, like AlexNet fc6).")
 def world_command(out_dir: Path, seed: int, plot_path: Path | None, descriptor_dim: int) -> None:
@@ -30,11 +30,11 @@ def world_command(out_dir: Path, seed: int, plot_path: Path | None, descriptor_d
 
     from rich.table import Table
 
-    from deformap.cli.common import check_output_file, check_output_folder, console
+    from deformap.cli.common import check_output_folder, check_plot_file, console
     from deformap.synthetic.world import WorldConfig, build_world, write_world
 
     check_output_folder(out_dir, "--out")
-    check_output_file(plot_path, "--plot")
+    check_plot_file(plot_path, "--plot")
     defaults = WorldConfig()
     config = defaults.replace(appearance=dataclasses.replace(defaults.appearance, descriptor_dim=descriptor_dim))
     start = time.perf_counter()

@@ -12,6 +12,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from deformap.plotting import save_figure  # noqa: E402
+
 METHOD_STYLE = {"naive": ("tab:gray", "o"), "single": ("tab:blue", "s"), "multiple": ("tab:red", "^")}
 QUERY_COLOUR = "tab:orange"
 REFERENCE_COLOUR = "firebrick"
@@ -38,7 +40,7 @@ def plot_per_task_f1(results: list[dict[str, Any]], scenario: str, path: Path) -
     ax.set_title(f'Map-matching quality per task ("{scenario} map" scenario)')
     ax.legend(loc="upper center", ncol=3, fontsize=8, frameon=False)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return path
 
@@ -106,6 +108,6 @@ def plot_gallery(bench_dir: Path, results: list[dict[str, Any]], path: Path) -> 
         cell.suptitle(f"query:{t.get('query_session')}, ref:{t.get('reference_session')}", fontsize=8, y=0.02, va="bottom")
     for cell in np.ravel(cells)[len(chosen):]:
         cell.set_facecolor("white")
-    fig.savefig(path, dpi=100)
+    save_figure(fig, path, dpi=100)
     plt.close(fig)
     return path

@@ -39,7 +39,7 @@ def _draw(ax, q_xy, r_xy, constraints, title, constraint_ok=None) -> None:
 def plot_match(path: str | Path, query: Map, reference: Map, merged_query: np.ndarray | None,
                merged_reference: np.ndarray | None, constraints: np.ndarray, title: str,
                radius_m: float = 10.0) -> None:
-    """Write the figure to ``path`` (PNG). Without merged poses only the ground-truth panel is drawn.
+    """Write the figure to ``path`` (PNG, PDF or SVG by its extension). Without merged poses only the ground-truth panel is drawn.
 
     In the ground-truth panel a constraint is blue when its two poses are within ``radius_m`` in
     ground truth (a true correspondence), grey and dashed when not.
@@ -49,7 +49,7 @@ def plot_match(path: str | Path, query: Map, reference: Map, merged_query: np.nd
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from deformap.atomic import atomic_open
+    from deformap.plotting import save_figure
 
     has_gt = query.ground_truth is not None and reference.ground_truth is not None
     panels = int(merged_query is not None) + int(has_gt)
@@ -66,6 +66,5 @@ def plot_match(path: str | Path, query: Map, reference: Map, merged_query: np.nd
         _draw(axes[0, k], query.ground_truth[:, :2], reference.ground_truth[:, :2], constraints,
               f"ground truth ({int(ok.sum())}/{len(ok)} constraints true)", ok)
     fig.tight_layout()
-    with atomic_open(path, "wb") as handle:
-        fig.savefig(handle, format="png", dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)

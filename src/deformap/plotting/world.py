@@ -19,7 +19,7 @@ def plot_world(world: object, path: str | Path, title: str | None = None) -> Pat
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from deformap.atomic import atomic_open
+    from deformap.plotting import save_figure
 
     roads = world.roads  # type: ignore[attr-defined]
     sessions = world.sessions  # type: ignore[attr-defined]
@@ -56,7 +56,6 @@ def plot_world(world: object, path: str | Path, title: str | None = None) -> Pat
     ax.grid(True, color="0.93", lw=0.5)
     fig.tight_layout()
     target = Path(path)
-    with atomic_open(target, "wb") as handle:
-        fig.savefig(handle, format="png")
+    save_figure(fig, target, dpi=120)
     plt.close(fig)
     return target
