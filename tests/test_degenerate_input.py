@@ -13,7 +13,7 @@ import pytest
 from deformap.cli.app import main
 from deformap.config import Config
 from deformap.errors import ConfigError
-from deformap.mapfile import save_map
+from deformap.io.map import write_map as save_map
 from deformap.testing.roads import road_pair
 
 SMALL = Config(seeds=3, keep=2, iterations=2, pca_dim=16, code_bits=8)

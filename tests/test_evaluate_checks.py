@@ -13,7 +13,7 @@ from deformap import se2
 from deformap.cli.app import main
 from deformap.config import Config
 from deformap.fingerprint import map_content_hash, map_fingerprint
-from deformap.mapfile import load_map, save_map
+from deformap.io.map import read_map as load_map, write_map as save_map
 from deformap.testing.roads import road_pair
 
 SMALL = Config(seeds=4, keep=3, iterations=2, pca_dim=16, code_bits=8)

@@ -20,7 +20,7 @@ from deformap.atomic import TEMP_MARK, atomic_open, clean_stale_temporaries, wri
 from deformap.cli.app import main
 from deformap.config import Config
 from deformap.errors import OutputError
-from deformap.mapfile import save_map
+from deformap.io.map import write_map as save_map
 from deformap.testing.roads import road_pair
 
 SMALL = Config(seeds=3, keep=2, iterations=2, pca_dim=16, code_bits=8)
@@ -71,10 +71,14 @@ def test_fifo_is_written_directly(tmp_path) -> None:
     fifo = tmp_path / "pipe"
     os.mkfifo(fifo)
     got: list[bytes] = []
-    reader = threading.Thread(target=lambda: got.append(fifo.read_bytes()))
+    reader = threading.Thread(target=lambda: got.append(fifo.read_bytes()), daemon=True)
     reader.start()
     write_json(fifo, {"through": "the pipe"})
     reader.join(timeout=10)
+    if reader.is_alive():  # the pipe was never written (a writer that replaced it): release the reader
+        if stat.S_ISFIFO(os.stat(fifo).st_mode):
+            os.close(os.open(fifo, os.O_WRONLY | os.O_NONBLOCK))
+        pytest.fail("nothing was written to the FIFO")
     assert json.loads(got[0]) == {"through": "the pipe"}
     assert stat.S_ISFIFO(os.stat(fifo).st_mode), "the FIFO must not be replaced by a file"
 

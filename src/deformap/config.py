@@ -13,6 +13,11 @@ from deformap.config_checks import check_field_types, tuple_fields
 from deformap.errors import ConfigError
 from deformap.odometry import OdometryNoise
 
+RETRIEVAL_FRONT_ENDS: tuple[str, ...] = ("paper", "exact")
+"""Names of the retrieval front-ends (``Config.retrieval``). Each has one module in
+``deformap.retrieval`` registered under that name (docs/retrieval.md); a test checks that the
+registry and this list agree. Kept here because the config layer must not import retrieval."""
+
 
 @dataclass(frozen=True)
 class Config:
@@ -59,12 +64,26 @@ class Config:
     """Standard deviation (radians) of a loop constraint's rotation."""
     solver_max_iterations: int = 100
     """Iteration cap of the nonlinear least-squares solver."""
-    brute_force_retrieval: bool = False
-    """Retrieve by exact L2 k-NN over all reference images instead of the paper's hash table
-    (for descriptors whose leading principal directions are unstable across seasons)."""
+    # --- retrieval front-ends (docs/retrieval.md) ---
+    retrieval: str = "paper"
+    """Retrieval front-end: "paper" (the paper's 20-bit hash table, the default) or "exact"
+    (brute-force L2 k-NN over all reference images, for descriptors whose leading principal
+    directions are unstable across seasons); the list is ``RETRIEVAL_FRONT_ENDS``."""
     solver_optimizer: str = "gauss-newton"
     """Optimizer of the merged pose graph: "gauss-newton" or "levenberg-marquardt" (docs/rerank.md
     gives the measurement behind the default)."""
+    # --- solver ---
+    solver: str = "chain"
+    """Solver of the merged pose graph's Gauss-Newton: "chain" (our exact solver exploiting the two
+    odometry chains, docs/rerank.md; it hands a solve it cannot finish over to gtsam) or "gtsam"
+    (gtsam's own Gauss-Newton, the reference). Levenberg-Marquardt always runs in gtsam."""
+    solver_handover: tuple[str, ...] = ("diverged", "max-iterations")
+    """Chain-solver outcomes, besides numerical failures, that are solved again by gtsam from the
+    same initial values: any of "diverged" and "max-iterations" (the iteration cap)."""
+    # --- PCM and GNC baselines (anchors): deformap.consistency, deformap.methods.pcm / gnc ---
+    pcm_probability: float = 0.99
+    """Probability (0 < p < 1) of the chi-square bound (3 dof) below which two correspondences'
+    cycle error (squared Mahalanobis norm, dimensionless) counts as pairwise consistent."""
     extra: dict[str, Any] = field(default_factory=dict)
     """Free-form parameters of optional components, recorded with the rest."""
 
@@ -106,15 +125,26 @@ class Config:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and value >= 0):
                 raise ConfigError(f"config field '{name}': must be a non-negative number, got {value!r}")
-        if not isinstance(self.brute_force_retrieval, bool):
+        if self.retrieval not in RETRIEVAL_FRONT_ENDS:
             raise ConfigError(
-                f"config field 'brute_force_retrieval': must be true or false, got {self.brute_force_retrieval!r}"
+                f"config field 'retrieval': must be one of {', '.join(RETRIEVAL_FRONT_ENDS)}, got {self.retrieval!r}"
             )
         if self.solver_optimizer not in ("gauss-newton", "levenberg-marquardt"):
             raise ConfigError(
                 "config field 'solver_optimizer': must be 'gauss-newton' or 'levenberg-marquardt', "
                 f"got {self.solver_optimizer!r}"
             )
+        if self.solver not in ("chain", "gtsam"):
+            raise ConfigError(f"config field 'solver': must be 'chain' or 'gtsam', got {self.solver!r}")
+        if not isinstance(self.solver_handover, tuple) or any(
+            h not in ("diverged", "max-iterations") for h in self.solver_handover
+        ):
+            raise ConfigError(
+                "config field 'solver_handover': must be a list of 'diverged' and 'max-iterations', "
+                f"got {self.solver_handover!r}"
+            )
+        if not (isinstance(self.pcm_probability, (int, float)) and 0.0 < self.pcm_probability < 1.0):
+            raise ConfigError(f"config field 'pcm_probability': must be a number in (0, 1), got {self.pcm_probability!r}")
         if not self.top_x or any((not isinstance(x, int)) or x < 1 for x in self.top_x):
             raise ConfigError(f"config field 'top_x': must be positive integers, got {self.top_x!r}")
 
@@ -130,11 +160,13 @@ class Config:
         """All parameters as a JSON-ready dict."""
         out = dataclasses.asdict(self)
         out["top_x"] = list(self.top_x)
+        out["solver_handover"] = list(self.solver_handover)
         return out
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> Config:
         """Build a config from :meth:`to_dict` output; unknown keys raise :class:`ConfigError`."""
+        values = _legacy_retrieval(dict(values))
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(values) - known)
         if unknown:
@@ -148,3 +180,20 @@ class Config:
     def replace(self, **changes: Any) -> Config:
         """A copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
+
+
+def _legacy_retrieval(values: dict[str, Any]) -> dict[str, Any]:
+    """Read the boolean ``brute_force_retrieval`` of older config files and benchmark manifests as
+    ``retrieval``: true -> "exact", false -> the default (it was replaced by ``retrieval``)."""
+    if "brute_force_retrieval" not in values:
+        return values
+    legacy = values.pop("brute_force_retrieval")
+    if not isinstance(legacy, bool):
+        raise ConfigError(f"config field 'brute_force_retrieval': must be true or false, got {legacy!r} "
+                          "(it was replaced by 'retrieval': write {\"retrieval\": \"exact\"})")
+    if legacy:
+        if values.get("retrieval", "exact") != "exact":
+            raise ConfigError(f"config: 'brute_force_retrieval': true contradicts 'retrieval': "
+                              f"{values['retrieval']!r} (drop the old field)")
+        values["retrieval"] = "exact"
+    return values

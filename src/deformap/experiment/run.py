@@ -1,0 +1,145 @@
+"""Running the benchmark: every task of a manifest with every method, one result file per task.
+
+Each task (one query/reference pair in one scenario) is judged by the task runner
+(:func:`deformap.experiment.runner.judge_task`: each registered method, or those asked for, on
+one retrieval per front-end); its result is written atomically to ``DIR/tasks/<id>.json`` as soon
+as the task completes, so a run stopped at any point (killed, interrupted, an exception) leaves
+only complete task files. ``resume=True`` keeps every task file whose task record and config
+equal the manifest's and computes only the others. Tasks run on any
+``concurrent.futures.Executor`` (default: a process pool of ``jobs`` workers, or this process for
+one job); each receives its maps in memory and the result files are written here.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import Executor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from deformap.atomic import write_json
+from deformap.config import Config
+from deformap.errors import InputError
+from deformap.experiment.build import load_manifest
+from deformap.experiment.runner import InlineExecutor, TaskInput, default_executor, run_tasks
+
+TASKS_DIR = "tasks"
+
+
+def task_file(bench_dir: Path, task_id: str) -> Path:
+    return Path(bench_dir) / TASKS_DIR / f"{task_id}.json"
+
+
+def task_input(bench_dir: Path, task: dict[str, Any], config: Config, seed: int,
+               methods: Sequence[str]) -> TaskInput:
+    """A manifest task as a self-contained runner input (its two maps loaded from ``bench_dir``)."""
+    from deformap.io.map import read_map
+
+    return TaskInput(id=str(task["id"]), query=read_map(Path(bench_dir) / task["query"]),
+                     reference=read_map(Path(bench_dir) / task["reference"]), config=config,
+                     methods=tuple(methods), record=task, seed=seed)
+
+
+def finished(bench_dir: Path, task: dict[str, Any], config: Config, methods: Sequence[str]) -> bool:
+    """Whether a complete result for exactly this task record and config is on disk."""
+    path = task_file(bench_dir, task["id"])
+    try:
+        result = json.loads(path.read_text())
+    except (FileNotFoundError, json.JSONDecodeError, UnicodeDecodeError):
+        return False
+    return (
+        isinstance(result, dict)
+        and result.get("task") == task
+        and result.get("config") == config.to_dict()
+        and set(methods) <= set(result.get("methods", {}))
+    )
+
+
+@dataclass
+class RunSummary:
+    """What a run did: tasks computed now, tasks kept from an earlier run."""
+
+    computed: list[str] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)
+
+
+def run_benchmark(
+    bench_dir: str | Path,
+    jobs: int | None = None,
+    resume: bool = False,
+    on_start: Callable[[int, int], None] | None = None,
+    on_done: Callable[[str], None] | None = None,
+    methods: Sequence[str] | None = None,
+    executor: Executor | None = None,
+) -> RunSummary:
+    """Run every task of ``bench_dir/manifest.json`` not yet finished (with ``resume``) or all.
+
+    Args:
+        jobs: worker processes of the default executor (default: the machine's cores); 1 runs in
+            this process. Ignored when ``executor`` is given.
+        on_start: called once with (tasks to compute, tasks kept).
+        on_done: called with each task id as it completes.
+        methods: names of registered methods (default: all, in registration order).
+        executor: any ``concurrent.futures.Executor`` to run the tasks on (its lifetime is the
+            caller's); default: :func:`~deformap.experiment.runner.default_executor`.
+    """
+    from deformap.methods import get_method, method_names
+
+    methods = method_names() if methods is None else tuple(get_method(name).name for name in methods)
+    bench = Path(bench_dir)
+    manifest = load_manifest(bench)
+    config = Config.from_dict(manifest.get("config", {}))
+    seed = int(manifest.get("seed", 0))
+    if jobs is not None and jobs < 1:
+        raise InputError(f"--jobs must be at least 1, got {jobs}")
+    summary = RunSummary()
+    todo = []
+    for task in manifest["tasks"]:
+        if resume and finished(bench, task, config, methods):
+            summary.skipped.append(task["id"])
+        else:
+            todo.append(task)
+    if on_start is not None:
+        on_start(len(todo), len(summary.skipped))
+    if not todo:
+        return summary
+
+    def inputs() -> Iterator[TaskInput]:
+        for task in todo:  # loaded as they are submitted, a few ahead of the workers
+            yield task_input(bench, task, config, seed, methods)
+
+    own = executor is None
+    pool = default_executor(jobs, len(todo)) if executor is None else executor
+    # One task ahead per worker keeps the workers busy; in this process, each result is written
+    # before the next task starts.
+    in_flight = 1 if isinstance(pool, InlineExecutor) else 2 * (jobs or os.cpu_count() or 1)
+    try:
+        for result in run_tasks(inputs(), pool, in_flight=in_flight):
+            write_json(task_file(bench, result["id"]), result)
+            summary.computed.append(result["id"])
+            if on_done is not None:
+                on_done(result["id"])
+    finally:
+        if own:
+            pool.shutdown(wait=True, cancel_futures=True)
+    return summary
+
+
+def load_results(bench_dir: str | Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """The manifest and the task results of its tasks (in manifest order); missing ones raise."""
+    bench = Path(bench_dir)
+    manifest = load_manifest(bench)
+    results = []
+    missing = []
+    for task in manifest["tasks"]:
+        path = task_file(bench, task["id"])
+        try:
+            results.append(json.loads(path.read_text()))
+        except FileNotFoundError:
+            missing.append(task["id"])
+    if missing:
+        raise InputError(f"{bench}: {len(missing)} task result(s) missing, e.g. {missing[0]} (run with --run --resume)")
+    return manifest, results
