@@ -32,28 +32,32 @@ raising, so :class:`deformap.posegraph.MergedPoseGraph` can hand the solve to gt
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg
 from numpy.typing import NDArray
+from scipy.linalg.lapack import dpotrf, dpotrs
 
 from deformap import lie2, se2
 
 FloatArray = NDArray[np.float64]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ChainValues:
     """Merged poses as arrays: the chain solver's counterpart of gtsam ``Values``.
 
     Attributes:
         query: (Q, 3) merged query poses in the reference frame (metres, radians).
         reference: (R, 3) merged reference poses in the reference frame.
+        cost_prefix: cumulative odometry cost of each chain (``prefix[k]`` = cost of steps
+            0..k-1), filled by the solver on first use: a parent's children then price the factors
+            outside their cores without re-evaluating them.
     """
 
     query: FloatArray
     reference: FloatArray
+    cost_prefix: tuple[FloatArray, FloatArray] | None = field(default=None, repr=False)
 
 
 @dataclass(frozen=True)
@@ -79,6 +83,10 @@ class _Chain:
         self.z = np.asarray(odometry, dtype=np.float64).reshape(-1, 3)
         self.cov = np.asarray(cov, dtype=np.float64).reshape(-1, 3, 3)
         self.info = np.linalg.inv(self.cov) if self.cov.size else np.zeros((0, 3, 3))
+        # Diagonal covariances (the usual case) take a cheaper path through each step.
+        self.diagonal = bool(np.all(self.cov * (1.0 - np.eye(3)) == 0.0))
+        self.cov_diag = np.ascontiguousarray(np.diagonal(self.cov, axis1=1, axis2=2))
+        self.info_diag = np.ascontiguousarray(np.diagonal(self.info, axis1=1, axis2=2))
         self.dead_reckoning = se2.integrate(self.z) if self.z.size else np.zeros((1, 3))
         self.size = self.z.shape[0] + 1
 
@@ -88,6 +96,15 @@ class _Chain:
             return 0.0
         e = lie2.log(lie2.between(self.z[lo:hi], lie2.between(poses[lo:hi], poses[lo + 1 : hi + 1])))
         return 0.5 * float(np.einsum("ni,nij,nj->", e, self.info[lo:hi], e))
+
+    def step_costs(self, poses: FloatArray) -> FloatArray:
+        """Half the squared whitened odometry residual of every step (n-1,)."""
+        if self.size < 2:
+            return np.zeros(0)
+        e = lie2.log(lie2.between(self.z, lie2.between(poses[:-1], poses[1:])))
+        if self.diagonal:
+            return 0.5 * np.einsum("ni,ni->n", e * e, self.info_diag)
+        return 0.5 * np.einsum("ni,nij,nj->n", e, self.info, e)
 
     def recompose(self, core: FloatArray, lo: int, hi: int) -> FloatArray:
         """All poses of the chain: ``core`` (poses lo..hi) and the free ends dead-reckoned from it."""
@@ -122,9 +139,6 @@ class _Plan:
         self.sep_local = sep_local
         self.blocks = sep_local.size
         self.gauge = q_sep.size
-        keep = np.ones(3 * self.blocks, dtype=bool)
-        keep[3 * self.gauge : 3 * self.gauge + 3] = False
-        self.keep = keep
         # Odometry steps of the core: step i joins local poses i and i + 1.
         steps = np.concatenate([np.arange(nq - 1), nq + np.arange(nr - 1)]).astype(np.intp)
         self.steps = steps.size
@@ -156,15 +170,40 @@ class _Plan:
         self.info = np.concatenate([query.info[self.q_lo : self.q_hi], reference.info[self.r_lo : self.r_hi],
                                     np.broadcast_to(loop_info, (self.loops, 3, 3))])
         self.cov = np.concatenate([query.cov[self.q_lo : self.q_hi], reference.cov[self.r_lo : self.r_hi]])
+        self.cov_diag = (np.concatenate([query.cov_diag[self.q_lo : self.q_hi], reference.cov_diag[self.r_lo : self.r_hi]])
+                         if query.diagonal and reference.diagonal else None)
         self.q_block = np.searchsorted(q_sep, constraints[:, 0])
         self.r_block = q_sep.size + np.searchsorted(r_sep, constraints[:, 1])
         self.loop_info = loop_info
         self.loop_cov = loop_cov
+        # Diagonal information of every row (odometry with diagonal covariances, loops): the cost
+        # is then one dot product.
+        self.info_diag = (np.concatenate([query.info_diag[self.q_lo : self.q_hi], reference.info_diag[self.r_lo : self.r_hi],
+                                          np.broadcast_to(np.diag(loop_info), (self.loops, 3))]).ravel()
+                          if self.cov_diag is not None and np.all(loop_info == np.diag(np.diag(loop_info))) else None)
+        # Where each 3x3 block contribution lands in the reduced (gauge-free) Hessian and gradient,
+        # in the order the step concatenates them, so assembly is one bincount each.
+        sa, sb, qb, rb = self.seg_a, self.seg_b, self.q_block, self.r_block
+        rows = np.concatenate([sa, sb, sa, sb, qb, rb, qb, rb])
+        cols = np.concatenate([sa, sb, sb, sa, qb, rb, rb, qb])
+        reduced = np.arange(self.blocks) - (np.arange(self.blocks) > self.gauge)  # block -> reduced block
+        self.dim = 3 * (self.blocks - 1)
+        k3 = np.arange(3)
+        r_idx = 3 * reduced[rows][:, None, None] + k3[None, :, None]
+        c_idx = 3 * reduced[cols][:, None, None] + k3[None, None, :]
+        ok = ((rows != self.gauge) & (cols != self.gauge))[:, None, None] & np.ones((1, 3, 3), dtype=bool)
+        flat = (r_idx * self.dim + c_idx) * ok + (self.dim * self.dim) * ~ok  # gauge rows go to a spill bin
+        self.hess_index = flat.ravel()
+        g_blocks = np.concatenate([sa, sb, qb, rb])
+        g_ok = (g_blocks != self.gauge)[:, None] & np.ones((1, 3), dtype=bool)
+        self.grad_index = ((3 * reduced[g_blocks][:, None] + k3[None, :]) * g_ok + self.dim * ~g_ok).ravel()
+        self.reduced_of_block = reduced
 
 
-def _residuals(plan: _Plan, x: FloatArray, c: FloatArray, s: FloatArray) -> tuple[FloatArray, float]:
-    """Every row's error ``Log(z⁻¹ ⊕ x_i⁻¹ ⊕ x_j)`` (rows: core odometry, then loops) and the
-    cost, half the sum of squared whitened errors."""
+def _residuals(plan: _Plan, x: FloatArray, c: FloatArray, s: FloatArray
+               ) -> tuple[FloatArray, float, tuple[FloatArray, FloatArray]]:
+    """Every row's error ``Log(z⁻¹ ⊕ x_i⁻¹ ⊕ x_j)`` (rows: core odometry, then loops), the cost
+    (half the sum of squared whitened errors) and the rows' :func:`lie2.exp_coefficients`."""
     i, j = plan.row_from, plan.row_to
     ci, si = c[i], s[i]
     dx, dy = x[j, 0] - x[i, 0], x[j, 1] - x[i, 1]
@@ -173,8 +212,11 @@ def _residuals(plan: _Plan, x: FloatArray, c: FloatArray, s: FloatArray) -> tupl
     rel = np.empty((i.size, 3))
     rel[:, 0], rel[:, 1] = zc * hx + zs * hy, -zs * hx + zc * hy
     rel[:, 2] = x[j, 2] - x[i, 2] - plan.z[:, 2]
-    e = lie2.log(rel)
-    return e, 0.5 * float(np.einsum("ni,nij,nj->", e, plan.info, e))
+    e, a, b = lie2.log_with_coefficients(rel)
+    if plan.info_diag is not None:
+        sq = e.ravel()
+        return e, 0.5 * float(np.dot(sq * sq, plan.info_diag)), (a, b)
+    return e, 0.5 * float(np.einsum("ni,nij,nj->", e, plan.info, e)), (a, b)
 
 
 class ChainSolver:
@@ -219,31 +261,58 @@ class ChainSolver:
             err += 0.5 * float(np.einsum("ni,ij,nj->", e, self.loop_info, e))
         return err
 
+    def _prefix(self, values: ChainValues) -> tuple[FloatArray, FloatArray]:
+        if values.cost_prefix is None:
+            prefix = tuple(np.concatenate([[0.0], np.cumsum(chain.step_costs(poses))])
+                           for chain, poses in ((self.query, values.query), (self.reference, values.reference)))
+            object.__setattr__(values, "cost_prefix", prefix)
+        return values.cost_prefix  # type: ignore[return-value]
+
+    def _free_error(self, plan: _Plan, values: ChainValues) -> float:
+        """The error of the factors outside the core: the free ends' odometry and the prior."""
+        qp, rp = self._prefix(values)
+        err = qp[plan.q_lo] + (qp[-1] - qp[plan.q_hi]) + rp[plan.r_lo] + (rp[-1] - rp[plan.r_hi])
+        e = lie2.log(lie2.between(self.prior_pose, values.reference[:1]))[0]
+        return max(0.0, float(err)) + 0.5 * float(e @ self.prior_info @ e)
+
     # -- one Gauss-Newton step ---------------------------------------------------------------
 
-    def _step(self, plan: _Plan, x: FloatArray, c: FloatArray, s: FloatArray, e: FloatArray
-              ) -> FloatArray | None | str:
+    def _step(self, plan: _Plan, x: FloatArray, c: FloatArray, s: FloatArray, e: FloatArray,
+              coefficients: tuple[FloatArray, FloatArray]) -> FloatArray | str:
         """The Gauss-Newton step from core poses ``x`` (cosines ``c``, sines ``s``, row errors
-        ``e``): the retracted core poses, or why the step failed."""
+        ``e`` and their exp coefficients): the retracted core poses, or why the step failed."""
         ns, nb = plan.steps, plan.blocks
         e_o, e_l = e[:ns], e[ns:]
         j, end = plan.step_from + 1, plan.seg_end
         # G_k = Ad(x_b⁻¹ x_{k+1}) J_r(e_k) = [[u, -v, g0], [v, u, g1], [0, 0, 1]].
-        w = e_o[:, 2]
-        a, b = lie2._ab(w)
-        f, g = lie2._fg(w)
-        p, q = e_o[:, 0] * f - e_o[:, 1] * g, e_o[:, 0] * g + e_o[:, 1] * f
+        a, b = coefficients[0][:ns], coefficients[1][:ns]
+        f, g = lie2.jacobian_coefficients(e_o[:, 2])
+        e0, e1, e2 = e_o[:, 0], e_o[:, 1], e_o[:, 2]
+        p, q = e0 * f - e1 * g, e0 * g + e1 * f
         ce, se = c[end], s[end]
         dx, dy = x[j, 0] - x[end, 0], x[j, 1] - x[end, 1]
         rx, ry = ce * dx + se * dy, -se * dx + ce * dy  # x_{k+1} in the frame of x_b
         cr, sr = c[j] * ce + s[j] * se, s[j] * ce - c[j] * se
         u, v = cr * a + sr * b, sr * a - cr * b
-        gk = np.zeros((ns, 3, 3))
-        gk[:, 0, 0], gk[:, 0, 1], gk[:, 0, 2] = u, -v, cr * p - sr * q + ry
-        gk[:, 1, 0], gk[:, 1, 1], gk[:, 1, 2] = v, u, sr * p + cr * q - rx
-        gk[:, 2, 2] = 1.0
-        ge = np.einsum("nij,nj->ni", gk, e_o)
-        if ns:
+        g0, g1 = cr * p - sr * q + ry, sr * p + cr * q - rx
+        ge = np.empty((ns, 3))
+        ge[:, 0], ge[:, 1], ge[:, 2] = u * e0 - v * e1 + g0 * e2, v * e0 + u * e1 + g1 * e2, e2
+        if ns and plan.cov_diag is not None:
+            # Σ_eff = Σ_k G_k diag(σ²) G_kᵀ from its six distinct entries.
+            vx, vy, vt = plan.cov_diag[:, 0], plan.cov_diag[:, 1], plan.cov_diag[:, 2]
+            m6 = np.empty((ns, 6))
+            m6[:, 0] = vx * u * u + vy * v * v + vt * g0 * g0
+            m6[:, 1] = (vx - vy) * u * v + vt * g0 * g1
+            m6[:, 2] = vx * v * v + vy * u * u + vt * g1 * g1
+            m6[:, 3], m6[:, 4], m6[:, 5] = vt * g0, vt * g1, vt
+            red = np.add.reduceat(m6, plan.starts, axis=0)
+            sigma = red[:, [0, 1, 3, 1, 2, 4, 3, 4, 5]].reshape(-1, 3, 3)
+            s_seg = np.add.reduceat(ge, plan.starts, axis=0)
+        elif ns:
+            gk = np.zeros((ns, 3, 3))
+            gk[:, 0, 0], gk[:, 0, 1], gk[:, 0, 2] = u, -v, g0
+            gk[:, 1, 0], gk[:, 1, 1], gk[:, 1, 2] = v, u, g1
+            gk[:, 2, 2] = 1.0
             sigma = np.add.reduceat(gk @ plan.cov @ gk.transpose(0, 2, 1), plan.starts, axis=0)
             s_seg = np.add.reduceat(ge, plan.starts, axis=0)
         else:
@@ -260,54 +329,60 @@ class ChainSolver:
         j_r = lie2.right_jacobian_inverse(e_l)
         j_q = -j_r @ lie2.adjoint(lie2.between(xr, xq))
         jq_t_w, jr_t_w = j_q.transpose(0, 2, 1) @ plan.loop_info, j_r.transpose(0, 2, 1) @ plan.loop_info
-        sa, sb, qb, rb = plan.seg_a, plan.seg_b, plan.q_block, plan.r_block
-        rows = np.concatenate([sa, sb, sa, sb, qb, rb, qb, rb])
-        cols = np.concatenate([sa, sb, sb, sa, qb, rb, rb, qb])
+        sa, sb = plan.seg_a, plan.seg_b
         mats = np.concatenate([phi_t_lam @ phi, lam, -phi_t_lam, -phi_t_lam.transpose(0, 2, 1),
                                jq_t_w @ j_q, jr_t_w @ j_r, jq_t_w @ j_r, jr_t_w @ j_q])
-        h4 = np.zeros((nb, nb, 3, 3))
-        np.add.at(h4, (rows, cols), mats)
-        grad = np.zeros((nb, 3))
-        np.add.at(grad, np.concatenate([sa, sb, qb, rb]), np.concatenate([
-            -np.einsum("nij,nj->ni", phi_t_lam, s_seg), np.einsum("nij,nj->ni", lam, s_seg),
-            np.einsum("nij,nj->ni", jq_t_w, e_l), np.einsum("nij,nj->ni", jr_t_w, e_l)]))
-        hess = h4.transpose(0, 2, 1, 3).reshape(3 * nb, 3 * nb)[np.ix_(plan.keep, plan.keep)]
-        rhs = -grad.reshape(-1)[plan.keep]
+        dim = plan.dim
+        hess = np.bincount(plan.hess_index, weights=mats.ravel(), minlength=dim * dim + 1)[: dim * dim]
+        grads = np.concatenate([-np.einsum("nij,nj->ni", phi_t_lam, s_seg), np.einsum("nij,nj->ni", lam, s_seg),
+                                np.einsum("nij,nj->ni", jq_t_w, e_l), np.einsum("nij,nj->ni", jr_t_w, e_l)])
+        rhs = -np.bincount(plan.grad_index, weights=grads.ravel(), minlength=dim + 1)[:dim]
         if not (np.isfinite(hess).all() and np.isfinite(rhs).all()):
             return "non-finite"
-        try:
-            factor = scipy.linalg.cho_factor(hess, lower=True, check_finite=False)
-        except np.linalg.LinAlgError:
+        # Raw LAPACK (the scipy wrappers cost more than these small factorisations).
+        chol, info = dpotrf(hess.reshape(dim, dim), lower=1, clean=0)
+        if info != 0:
             return "indeterminate"
-        delta = np.zeros(3 * nb)
-        delta[plan.keep] = scipy.linalg.cho_solve(factor, rhs, check_finite=False)
-        d_sep = delta.reshape(nb, 3)
+        solution, info = dpotrs(chol, rhs, lower=1)
+        if info != 0:
+            return "indeterminate"
+        d_sep = np.zeros((nb, 3))
+        d_sep[np.arange(nb) != plan.gauge] = solution.reshape(-1, 3)
 
         d = np.empty((plan.n, 3))
         if ns:
             # Interiors: λ = Σ_eff⁻¹ ρ, r_k = Σ_k G_kᵀ λ, then δ_{k+1} = Ad(x_{k+1}⁻¹ x_b) (Φ δ_a + Σ G (r - e)).
             phi_da = np.einsum("nij,nj->ni", phi, d_sep[sa])
             lagrange = np.einsum("nij,nj->ni", lam, d_sep[sb] - phi_da + s_seg)[plan.seg_of_step]
-            r_k = np.einsum("nij,nkj,nk->ni", plan.cov, gk, lagrange)
-            csum = np.cumsum(np.einsum("nij,nj->ni", gk, r_k) - ge, axis=0)
+            l0, l1, l2 = lagrange[:, 0], lagrange[:, 1], lagrange[:, 2]
+            gtl = np.empty((ns, 3))  # G_kᵀ λ
+            gtl[:, 0], gtl[:, 1], gtl[:, 2] = u * l0 + v * l1, -v * l0 + u * l1, g0 * l0 + g1 * l1 + l2
+            r_k = plan.cov_diag * gtl if plan.cov_diag is not None else np.einsum("nij,nj->ni", plan.cov, gtl)
+            r_k -= e_o
+            gr = np.empty((ns, 3))  # G_k (r_k - e_k)
+            gr[:, 0] = u * r_k[:, 0] - v * r_k[:, 1] + g0 * r_k[:, 2]
+            gr[:, 1] = v * r_k[:, 0] + u * r_k[:, 1] + g1 * r_k[:, 2]
+            gr[:, 2] = r_k[:, 2]
+            csum = np.cumsum(gr, axis=0)
             before = np.concatenate([np.zeros((1, 3)), csum])[plan.starts]
             inner = phi_da[plan.seg_of_step] + csum - before[plan.seg_of_step]
             # Ad(rel)⁻¹ y = (R(rel)ᵀ (y_xy - y_θ (ry, -rx)), y_θ).
             tx, ty = inner[:, 0] - inner[:, 2] * ry, inner[:, 1] + inner[:, 2] * rx
             d[j, 0], d[j, 1], d[j, 2] = cr * tx + sr * ty, -sr * tx + cr * ty, inner[:, 2]
         d[plan.sep_local] = d_sep
-        # Retract as gtsam: x ⊕ Exp(δ).
-        step = lie2.exp(d)
+        # Retract as gtsam: x ⊕ Exp(δ), Exp(δ) = (V(ω) v, ω).
+        ea, eb = lie2.exp_coefficients(d[:, 2])
+        tx, ty = ea * d[:, 0] - eb * d[:, 1], eb * d[:, 0] + ea * d[:, 1]
         out = np.empty_like(x)
-        out[:, 0] = x[:, 0] + c * step[:, 0] - s * step[:, 1]
-        out[:, 1] = x[:, 1] + s * step[:, 0] + c * step[:, 1]
-        out[:, 2] = x[:, 2] + step[:, 2]
+        out[:, 0] = x[:, 0] + c * tx - s * ty
+        out[:, 1] = x[:, 1] + s * tx + c * ty
+        out[:, 2] = x[:, 2] + d[:, 2]
         return out
 
     # -- the solve ---------------------------------------------------------------------------
 
-    def solve(self, constraints: NDArray[np.int64], query: FloatArray, reference: FloatArray) -> ChainOutcome:
-        """Gauss-Newton from the initial (Q, 3) query and (R, 3) reference poses (reference frame).
+    def solve(self, constraints: NDArray[np.int64], initial: ChainValues) -> ChainOutcome:
+        """Gauss-Newton from the initial query and reference poses (reference frame).
 
         ``constraints`` (L, 2), L >= 1. Stopping rules as gtsam's loop in
         :meth:`deformap.posegraph.MergedPoseGraph.solve`: converged when an iteration changes the
@@ -316,24 +391,25 @@ class ChainSolver:
         """
         constraints = np.asarray(constraints, dtype=np.int64).reshape(-1, 2)
         plan = _Plan(constraints, self.query, self.reference, self.loop_info, self.loop_cov)
-        err0 = self.full_error(query, reference, constraints)
+        query, reference = initial.query, initial.reference
+        x = np.concatenate([query[plan.q_lo : plan.q_hi + 1], reference[plan.r_lo : plan.r_hi + 1]]).astype(np.float64)
+        c, s = np.cos(x[:, 2]), np.sin(x[:, 2])
+        e, core_err, coefficients = _residuals(plan, x, c, s)
+        err0 = core_err + self._free_error(plan, initial)
 
         def failure(kind: str, reason: str, iteration: int, err: float) -> ChainOutcome:
             return ChainOutcome(None, kind, reason, iteration, err0, err)
 
         if not math.isfinite(err0):
             return failure("non-finite", "non-finite error at the initial values", 0, err0)
-        x = np.concatenate([query[plan.q_lo : plan.q_hi + 1], reference[plan.r_lo : plan.r_hi + 1]]).astype(np.float64)
-        c, s = np.cos(x[:, 2]), np.sin(x[:, 2])
-        e, _ = _residuals(plan, x, c, s)
         err = err0
         for iteration in range(1, self.max_iterations + 1):
-            stepped = self._step(plan, x, c, s, e)
+            stepped = self._step(plan, x, c, s, e, coefficients)
             if isinstance(stepped, str):
                 return failure(stepped, f"{stepped} reduced system at iteration {iteration}", iteration, err)
             x = stepped
             c, s = np.cos(x[:, 2]), np.sin(x[:, 2])
-            e, new_err = _residuals(plan, x, c, s)
+            e, new_err, coefficients = _residuals(plan, x, c, s)
             if not math.isfinite(new_err):
                 return failure("non-finite", f"non-finite error after iteration {iteration}", iteration, new_err)
             change = abs(err - new_err)
@@ -342,11 +418,11 @@ class ChainSolver:
                 if err > err0 * (1.0 + self.divergence_tol) + self.absolute_tol:
                     return failure("diverged", f"diverged: settled at error {err:.6g} above the initial {err0:.6g}",
                                    iteration, err)
-                return ChainOutcome(self._assemble(plan, x), "ok", None, iteration, err0, err)
+                return ChainOutcome(self._assemble(plan, x, e), "ok", None, iteration, err0, err)
         return failure("max-iterations", f"did not converge within {self.max_iterations} iterations "
                        f"(error {err0:.6g} -> {err:.6g})", self.max_iterations, err)
 
-    def _assemble(self, plan: _Plan, x: FloatArray) -> ChainValues:
+    def _assemble(self, plan: _Plan, x: FloatArray, e: FloatArray) -> ChainValues:
         query = self.query.recompose(x[: plan.nq], plan.q_lo, plan.q_hi)
         reference = self.reference.recompose(x[plan.nq :], plan.r_lo, plan.r_hi)
         # The gauge: the rigid motion that puts reference pose 0 on its prior.
@@ -355,4 +431,13 @@ class ChainSolver:
         reference = lie2.compose(motion, reference)
         query[:, 2] = lie2.wrap(query[:, 2])
         reference[:, 2] = lie2.wrap(reference[:, 2])
-        return ChainValues(query, reference)
+        # The solution's step costs: the core's from its last residuals, zero on the free ends.
+        costs = []
+        for chain, lo, hi, rows in ((self.query, plan.q_lo, plan.q_hi, slice(0, plan.nq - 1)),
+                                    (self.reference, plan.r_lo, plan.r_hi, slice(plan.nq - 1, plan.steps))):
+            step = np.zeros(chain.size - 1)
+            er = e[rows]
+            info = chain.info[lo:hi]
+            step[lo:hi] = 0.5 * np.einsum("ni,nij,nj->n", er, info, er)
+            costs.append(np.concatenate([[0.0], np.cumsum(step)]))
+        return ChainValues(query, reference, (costs[0], costs[1]))

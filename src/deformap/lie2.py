@@ -33,23 +33,33 @@ def wrap(theta: FloatArray) -> FloatArray:
     return (theta + np.pi) % (2.0 * np.pi) - np.pi
 
 
-def _ab(w: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """a = sin(w)/w and b = (1 - cos(w))/w."""
-    small = np.abs(w) < SERIES_BELOW_RAD
-    safe = np.where(small, 1.0, w)
+def exp_coefficients(w: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """``a = sin(w)/w`` and ``b = (1 - cos(w))/w`` (``V(w) = [[a, -b], [b, a]]``).
+
+    The series is evaluated everywhere (odometry residual angles are nearly all tiny) and the
+    closed form only where ``|w| >= SERIES_BELOW_RAD``.
+    """
     w2 = w * w
-    a = np.where(small, 1.0 - w2 / 6.0 * (1.0 - w2 / 20.0), np.sin(safe) / safe)
-    b = np.where(small, w / 2.0 * (1.0 - w2 / 12.0 * (1.0 - w2 / 30.0)), (1.0 - np.cos(safe)) / safe)
+    a = 1.0 - w2 / 6.0 * (1.0 - w2 / 20.0)
+    b = w / 2.0 * (1.0 - w2 / 12.0 * (1.0 - w2 / 30.0))
+    big = np.flatnonzero(np.abs(w) >= SERIES_BELOW_RAD)
+    if big.size:
+        wb = w[big]
+        a[big] = np.sin(wb) / wb
+        b[big] = (1.0 - np.cos(wb)) / wb
     return a, b
 
 
-def _fg(w: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """f = (w - sin(w))/w² and g = (1 - cos(w))/w²."""
-    small = np.abs(w) < SERIES_BELOW_RAD
-    safe = np.where(small, 1.0, w)
+def jacobian_coefficients(w: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """``f = (w - sin(w))/w²`` and ``g = (1 - cos(w))/w²``, the third column of :func:`right_jacobian`."""
     w2 = w * w
-    f = np.where(small, w / 6.0 * (1.0 - w2 / 20.0 * (1.0 - w2 / 42.0)), (safe - np.sin(safe)) / (safe * safe))
-    g = np.where(small, 0.5 * (1.0 - w2 / 12.0 * (1.0 - w2 / 30.0)), (1.0 - np.cos(safe)) / (safe * safe))
+    f = w / 6.0 * (1.0 - w2 / 20.0 * (1.0 - w2 / 42.0))
+    g = 0.5 * (1.0 - w2 / 12.0 * (1.0 - w2 / 30.0))
+    big = np.flatnonzero(np.abs(w) >= SERIES_BELOW_RAD)
+    if big.size:
+        wb = w[big]
+        f[big] = (wb - np.sin(wb)) / (wb * wb)
+        g[big] = (1.0 - np.cos(wb)) / (wb * wb)
     return f, g
 
 
@@ -70,17 +80,26 @@ def compose(a: FloatArray, b: FloatArray) -> FloatArray:
 def exp(xi: FloatArray) -> FloatArray:
     """``Exp(xi)`` as (n, 3) poses."""
     w = xi[:, 2]
-    a, b = _ab(w)
+    a, b = exp_coefficients(w)
     return np.stack([a * xi[:, 0] - b * xi[:, 1], b * xi[:, 0] + a * xi[:, 1], w], axis=1)
 
 
 def log(poses: FloatArray) -> FloatArray:
     """``Log(T)`` (n, 3), omega wrapped to [-pi, pi)."""
+    return log_with_coefficients(poses)[0]
+
+
+def log_with_coefficients(poses: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """``Log(T)`` and the :func:`exp_coefficients` ``a, b`` of its angle (reused by the Jacobians)."""
     w = wrap(poses[:, 2])
-    a, b = _ab(w)
+    a, b = exp_coefficients(w)
     det = a * a + b * b
     x, y = poses[:, 0], poses[:, 1]
-    return np.stack([(a * x + b * y) / det, (-b * x + a * y) / det, w], axis=1)
+    out = np.empty_like(poses)
+    out[:, 0] = (a * x + b * y) / det
+    out[:, 1] = (-b * x + a * y) / det
+    out[:, 2] = w
+    return out, a, b
 
 
 def adjoint(poses: FloatArray) -> FloatArray:
@@ -96,8 +115,8 @@ def adjoint(poses: FloatArray) -> FloatArray:
 def right_jacobian(xi: FloatArray) -> FloatArray:
     """``J_r(xi) = [[a, b, v_x f - v_y g], [-b, a, v_x g + v_y f], [0, 0, 1]]``, (n, 3, 3)."""
     w = xi[:, 2]
-    a, b = _ab(w)
-    f, g = _fg(w)
+    a, b = exp_coefficients(w)
+    f, g = jacobian_coefficients(w)
     out = np.zeros((xi.shape[0], 3, 3))
     out[:, 0, 0], out[:, 0, 1], out[:, 0, 2] = a, b, xi[:, 0] * f - xi[:, 1] * g
     out[:, 1, 0], out[:, 1, 1], out[:, 1, 2] = -b, a, xi[:, 0] * g + xi[:, 1] * f
@@ -109,8 +128,8 @@ def right_jacobian_inverse(xi: FloatArray) -> FloatArray:
     """``J_r(xi)⁻¹``, (n, 3, 3): the block inverse ``[[A⁻¹, -A⁻¹ c], [0, 1]]`` of
     :func:`right_jacobian`, with ``A⁻¹ = [[a, -b], [b, a]] / (a² + b²)``."""
     w = xi[:, 2]
-    a, b = _ab(w)
-    f, g = _fg(w)
+    a, b = exp_coefficients(w)
+    f, g = jacobian_coefficients(w)
     c0, c1 = xi[:, 0] * f - xi[:, 1] * g, xi[:, 0] * g + xi[:, 1] * f
     det = a * a + b * b
     ia, ib = a / det, b / det

@@ -235,14 +235,14 @@ class MergedPoseGraph:
         cons = np.asarray(constraints, dtype=np.int64).reshape(-1, 2)
         outcome = None
         if self.chain is not None and cons.shape[0] > 0:
-            q0, r0 = self.poses_from_values(initial)
-            chained = self.chain.solve(cons, q0, r0)
+            start_values = initial if isinstance(initial, ChainValues) else ChainValues(*self.poses_from_values(initial))
+            chained = self.chain.solve(cons, start_values)
             self.iterations += chained.iterations
             outcome = SolveOutcome(chained.values, chained.failed, chained.iterations, chained.initial_error,
                                    chained.final_error, time.perf_counter() - start, "chain")
             if chained.kind in self.handover_on or chained.kind in ("indeterminate", "non-finite"):
                 self.handovers += 1
-                outcome = self._gtsam_solve(cons, self.gtsam_values(q0, r0), start)
+                outcome = self._gtsam_solve(cons, self.gtsam_values(start_values.query, start_values.reference), start)
         elif self.chain is not None:
             # No constraint: the query floats (gtsam reports the indeterminate system).
             outcome = self._gtsam_solve(cons, self._as_gtsam(initial), start)
