@@ -22,3 +22,35 @@ def test_rerank_benchmark_smoke(tmp_path) -> None:
     assert (rows["naive"]["solves"], rows["single"]["solves"], rows["multiple"]["solves"]) == (0, 10, 100)
     assert rows["multiple"]["hypotheses"] == 110 and rows["multiple"]["ms_per_solve"] > 0
     assert "ms per solve" in proc.stdout
+
+
+def test_rerank_side_by_side_on_a_built_task(tmp_path) -> None:
+    """--bench with --baseline-src: both workers run the task; against the same sources the ranked
+    constraint sets and F@1 agree, and the table and JSON carry the stages and the comparison."""
+    from deformap.config import Config
+    from deformap.io.map import write_map
+    from deformap.testing.roads import road_pair
+
+    rp = road_pair(120.0, shape="l", query_range=(0.2, 0.7), descriptor_noise=0.1, seed=3)
+    (tmp_path / "maps").mkdir()
+    write_map(tmp_path / "maps" / "q.npz", rp.query)
+    write_map(tmp_path / "maps" / "r.npz", rp.reference)
+    task = {"id": "t0", "query": "maps/q.npz", "reference": "maps/r.npz", "scenario": "uncertain"}
+    config = Config(retrieval="exact", iterations=3).to_dict()
+    (tmp_path / "manifest.json").write_text(json.dumps({"tasks": [task], "config": config}))
+    out = tmp_path / "side.json"
+    env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
+    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "rerank.py"), "--bench", str(tmp_path),
+                           "--tasks", "0", "--methods", "naive,multiple", "--ratio-sample", "2",
+                           "--baseline-src", str(ROOT / "src"), "--json", str(out)],
+                          capture_output=True, text=True, env=env, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(out.read_text())
+    multiple = result["comparison"]["multiple"]["all"]
+    assert multiple["tasks"] == 1 and multiple["same_ranked_constraints"] == 1.0
+    assert multiple["f1"] == multiple["baseline_f1"]
+    summary = result["summary"]["multiple"]
+    assert summary["solves_per_task"] == 30 and summary["ratio_to_bare_gtsam"] > 0
+    assert abs(sum(summary["share"].values()) - 1.0) < 1e-6 and summary["share"]["solve"] > 0
+    assert result["summary"]["naive"]["solves_per_task"] == 0
+    assert "side by side" in proc.stdout and "x gtsam" in proc.stdout

@@ -183,9 +183,15 @@ class _Plan:
                           if self.cov_diag is not None and np.all(loop_info == np.diag(np.diag(loop_info))) else None)
         # Where each 3x3 block contribution lands in the reduced (gauge-free) Hessian and gradient,
         # in the order the step concatenates them, so assembly is one bincount each.
-        sa, sb, qb, rb = self.seg_a, self.seg_b, self.q_block, self.r_block
-        rows = np.concatenate([sa, sb, sa, sb, qb, rb, qb, rb])
-        cols = np.concatenate([sa, sb, sb, sa, qb, rb, rb, qb])
+        # Binary factors of the reduced system: each segment's effective factor on (a, b), then
+        # each loop on (q, r); Φ and the loops' Ad both come from Ad(x_b⁻¹ x_a) of these pairs.
+        fa = np.concatenate([self.seg_a, self.q_block])
+        fb = np.concatenate([self.seg_b, self.r_block])
+        self.pair_from = np.concatenate([self.seg_b_local, r_loc])  # Ad(x_from⁻¹ x_to)
+        self.pair_to = np.concatenate([self.seg_a_local, q_loc])
+        self.segments = self.seg_a.size
+        rows = np.concatenate([fa, fb, fa, fb])
+        cols = np.concatenate([fa, fb, fb, fa])
         reduced = np.arange(self.blocks) - (np.arange(self.blocks) > self.gauge)  # block -> reduced block
         self.dim = 3 * (self.blocks - 1)
         k3 = np.arange(3)
@@ -194,7 +200,7 @@ class _Plan:
         ok = ((rows != self.gauge) & (cols != self.gauge))[:, None, None] & np.ones((1, 3, 3), dtype=bool)
         flat = (r_idx * self.dim + c_idx) * ok + (self.dim * self.dim) * ~ok  # gauge rows go to a spill bin
         self.hess_index = flat.ravel()
-        g_blocks = np.concatenate([sa, sb, qb, rb])
+        g_blocks = np.concatenate([fa, fb])
         g_ok = (g_blocks != self.gauge)[:, None] & np.ones((1, 3), dtype=bool)
         self.grad_index = ((3 * reduced[g_blocks][:, None] + k3[None, :]) * g_ok + self.dim * ~g_ok).ravel()
         self.reduced_of_block = reduced
@@ -285,8 +291,8 @@ class ChainSolver:
         e_o, e_l = e[:ns], e[ns:]
         j, end = plan.step_from + 1, plan.seg_end
         # G_k = Ad(x_b⁻¹ x_{k+1}) J_r(e_k) = [[u, -v, g0], [v, u, g1], [0, 0, 1]].
-        a, b = coefficients[0][:ns], coefficients[1][:ns]
-        f, g = lie2.jacobian_coefficients(e_o[:, 2])
+        f_all, g_all = lie2.jacobian_coefficients(e[:, 2])
+        a, b, f, g = coefficients[0][:ns], coefficients[1][:ns], f_all[:ns], g_all[:ns]
         e0, e1, e2 = e_o[:, 0], e_o[:, 1], e_o[:, 2]
         p, q = e0 * f - e1 * g, e0 * g + e1 * f
         ce, se = c[end], s[end]
@@ -317,25 +323,26 @@ class ChainSolver:
             s_seg = np.add.reduceat(ge, plan.starts, axis=0)
         else:
             sigma, s_seg = np.zeros((0, 3, 3)), np.zeros((0, 3))
-        xa, xb = x[plan.seg_a_local], x[plan.seg_b_local]
-        phi = lie2.adjoint(lie2.between(xb, xa))
+        ad = lie2.adjoint(lie2.between(x[plan.pair_from], x[plan.pair_to]))
+        nseg = plan.segments
+        phi = ad[:nseg]
         try:
             lam = np.linalg.inv(sigma)
         except np.linalg.LinAlgError:
             return "indeterminate"
-        phi_t_lam = phi.transpose(0, 2, 1) @ lam
-        # Loops: e = Log(x_q⁻¹ x_r); de = J_r(e)⁻¹ (δ_r - Ad(x_r⁻¹ x_q) δ_q).
-        xq, xr = x[plan.row_from[ns:]], x[plan.row_to[ns:]]
-        j_r = lie2.right_jacobian_inverse(e_l)
-        j_q = -j_r @ lie2.adjoint(lie2.between(xr, xq))
-        jq_t_w, jr_t_w = j_q.transpose(0, 2, 1) @ plan.loop_info, j_r.transpose(0, 2, 1) @ plan.loop_info
-        sa, sb = plan.seg_a, plan.seg_b
-        mats = np.concatenate([phi_t_lam @ phi, lam, -phi_t_lam, -phi_t_lam.transpose(0, 2, 1),
-                               jq_t_w @ j_q, jr_t_w @ j_r, jq_t_w @ j_r, jr_t_w @ j_q])
+        # Every binary factor as (J_a, J_b, information, residual): a segment's is (-Φ, I, Σ_eff⁻¹, s);
+        # a loop's, e = Log(x_q⁻¹ x_r), is (-J_r(e)⁻¹ Ad(x_r⁻¹ x_q), J_r(e)⁻¹, W, e).
+        j_inv = lie2.right_jacobian_inverse(e_l, (coefficients[0][ns:], coefficients[1][ns:], f_all[ns:], g_all[ns:]))
+        j_a = np.concatenate([-phi, -j_inv @ ad[nseg:]])
+        j_b = np.concatenate([np.broadcast_to(np.eye(3), (nseg, 3, 3)), j_inv])
+        info = np.concatenate([lam, np.broadcast_to(plan.loop_info, (plan.loops, 3, 3))])
+        res = np.concatenate([s_seg, e_l])
+        ja_t_w, jb_t_w = j_a.transpose(0, 2, 1) @ info, j_b.transpose(0, 2, 1) @ info
+        h_ab = ja_t_w @ j_b
+        mats = np.concatenate([ja_t_w @ j_a, jb_t_w @ j_b, h_ab, h_ab.transpose(0, 2, 1)])
         dim = plan.dim
         hess = np.bincount(plan.hess_index, weights=mats.ravel(), minlength=dim * dim + 1)[: dim * dim]
-        grads = np.concatenate([-np.einsum("nij,nj->ni", phi_t_lam, s_seg), np.einsum("nij,nj->ni", lam, s_seg),
-                                np.einsum("nij,nj->ni", jq_t_w, e_l), np.einsum("nij,nj->ni", jr_t_w, e_l)])
+        grads = np.concatenate([np.einsum("nij,nj->ni", ja_t_w, res), np.einsum("nij,nj->ni", jb_t_w, res)])
         rhs = -np.bincount(plan.grad_index, weights=grads.ravel(), minlength=dim + 1)[:dim]
         if not (np.isfinite(hess).all() and np.isfinite(rhs).all()):
             return "non-finite"
@@ -352,8 +359,8 @@ class ChainSolver:
         d = np.empty((plan.n, 3))
         if ns:
             # Interiors: λ = Σ_eff⁻¹ ρ, r_k = Σ_k G_kᵀ λ, then δ_{k+1} = Ad(x_{k+1}⁻¹ x_b) (Φ δ_a + Σ G (r - e)).
-            phi_da = np.einsum("nij,nj->ni", phi, d_sep[sa])
-            lagrange = np.einsum("nij,nj->ni", lam, d_sep[sb] - phi_da + s_seg)[plan.seg_of_step]
+            phi_da = np.einsum("nij,nj->ni", phi, d_sep[plan.seg_a])
+            lagrange = np.einsum("nij,nj->ni", lam, d_sep[plan.seg_b] - phi_da + s_seg)[plan.seg_of_step]
             l0, l1, l2 = lagrange[:, 0], lagrange[:, 1], lagrange[:, 2]
             gtl = np.empty((ns, 3))  # G_kᵀ λ
             gtl[:, 0], gtl[:, 1], gtl[:, 2] = u * l0 + v * l1, -v * l0 + u * l1, g0 * l0 + g1 * l1 + l2

@@ -76,9 +76,11 @@ class Config:
     """Solver of the merged pose graph's Gauss-Newton: "chain" (our exact solver exploiting the two
     odometry chains, docs/rerank.md; it hands a solve it cannot finish over to gtsam) or "gtsam"
     (gtsam's own Gauss-Newton, the reference). Levenberg-Marquardt always runs in gtsam."""
-    solver_handover: tuple[str, ...] = ("diverged", "max-iterations")
-    """Chain-solver outcomes, besides numerical failures, that are solved again by gtsam from the
-    same initial values: any of "diverged" and "max-iterations" (the iteration cap)."""
+    solver_handover: tuple[str, ...] = ()
+    """Chain-solver outcomes, besides numerical failures (always handed over), that are solved
+    again by gtsam from the same initial values: any of "diverged" and "max-iterations" (the
+    iteration cap). None by default: the chain solver iterates as gtsam does, and on the
+    benchmark every solve it failed gtsam failed too (docs/rerank.md)."""
     # --- PCM and GNC baselines (anchors): deformap.consistency, deformap.methods.pcm / gnc ---
     pcm_probability: float = 0.99
     """Probability (0 < p < 1) of the chi-square bound (3 dof) below which two correspondences'

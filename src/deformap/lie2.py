@@ -124,12 +124,16 @@ def right_jacobian(xi: FloatArray) -> FloatArray:
     return out
 
 
-def right_jacobian_inverse(xi: FloatArray) -> FloatArray:
+def right_jacobian_inverse(xi: FloatArray, coefficients: tuple[FloatArray, ...] | None = None) -> FloatArray:
     """``J_r(xi)⁻¹``, (n, 3, 3): the block inverse ``[[A⁻¹, -A⁻¹ c], [0, 1]]`` of
-    :func:`right_jacobian`, with ``A⁻¹ = [[a, -b], [b, a]] / (a² + b²)``."""
+    :func:`right_jacobian`, with ``A⁻¹ = [[a, -b], [b, a]] / (a² + b²)``. ``coefficients``:
+    ``(a, b, f, g)`` of ``xi``'s angles when already known."""
     w = xi[:, 2]
-    a, b = exp_coefficients(w)
-    f, g = jacobian_coefficients(w)
+    if coefficients is None:
+        a, b = exp_coefficients(w)
+        f, g = jacobian_coefficients(w)
+    else:
+        a, b, f, g = coefficients
     c0, c1 = xi[:, 0] * f - xi[:, 1] * g, xi[:, 0] * g + xi[:, 1] * f
     det = a * a + b * b
     ia, ib = a / det, b / det
