@@ -104,13 +104,28 @@ def _config_from(values: dict):
     return Config.from_dict(kept)
 
 
-def _quality_fn():
-    for module in ("deformap.experiment.run", "deformap.benchmark.run"):
-        try:
-            return __import__(module, fromlist=["_quality"])._quality
-        except ImportError:
-            continue
-    raise ImportError("no benchmark runner with _quality in this checkout")
+def _quality(query, reference, h, config):
+    """A hypothesis's quality against ground truth; a failed solve finds nothing (every true
+    correspondence missed), as the benchmark judges it."""
+    from deformap.evaluation import Quality, evaluate_hypothesis, ground_truth_correspondences
+
+    if h.merged_query is None or h.merged_reference is None:
+        gt = ground_truth_correspondences(query.ground_truth, reference.ground_truth, config.match_radius_m)
+        return Quality(tp=0, fp=0, fn=int((gt >= 0).sum()))
+    return evaluate_hypothesis(query.ground_truth, reference.ground_truth, h.merged_query, h.merged_reference,
+                               h.correspondences, config.match_radius_m)
+
+
+def _front_end_config(method: str, config):
+    """The config a method's retrieval runs with: its registered front-end where it has one."""
+    try:
+        from deformap.methods import get_method
+    except ImportError:
+        return config
+    front_end = getattr(get_method(method), "front_end", None)
+    if front_end is None or not hasattr(config, "retrieval"):
+        return config
+    return config.replace(retrieval=front_end(config))
 
 
 class _Stages:
@@ -192,18 +207,23 @@ def _bare_gtsam_seconds(solves: list[tuple], sample: int) -> tuple[float, float,
 
 
 def run_one(name: str, query, reference, retrieval, config, methods, ratio_sample: int, evaluate: bool) -> dict:
-    """Every method on one task: seconds, solves, stage seconds, bare-gtsam ratio, ranked sets, F."""
+    """Every method on one task: seconds, solves, stage seconds, bare-gtsam ratio, ranked sets, F.
+
+    ``retrieval``: one result, or a function of a config giving the result for its front-end.
+    """
     from deformap.methods import run_method
 
-    quality = _quality_fn() if evaluate else None
-    out = {"task": name, "poses": len(query) + len(reference), "correspondences": int(len(retrieval.pairs)),
+    quality = _quality if evaluate else None
+    correspondences = retrieval(config) if callable(retrieval) else retrieval
+    out = {"task": name, "poses": len(query) + len(reference), "correspondences": int(len(correspondences.pairs)),
            "methods": {}}
     for method in methods:
+        method_retrieval = retrieval(_front_end_config(method, config)) if callable(retrieval) else retrieval
         stages = _Stages()
         stages.install()
         try:
             t0 = time.perf_counter()
-            res = run_method(method, query, reference, retrieval, config)
+            res = run_method(method, query, reference, method_retrieval, config)
             seconds = time.perf_counter() - t0
         finally:
             stages.uninstall()
@@ -237,13 +257,21 @@ def worker_main() -> None:
         task = job["task"]
         config = _config_from(job["config"])
         query, reference = _load_map(bench / task["query"]), _load_map(bench / task["reference"])
-        t0 = time.perf_counter()
-        retrieval = retrieve(query, reference, config)
-        retrieval_s = time.perf_counter() - t0
-        result = run_one(task["id"], query, reference, retrieval, config, job["methods"], job["ratio_sample"], True)
+        retrievals: dict[str, object] = {}
+        retrieval_s: dict[str, float] = {}
+
+        def retrieval_for(cfg, query=query, reference=reference, retrievals=retrievals, retrieval_s=retrieval_s):
+            key = str(getattr(cfg, "retrieval", "default"))
+            if key not in retrievals:  # once per front-end, outside the methods' time
+                t0 = time.perf_counter()
+                retrievals[key] = retrieve(query, reference, cfg)
+                retrieval_s[key] = time.perf_counter() - t0
+            return retrievals[key]
+
+        result = run_one(task["id"], query, reference, retrieval_for, config, job["methods"], job["ratio_sample"], True)
         result["retrieval_seconds"] = retrieval_s
         result["scenario"] = task.get("scenario")
-        result["pairs"] = np.asarray(retrieval.pairs).reshape(-1, 2).tolist()
+        result["pairs"] = np.asarray(retrieval_for(config).pairs).reshape(-1, 2).tolist()
         sys.stdout.write(json.dumps(result) + "\n")
         sys.stdout.flush()
 
