@@ -87,6 +87,7 @@ class _Chain:
         self.diagonal = bool(np.all(self.cov * (1.0 - np.eye(3)) == 0.0))
         self.cov_diag = np.ascontiguousarray(np.diagonal(self.cov, axis1=1, axis2=2))
         self.info_diag = np.ascontiguousarray(np.diagonal(self.info, axis1=1, axis2=2))
+        self.z_cos, self.z_sin = np.cos(self.z[:, 2]), np.sin(self.z[:, 2])
         self.dead_reckoning = se2.integrate(self.z) if self.z.size else np.zeros((1, 3))
         self.size = self.z.shape[0] + 1
 
@@ -106,18 +107,6 @@ class _Chain:
             return 0.5 * np.einsum("ni,ni->n", e * e, self.info_diag)
         return 0.5 * np.einsum("ni,nij,nj->n", e, self.info, e)
 
-    def recompose(self, core: FloatArray, lo: int, hi: int) -> FloatArray:
-        """All poses of the chain: ``core`` (poses lo..hi) and the free ends dead-reckoned from it."""
-        out = np.empty((self.size, 3))
-        out[lo : hi + 1] = core
-        dr = self.dead_reckoning
-        # x_k = x_anchor ⊕ (dr_anchor⁻¹ ⊕ dr_k): zero odometry residual along the free end.
-        if lo > 0:
-            out[:lo] = lie2.compose(core[:1], lie2.between(dr[lo : lo + 1], dr[:lo]))
-        if hi < self.size - 1:
-            out[hi + 1 :] = lie2.compose(core[-1:], lie2.between(dr[hi : hi + 1], dr[hi + 1 :]))
-        return out
-
 
 class _Plan:
     """What is fixed during one solve, as index arrays over the *core*: the query's poses between
@@ -129,7 +118,7 @@ class _Plan:
     """
 
     def __init__(self, constraints: NDArray[np.int64], query: _Chain, reference: _Chain, loop_info: FloatArray,
-                 loop_cov: FloatArray) -> None:
+                 loop_cov: FloatArray, loop_diagonal: bool) -> None:
         q_sep, r_sep = np.unique(constraints[:, 0]), np.unique(constraints[:, 1])
         self.q_lo, self.q_hi = int(q_sep[0]), int(q_sep[-1])
         self.r_lo, self.r_hi = int(r_sep[0]), int(r_sep[-1])
@@ -147,10 +136,8 @@ class _Plan:
         # as a chain's last endpoint is its last core pose).
         seg = np.searchsorted(sep_local, steps + 1) - 1
         self.seg = seg
-        seg_ids = np.unique(seg)  # segments that hold steps: all pairs of consecutive endpoints
         chain_break = q_sep.size - 1  # the (empty) "segment" from the query's last to the reference's first
-        self.seg_a = np.delete(np.arange(self.blocks - 1), chain_break)
-        assert np.array_equal(seg_ids, self.seg_a), "every segment holds steps"
+        self.seg_a = np.delete(np.arange(self.blocks - 1), chain_break)  # every other one holds steps
         self.seg_b = self.seg_a + 1
         # Renumber segments 0..S-1 in step order for the reductions.
         self.seg_of_step = np.searchsorted(self.seg_a, seg)
@@ -163,24 +150,26 @@ class _Plan:
         self.loops = constraints.shape[0]
         self.row_from = np.concatenate([steps, q_loc])
         self.row_to = np.concatenate([steps + 1, r_loc])
-        z = np.concatenate([query.z[self.q_lo : self.q_hi], reference.z[self.r_lo : self.r_hi],
-                            np.zeros((self.loops, 3))])
-        self.z = z
-        self.z_cos, self.z_sin = np.cos(z[:, 2]), np.sin(z[:, 2])
-        self.info = np.concatenate([query.info[self.q_lo : self.q_hi], reference.info[self.r_lo : self.r_hi],
-                                    np.broadcast_to(loop_info, (self.loops, 3, 3))])
-        self.cov = np.concatenate([query.cov[self.q_lo : self.q_hi], reference.cov[self.r_lo : self.r_hi]])
-        self.cov_diag = (np.concatenate([query.cov_diag[self.q_lo : self.q_hi], reference.cov_diag[self.r_lo : self.r_hi]])
-                         if query.diagonal and reference.diagonal else None)
+        ql, qh, rl, rh, loops = self.q_lo, self.q_hi, self.r_lo, self.r_hi, self.loops
+        self.z = np.concatenate([query.z[ql:qh], reference.z[rl:rh], np.zeros((loops, 3))])
+        self.z_cos = np.concatenate([query.z_cos[ql:qh], reference.z_cos[rl:rh], np.ones(loops)])
+        self.z_sin = np.concatenate([query.z_sin[ql:qh], reference.z_sin[rl:rh], np.zeros(loops)])
+        diagonal = query.diagonal and reference.diagonal and loop_diagonal
+        if diagonal:
+            # Diagonal information of every row: the cost is one dot product, Σ_eff six sums.
+            self.cov_diag = np.concatenate([query.cov_diag[ql:qh], reference.cov_diag[rl:rh]])
+            self.info_diag = np.concatenate([query.info_diag[ql:qh], reference.info_diag[rl:rh],
+                                             np.broadcast_to(np.diag(loop_info), (loops, 3))]).ravel()
+            self.cov = self.info = None
+        else:
+            self.cov_diag = self.info_diag = None
+            self.cov = np.concatenate([query.cov[ql:qh], reference.cov[rl:rh]])
+            self.info = np.concatenate([query.info[ql:qh], reference.info[rl:rh],
+                                        np.broadcast_to(loop_info, (loops, 3, 3))])
         self.q_block = np.searchsorted(q_sep, constraints[:, 0])
         self.r_block = q_sep.size + np.searchsorted(r_sep, constraints[:, 1])
         self.loop_info = loop_info
         self.loop_cov = loop_cov
-        # Diagonal information of every row (odometry with diagonal covariances, loops): the cost
-        # is then one dot product.
-        self.info_diag = (np.concatenate([query.info_diag[self.q_lo : self.q_hi], reference.info_diag[self.r_lo : self.r_hi],
-                                          np.broadcast_to(np.diag(loop_info), (self.loops, 3))]).ravel()
-                          if self.cov_diag is not None and np.all(loop_info == np.diag(np.diag(loop_info))) else None)
         # Where each 3x3 block contribution lands in the reduced (gauge-free) Hessian and gradient,
         # in the order the step concatenates them, so assembly is one bincount each.
         # Binary factors of the reduced system: each segment's effective factor on (a, b), then
@@ -246,6 +235,7 @@ class ChainSolver:
         self.reference = _Chain(reference_odometry, reference_cov)
         self.loop_cov = np.asarray(loop_cov, dtype=np.float64)
         self.loop_info = np.linalg.inv(self.loop_cov)
+        self.loop_diagonal = bool(np.all(self.loop_info == np.diag(np.diag(self.loop_info))))
         self.prior_pose = np.asarray(prior_pose, dtype=np.float64).reshape(1, 3)
         self.prior_info = np.linalg.inv(np.asarray(prior_cov, dtype=np.float64))
         self.max_iterations = max_iterations
@@ -397,7 +387,7 @@ class ChainSolver:
         the initial error; failed after ``max_iterations``.
         """
         constraints = np.asarray(constraints, dtype=np.int64).reshape(-1, 2)
-        plan = _Plan(constraints, self.query, self.reference, self.loop_info, self.loop_cov)
+        plan = _Plan(constraints, self.query, self.reference, self.loop_info, self.loop_cov, self.loop_diagonal)
         query, reference = initial.query, initial.reference
         x = np.concatenate([query[plan.q_lo : plan.q_hi + 1], reference[plan.r_lo : plan.r_hi + 1]]).astype(np.float64)
         c, s = np.cos(x[:, 2]), np.sin(x[:, 2])
@@ -430,21 +420,38 @@ class ChainSolver:
                        f"(error {err0:.6g} -> {err:.6g})", self.max_iterations, err)
 
     def _assemble(self, plan: _Plan, x: FloatArray, e: FloatArray) -> ChainValues:
-        query = self.query.recompose(x[: plan.nq], plan.q_lo, plan.q_hi)
-        reference = self.reference.recompose(x[plan.nq :], plan.r_lo, plan.r_hi)
-        # The gauge: the rigid motion that puts reference pose 0 on its prior.
-        motion = lie2.compose(self.prior_pose, se2.inverse(reference[0])[None])
-        query = lie2.compose(motion, query)
-        reference = lie2.compose(motion, reference)
-        query[:, 2] = lie2.wrap(query[:, 2])
-        reference[:, 2] = lie2.wrap(reference[:, 2])
+        """All poses from the solved core: the free ends dead-reckoned from the core's end poses
+        (``x_k = x_end ⊕ dr_end⁻¹ ⊕ dr_k``, zero odometry residual), then the rigid motion that
+        puts reference pose 0 on its prior, each as one composition per pose."""
+        qx, rx = x[: plan.nq], x[plan.nq :]
+        dq, dr = self.query.dead_reckoning, self.reference.dead_reckoning
+        # Reference pose 0 before the gauge motion, and the motion itself.
+        r0 = lie2.compose(rx[:1], lie2.between(dr[plan.r_lo : plan.r_lo + 1], dr[:1])) if plan.r_lo else rx[:1]
+        motion = lie2.compose(self.prior_pose, se2.inverse(r0[0])[None])
+
+        def place(chain_x, dead, lo, hi, size):
+            out = np.empty((size, 3))
+            out[lo : hi + 1] = lie2.compose(motion, chain_x)
+            if lo > 0:
+                anchor = lie2.compose(lie2.compose(motion, chain_x[:1]), se2.inverse(dead[lo])[None])
+                out[:lo] = lie2.compose(anchor, dead[:lo])
+            if hi < size - 1:
+                anchor = lie2.compose(lie2.compose(motion, chain_x[-1:]), se2.inverse(dead[hi])[None])
+                out[hi + 1 :] = lie2.compose(anchor, dead[hi + 1 :])
+            out[:, 2] = lie2.wrap(out[:, 2])
+            return out
+
+        query = place(qx, dq, plan.q_lo, plan.q_hi, self.query.size)
+        reference = place(rx, dr, plan.r_lo, plan.r_hi, self.reference.size)
         # The solution's step costs: the core's from its last residuals, zero on the free ends.
         costs = []
         for chain, lo, hi, rows in ((self.query, plan.q_lo, plan.q_hi, slice(0, plan.nq - 1)),
                                     (self.reference, plan.r_lo, plan.r_hi, slice(plan.nq - 1, plan.steps))):
             step = np.zeros(chain.size - 1)
             er = e[rows]
-            info = chain.info[lo:hi]
-            step[lo:hi] = 0.5 * np.einsum("ni,nij,nj->n", er, info, er)
+            if chain.diagonal:
+                step[lo:hi] = 0.5 * np.einsum("ni,ni->n", er * er, chain.info_diag[lo:hi])
+            else:
+                step[lo:hi] = 0.5 * np.einsum("ni,nij,nj->n", er, chain.info[lo:hi], er)
             costs.append(np.concatenate([[0.0], np.cumsum(step)]))
         return ChainValues(query, reference, (costs[0], costs[1]))

@@ -149,7 +149,8 @@ class MergedPoseGraph:
         self._reference_origin = np.asarray(reference.poses[0], dtype=np.float64)
         self._reference_estimate = np.asarray(reference.poses, dtype=np.float64)
         self._reference_values: gtsam.Values | None = None
-        self.base = self._shared_factors(query, reference)
+        self._maps = (query, reference)
+        self._base: gtsam.NonlinearFactorGraph | None = None
         self.chain = ChainSolver(
             query.odometry, query.odometry_cov, reference.odometry, reference.odometry_cov,
             np.diag([config.loop_sigma_xy_m**2, config.loop_sigma_xy_m**2, config.loop_sigma_theta_rad**2]),
@@ -163,6 +164,14 @@ class MergedPoseGraph:
         """Chain solves handed over to gtsam."""
         self.iterations = 0
         """Solver iterations over all solves (a handed-over solve counts both solvers')."""
+
+    @property
+    def base(self) -> gtsam.NonlinearFactorGraph:
+        """The shared factors as a gtsam graph, built on first use (the chain solver never needs
+        them unless it hands a solve over)."""
+        if self._base is None:
+            self._base = self._shared_factors(*self._maps)
+        return self._base
 
     def _shared_factors(self, query: Map, reference: Map) -> gtsam.NonlinearFactorGraph:
         graph = gtsam.NonlinearFactorGraph()
