@@ -9,6 +9,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
+from deformap.config_checks import check_field_types, tuple_fields
 from deformap.errors import ConfigError
 from deformap.odometry import OdometryNoise
 
@@ -76,13 +77,25 @@ class Config:
     """Solver of the merged pose graph's Gauss-Newton: "chain" (our exact solver exploiting the two
     odometry chains, docs/rerank.md; it hands a solve it cannot finish over to gtsam) or "gtsam"
     (gtsam's own Gauss-Newton, the reference). Levenberg-Marquardt always runs in gtsam."""
-    solver_handover: tuple[str, ...] = ("diverged", "max-iterations")
-    """Chain-solver outcomes, besides numerical failures, that are solved again by gtsam from the
-    same initial values: any of "diverged" and "max-iterations" (the iteration cap)."""
+    solver_handover: tuple[str, ...] = ()
+    """Chain-solver outcomes, besides numerical failures (always handed over), that are solved
+    again by gtsam from the same initial values: any of "diverged" and "max-iterations" (the
+    iteration cap). None by default: the chain solver iterates as gtsam does, and on the
+    benchmark every solve it failed gtsam failed too (docs/rerank.md)."""
     # --- PCM and GNC baselines (anchors): deformap.consistency, deformap.methods.pcm / gnc ---
     pcm_probability: float = 0.99
     """Probability (0 < p < 1) of the chi-square bound (3 dof) below which two correspondences'
-    cycle error (squared Mahalanobis norm, dimensionless) counts as pairwise consistent."""
+    cycle error (squared Mahalanobis norm, dimensionless) counts as pairwise consistent; GNC's
+    inlier bound on a loop's whitened residual is the same quantile."""
+    pcm_cliques: int = 10
+    """Hypotheses of pcm: the maximum clique, then the maximum clique of the pairs left, and so on."""
+    pcm_clique_budget: int = 5_000
+    """Work cap of pcm's exact maximum-clique searches on one task: maximal cliques they may
+    enumerate together (a count, not seconds, so results do not depend on the machine's load);
+    after that pcm takes greedy cliques and flags them."""
+    gnc_max_candidates: int = 500
+    """Loop candidates of one gnc run: all of C up to this many pairs, else this many pairs of C
+    closest together in the seed's rigid alignment (keeps dense C tractable)."""
     # --- robust method (deformap.methods.robust; docs/robust.md gives the measurement behind each default) ---
     robust_consistency: bool = True
     """Loops of a robust hypothesis: a pairwise-consistent subset of C holding its seed (the PCM
@@ -120,6 +133,9 @@ class Config:
     """Free-form parameters of optional components, recorded with the rest."""
 
     def __post_init__(self) -> None:
+        # Types first (integers that are not booleans, finite numbers, lists where lists are
+        # meant), so the range checks below never see a value of the wrong kind.
+        check_field_types(self)
         positive_ints = ("pca_dim", "code_bits", "per_query", "seeds", "solver_max_iterations")
         for name in positive_ints:
             value = getattr(self, name)
@@ -174,6 +190,16 @@ class Config:
             )
         if not (isinstance(self.pcm_probability, (int, float)) and 0.0 < self.pcm_probability < 1.0):
             raise ConfigError(f"config field 'pcm_probability': must be a number in (0, 1), got {self.pcm_probability!r}")
+        if not isinstance(self.pcm_cliques, int) or isinstance(self.pcm_cliques, bool) or self.pcm_cliques < 1:
+            raise ConfigError(f"config field 'pcm_cliques': must be a positive integer, got {self.pcm_cliques!r}")
+        if not isinstance(self.pcm_clique_budget, int) or isinstance(self.pcm_clique_budget, bool) \
+                or self.pcm_clique_budget < 0:
+            raise ConfigError(
+                f"config field 'pcm_clique_budget': must be a non-negative integer, got {self.pcm_clique_budget!r}")
+        if not isinstance(self.gnc_max_candidates, int) or isinstance(self.gnc_max_candidates, bool) \
+                or self.gnc_max_candidates < 1:
+            raise ConfigError(
+                f"config field 'gnc_max_candidates': must be a positive integer, got {self.gnc_max_candidates!r}")
         self._validate_robust()
         if not self.top_x or any((not isinstance(x, int)) or x < 1 for x in self.top_x):
             raise ConfigError(f"config field 'top_x': must be positive integers, got {self.top_x!r}")
@@ -227,10 +253,9 @@ class Config:
         if unknown:
             raise ConfigError(f"config: unknown field(s) {', '.join(unknown)}")
         values = dict(values)
-        if "top_x" in values:
-            values["top_x"] = tuple(values["top_x"])
-        if isinstance(values.get("solver_handover"), list):
-            values["solver_handover"] = tuple(values["solver_handover"])
+        for name in tuple_fields(cls):  # JSON lists -> tuples; anything else is left to the type check
+            if isinstance(values.get(name), list):
+                values[name] = tuple(values[name])
         return cls(**values)
 
     def replace(self, **changes: Any) -> Config:

@@ -149,7 +149,8 @@ class MergedPoseGraph:
         self._reference_origin = np.asarray(reference.poses[0], dtype=np.float64)
         self._reference_estimate = np.asarray(reference.poses, dtype=np.float64)
         self._reference_values: gtsam.Values | None = None
-        self.base = self._shared_factors(query, reference)
+        self._maps = (query, reference)
+        self._base: gtsam.NonlinearFactorGraph | None = None
         self.chain = ChainSolver(
             query.odometry, query.odometry_cov, reference.odometry, reference.odometry_cov,
             np.diag([config.loop_sigma_xy_m**2, config.loop_sigma_xy_m**2, config.loop_sigma_theta_rad**2]),
@@ -163,6 +164,14 @@ class MergedPoseGraph:
         """Chain solves handed over to gtsam."""
         self.iterations = 0
         """Solver iterations over all solves (a handed-over solve counts both solvers')."""
+
+    @property
+    def base(self) -> gtsam.NonlinearFactorGraph:
+        """The shared factors as a gtsam graph, built on first use (the chain solver never needs
+        them unless it hands a solve over)."""
+        if self._base is None:
+            self._base = self._shared_factors(*self._maps)
+        return self._base
 
     def _shared_factors(self, query: Map, reference: Map) -> gtsam.NonlinearFactorGraph:
         graph = gtsam.NonlinearFactorGraph()
@@ -235,14 +244,14 @@ class MergedPoseGraph:
         cons = np.asarray(constraints, dtype=np.int64).reshape(-1, 2)
         outcome = None
         if self.chain is not None and cons.shape[0] > 0:
-            q0, r0 = self.poses_from_values(initial)
-            chained = self.chain.solve(cons, q0, r0)
+            start_values = initial if isinstance(initial, ChainValues) else ChainValues(*self.poses_from_values(initial))
+            chained = self.chain.solve(cons, start_values)
             self.iterations += chained.iterations
             outcome = SolveOutcome(chained.values, chained.failed, chained.iterations, chained.initial_error,
                                    chained.final_error, time.perf_counter() - start, "chain")
             if chained.kind in self.handover_on or chained.kind in ("indeterminate", "non-finite"):
                 self.handovers += 1
-                outcome = self._gtsam_solve(cons, self.gtsam_values(q0, r0), start)
+                outcome = self._gtsam_solve(cons, self.gtsam_values(start_values.query, start_values.reference), start)
         elif self.chain is not None:
             # No constraint: the query floats (gtsam reports the indeterminate system).
             outcome = self._gtsam_solve(cons, self._as_gtsam(initial), start)
