@@ -9,6 +9,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
+from deformap.config_checks import check_field_types, tuple_fields
 from deformap.errors import ConfigError
 from deformap.odometry import OdometryNoise
 
@@ -76,9 +77,11 @@ class Config:
     """Solver of the merged pose graph's Gauss-Newton: "chain" (our exact solver exploiting the two
     odometry chains, docs/rerank.md; it hands a solve it cannot finish over to gtsam) or "gtsam"
     (gtsam's own Gauss-Newton, the reference). Levenberg-Marquardt always runs in gtsam."""
-    solver_handover: tuple[str, ...] = ("diverged", "max-iterations")
-    """Chain-solver outcomes, besides numerical failures, that are solved again by gtsam from the
-    same initial values: any of "diverged" and "max-iterations" (the iteration cap)."""
+    solver_handover: tuple[str, ...] = ()
+    """Chain-solver outcomes, besides numerical failures (always handed over), that are solved
+    again by gtsam from the same initial values: any of "diverged" and "max-iterations" (the
+    iteration cap). None by default: the chain solver iterates as gtsam does, and on the
+    benchmark every solve it failed gtsam failed too (docs/rerank.md)."""
     # --- PCM and GNC baselines (anchors): deformap.consistency, deformap.methods.pcm / gnc ---
     pcm_probability: float = 0.99
     """Probability (0 < p < 1) of the chi-square bound (3 dof) below which two correspondences'
@@ -130,6 +133,9 @@ class Config:
     """Free-form parameters of optional components, recorded with the rest."""
 
     def __post_init__(self) -> None:
+        # Types first (integers that are not booleans, finite numbers, lists where lists are
+        # meant), so the range checks below never see a value of the wrong kind.
+        check_field_types(self)
         positive_ints = ("pca_dim", "code_bits", "per_query", "seeds", "solver_max_iterations")
         for name in positive_ints:
             value = getattr(self, name)
@@ -247,10 +253,9 @@ class Config:
         if unknown:
             raise ConfigError(f"config: unknown field(s) {', '.join(unknown)}")
         values = dict(values)
-        if "top_x" in values:
-            values["top_x"] = tuple(values["top_x"])
-        if isinstance(values.get("solver_handover"), list):
-            values["solver_handover"] = tuple(values["solver_handover"])
+        for name in tuple_fields(cls):  # JSON lists -> tuples; anything else is left to the type check
+            if isinstance(values.get(name), list):
+                values[name] = tuple(values[name])
         return cls(**values)
 
     def replace(self, **changes: Any) -> Config:
