@@ -22,6 +22,7 @@ from deformap.atomic import write_json
 from deformap.experiment.nordland import END_FRAME, FIRST_FRAME
 from deformap.features.patchnorm import PatchNormSpec, patchnorm_descriptors
 from deformap.io.nordland import read_nordland
+from deformap.experiment.sources import data_root
 
 KS = (1, 5, 10)
 TOLERANCES = (0, 1, 5)
@@ -38,7 +39,7 @@ def recall_at_k(query: np.ndarray, reference: np.ndarray, tolerances: tuple[int,
 
 
 def main() -> None:
-    default_data = Path(__file__).resolve().parents[2] / "shared" / "data" / "nordland_64x32_summer_winter"
+    default_data = (data_root() or Path("no-shared-data")) / "nordland_64x32_summer_winter"
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=default_data)
     parser.add_argument("--json", type=Path, default=Path("out/nordland_retrieval.json"))

@@ -44,6 +44,7 @@ from deformap.config import Config  # noqa: E402
 from deformap.maps import Map  # noqa: E402
 from deformap.retrieval import brute_force_search, build_index, ground_truth_precision  # noqa: E402
 from deformap.retrieval.hashtable import HashTable  # noqa: E402
+from deformap.experiment.sources import data_root
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "retrieval.json"
 
@@ -140,7 +141,7 @@ def scale_check(config: Config, images: int = 2_600, dim: int = 4_096, seed: int
             "hash_top1_recall": top1(hashed), "brute_force_top1_recall": top1(exact)}
 
 
-NORDLAND_DIR = Path(__file__).resolve().parents[2] / "shared" / "data" / "nordland_64x32_summer_winter"
+NORDLAND_DIR = (data_root() or Path("no-shared-data")) / "nordland_64x32_summer_winter"
 
 
 def nordland_check(config: Config, tolerance: int = 1) -> dict[str, Any] | None:

@@ -16,6 +16,7 @@ def circuit_bench(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from deformap.experiment import build as build_mod
     from deformap.experiment.build import BuildParams, build_benchmark
     from deformap.experiment.sessions import Session
+    from deformap.experiment.sources import LoadedSessions, register_data_source, unregister_data_source
     from deformap.testing.bench import circuit_poses, grid_appearance
 
     rect = [(0, 0), (100, 0), (100, 50), (0, 50)]
@@ -23,11 +24,12 @@ def circuit_bench(tmp_path_factory: pytest.TempPathFactory) -> Path:
                 Session("b", circuit_poses(rect, laps=1.2, start_m=50.0), season=1)]
     out = tmp_path_factory.mktemp("circuit_bench")
     mp = pytest.MonkeyPatch()
-    mp.setattr(build_mod, "synthetic_sessions_for", lambda seed: sessions)
     mp.setattr(build_mod, "simulated_appearance", lambda seed: grid_appearance(seed=seed))
+    register_data_source("circuit", "two sessions round a rectangle (test only)")(lambda request: LoadedSessions(sessions))
     try:
-        build_benchmark(out, data="synthetic", config=CIRCUIT_CONFIG,
+        build_benchmark(out, data="circuit", config=CIRCUIT_CONFIG,
                         params=BuildParams(pairs=1, stride_m=50.0, min_length_m=100.0, max_length_m=200.0), seed=1)
     finally:
         mp.undo()
+        unregister_data_source("circuit")
     return out

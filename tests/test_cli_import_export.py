@@ -20,8 +20,9 @@ from deformap.io.match import write_match
 from deformap.odometry import covariances
 from deformap.testing.correspondences import brute_force
 from deformap.testing.roads import road_pair
+from deformap.experiment.sources import data_root
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+DATA = data_root() or Path("no-shared-data")
 SMALL = Config(seeds=3, keep=2, iterations=2)
 
 

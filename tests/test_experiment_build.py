@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +17,7 @@ from deformap.config import Config
 from deformap.errors import ConfigError, InputError
 from deformap.io.map import read_map
 from deformap.testing.bench import circuit_poses, grid_appearance
+from deformap.experiment.sources import data_root
 
 RECT = [(0, 0), (100, 0), (100, 50), (0, 50)]
 PARAMS = BuildParams(pairs=2, stride_m=50.0, min_length_m=100.0, max_length_m=250.0)
@@ -69,13 +70,25 @@ def test_task_maps_and_scenarios(tmp_path: Path) -> None:
     assert ref_u.metadata["season"] == seasons[unc["reference_session"]]
 
 
-def test_build_manifest_and_identical_rebuild(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(build_mod, "synthetic_sessions_for", lambda seed: small_sessions())
+@pytest.fixture()
+def rectangles() -> Iterator[str]:
+    """A data source registered for one test: the three small rectangle sessions."""
+    from deformap.experiment.sources import LoadedSessions, register_data_source, unregister_data_source
+
+    register_data_source("rectangles", "three sessions round a 100 m x 50 m rectangle (test only)")(
+        lambda request: LoadedSessions(small_sessions()))
+    try:
+        yield "rectangles"
+    finally:
+        unregister_data_source("rectangles")
+
+
+def test_build_manifest_and_identical_rebuild(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, rectangles: str) -> None:
     monkeypatch.setattr(build_mod, "simulated_appearance", lambda seed: grid_appearance(seed=seed))
-    m1 = build_benchmark(tmp_path / "one", data="synthetic", params=PARAMS, seed=5)
-    build_benchmark(tmp_path / "two", data="synthetic", params=PARAMS, seed=5)
+    m1 = build_benchmark(tmp_path / "one", data=rectangles, params=PARAMS, seed=5)
+    build_benchmark(tmp_path / "two", data=rectangles, params=PARAMS, seed=5)
     manifest = json.loads((tmp_path / "one" / "manifest.json").read_text())
-    assert manifest["seed"] == 5 and manifest["data"] == "synthetic"
+    assert manifest["seed"] == 5 and manifest["data"] == rectangles and manifest["source"] == {"name": rectangles}
     assert manifest["config"] == Config().to_dict() and manifest["build"]["pairs"] == 2
     assert manifest == m1
     for t in manifest["tasks"]:
@@ -85,23 +98,22 @@ def test_build_manifest_and_identical_rebuild(tmp_path: Path, monkeypatch: pytes
     assert len(files) == 1 + 3 * 4
     for rel in files:
         assert (tmp_path / "one" / rel).read_bytes() == (tmp_path / "two" / rel).read_bytes(), rel
-    build_benchmark(tmp_path / "three", data="synthetic", params=PARAMS, seed=6)
+    build_benchmark(tmp_path / "three", data=rectangles, params=PARAMS, seed=6)
     assert (tmp_path / "three" / files[1]).read_bytes() != (tmp_path / "one" / files[1]).read_bytes()
 
 
 def test_bad_inputs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     with pytest.raises(ConfigError):
         BuildParams(pairs=0)
-    with pytest.raises(InputError, match="unknown --data"):
+    with pytest.raises(InputError, match="unknown --data 'mars'; choose one of synthetic, nclt-gps, kitti"):
         build_benchmark(tmp_path, data="mars")
-    monkeypatch.setitem(sys.modules, "deformap.experiment.nordland", None)
-    with pytest.raises(InputError, match="Nordland builder"):
-        build_benchmark(tmp_path, data="nordland")
+    with pytest.raises(InputError, match="--descriptors: the kitti data source takes no descriptor files"):
+        build_benchmark(tmp_path, data="kitti", descriptor_dir=tmp_path)
     with pytest.raises(InputError, match="no manifest"):
         build_mod.load_manifest(tmp_path / "nothing")
 
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+DATA = data_root() or Path("no-shared-data")
 
 
 @pytest.mark.skipif(not (DATA / "kitti_odometry_poses" / "poses").is_dir(), reason="shared KITTI poses absent")
@@ -141,3 +153,20 @@ def test_cli_bench_usage_errors(tmp_path: Path) -> None:
     with pytest.raises(SystemExit) as info:
         main(["bench", "--build", str(tmp_path / "b"), "--data", "kitti", "--data-dir", str(tmp_path / "none")])
     assert info.value.code == 2
+
+
+def test_data_folder_from_the_option_the_environment_or_the_checkout(tmp_path: Path,
+                                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    from deformap.experiment import sources
+
+    kitti = sources.get_data_source("kitti")
+    assert sources.source_folder(kitti, tmp_path / "mine") == tmp_path / "mine"
+    assert sources.source_folder(sources.get_data_source("synthetic")) is None
+    monkeypatch.setenv(sources.DATA_DIR_ENV, str(tmp_path / "data"))
+    assert sources.source_folder(kitti) == tmp_path / "data" / "kitti_odometry_poses"
+    monkeypatch.delenv(sources.DATA_DIR_ENV)
+    monkeypatch.setattr(sources, "checkout_data_dir", lambda: tmp_path / "shared")
+    assert sources.source_folder(kitti) == tmp_path / "shared" / "kitti_odometry_poses"
+    monkeypatch.setattr(sources, "checkout_data_dir", lambda: None)
+    with pytest.raises(InputError, match="--data-dir DIR .*DEFORMAP_DATA_DIR"):
+        sources.source_folder(kitti)

@@ -22,8 +22,9 @@ from deformap.config import Config
 from deformap.errors import InputError
 from deformap.features.patchnorm import patchnorm_descriptors
 from deformap.io.map import read_map
+from deformap.experiment.sources import data_root
 
-REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "nordland_64x32_summer_winter"
+REAL = (data_root() or Path("no-shared-data")) / "nordland_64x32_summer_winter"
 
 
 @pytest.fixture(scope="module")

@@ -17,8 +17,9 @@ from deformap.io.nclt import list_cam5_images, read_ground_truth, read_odometry
 from deformap.io.nclt_gps import read_nclt_gps
 from deformap.maps import Map
 from deformap.odometry import exact_odometry
+from deformap.experiment.sources import data_root
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+DATA = data_root() or Path("no-shared-data")
 T0 = 1326030975784970  # an NCLT utime (microseconds)
 
 

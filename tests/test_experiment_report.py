@@ -7,7 +7,7 @@ from typing import Any
 
 import pytest
 
-from deformap.experiment.report import PAPER_RESULTS, aggregate, findings, pair_of, table_markdown
+from deformap.experiment.report import PAPER_RESULTS, aggregate, findings, task_pair_id, table_markdown
 from deformap.plotting.bench import pick_gallery, plot_per_task_f1
 
 
@@ -74,9 +74,9 @@ def test_per_task_plot_and_gallery_choice(tmp_path: Path) -> None:
 
 
 def test_pair_of_a_task() -> None:
-    assert pair_of({"id": "q01_r03_00_precise", "pair": "q01_r03_00", "scenario": "precise"}) == "q01_r03_00"
-    assert pair_of({"id": "nordland-004-uncertain", "scenario": "uncertain"}) == "nordland-004"
-    assert pair_of({"id": "x", "scenario": "precise"}) == "x"
+    assert task_pair_id({"id": "q01_r03_00_precise", "pair": "q01_r03_00", "scenario": "precise"}) == "q01_r03_00"
+    assert task_pair_id({"id": "nordland-004-uncertain", "scenario": "uncertain"}) == "nordland-004"
+    assert task_pair_id({"id": "x", "scenario": "precise"}) == "x"
 
 
 def test_findings_per_x() -> None:

@@ -98,9 +98,11 @@ def test_any_executor_runs_the_benchmark(built: Path, tmp_path: Path) -> None:
 
     bench = fresh(built, tmp_path)
     reference = fresh(built, tmp_path / "inline")
-    run_benchmark(reference, jobs=1)
+    # the paper's methods: deterministic whatever the load (a method with a wall-clock budget may not be)
+    paper = ("naive", "single", "multiple")
+    run_benchmark(reference, jobs=1, methods=paper)
     with ThreadPoolExecutor(max_workers=2) as pool:
-        summary = run_benchmark(bench, executor=pool)
+        summary = run_benchmark(bench, executor=pool, methods=paper)
     assert len(summary.computed) == 4
     for task_id in summary.computed:
         a = json.loads(task_file(bench, task_id).read_text())["methods"]

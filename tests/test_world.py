@@ -62,7 +62,7 @@ def test_same_seed_same_world_other_seed_differs(world):
 
 def test_same_place_in_another_season_is_retrievable(world):
     # Cross-season: the nearest descriptor is often at the same place, far more often than chance.
-    from deformap.synthetic.calibration import retrieval_statistics
+    from deformap.experiment.calibration import retrieval_statistics
 
     from scipy.spatial import cKDTree
 

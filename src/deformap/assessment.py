@@ -15,11 +15,11 @@ import numpy as np
 
 from deformap.config import Config
 from deformap.errors import InputError
-from deformap.evaluation import Quality, TopXSummary, evaluate_hypothesis, ground_truth_correspondences, top_x_means
+from deformap.evaluation import Quality, evaluate_hypothesis, ground_truth_correspondences
 from deformap.maps import Map
 
 
-class Judged(Protocol):
+class JudgeableHypothesis(Protocol):
     """What the assessment reads of a hypothesis (a live one or one read from a match file)."""
 
     merged_query: np.ndarray | None
@@ -36,7 +36,7 @@ def require_ground_truth(query: Map, reference: Map) -> tuple[np.ndarray, np.nda
     return query.ground_truth, reference.ground_truth  # type: ignore[return-value]
 
 
-def ranked_qualities(query: Map, reference: Map, hypotheses: Iterable[Judged], config: Config) -> list[Quality]:
+def ranked_qualities(query: Map, reference: Map, hypotheses: Iterable[JudgeableHypothesis], config: Config) -> list[Quality]:
     """Quality of each hypothesis, in rank order, up to the first one that cannot be judged.
 
     A hypothesis can be judged when it has merged poses or failed (then it scores 0). A match
@@ -63,8 +63,3 @@ def ranked_qualities(query: Map, reference: Map, hypotheses: Iterable[Judged], c
         out.append(evaluate_hypothesis(query_gt, reference_gt, h.merged_query, h.merged_reference,
                                        h.correspondences, radius))
     return out
-
-
-def summarise(query: Map, reference: Map, hypotheses: Iterable[Judged], config: Config) -> TopXSummary:
-    """Means of precision, recall and F over the top-X hypotheses (X from ``config.top_x``)."""
-    return top_x_means(ranked_qualities(query, reference, hypotheses, config), config.top_x)

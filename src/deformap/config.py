@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from deformap.errors import ConfigError
+from deformap.kinds import Handover, Optimizer, Solver, names
 from deformap.odometry import OdometryNoise
 
 RETRIEVAL_FRONT_ENDS: tuple[str, ...] = ("paper", "exact")
@@ -125,15 +126,15 @@ class Config:
             raise ConfigError(
                 f"config field 'retrieval': must be one of {', '.join(RETRIEVAL_FRONT_ENDS)}, got {self.retrieval!r}"
             )
-        if self.solver_optimizer not in ("gauss-newton", "levenberg-marquardt"):
+        if self.solver_optimizer not in names(Optimizer):
             raise ConfigError(
                 "config field 'solver_optimizer': must be 'gauss-newton' or 'levenberg-marquardt', "
                 f"got {self.solver_optimizer!r}"
             )
-        if self.solver not in ("chain", "gtsam"):
+        if self.solver not in names(Solver):
             raise ConfigError(f"config field 'solver': must be 'chain' or 'gtsam', got {self.solver!r}")
         if not isinstance(self.solver_handover, tuple) or any(
-            h not in ("diverged", "max-iterations") for h in self.solver_handover
+            h not in names(Handover) for h in self.solver_handover
         ):
             raise ConfigError(
                 "config field 'solver_handover': must be a list of 'diverged' and 'max-iterations', "

@@ -18,11 +18,10 @@ from numpy.typing import ArrayLike, NDArray
 
 from deformap import scoring, se2
 from deformap.config import Config
+from deformap.kinds import Origin
 from deformap.maps import Map
 from deformap.posegraph import MergedPoseGraph, SolveOutcome
 
-SEED = "seed"
-CHILD = "child"
 
 
 class CorrespondenceSet(Protocol):
@@ -85,7 +84,7 @@ class Hypothesis:
     seed_distance: float
     parent: int | None = None
     added: tuple[int, int] | None = None
-    origin: str = SEED
+    origin: str = Origin.SEED
     generation: int = 0
     failed: str | None = None
     solve_iterations: int = 0
@@ -177,7 +176,7 @@ def child(
     outcome: SolveOutcome = graph.solve(constraints, initial)  # type: ignore[arg-type]
     common = dict(
         index=index, constraints=_frozen(constraints, np.int64), seed_pair=parent.seed_pair,
-        seed_distance=parent.seed_distance, parent=parent.index, added=(q, r), origin=CHILD,
+        seed_distance=parent.seed_distance, parent=parent.index, added=(q, r), origin=Origin.CHILD,
         generation=parent.generation + 1, solve_iterations=outcome.iterations, solve_seconds=outcome.seconds,
     )
     if outcome.values is None:

@@ -142,10 +142,6 @@ class Map:
         """Dimension D of the image descriptors."""
         return int(self.descriptors.shape[1])
 
-    @property
-    def has_ground_truth(self) -> bool:
-        return self.ground_truth is not None
-
     def length_m(self) -> float:
         """Route length in metres (ground truth where known, else the estimate)."""
         track = self.ground_truth if self.ground_truth is not None else self.poses

@@ -11,36 +11,25 @@ from typing import Any
 from deformap.config import Config
 from deformap.maps import Map
 from deformap.methods import RankedHypotheses, run_method
+from deformap.retrieval import RetrievalResult, retrieve
 
 
 @dataclass(frozen=True)
 class MatchOutcome:
     """The retrieval result and the ranked hypotheses of one match."""
 
-    retrieval: Any
+    retrieval: RetrievalResult
     ranked: RankedHypotheses
 
 
 def match(query: Map, reference: Map, method: str = "multiple", config: Config | None = None,
           brute_force: bool | None = None) -> MatchOutcome:
     """Retrieve image correspondences (SPEC section 2) and rank hypotheses with ``method``."""
-    from deformap.retrieval import retrieve
-
     config = config or Config()
     retrieval = retrieve(query, reference, config, brute_force=brute_force)
     return MatchOutcome(retrieval=retrieval, ranked=run_method(method, query, reference, retrieval, config))
 
 
-def retrieval_summary(retrieval: Any) -> dict[str, Any]:
+def retrieval_summary(retrieval: RetrievalResult) -> dict[str, Any]:
     """The facts of a retrieval result worth recording beside the hypotheses."""
-    if hasattr(retrieval, "to_dict"):
-        return dict(retrieval.to_dict())
-    out: dict[str, Any] = {
-        "correspondences": int(len(retrieval.pairs)),
-        "seeds": [[int(q), int(r), float(d)] for (q, r), d in zip(retrieval.seeds.tolist(), retrieval.seed_distances.tolist())],
-    }
-    for name in ("queries", "queries_with_candidates", "buckets_probed", "candidates_compared", "buckets_dropped"):
-        value = getattr(retrieval, name, None)
-        if isinstance(value, (int, float)):
-            out[name] = value
-    return out
+    return dict(retrieval.to_dict())

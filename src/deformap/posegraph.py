@@ -28,7 +28,6 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from enum import Enum
 
 import gtsam
 import numpy as np
@@ -36,6 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from deformap.chainsolver import ChainSolver, ChainValues
 from deformap.config import Config
+from deformap.kinds import Optimizer, Solver
 from deformap.maps import Map
 
 PRIOR_SIGMA_XY_M = 1e-4
@@ -53,13 +53,6 @@ DIVERGENCE_TOL = 1e-6
 INDETERMINATE = "indeterminate linear system"
 DEFAULT_ORDERING = "COLAMD"
 DEFAULT_LINEAR_SOLVER = "MULTIFRONTAL_CHOLESKY"
-
-
-class Optimizer(str, Enum):
-    """Nonlinear least-squares optimizer of the merged pose graph."""
-
-    GAUSS_NEWTON = "gauss-newton"
-    LEVENBERG_MARQUARDT = "levenberg-marquardt"
 
 
 @dataclass(frozen=True)
@@ -142,7 +135,7 @@ class MergedPoseGraph:
         self.optimizer = Optimizer(config.solver_optimizer)
         self.max_iterations = config.solver_max_iterations
         # The chain solver is exact Gauss-Newton; Levenberg-Marquardt stays gtsam's.
-        self.use_chain = config.solver == "chain" and self.optimizer is Optimizer.GAUSS_NEWTON
+        self.use_chain = config.solver == Solver.CHAIN and self.optimizer is Optimizer.GAUSS_NEWTON
         self.handover_on = frozenset(config.solver_handover)
         self.loop_noise = _diagonal_noise(config.loop_sigma_xy_m, config.loop_sigma_theta_rad)
         self.identity = gtsam.Pose2()

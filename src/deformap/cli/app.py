@@ -34,14 +34,7 @@ def cli() -> None:
 
 def _register_commands() -> None:
     for name in COMMAND_MODULES:
-        full = f"deformap.cli.{name}"
-        try:
-            module = importlib.import_module(full)
-        except ModuleNotFoundError as exc:
-            if exc.name == full:  # a command not built yet
-                continue
-            raise
-        module.register(cli)
+        importlib.import_module(f"deformap.cli.{name}").register(cli)
 
 
 _register_commands()

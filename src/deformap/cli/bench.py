@@ -7,7 +7,7 @@ from typing import Any
 
 import click
 
-from deformap.cli.common import config_option, console, load_config
+from deformap.cli.common import config_option, console, data_source_option, load_config
 
 
 @click.command(name="bench")
@@ -17,10 +17,10 @@ from deformap.cli.common import config_option, console, load_config
               help="Run every task of the benchmark in DIR; writes DIR/tasks/, DIR/results.json, DIR/report.md.")
 @click.option("--report", "report_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Only (re)write the report of a finished run in DIR.")
-@click.option("--data", type=click.Choice(["synthetic", "nclt-gps", "kitti", "nordland", "nclt"]),
-              default="synthetic", show_default=True, help="Where the sessions come from (with --build).")
+@data_source_option(default="synthetic", lead="Where the sessions come from (with --build): ")
 @click.option("--data-dir", type=click.Path(file_okay=False, path_type=Path), default=None,
-              help="Data folder for nclt-gps, kitti, nordland and nclt (default: the shared data beside the checkout).")
+              help="The data source's own folder (default: its folder inside $DEFORMAP_DATA_DIR, else, in a "
+                   "source checkout, inside ../shared/data).")
 @click.option("--descriptors", "descriptor_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="nclt: folder of <date>.npz descriptor files (from `deformap features`) instead of simulated appearance.")
 @click.option("--pairs", type=int, default=10, show_default=True, help="Tasks kept per ordered session pair.")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -117,44 +118,71 @@ def check_output_folder(path: Path | None, option: str) -> None:
     _probe_folder(path, option, path)
 
 
-class RegisteredMethod(click.Choice):
-    """``click.Choice`` over the registered methods, read when the option is shown or parsed
-    (not when the command is defined), so a method registered later is offered too."""
+class RegistryChoice(click.Choice):
+    """``click.Choice`` over a registry's names, read when the option is shown or parsed (not
+    when the command is defined), so a name registered later is offered too."""
 
-    def __init__(self) -> None:  # no fixed list: see ``choices``
+    def __init__(self, names: Callable[[], tuple[str, ...]]) -> None:  # no fixed list: see ``choices``
+        self._names = names
         self.case_sensitive = True
 
     @property
     def choices(self) -> tuple[str, ...]:  # type: ignore[override]
-        from deformap.methods import method_names
-
-        return method_names()
+        return self._names()
 
     @choices.setter
     def choices(self, _value: Any) -> None:  # click's Choice.__init__ assigns it; the registry decides
         pass
 
 
-class MethodHelpOption(click.Option):
-    """An option whose help lists each registered method with its one-line description."""
+class RegistryHelpOption(click.Option):
+    """An option whose help lists each registered name with its one-line description."""
 
-    def __init__(self, *args: Any, lead: str = "", **kwargs: Any) -> None:
-        self._lead = lead
+    def __init__(self, *args: Any, listing: Callable[[], list[tuple[str, str]]], lead: str = "",
+                 **kwargs: Any) -> None:
+        self._listing, self._lead = listing, lead
         super().__init__(*args, **kwargs)
 
     @property
     def help(self) -> str:  # type: ignore[override]
-        from deformap.methods import get_method, method_names
-
-        listed = "; ".join(f"{n}: {get_method(n).description}" for n in method_names())
-        return f"{self._lead}{listed}."
+        return self._lead + "; ".join(f"{name}: {description}" for name, description in self._listing()) + "."
 
     @help.setter
     def help(self, _value: Any) -> None:
         pass
 
 
+def _method_names() -> tuple[str, ...]:
+    from deformap.methods import method_names
+
+    return method_names()
+
+
+def _method_listing() -> list[tuple[str, str]]:
+    from deformap.methods import get_method, method_names
+
+    return [(n, get_method(n).description) for n in method_names()]
+
+
 def method_option(default: str, lead: str = "") -> Any:
     """Add ``--method NAME``: one of the registered methods (the help lists them)."""
-    return click.option("--method", cls=MethodHelpOption, lead=lead, type=RegisteredMethod(), default=default,
-                        show_default=True)
+    return click.option("--method", cls=RegistryHelpOption, listing=_method_listing, lead=lead,
+                        type=RegistryChoice(_method_names), default=default, show_default=True)
+
+
+def _source_names() -> tuple[str, ...]:
+    from deformap.experiment.sources import data_source_names
+
+    return data_source_names()
+
+
+def _source_listing() -> list[tuple[str, str]]:
+    from deformap.experiment.sources import data_source_names, get_data_source
+
+    return [(n, get_data_source(n).description) for n in data_source_names()]
+
+
+def data_source_option(default: str, lead: str = "") -> Any:
+    """Add ``--data NAME``: one of the registered benchmark data sources (the help lists them)."""
+    return click.option("--data", cls=RegistryHelpOption, listing=_source_listing, lead=lead,
+                        type=RegistryChoice(_source_names), default=default, show_default=True)

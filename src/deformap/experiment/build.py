@@ -36,12 +36,13 @@ from deformap.experiment.tasks import (
 )
 from deformap.config import Config
 from deformap.errors import ConfigError, InputError
+from deformap.kinds import Scenario, names
 from deformap.maps import Map
 from deformap.odometry import exact_odometry, simulate_odometry
 
 MANIFEST = "manifest.json"
-SCENARIOS = ("uncertain", "precise")
-DATA_SOURCES = ("synthetic", "nclt-gps", "kitti", "nordland", "nclt")
+SCENARIOS = names(Scenario)
+"""The scenarios' names, in table order (:class:`deformap.kinds.Scenario`)."""
 
 Describe = Callable[[NDArray[np.float64], int, np.random.Generator], NDArray[np.float32]]
 """Simulated appearance: (world poses (N, 3), season, rng) -> (N, D) float32 descriptors."""
@@ -205,10 +206,10 @@ def write_pair_maps(
                           {"role": "query", "season": qs.season}),
         "reference_uncertain": task_map(rs, planned.reference_range, f"{pair_id}_reference_uncertain",
                                         simulate_odometry(r_gt, noise, _rng(seed, pair_number, 3)), r_desc,
-                                        {"role": "reference", "scenario": "uncertain", "season": r_season}),
+                                        {"role": "reference", "scenario": Scenario.UNCERTAIN.value, "season": r_season}),
         "reference_precise": task_map(rs, planned.reference_range, f"{pair_id}_reference_precise",
                                       exact_odometry(r_gt), r_desc,
-                                      {"role": "reference", "scenario": "precise", "season": r_season}),
+                                      {"role": "reference", "scenario": Scenario.PRECISE.value, "season": r_season}),
     }
     paths = {}
     for key, m in maps.items():
@@ -218,7 +219,9 @@ def write_pair_maps(
     return paths
 
 
-def _safe(name: str) -> str:
+def _id_part(name: str) -> str:
+    """A session name as part of a task id (and its file names): other characters than letters,
+    digits, '-' and '.' become '-'."""
     return "".join(c if c.isalnum() or c in "-." else "-" for c in name)
 
 
@@ -242,7 +245,7 @@ def build_tasks(
     for number, p in enumerate(planned):
         k = counters.get((p.query_session, p.reference_session), 0)
         counters[(p.query_session, p.reference_session)] = k + 1
-        pair_id = f"q{_safe(p.query_session)}_r{_safe(p.reference_session)}_{k:02d}"
+        pair_id = f"q{_id_part(p.query_session)}_r{_id_part(p.reference_session)}_{k:02d}"
         paths = write_pair_maps(out_dir, pair_id, number, p, by_name, config, seed, describe)
         q_len = _length(by_name[p.query_session], p.query_range)
         r_len = _length(by_name[p.reference_session], p.reference_range)
@@ -283,7 +286,7 @@ def session_pair_summary(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Per ordered session pair: number of tasks (pairs), mean query/reference length and overlap (m)."""
     groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for r in records:
-        if r.get("scenario", "uncertain") != "uncertain":
+        if r.get("scenario", Scenario.UNCERTAIN) != Scenario.UNCERTAIN:
             continue
         groups.setdefault((str(r.get("query_session")), str(r.get("reference_session"))), []).append(r)
     out = []
@@ -297,14 +300,6 @@ def session_pair_summary(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
             "mean_reference_poses": round(float(np.mean([r.get("reference_poses", np.nan) for r in rs])), 1),
         })
     return out
-
-
-def default_data_dir(data: str) -> Path:
-    """Where the shared real data sits beside a source checkout (``<repo>/../shared/data/...``)."""
-    root = Path(__file__).resolve().parents[4] / "shared" / "data"
-    folder = {"nclt-gps": "nclt_gps_2012-01-08", "kitti": "kitti_odometry_poses",
-              "nordland": "nordland_64x32_summer_winter", "nclt": "nclt"}.get(data, data)
-    return root / folder
 
 
 def simulated_appearance(seed: int) -> Describe:
@@ -331,42 +326,35 @@ def build_benchmark(
     """Build a benchmark into ``out_dir`` and write ``out_dir/manifest.json``; returns the manifest.
 
     Args:
-        data: "synthetic" (the built-in campus), "nclt-gps" (NCLT 2012-01-08 GPS log in time
-            windows), "kitti" (sequences 00, 02, 05, 06, 09), "nclt" (NCLT ground truth, real
-            descriptors with ``descriptor_dir``) or "nordland".
-        data_dir: the data folder (default: the shared data beside the checkout).
+        data: a registered data source (:func:`deformap.experiment.sources.data_source_names`:
+            "synthetic", "nclt-gps", "kitti", "nordland", "nclt", ...).
+        data_dir: the source's data folder (default: see :mod:`deformap.experiment.sources`).
+        descriptor_dir: real descriptor files, for a source that accepts them (nclt).
         seed: seeds the world (synthetic), the appearance and the odometry noise.
     """
+    from deformap.experiment.sources import LoadedSessions, SourceRequest, get_data_source, source_folder
+
     config = config or Config()
     params = params or BuildParams()
     out = Path(out_dir)
-    if data not in DATA_SOURCES:
-        raise InputError(f"unknown --data {data!r}; choose one of {', '.join(DATA_SOURCES)}")
-    folder = Path(data_dir) if data_dir is not None else default_data_dir(data)
-    source: dict[str, Any] = {"name": data}
-    if data != "synthetic":
-        source["data_dir"] = folder.name
-    if data == "nordland":
-        records, summary = _nordland(out, config, seed, params.pairs, folder), {}
-        summary["session_pairs"] = session_pair_summary(records)
-    else:
-        same_session = False
-        if data == "synthetic":
-            sessions = synthetic_sessions_for(seed)
-        elif data == "nclt-gps":
-            from deformap.experiment.sessions import gps_sessions
-
-            sessions, source["gps"] = gps_sessions(folder, params.gps_windows)
-        elif data == "kitti":
-            from deformap.experiment.sessions import kitti_sessions
-
-            sessions, same_session = kitti_sessions(folder), True
-        else:
-            from deformap.experiment.sessions import nclt_sessions
-
-            sessions = nclt_sessions(folder, descriptor_dir=None if descriptor_dir is None else Path(descriptor_dir))
+    source = get_data_source(data)
+    if descriptor_dir is not None and not source.accepts_descriptors:
+        raise InputError(f"--descriptors: the {data} data source takes no descriptor files")
+    folder = source_folder(source, data_dir)
+    request = SourceRequest(out=out, config=config, pairs=params.pairs, gps_windows=params.gps_windows, seed=seed,
+                            folder=folder, descriptor_dir=None if descriptor_dir is None else Path(descriptor_dir))
+    facts: dict[str, Any] = {"name": data}
+    if folder is not None:
+        facts["data_dir"] = folder.name
+    loaded = source.load(request)
+    if isinstance(loaded, LoadedSessions):
+        facts.update(loaded.facts)
+        sessions = loaded.sessions
         describe = None if all(s.descriptors is not None for s in sessions) else simulated_appearance(seed)
-        records, summary = build_tasks(out, sessions, config, params, seed, describe, same_session)
+        records, summary = build_tasks(out, sessions, config, params, seed, describe, loaded.same_session)
+    else:
+        records = loaded.records
+        summary = {**loaded.summary, "session_pairs": session_pair_summary(records)}
     if not records:
         raise InputError(f"{data}: no task with a positive view overlap was found")
     manifest = {
@@ -376,7 +364,7 @@ def build_benchmark(
         "config": config.to_dict(),
         "data": data,
         "build": params.to_dict(),
-        "source": source,
+        "source": facts,
         "covisibility_rule": (
             f"two poses see the same place iff closer than {params.covis_radius_m} m in ground truth "
             f"and facing directions less than {params.covis_max_angle_deg} deg apart"
@@ -386,23 +374,6 @@ def build_benchmark(
     }
     write_json(out / MANIFEST, manifest)
     return manifest
-
-
-def synthetic_sessions_for(seed: int) -> list[Session]:
-    """The synthetic campus sessions (kept as a seam so tests can substitute small sessions)."""
-    from deformap.experiment.sessions import synthetic_sessions
-
-    return synthetic_sessions(seed)
-
-
-def _nordland(out: Path, config: Config, seed: int, pairs: int, data_dir: Path) -> list[dict[str, Any]]:
-    try:
-        from deformap.experiment.nordland import build_nordland
-    except ModuleNotFoundError as exc:
-        if exc.name in ("deformap.experiment.nordland",):
-            raise InputError("--data nordland: the Nordland builder (deformap.experiment.nordland) is not installed") from None
-        raise
-    return build_nordland(out, config, seed, pairs, data_dir)
 
 
 def load_manifest(bench_dir: str | Path) -> dict[str, Any]:

@@ -45,6 +45,7 @@ from numpy.typing import NDArray
 from deformap import se2
 from deformap.config import Config
 from deformap.errors import InputError
+from deformap.kinds import Scenario
 from deformap.features.patchnorm import PatchNormSpec, patchnorm_descriptors
 from deformap.io.map import write_map
 from deformap.io.nordland import DATA_FILE, DATASET, read_nordland
@@ -186,7 +187,7 @@ def build_nordland(out_dir: Path, config: Config, seed: int, pairs: int, data_di
             "descriptor": spec.record(),
             **geometry,
         }
-        for scenario, r_odo in (("uncertain", r_noisy), ("precise", exact_odometry(truth[r0:r1]))):
+        for scenario, r_odo in ((Scenario.UNCERTAIN.value, r_noisy), (Scenario.PRECISE.value, exact_odometry(truth[r0:r1]))):
             task_id = f"nordland-{number:03d}-{scenario}"
             meta = {"source": "nordland", "task": task_id, "scenario": scenario, **geometry}
             query = _window_map(f"{task_id}-query", QUERY_SEASON, (q0, q1), truth, descriptors[QUERY_SEASON],

@@ -16,6 +16,7 @@ from deformap.atomic import write_json, write_text
 from deformap.experiment.build import SCENARIOS
 from deformap.experiment.run import load_results
 from deformap.config import Config
+from deformap.kinds import Scenario
 from deformap.experiment.summary import method_means, prf_table
 
 PAPER_CITATION = (
@@ -50,7 +51,7 @@ SIMILAR_F = 0.05
 """Two F-measures within this are "about equal" (single ≈ multiple; multiple insensitive to X)."""
 
 
-def pair_of(task: dict[str, Any]) -> str:
+def task_pair_id(task: dict[str, Any]) -> str:
     """The query/reference pair a task belongs to (its id less the scenario, where no "pair" key)."""
     if "pair" in task:
         return str(task["pair"])
@@ -112,7 +113,7 @@ def findings(scenarios: dict[str, Any]) -> dict[str, Any]:
             "multiple_f_spread_over_x": round(spread, 4),
             "multiple_insensitive_to_x": spread <= SIMILAR_F,
         }
-        main_finding = order_ok if sc == "uncertain" else res["single_about_multiple_gt_naive"]
+        main_finding = order_ok if sc == Scenario.UNCERTAIN else res["single_about_multiple_gt_naive"]
         res["paper_finding_holds"] = main_finding and res["multiple_insensitive_to_x"]
         out[sc] = res
     return out
@@ -158,7 +159,7 @@ def write_report(bench_dir: str | Path, figures: bool = True) -> dict[str, Any]:
     manifest, results = load_results(bench)
     scenarios = aggregate(results)
     checks = findings(scenarios)
-    pairs = sorted({pair_of(r["task"]) for r in results})
+    pairs = sorted({task_pair_id(r["task"]) for r in results})
     payload = {
         "seed": manifest.get("seed"),
         "config": manifest.get("config"),
@@ -180,7 +181,7 @@ def write_report(bench_dir: str | Path, figures: bool = True) -> dict[str, Any]:
             name = f"figures/per_task_f1_{sc}.png"
             plot_per_task_f1([r for r in results if r["task"]["scenario"] == sc], sc, bench / name, methods)
             figure_names[f"per_task_{sc}"] = name
-        gallery = pick_gallery([r for r in results if r["task"]["scenario"] == "uncertain"] or results)
+        gallery = pick_gallery([r for r in results if r["task"]["scenario"] == Scenario.UNCERTAIN] or results)
         plot_gallery(gallery, [_ground_truth_view(bench, r) for r in gallery], fig_dir / "gallery.png", methods)
         figure_names["gallery"] = "figures/gallery.png"
         payload["figures"] = figure_names
@@ -227,7 +228,7 @@ def report_markdown(manifest: dict[str, Any], payload: dict[str, Any], figure_na
         top_x = Config.from_dict(payload.get("config") or {}).top_x
         out += [f"## {title.get(sc, sc)}", "", table_markdown(entry["methods"], PAPER_RESULTS.get(sc), top_x), ""]
         f = payload["findings"].get(sc, {})
-        if sc == "uncertain":
+        if sc == Scenario.UNCERTAIN:
             out.append(f"- multiple > single > naive (F at every X): **{'holds' if f.get('multiple_gt_single_gt_naive') else 'does not hold'}**"
                        + _where(f.get("multiple_gt_single_gt_naive_at", {})))
         else:

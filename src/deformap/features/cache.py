@@ -22,7 +22,9 @@ from deformap.atomic import atomic_open
 _SAFE = re.compile(r"[^A-Za-z0-9._-]")
 
 
-def _safe(part: str) -> str:
+def _path_component(part: str) -> str:
+    """``part`` made safe as one folder name: other characters than letters, digits, '.', '_' and
+    '-' become '_', and a name of dots only becomes '_'."""
     cleaned = _SAFE.sub("_", part)
     return cleaned if cleaned.strip(".") else "_"
 
@@ -37,7 +39,7 @@ class DescriptorCache:
         """Where the entry of an image (hex hash) for ``model_id`` and ``layer`` lives."""
         if not re.fullmatch(r"[0-9a-f]{8,}", image_hash):
             raise ValueError(f"image hash must be lower-case hex, got {image_hash!r}")
-        return self.root / _safe(model_id) / _safe(layer) / image_hash[:2] / f"{image_hash}.npy"
+        return self.root / _path_component(model_id) / _path_component(layer) / image_hash[:2] / f"{image_hash}.npy"
 
     def get(self, image_hash: str, model_id: str, layer: str) -> NDArray[np.float32] | None:
         """The cached (D,) float32 descriptor, or None when absent or unreadable."""

@@ -36,7 +36,7 @@ How a descriptor is made, for a pose ``(x, y, θ)`` (world frame, metres, radian
    non-negative and sparse like AlexNet fc6 activations.
 
 Calibration (SPEC section 6; retrieval statistics only, never a matching method's result).
-:func:`deformap.synthetic.calibration.benchmark_task_report` measures on the synthetic
+:func:`deformap.experiment.calibration.benchmark_task_report` measures on the synthetic
 benchmark's own task pairs (those ``deformap bench --build DIR --data synthetic`` writes: loop-less
 pieces of up to 400 m, 10 per ordered cross-season session pair) with the pipeline's own
 retrieval (hash path: PCA 128, 20-bit codes, Hamming radius 1, bucket cap 100): the share of the
@@ -50,7 +50,7 @@ from ``season_change`` 0.5, ``alias_fraction`` 0.2): alias 0.35: 0.79 / 0.59; al
 0.74 / 0.54; season 0.7: 0.76 / 0.62; season 0.7 + alias 0.35: 0.78 / 0.52; season 0.8:
 0.67 / 0.42; season 0.8 + alias 0.5: 0.72 / 0.51; then season 0.85 on all tasks of worlds 0-2:
 0.62 / 0.49 / 0.66 (no better than 0.8, lower recall). Kept: ``season_change`` 0.8, the rest
-unchanged. ``python -m deformap.synthetic.calibration --tasks --seed N`` printed (all tasks,
+unchanged. ``python -m deformap.experiment.calibration --tasks --seed N`` printed (all tasks,
 4,096-d)::
 
     | world seed | tasks | seed precision (hash) | seed precision (brute force) | recall@1 |

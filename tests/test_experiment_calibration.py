@@ -6,7 +6,7 @@ import numpy as np
 
 from deformap.maps import Map
 from deformap.odometry import exact_odometry
-from deformap.synthetic.calibration import calibration_report, nearest_references, retrieval_statistics
+from deformap.experiment.calibration import calibration_report, nearest_references, retrieval_statistics
 
 
 def _map(name: str, gt: np.ndarray, desc: np.ndarray) -> Map:
@@ -76,7 +76,7 @@ def _sessions(desc_a: np.ndarray, desc_b: np.ndarray) -> list:
 
 
 def test_benchmark_task_report_on_identical_and_swapped_looks():
-    from deformap.synthetic.calibration import benchmark_task_report
+    from deformap.experiment.calibration import benchmark_task_report
 
     rng = np.random.default_rng(5)
     desc = rng.random((300, 160)).astype(np.float32)

@@ -12,12 +12,12 @@ For a (query, reference) pair with ground truth:
 task pairs (planned by :func:`deformap.experiment.build.plan_pairs`, as ``deformap bench --build
 --data synthetic`` does) and runs the pipeline's own hash-path retrieval on each, beside exact L2
 for reference, because that is the retrieval on the tasks the benchmark scores.
-``python -m deformap.synthetic.calibration --tasks --seed 0 1 2 3`` prints the table quoted in
+``python -m deformap.experiment.calibration --tasks --seed 0 1 2 3`` prints the table quoted in
 :mod:`deformap.synthetic.appearance` and docs/world.md.
 
 :func:`calibration_report`, the earlier measure, runs exact L2 on every ordered cross-season pair
 of a world's full sessions and on query windows of a few hundred metres against each full
-reference session (``python -m deformap.synthetic.calibration --seed 0``). It read seed precision
+reference session (``python -m deformap.experiment.calibration --seed 0``). It read seed precision
 lower than the tasks do (likely because a full session holds many more look-alikes than a 400 m piece).
 
 Only retrieval is measured here, never the result of a matching method.
