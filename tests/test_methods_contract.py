@@ -18,9 +18,8 @@ from deformap.methods import RankedHypotheses, method_names, run_method
 from deformap.testing.correspondences import brute_force, from_pairs
 from deformap.testing.roads import road_pair
 
-# Small and quick; a method with a wall-clock budget (pcm's clique search) gets a generous one,
-# so that the budget, not the machine's load, never decides its result here.
-SMALL = Config(seeds=4, keep=3, iterations=3, pcm_time_cap_s=60.0)
+SMALL = Config(seeds=4, keep=3, iterations=3)
+"""Small and quick: 4 seeds, 3 rounds of 3."""
 
 
 @pytest.fixture(scope="module")

@@ -22,6 +22,9 @@ from deformap.kinds import Origin
 from deformap.maps import Map
 from deformap.posegraph import MergedPoseGraph, SolveOutcome
 
+SEED = Origin.SEED
+CHILD = Origin.CHILD
+"""The two origins of a hypothesis (:class:`deformap.kinds.Origin`) under short names."""
 
 
 class CorrespondenceSet(Protocol):
