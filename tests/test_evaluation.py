@@ -1,4 +1,4 @@
-"""The paper's metric (SPEC section 5) on small hand-made cases; counts worked out in comments."""
+"""The paper's metric (docs/design.md, "Evaluation") on small hand-made cases; counts worked out in comments."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Retrieval of image correspondences and seeds (SPEC section 2), hash path against the oracle."""
+"""Retrieval of image correspondences and seeds (docs/design.md, "Retrieval"), hash path against the oracle."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Quality of a ranked list of hypotheses against ground truth (SPEC section 5), for the
+"""Quality of a ranked list of hypotheses against ground truth (docs/design.md, "Evaluation"), for the
 ``evaluate`` command, the demo and the benchmark.
 
 Each hypothesis is judged by :func:`deformap.evaluation.evaluate_hypothesis`. A hypothesis whose

@@ -1,4 +1,4 @@
-"""The one parameter object of the matching pipeline, with the paper's defaults (SPEC section 8).
+"""The one parameter object of the matching pipeline, with the paper's defaults (docs/design.md, "Parameters").
 
 Every JSON output records ``Config.to_dict()`` so a result can be reproduced exactly.
 """
@@ -205,7 +205,7 @@ class Config:
                               f"got {self.robust_min_score_ratio!r}")
 
     def odometry_noise(self) -> OdometryNoise:
-        """The odometry noise model (SPEC section 6) these parameters describe."""
+        """The odometry noise model (docs/design.md, "Benchmark") these parameters describe."""
         return OdometryNoise(
             translation_noise=self.odometry_translation_noise,
             rotation_noise_per_m=self.odometry_rotation_noise_per_m,

@@ -1,4 +1,4 @@
-"""The paper's map-matching quality (SPEC section 5): TP/FP/FN, precision, recall, F-measure, and
+"""The paper's map-matching quality (docs/design.md, "Evaluation"): TP/FP/FN, precision, recall, F-measure, and
 their means over the top-X ranked hypotheses.
 
 H is a hypothesis's pose correspondences, G the ground-truth correspondences (nearest reference

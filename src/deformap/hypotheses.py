@@ -1,4 +1,4 @@
-"""Map-matching hypotheses (SPEC section 3): rigid seeds, scoring, the next-constraint rule and
+"""Map-matching hypotheses (docs/design.md, "Hypotheses and their score"): rigid seeds, scoring, the next-constraint rule and
 children made by adding one loop constraint and solving the merged pose graph.
 
 A hypothesis is a merged map: the query and the reference poses, both in the reference frame,
@@ -149,7 +149,7 @@ def next_constraint(
     reference_size: int,
     config: Config,
 ) -> int | None:
-    """Index into C of the next constraint for ``hypothesis`` (SPEC section 4), or None.
+    """Index into C of the next constraint for ``hypothesis`` (docs/design.md, "Next constraint"), or None.
 
     Candidates: the pairs of C not among the hypothesis's constraints whose two poses are farther
     apart than ``T_p`` (``config.inconsistency_m``) in its merged map, and not yet tried from it

@@ -24,7 +24,7 @@ class MatchOutcome:
 
 def match(query: Map, reference: Map, method: str = "multiple", config: Config | None = None,
           brute_force: bool | None = None) -> MatchOutcome:
-    """Retrieve image correspondences (SPEC section 2) and rank hypotheses with ``method``."""
+    """Retrieve image correspondences (docs/design.md, "Retrieval") and rank hypotheses with ``method``."""
     config = config or Config()
     retrieval = retrieve(query, reference, config, brute_force=brute_force)
     return MatchOutcome(retrieval=retrieval, ranked=run_method(method, query, reference, retrieval, config))

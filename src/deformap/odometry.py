@@ -1,4 +1,4 @@
-"""The odometry noise model (SPEC section 6), shared by the synthetic world and the benchmark.
+"""The odometry noise model (docs/design.md, "Benchmark"), shared by the synthetic world and the benchmark.
 
 For a true step ``(dx, dy, dθ)`` of length ``l = hypot(dx, dy)`` metres, the measured step adds
 independent zero-mean Gaussian noise with standard deviations

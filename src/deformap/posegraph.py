@@ -1,4 +1,4 @@
-"""The merged pose graph of a hypothesis (SPEC section 4), built and solved with gtsam.
+"""The merged pose graph of a hypothesis (docs/design.md, "Merged pose graph"), built and solved with gtsam.
 
 Variables: all Q query poses (keys ``0..Q-1``) and R reference poses (keys ``Q..Q+R-1``), every
 one in the reference map's frame. Factors:

@@ -1,4 +1,4 @@
-"""Consistency and pose correspondences (SPEC section 3): the one scoring used by every method
+"""Consistency and pose correspondences (docs/design.md, "Hypotheses and their score"): the one scoring used by every method
 and by the evaluation.
 
 A pair ``(q, r)`` is consistent with a set of poses iff the two poses are closer than the match

@@ -12,7 +12,7 @@ from deformap.config import RETRIEVAL_FRONT_ENDS
 
 
 def retrieval_report(query: Any, reference: Any, config: Any) -> dict[str, Any]:
-    """Run retrieval with ``config.retrieval`` and build the JSON payload: the SPEC section 9 keys,
+    """Run retrieval with ``config.retrieval`` and build the JSON payload: the keys docs/retrieval.md lists,
     all of C (``pairs``, ``distances``), ``seconds_fit`` / ``seconds_search``, names and config."""
     import time
 

@@ -1,4 +1,4 @@
-"""Building the paper's benchmark (SPEC section 6): from sessions to saved task maps and a manifest.
+"""Building the paper's benchmark (docs/design.md, "Benchmark"): from sessions to saved task maps and a manifest.
 
 Steps: down-sample each session (about one pose per ``Config.pose_spacing_m``); cut it into
 loop-less candidate maps (:func:`deformap.experiment.tasks.loopless_segments`, the 100 m rule with

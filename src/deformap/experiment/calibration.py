@@ -1,4 +1,4 @@
-"""Retrieval statistics that calibrate the appearance simulation (SPEC section 6).
+"""Retrieval statistics that calibrate the appearance simulation (docs/design.md, "Benchmark").
 
 For a (query, reference) pair with ground truth:
 

@@ -18,7 +18,7 @@ pose, so the frames get a synthetic track geometry, stated here and recorded in 
 - **Ground truth**: one track, shared by both seasons by frame index: pose k of the winter map and
   pose k of the summer map are the same world pose, so the ground-truth correspondence of a query
   frame is the same reference frame.
-- **Odometry**: SPEC section 6 noise (``deformap.odometry.simulate_odometry`` with the config's
+- **Odometry**: the noise of docs/design.md, "Benchmark" (``deformap.odometry.simulate_odometry`` with the config's
   noise fields) on the frame-to-frame motion; "uncertain" tasks have both maps noisy, "precise"
   tasks a reference from exact odometry (``odometry.exact_odometry``) and the same noisy query.
 - **Descriptors**: the weight-free patch-normalised descriptor (SeqSLAM's, 64x32, 8x8 patches) of
@@ -30,7 +30,7 @@ pose, so the frames get a synthetic track geometry, stated here and recorded in 
   start or its end, at random), all drawn from the seed.
 - **View overlap**: the ground-truth travel distance along the reference between the first and the
   last reference frame that is also a query frame (the image correspondence used for building is
-  "same frame index", decided from ground truth, as SPEC section 6 allows).
+  "same frame index", decided from ground truth, as docs/design.md, "Benchmark" allows for building).
 """
 
 from __future__ import annotations

@@ -45,7 +45,7 @@ PAPER_RESULTS: dict[str, dict[str, dict[str, dict[str, float]]]] = {
         "multiple": _row([.68, .68, .68, .68], [.41, .41, .41, .41], [.49, .49, .49, .49]),
     },
 }
-"""The paper's mean quality over its 100 NCLT tasks (SPEC section 7), for comparison only."""
+"""The paper's mean quality over its 100 NCLT tasks (docs/design.md, "Benchmark"), for comparison only."""
 
 SIMILAR_F = 0.05
 """Two F-measures within this are "about equal" (single ≈ multiple; multiple insensitive to X)."""
@@ -221,7 +221,7 @@ def report_markdown(manifest: dict[str, Any], payload: dict[str, Any], figure_na
     out = [f"# Benchmark report: {payload['data']}", "",
            f"{payload['tasks']} tasks (query/reference pairs), each in {len(payload['scenarios'])} scenario(s); "
            f"seed {payload['seed']}. Mean over tasks of precision (P), recall (R) and F-measure (F) over the "
-           "top-X ranked hypotheses (SPEC section 5). Rows marked (paper) are the paper's own numbers on its "
+           "top-X ranked hypotheses (docs/design.md, 'Evaluation'). Rows marked (paper) are the paper's own numbers on its "
            f"NCLT benchmark: {PAPER_CITATION}; they are a different data set, shown for the pattern, not as a target "
            "of equality.", ""]
     for sc, entry in payload["scenarios"].items():

@@ -1,4 +1,4 @@
-"""Building blocks of the paper's benchmark (SPEC section 6): down-sampling, the ground-truth
+"""Building blocks of the paper's benchmark (docs/design.md, "Benchmark"): down-sampling, the ground-truth
 co-visibility rule, loop-less sub-trajectory extraction, view overlap and pair selection.
 
 Everything here works on ground-truth poses ``(x, y, θ)`` in one world frame (metres, radians)

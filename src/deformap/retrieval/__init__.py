@@ -1,4 +1,4 @@
-"""Retrieval front-ends (SPEC section 2): from two maps' image descriptors to the image
+"""Retrieval front-ends (docs/design.md, "Retrieval"): from two maps' image descriptors to the image
 correspondences C and the seeds.
 
 The config's ``retrieval`` names the front-end (docs/retrieval.md): ``paper`` (PCA, compact binary

@@ -1,4 +1,4 @@
-"""Compact binary codes of descriptors (SPEC section 2, step 3).
+"""Compact binary codes of descriptors (docs/design.md, "Retrieval", binary codes).
 
 Method: the code of an image is made of its first ``bits`` PCA coordinates (the leading
 principal directions of the reference descriptors), each thresholded at the median of that

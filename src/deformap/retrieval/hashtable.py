@@ -1,4 +1,4 @@
-"""The hash table over reference codes and its multi-probe lookup (SPEC section 2, step 4).
+"""The hash table over reference codes and its multi-probe lookup (docs/design.md, "Retrieval", hash table).
 
 A bucket is the set of reference images sharing one code. A query probes every bucket whose code
 lies within Hamming distance ``radius`` of its own (``sum_{k<=radius} C(bits, k)`` buckets: 21 for

@@ -1,4 +1,4 @@
-"""Retrieval of image correspondences between a query and a reference map (SPEC section 2).
+"""Retrieval of image correspondences between a query and a reference map (docs/design.md, "Retrieval").
 
 The front-end is the config's ``retrieval`` (:mod:`.registry`; one module per front-end):
 ``paper`` (the paper's hash table, the default), ``exact`` (brute force, the oracle) and the
@@ -55,7 +55,7 @@ def retrieve_descriptors(query_descriptors: ArrayLike, reference_descriptors: Ar
 
 
 def retrieve(query: Map, reference: Map, config: Config, brute_force: bool | None = None) -> RetrievalResult:
-    """Image correspondences C and seeds between two maps (SPEC section 2).
+    """Image correspondences C and seeds between two maps (docs/design.md, "Retrieval").
 
     Args:
         query: the query map (its descriptors are searched for).

@@ -1,4 +1,4 @@
-"""Front-end ``paper``: the paper's compact binary codes in one hash table (SPEC section 2).
+"""Front-end ``paper``: the paper's compact binary codes in one hash table (docs/design.md, "Retrieval").
 
 PCA of the reference descriptors -> ``code_bits``-bit codes (:mod:`.codes`) -> hash table over the
 reference codes, probed within ``hamming_radius`` with buckets over ``bucket_cap`` ignored
@@ -91,7 +91,7 @@ def fit_codes(reference: NDArray[np.float32], config: Config) -> tuple[BinaryPro
 @register_front_end("paper", "the paper's 20-bit PCA codes in one hash table, probed within hamming_radius, "
                     "buckets over bucket_cap ignored, L2 re-rank")
 def build_paper_index(reference_descriptors: ArrayLike, config: Config, name: str = "reference") -> ReferenceIndex:
-    """Fit the PCA and codes on (R, D) reference descriptors and bucket them (SPEC section 2, 2-4).
+    """Fit the PCA and codes on (R, D) reference descriptors and bucket them (docs/design.md, "Retrieval", steps 1-3).
 
     Raises :class:`RetrievalError` for an empty reference, fewer than ``pca_dim`` images or
     dimensions, or ``code_bits > pca_dim``.

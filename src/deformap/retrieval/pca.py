@@ -1,4 +1,4 @@
-"""PCA of image descriptors, fitted on the reference map (SPEC section 2, step 2).
+"""PCA of image descriptors, fitted on the reference map (docs/design.md, "Retrieval", PCA).
 
 Pure computation on arrays: descriptors in, a frozen projection out. The fit is exact (the leading
 eigenpairs of the smaller of the two scatter matrices: the N x N Gram matrix when N <= D),

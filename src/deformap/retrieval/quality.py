@@ -1,5 +1,5 @@
 """Ground-truth quality of image correspondences: the fraction of pairs whose two poses lie
-within the match radius in ground truth (SPEC section 3, consistency with the ground truth)."""
+within the match radius in ground truth (docs/design.md, "Hypotheses and their score", consistency with the ground truth)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ def ground_truth_precision(query_ground_truth: ArrayLike | None, reference_groun
                            pairs: ArrayLike, radius_m: float) -> float | None:
     """Fraction of ``pairs`` (q, r) closer than ``radius_m`` metres in ground truth (world frame).
 
-    None when either map lacks ground truth; 0.0 for no pairs (as SPEC section 5 scores a zero
+    None when either map lacks ground truth; 0.0 for no pairs (as docs/design.md, "Evaluation", scores a zero
     denominator).
     """
     if query_ground_truth is None or reference_ground_truth is None:

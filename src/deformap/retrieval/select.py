@@ -1,5 +1,5 @@
-"""From scored candidate pairs to the image correspondences C and the seeds (SPEC section 2,
-steps 5 and 6). Ties in L2 are broken by query index, then reference index, so results are
+"""From scored candidate pairs to the image correspondences C and the seeds (docs/design.md,
+"Retrieval", step 4, and "Seeds"). Ties in L2 are broken by query index, then reference index, so results are
 deterministic.
 """
 

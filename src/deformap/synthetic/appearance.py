@@ -1,4 +1,4 @@
-"""Simulated image descriptors: what a forward camera at a pose would give a DCNN (SPEC section 6).
+"""Simulated image descriptors: what a forward camera at a pose would give a DCNN (docs/design.md, "Benchmark").
 
 The model is procedural: it is defined for any pose in the plane, with no stored map of the
 world, so it applies as well to the synthetic campus as to real trajectories a few kilometres
@@ -35,7 +35,7 @@ How a descriptor is made, for a pose ``(x, y, θ)`` (world frame, metres, radian
    the latent to ``descriptor_dim`` units, and ``ReLU(· + activation_bias)`` makes the descriptor
    non-negative and sparse like AlexNet fc6 activations.
 
-Calibration (SPEC section 6; retrieval statistics only, never a matching method's result).
+Calibration (docs/design.md, "Benchmark"; retrieval statistics only, never a matching method's result).
 :func:`deformap.experiment.calibration.benchmark_task_report` measures on the synthetic
 benchmark's own task pairs (those ``deformap bench --build DIR --data synthetic`` writes: loop-less
 pieces of up to 400 m, 10 per ordered cross-season session pair) with the pipeline's own

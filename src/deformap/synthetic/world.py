@@ -1,11 +1,11 @@
 """The built-in synthetic campus: roads, four seasonal sessions and their maps, from one seed.
 
 ``build_world(config, seed)`` draws the road network, the four sessions' routes ("01", "03",
-"08", "11", seasons 0..3), noisy odometry (SPEC section 6 model), and simulated descriptors;
-each session becomes a :class:`deformap.maps.Map` whose ``poses`` are the dead reckoning of its
+"08", "11", seasons 0..3), noisy odometry (the noise model of docs/design.md, "Benchmark"), and
+simulated descriptors; each session becomes a :class:`deformap.maps.Map` whose ``poses`` are the dead reckoning of its
 odometry from the origin (the session's own map frame) and whose ``ground_truth`` is the true
 route in the world frame. ``write_world`` stores one map file per session and ``world.json``
-(SPEC section 9).
+(docs/world.md).
 
 All randomness comes from ``seed``: child generators are spawned from one
 :class:`numpy.random.SeedSequence` (roads and routes, the appearance model, then per session
@@ -38,7 +38,7 @@ class WorldConfig:
     routes: RouteParams = field(default_factory=RouteParams)
     """The sessions: names, pose counts (the paper's 2,618 / 2,632 / 2,410 / 2,450), 1 m spacing."""
     odometry: OdometryNoise = field(default_factory=OdometryNoise)
-    """Odometry noise: 1% of translation, 0.01 rad/m plus 1% of the turned angle (SPEC section 6)."""
+    """Odometry noise: 1% of translation, 0.01 rad/m plus 1% of the turned angle (docs/design.md, "Benchmark")."""
     appearance: AppearanceParams = field(default_factory=AppearanceParams)
     """The appearance simulation (descriptor_dim 4,096 by default)."""
     speed_mps: float = 5.0
@@ -159,7 +159,7 @@ def write_world(world: World, out_dir: Path) -> dict:
     """Write ``DIR/<name>.npz`` per session and ``DIR/world.json``; returns the JSON payload.
 
     ``world.json`` is ``{"seed", "config", "sessions": [{"name", "file", "poses", "length_m",
-    "drift_m"}]}`` (SPEC section 9), ``file`` relative to ``out_dir``.
+    "drift_m"}]}`` (docs/world.md), ``file`` relative to ``out_dir``.
     """
     from deformap.atomic import write_json
     from deformap.io.map import write_map
