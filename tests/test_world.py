@@ -151,3 +151,41 @@ def test_cli_out_is_a_file_exits_2(tmp_path, capsys):
         main(["world", "--out", str(blocker), "--descriptor-dim", "8"])
     assert exc.value.code == 2
     assert "not a folder" in capsys.readouterr().err or True
+
+
+def test_extra_sessions_leave_the_four_built_in_ones_unchanged(world):
+    from deformap.synthetic.routes import ExtraRouteParams
+
+    config = SMALL.replace(extra_routes=ExtraRouteParams(count=3))
+    bigger = build_world(config, seed=0)
+    assert list(bigger.sessions) == ["01", "03", "08", "11", "s04", "s05", "s06"]
+    for name, m in world.sessions.items():
+        other = bigger.sessions[name]
+        np.testing.assert_array_equal(m.poses, other.poses)
+        np.testing.assert_array_equal(m.descriptors, other.descriptors)
+        np.testing.assert_array_equal(m.ground_truth, other.ground_truth)
+    for k, name in enumerate(["s04", "s05", "s06"], start=4):
+        m = bigger.sessions[name]
+        assert m.metadata == {"session": name, "season": k, "source": "synthetic"}
+        assert 600 <= len(m) <= 1400
+        np.testing.assert_allclose(np.linalg.norm(np.diff(m.ground_truth[:, :2], axis=0), axis=1), 1.0, atol=0.05)
+    # Each extra session starts at its own intersection, not at the gate of the built-in four.
+    starts = np.array([bigger.sessions[n].ground_truth[0, :2] for n in ("s04", "s05", "s06")])
+    assert np.linalg.norm(starts - world.sessions["01"].ground_truth[0, :2], axis=1).max() > 50.0
+    # The built-in world's JSON has no extra-route key; a world with extras round-trips it.
+    assert "extra_routes" not in SMALL.to_dict()
+    assert WorldConfig.from_dict(config.to_dict()) == config
+
+
+def test_cli_world_sessions_option(tmp_path):
+    out = tmp_path / "w"
+    with pytest.raises(SystemExit) as exc:
+        main(["world", "--out", str(out), "--descriptor-dim", "8", "--sessions", "5"])
+    assert exc.value.code == 0
+    payload = json.loads((out / "world.json").read_text())
+    assert [e["name"] for e in payload["sessions"]] == ["01", "03", "08", "11", "s04"]
+    assert payload["config"]["extra_routes"]["count"] == 1
+    assert load_map(out / "s04.npz").metadata["season"] == 4
+    with pytest.raises(SystemExit) as info:
+        main(["world", "--out", str(tmp_path / "x"), "--sessions", "3"])
+    assert info.value.code == 2

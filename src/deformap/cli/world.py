@@ -13,12 +13,15 @@ import click
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="Seed of everything random in the world (roads, routes, odometry noise, appearance).")
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Also write a PNG of the road network and the four ground-truth routes (metres).")
+              help="Also write a PNG of the road network and the ground-truth routes (metres).")
 @click.option("--descriptor-dim", type=click.IntRange(min=1), default=4096, show_default=True,
               help="Length of each simulated image descriptor (number of units, like AlexNet fc6).")
-def world_command(out_dir: Path, seed: int, plot_path: Path | None, descriptor_dim: int) -> None:
+@click.option("--sessions", "n_sessions", type=click.IntRange(min=4), default=4, show_default=True,
+              help="Number of sessions: the four built-in ones, then shorter extra sessions s04, s05, ... "
+                   "(600-1,400 m each, from random intersections, seasons 4, 5, ...); the four stay identical.")
+def world_command(out_dir: Path, seed: int, plot_path: Path | None, descriptor_dim: int, n_sessions: int) -> None:
     """Build the synthetic campus (about 1 km x 1 km, four seasonal sessions "01", "03", "08",
-    "11" of about 2.5 km at 1 m pose spacing) and write its maps.
+    "11" of about 2.5 km at 1 m pose spacing, plus any extra sessions) and write its maps.
 
     Each session's map holds dead-reckoned poses from noisy odometry (own frame), the odometry
     and its covariance, simulated descriptors, timestamps and the ground-truth route (world
@@ -31,12 +34,14 @@ def world_command(out_dir: Path, seed: int, plot_path: Path | None, descriptor_d
     from rich.table import Table
 
     from deformap.cli.common import check_output_file, check_output_folder, console
+    from deformap.synthetic.routes import ExtraRouteParams
     from deformap.synthetic.world import WorldConfig, build_world, write_world
 
     check_output_folder(out_dir, "--out")
     check_output_file(plot_path, "--plot")
     defaults = WorldConfig()
-    config = defaults.replace(appearance=dataclasses.replace(defaults.appearance, descriptor_dim=descriptor_dim))
+    config = defaults.replace(appearance=dataclasses.replace(defaults.appearance, descriptor_dim=descriptor_dim),
+                              extra_routes=ExtraRouteParams(count=n_sessions - len(defaults.routes.names)))
     start = time.perf_counter()
     world = build_world(config, seed)
     built = time.perf_counter() - start

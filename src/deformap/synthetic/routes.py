@@ -285,3 +285,60 @@ def build_routes(network: RoadNetwork, params: RouteParams, rng: np.random.Gener
         driven = _driven_streets(network, walk, (n - 1) * params.spacing_m)
         routes.append(Route(name=name, season=k, streets=tuple(driven), poses=poses))
     return tuple(routes)
+
+
+@dataclass(frozen=True)
+class ExtraRouteParams:
+    """Sessions beyond the four built-in ones (``deformap world --sessions N`` with N > 4).
+
+    Another fleet on the same campus: each extra session starts at its own random intersection
+    (not the gate), drives a shorter route drawn from its own street popularity (its own habits),
+    and needs neither a self-revisit nor an overlap with the other sessions, so a world of many
+    sessions holds pairs that share streets and pairs that share none. Extra session ``k``
+    (``k = 4, 5, ...``) is named ``s<k>`` (``"s04"``...) and driven in season ``k``; the lane,
+    corners, spacing and turn rules are the built-in sessions' (:class:`RouteParams`).
+    """
+
+    count: int = 0
+    """Number of extra sessions."""
+    min_poses: int = 600
+    """Fewest poses of an extra session (``spacing_m`` apart)."""
+    max_poses: int = 1400
+    """Most poses of an extra session; each draws its count uniformly in ``[min_poses, max_poses]``."""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.count, (int, np.integer)) or isinstance(self.count, bool) or self.count < 0:
+            raise ConfigError(f"extra route field 'count': must be a non-negative integer, got {self.count!r}")
+        for name in ("min_poses", "max_poses"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 2:
+                raise ConfigError(f"extra route field '{name}': must be an integer >= 2, got {value!r}")
+        if self.max_poses < self.min_poses:
+            raise ConfigError(
+                f"extra route fields 'min_poses' and 'max_poses': need min <= max, got {self.min_poses} and {self.max_poses}"
+            )
+
+    def names(self, first: int) -> tuple[str, ...]:
+        """The extra sessions' names when the built-in ones are ``first`` sessions."""
+        return tuple(f"s{k:02d}" for k in range(first, first + self.count))
+
+
+def build_extra_routes(network: RoadNetwork, params: RouteParams, extra: ExtraRouteParams,
+                       rng: np.random.Generator) -> tuple[Route, ...]:
+    """The extra sessions' routes (see :class:`ExtraRouteParams`), seasons after the built-in ones.
+
+    Drawn from ``rng`` alone (a generator of their own), so adding extra sessions never changes
+    the built-in ones.
+    """
+    first = len(params.names)
+    routes = []
+    for k, name in enumerate(extra.names(first), start=first):
+        n = int(rng.integers(extra.min_poses, extra.max_poses + 1))
+        home = int(rng.integers(len(network.nodes)))
+        popularity = rng.lognormal(0.0, params.popularity_sigma, len(network.roads))
+        length = (n - 1) * params.spacing_m
+        walk = _walk(network, home, length + 50.0 + 0.05 * length, popularity, params, rng)
+        poses = trace(network, walk, n, params)
+        poses.setflags(write=False)
+        routes.append(Route(name=name, season=k, streets=tuple(_driven_streets(network, walk, length)), poses=poses))
+    return tuple(routes)

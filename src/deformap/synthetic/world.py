@@ -1,4 +1,4 @@
-"""The built-in synthetic campus: roads, four seasonal sessions and their maps, from one seed.
+"""The built-in synthetic campus: roads, four seasonal sessions (or more) and their maps, from one seed.
 
 ``build_world(config, seed)`` draws the road network, the four sessions' routes ("01", "03",
 "08", "11", seasons 0..3), noisy odometry (SPEC section 6 model), and simulated descriptors;
@@ -9,7 +9,10 @@ route in the world frame. ``write_world`` stores one map file per session and ``
 
 All randomness comes from ``seed``: child generators are spawned from one
 :class:`numpy.random.SeedSequence` (roads and routes, the appearance model, then per session
-odometry and image noise), so the same seed and config give identical arrays.
+odometry and image noise), so the same seed and config give identical arrays. Extra sessions
+(``WorldConfig.extra_routes``, ``deformap world --sessions N``) draw from one further child of
+the same seed sequence, spawned after all of those, so a world with more sessions holds the
+four built-in sessions unchanged, bit for bit.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ from deformap.maps import Map
 from deformap.odometry import OdometryNoise, simulate_odometry
 from deformap.synthetic.appearance import AppearanceModel, AppearanceParams
 from deformap.synthetic.roads import RoadNetwork, RoadParams, build_roads
-from deformap.synthetic.routes import Route, RouteParams, build_routes
+from deformap.synthetic.routes import ExtraRouteParams, Route, RouteParams, build_extra_routes, build_routes
 
 
 @dataclass(frozen=True)
@@ -43,10 +46,12 @@ class WorldConfig:
     """The appearance simulation (descriptor_dim 4,096 by default)."""
     speed_mps: float = 5.0
     """Driving speed (m/s) that sets the timestamps: one pose per spacing_m / speed_mps seconds."""
+    extra_routes: ExtraRouteParams = field(default_factory=ExtraRouteParams)
+    """Sessions beyond the built-in ones (none by default; ``deformap world --sessions N``)."""
 
     def __post_init__(self) -> None:
         for name, kind in (("roads", RoadParams), ("routes", RouteParams), ("odometry", OdometryNoise),
-                           ("appearance", AppearanceParams)):
+                           ("appearance", AppearanceParams), ("extra_routes", ExtraRouteParams)):
             if not isinstance(getattr(self, name), kind):
                 raise ConfigError(f"world field '{name}': expected {kind.__name__}, got {type(getattr(self, name)).__name__}")
         if not (isinstance(self.speed_mps, (int, float)) and self.speed_mps > 0):
@@ -58,7 +63,11 @@ class WorldConfig:
         return self.roads.extent_m
 
     def to_dict(self) -> dict[str, Any]:
-        """All parameters as a JSON-ready dict (tuples become lists)."""
+        """All parameters as a JSON-ready dict (tuples become lists).
+
+        ``extra_routes`` appears only when the world has extra sessions, so the built-in world's
+        ``world.json`` stays what it was before extra sessions existed.
+        """
 
         def plain(value: Any) -> Any:
             if isinstance(value, (tuple, list)):
@@ -71,12 +80,16 @@ class WorldConfig:
                 return float(value)
             return value
 
-        return plain(dataclasses.asdict(self))
+        out = plain(dataclasses.asdict(self))
+        if self.extra_routes.count == 0:
+            del out["extra_routes"]
+        return out
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> WorldConfig:
         """The config from :meth:`to_dict` output; unknown keys raise :class:`ConfigError`."""
-        parts = {"roads": RoadParams, "routes": RouteParams, "odometry": OdometryNoise, "appearance": AppearanceParams}
+        parts = {"roads": RoadParams, "routes": RouteParams, "odometry": OdometryNoise, "appearance": AppearanceParams,
+                 "extra_routes": ExtraRouteParams}
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(values) - known)
         if unknown:
@@ -108,7 +121,7 @@ class World:
         config: the parameters it was built with.
         seed: the seed it was built from.
         roads: the road network (world frame, metres).
-        sessions: the maps by session name ("01", "03", "08", "11"), in season order.
+        sessions: the maps by session name ("01", "03", "08", "11", then any extra "s04", ...), in season order.
         routes: the sessions' routes (streets driven and ground-truth poses), by session name.
     """
 
@@ -120,7 +133,7 @@ class World:
 
 
 def build_world(config: WorldConfig | None = None, seed: int = 0) -> World:
-    """Build the synthetic campus and its four sessions' maps (a few seconds with the defaults).
+    """Build the synthetic campus and its sessions' maps (a few seconds with the defaults).
 
     Raises:
         ConfigError: invalid parameters, or routes that cannot meet their constraints.
@@ -138,21 +151,36 @@ def build_world(config: WorldConfig | None = None, seed: int = 0) -> World:
 
     sessions: dict[str, Map] = {}
     for route, seq in zip(routes, session_seqs):
-        odometry_seq, image_seq = seq.spawn(2)
-        gt = route.poses
-        odometry, cov = simulate_odometry(gt, config.odometry, np.random.default_rng(odometry_seq))
-        descriptors = model.describe(gt, route.season, np.random.default_rng(image_seq))
-        sessions[route.name] = Map.from_odometry(
-            route.name,
-            odometry,
-            cov,
-            descriptors,
-            ground_truth=gt,
-            timestamps=np.arange(len(gt)) * dt,
-            metadata={"session": route.name, "season": route.season, "source": "synthetic"},
-        )
+        sessions[route.name] = _session_map(route, seq, model, config, dt)
+    if config.extra_routes.count:
+        # One further child of the root, spawned after every child above: the built-in sessions
+        # never see it, so they stay identical whatever the number of extra sessions.
+        (extra_seq,) = root.spawn(1)
+        extra_geometry_seq, *extra_session_seqs = extra_seq.spawn(1 + config.extra_routes.count)
+        extras = build_extra_routes(roads, config.routes, config.extra_routes, np.random.default_rng(extra_geometry_seq))
+        routes = (*routes, *extras)
+        for route, seq in zip(extras, extra_session_seqs):
+            sessions[route.name] = _session_map(route, seq, model, config, dt)
     return World(config=config, seed=int(seed), roads=roads, sessions=sessions,
                  routes={r.name: r for r in routes})
+
+
+def _session_map(route: Route, seq: np.random.SeedSequence, model: AppearanceModel, config: WorldConfig,
+                 dt: float) -> Map:
+    """One session's map: noisy odometry and descriptors along its route, from its own seed sequence."""
+    odometry_seq, image_seq = seq.spawn(2)
+    gt = route.poses
+    odometry, cov = simulate_odometry(gt, config.odometry, np.random.default_rng(odometry_seq))
+    descriptors = model.describe(gt, route.season, np.random.default_rng(image_seq))
+    return Map.from_odometry(
+        route.name,
+        odometry,
+        cov,
+        descriptors,
+        ground_truth=gt,
+        timestamps=np.arange(len(gt)) * dt,
+        metadata={"session": route.name, "season": route.season, "source": "synthetic"},
+    )
 
 
 def write_world(world: World, out_dir: Path) -> dict:
