@@ -64,11 +64,30 @@ class Config:
     solver_optimizer: str = "gauss-newton"
     """Optimizer of the merged pose graph: "gauss-newton" or "levenberg-marquardt" (docs/rerank.md
     gives the measurement behind the default)."""
+    # --- multi-session merge (deformap merge, docs/merge.md) ---
+    merge_min_loops: int = 30
+    """A pair of sessions is accepted only with at least this many loops that pass the chi-square
+    test after a robust solve of the pair's merged graph (consistent under both odometries)."""
+    merge_min_overlap_m: float = 120.0
+    """... and only if those loops cover an unbroken stretch of at least this many metres of
+    travel in each session (consecutive bins of ``match_radius_m``, each holding at least
+    ``merge_bin_loops`` loops): a look-alike place matches over a few tens of metres at most."""
+    merge_bin_loops: int = 3
+    """Consistent loops a travel bin of ``match_radius_m`` needs to count towards the stretch."""
+    merge_probability: float = 0.99
+    """Chi-square probability (3 dof) of a loop's residual test, in the pair and the joint graph."""
+    merge_hypotheses: int = 10
+    """The pair's best hypothesis is, among the method's top this many, the one whose merged map
+    has the most pairs of the dense (exact) C within D: the paper's score on all of C."""
+    merge_max_loops: int = 500
+    """At most this many loops per accepted pair go into the joint graph (evenly spread over the
+    query's travel), so the joint solve stays small."""
     extra: dict[str, Any] = field(default_factory=dict)
     """Free-form parameters of optional components, recorded with the rest."""
 
     def __post_init__(self) -> None:
-        positive_ints = ("pca_dim", "code_bits", "per_query", "seeds", "solver_max_iterations")
+        positive_ints = ("pca_dim", "code_bits", "per_query", "seeds", "solver_max_iterations", "merge_min_loops",
+                         "merge_bin_loops", "merge_max_loops", "merge_hypotheses")
         for name in positive_ints:
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
@@ -90,6 +109,7 @@ class Config:
             "loop_travel_m",
             "loop_sigma_xy_m",
             "loop_sigma_theta_rad",
+            "merge_min_overlap_m",
         ):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and value > 0):
@@ -111,6 +131,8 @@ class Config:
                 "config field 'solver_optimizer': must be 'gauss-newton' or 'levenberg-marquardt', "
                 f"got {self.solver_optimizer!r}"
             )
+        if not (isinstance(self.merge_probability, float) and 0.0 < self.merge_probability < 1.0):
+            raise ConfigError(f"config field 'merge_probability': must be a number in (0, 1), got {self.merge_probability!r}")
         if not self.top_x or any((not isinstance(x, int)) or x < 1 for x in self.top_x):
             raise ConfigError(f"config field 'top_x': must be positive integers, got {self.top_x!r}")
 

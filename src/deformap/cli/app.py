@@ -15,7 +15,7 @@ import click
 from deformap import __version__
 from deformap.errors import DeformapError, InputError
 
-COMMAND_MODULES = ("world", "retrieve", "match", "evaluate", "demo", "bench", "features")
+COMMAND_MODULES = ("world", "retrieve", "match", "evaluate", "demo", "bench", "features", "merge")
 
 
 @click.group(

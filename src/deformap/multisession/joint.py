@@ -1,0 +1,200 @@
+"""The joint pose graph of all sessions, solved robustly with gtsam's graduated non-convexity.
+
+Variables: every pose of every session, session ``k``'s pose ``i`` under key ``offset[k] + i``,
+all in one common frame, the frame of the first session (its own dead-reckoning frame). Factors:
+
+- each session's odometry, ``BetweenFactorPose2`` with its own covariance (known inliers);
+- one gauge prior on the first session's first pose at its own estimate (a known inlier), and
+  one on the first session of any group of sessions that no accepted pair links to the first
+  (each such group keeps its own frame and is reported as a separate component);
+- every loop of every accepted pair, ``BetweenFactorPose2(query pose, reference pose, identity)``
+  with the config's loop noise: the outlier candidates.
+
+GNC with the truncated-least-squares loss (Yang et al., RA-L 2020; ``gtsam.GncLMOptimizer``,
+inlier threshold ``chi2.ppf(merge_probability, 3)``) decides which loops to trust, so a wrong pair
+that slipped through the acceptance test loses its loops instead of bending the map. GNC starts
+from a Levenberg-Marquardt solve with a Cauchy kernel on the loops, and each of its rounds runs
+at most ``GNC_INNER_ITERATIONS`` LM iterations: with gtsam's defaults (from the rigid placement,
+100 LM iterations per round) the 4-session world's graph took 270-400 s, this way about 30 s
+(2 shared cores), with the same loops kept. The final poses are a plain Levenberg-Marquardt
+solve of the odometry, the priors and the loops GNC kept, from GNC's solution: exactly the
+least-squares optimum of the graph that the g2o export holds.
+
+Initial values: sessions are placed by a breadth-first walk over the accepted pairs from the first
+session, composing each pair's rigid transform (query frame in reference frame).
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+from numpy.typing import NDArray
+
+from deformap import se2
+from deformap.config import Config
+from deformap.maps import Map
+from deformap.posegraph import PRIOR_SIGMA_THETA_RAD, PRIOR_SIGMA_XY_M, _odometry_noise_models
+
+GNC_MAX_ITERATIONS = 100
+"""Cap on GNC's outer iterations (each runs one Levenberg-Marquardt solve)."""
+GNC_INNER_ITERATIONS = 5
+"""Levenberg-Marquardt iterations per GNC round (see the module docstring)."""
+CAUCHY_SCALE = 1.0
+"""Scale (whitened units) of the Cauchy kernel of GNC's starting solve."""
+INLIER_WEIGHT = 0.5
+"""A loop whose final GNC weight exceeds this is kept (TLS weights end at 0 or 1)."""
+
+
+@dataclass(frozen=True)
+class Link:
+    """The loops one accepted pair contributes.
+
+    Attributes:
+        query, reference: session names (equal for a session's own revisits).
+        loops: (k, 2) int64 (query pose index, reference pose index).
+        transform: the query's frame in the reference's frame ``(x m, y m, θ rad)``.
+    """
+
+    query: str
+    reference: str
+    loops: NDArray[np.int64]
+    transform: NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class JointSolution:
+    """The merged map.
+
+    Attributes:
+        poses: each session's (N, 3) poses in the common frame (metres, radians).
+        initial: each session's poses as placed before the solve (rigidly moved dead reckoning).
+        components: groups of session names linked by accepted pairs (the first holds the first session).
+        loops: (L, 4) int64 every candidate loop as (query session index, query pose, reference
+            session index, reference pose); ``inlier`` (L,) bool which of them GNC kept.
+        offsets: first key of each session.
+        seconds: wall time of GNC and the final solve.
+        iterations: LM iterations of the final solve (0 when there are no loops).
+    """
+
+    poses: dict[str, NDArray[np.float64]]
+    initial: dict[str, NDArray[np.float64]]
+    components: list[list[str]]
+    loops: NDArray[np.int64]
+    inlier: NDArray[np.bool_]
+    offsets: dict[str, int]
+    seconds: float
+    iterations: int
+
+
+def _placements(names: list[str], links: list[Link]) -> tuple[dict[str, NDArray[np.float64]], list[list[str]]]:
+    """Each session's frame in the common frame, and the connected components (BFS from each root)."""
+    neighbours: dict[str, list[tuple[str, NDArray[np.float64]]]] = {n: [] for n in names}
+    for link in links:
+        if link.query == link.reference:
+            continue
+        t = np.asarray(link.transform, dtype=np.float64)
+        neighbours[link.reference].append((link.query, t))          # frame(query) = frame(ref) ∘ T
+        neighbours[link.query].append((link.reference, se2.inverse(t)))
+    frames: dict[str, NDArray[np.float64]] = {}
+    components: list[list[str]] = []
+    for root in names:
+        if root in frames:
+            continue
+        frames[root] = np.zeros(3)
+        component, queue = [root], deque([root])
+        while queue:
+            here = queue.popleft()
+            for other, t in neighbours[here]:
+                if other not in frames:
+                    frames[other] = se2.compose(frames[here], t)
+                    component.append(other)
+                    queue.append(other)
+        components.append(sorted(component, key=names.index))
+    return frames, components
+
+
+def solve_joint(maps: list[Map], links: list[Link], config: Config) -> JointSolution:
+    """Build and solve the joint pose graph (module docstring) of ``maps`` with ``links``."""
+    started = time.perf_counter()
+    names = [m.name for m in maps]
+    index = {n: k for k, n in enumerate(names)}
+    offsets, total = {}, 0
+    for m in maps:
+        offsets[m.name] = total
+        total += len(m)
+    frames, components = _placements(names, links)
+    initial_poses = {m.name: se2.compose(frames[m.name], m.poses) for m in maps}
+
+    graph = gtsam.NonlinearFactorGraph()
+    prior_noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([PRIOR_SIGMA_XY_M, PRIOR_SIGMA_XY_M, PRIOR_SIGMA_THETA_RAD]))
+    for component in components:
+        first = component[0]
+        x, y, th = initial_poses[first][0]
+        graph.add(gtsam.PriorFactorPose2(offsets[first], gtsam.Pose2(x, y, th), prior_noise))
+    between, pose2 = gtsam.BetweenFactorPose2, gtsam.Pose2
+    for m in maps:
+        off = offsets[m.name]
+        for i, ((dx, dy, dth), model) in enumerate(zip(m.odometry.tolist(), _odometry_noise_models(m.odometry_cov))):
+            graph.add(between(off + i, off + i + 1, pose2(dx, dy, dth), model))
+    known = graph.size()
+
+    rows = [np.column_stack([np.full(len(link.loops), index[link.query]), link.loops[:, 0],
+                             np.full(len(link.loops), index[link.reference]), link.loops[:, 1]])
+            for link in links if len(link.loops)]
+    loops = np.concatenate(rows).astype(np.int64) if rows else np.zeros((0, 4), dtype=np.int64)
+    loop_noise = gtsam.noiseModel.Diagonal.Sigmas(
+        np.array([config.loop_sigma_xy_m, config.loop_sigma_xy_m, config.loop_sigma_theta_rad]))
+    identity = gtsam.Pose2()
+    keys_a = np.array([offsets[names[s]] for s in loops[:, 0]], dtype=np.int64) + loops[:, 1] if len(loops) else loops[:, 1]
+    keys_b = np.array([offsets[names[s]] for s in loops[:, 2]], dtype=np.int64) + loops[:, 3] if len(loops) else loops[:, 3]
+    for a, b in zip(keys_a.tolist(), keys_b.tolist()):
+        graph.add(between(a, b, identity, loop_noise))
+
+    values = gtsam.Values()
+    for m in maps:
+        off = offsets[m.name]
+        for i, (x, y, th) in enumerate(initial_poses[m.name].tolist()):
+            values.insert(off + i, pose2(x, y, th))
+
+    inlier = np.zeros(len(loops), dtype=bool)
+    iterations = 0
+    if len(loops):
+        start = gtsam.NonlinearFactorGraph()
+        for k in range(known):
+            start.add(graph.at(k))
+        cauchy = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(CAUCHY_SCALE), loop_noise)
+        for a, b in zip(keys_a.tolist(), keys_b.tolist()):
+            start.add(between(a, b, identity, cauchy))
+        values = gtsam.LevenbergMarquardtOptimizer(start, values, gtsam.LevenbergMarquardtParams()).optimize()
+        inner = gtsam.LevenbergMarquardtParams()
+        inner.setMaxIterations(GNC_INNER_ITERATIONS)
+        params = gtsam.GncLMParams(inner)
+        params.setLossType(gtsam.GncLossType.TLS)
+        params.setKnownInliers(list(range(known)))
+        params.setMaxIterations(GNC_MAX_ITERATIONS)
+        gnc = gtsam.GncLMOptimizer(graph, values, params)
+        gnc.setInlierCostThresholdsAtProbability(config.merge_probability)
+        gnc_values = gnc.optimize()
+        weights = np.asarray(gnc.getWeights(), dtype=np.float64)
+        inlier = weights[known:] > INLIER_WEIGHT
+        final = gtsam.NonlinearFactorGraph()
+        for k in range(known):
+            final.add(graph.at(k))
+        for k in np.flatnonzero(inlier).tolist():
+            final.add(graph.at(known + k))
+        lm = gtsam.LevenbergMarquardtParams()
+        lm.setMaxIterations(config.solver_max_iterations)
+        optimizer = gtsam.LevenbergMarquardtOptimizer(final, gnc_values, lm)
+        values = optimizer.optimize()
+        iterations = int(optimizer.iterations())
+    else:
+        # No loops: the priors and the odometry alone; the dead reckoning is their optimum.
+        pass
+    all_poses = np.asarray(gtsam.utilities.extractPose2(values), dtype=np.float64)
+    poses = {m.name: all_poses[offsets[m.name]:offsets[m.name] + len(m)].copy() for m in maps}
+    return JointSolution(poses=poses, initial=initial_poses, components=components, loops=loops, inlier=inlier,
+                         offsets=offsets, seconds=time.perf_counter() - started, iterations=iterations)
