@@ -68,12 +68,14 @@ class Config:
     merge_min_loops: int = 30
     """A pair of sessions is accepted only with at least this many loops that pass the chi-square
     test after a robust solve of the pair's merged graph (consistent under both odometries)."""
-    merge_min_overlap_m: float = 120.0
-    """... and only if those loops cover an unbroken stretch of at least this many metres of
-    travel in each session (consecutive bins of ``match_radius_m``, each holding at least
-    ``merge_bin_loops`` loops): a look-alike place matches over a few tens of metres at most."""
+    merge_min_overlap_m: float = 100.0
+    """... and only if those loops cover a stretch of at least this many metres of travel in each
+    session (bins of ``match_radius_m`` holding at least ``merge_bin_loops`` loops each, gaps of at
+    most ``merge_max_gap_m``): a look-alike place matches over a few tens of metres at most."""
     merge_bin_loops: int = 3
     """Consistent loops a travel bin of ``match_radius_m`` needs to count towards the stretch."""
+    merge_max_gap_m: float = 20.0
+    """Longest run of travel (m) without supported bins that a stretch may bridge."""
     merge_probability: float = 0.99
     """Chi-square probability (3 dof) of a loop's residual test, in the pair and the joint graph."""
     merge_hypotheses: int = 10
@@ -131,6 +133,8 @@ class Config:
                 "config field 'solver_optimizer': must be 'gauss-newton' or 'levenberg-marquardt', "
                 f"got {self.solver_optimizer!r}"
             )
+        if not (isinstance(self.merge_max_gap_m, (int, float)) and self.merge_max_gap_m >= 0):
+            raise ConfigError(f"config field 'merge_max_gap_m': must be a non-negative number, got {self.merge_max_gap_m!r}")
         if not (isinstance(self.merge_probability, float) and 0.0 < self.merge_probability < 1.0):
             raise ConfigError(f"config field 'merge_probability': must be a number in (0, 1), got {self.merge_probability!r}")
         if not self.top_x or any((not isinstance(x, int)) or x < 1 for x in self.top_x):

@@ -12,7 +12,9 @@ formats without the merge changing: :func:`write_merged_npz`, :func:`write_traje
 - ``merged.g2o``: ``VERTEX_SE2 id x y θ`` for every pose (id = offset + index, the joint graph's
   key), ``EDGE_SE2 i j dx dy dθ I11 I12 I13 I22 I23 I33`` for every odometry step (information =
   the inverse odometry covariance) and every loop the joint solve kept (the loop noise's
-  information). It holds no prior: fixing vertex 0 at its value gives back the merged map.
+  information). It holds no prior: fixing the first vertex of each component of the joint graph
+  (``merge.json``'s ``joint.components``; vertex 0 when all sessions are linked) at its value
+  and solving gives back the merged map.
 """
 
 from __future__ import annotations

@@ -14,9 +14,10 @@ street: it then aligns a few look-alike places. The test (docs/merge.md) asks th
    metres away the odometry has drifted by more than D). A loop is consistent when its
    residual's squared Mahalanobis norm under the loop noise passes
    ``chi2.ppf(merge_probability, 3)``; at least ``merge_min_loops`` must be.
-3. **Extent.** The consistent loops cover an unbroken stretch of at least
-   ``merge_min_overlap_m`` of travel in each session: consecutive bins of D along the travel
-   distance, each holding at least ``merge_bin_loops`` loops. A look-alike place matches over a
+3. **Extent.** The consistent loops cover a stretch of at least ``merge_min_overlap_m`` of
+   travel in each session: bins of D along the travel distance holding at least
+   ``merge_bin_loops`` loops each, with gaps of at most ``merge_max_gap_m`` between them
+   (retrieval misses some places of a shared street). A look-alike place matches over a
    few tens of metres; a street driven by both sessions gives consistent loops along all of it;
    and the loops that random pairs of C leave within the chi-square bound are scattered (a
    bin holds about ``per_query * 2 * 3.4 m / N`` of them per pose), so they make no stretch.
@@ -87,24 +88,29 @@ def loop_mahalanobis_sq(merged_query: NDArray[np.float64], merged_reference: NDA
 
 
 def supported_stretch_m(poses: NDArray[np.float64], indices: NDArray[np.int64], bin_m: float,
-                        min_per_bin: int) -> float:
-    """The longest unbroken stretch of travel (m) whose bins of ``bin_m`` (along the travel
-    distance of ``poses``) each hold at least ``min_per_bin`` of ``indices``.
+                        min_per_bin: int, max_gap_m: float = 0.0) -> float:
+    """The longest stretch of travel (m) along which the bins of ``bin_m`` (of the travel distance
+    of ``poses``) that hold at least ``min_per_bin`` of ``indices`` follow each other with gaps of
+    at most ``max_gap_m`` (a stretch runs from its first supported bin to its last).
 
     >>> import numpy as np
     >>> line = np.column_stack([np.arange(100.0), np.zeros(100), np.zeros(100)])
-    >>> supported_stretch_m(line, np.array([1, 2, 3, 11, 12, 13, 21, 22, 55, 56, 57]), 10.0, 3)
-    20.0
+    >>> idx = np.array([1, 2, 3, 11, 12, 13, 21, 22, 35, 36, 37, 55, 56, 57])
+    >>> supported_stretch_m(line, idx, 10.0, 3), supported_stretch_m(line, idx, 10.0, 3, max_gap_m=10.0)
+    (20.0, 60.0)
     """
     if indices.size == 0:
         return 0.0
     travel = se2.travel_distance(poses)
-    bins = np.floor(travel[indices] / bin_m).astype(np.int64)
-    counts = np.bincount(bins, minlength=int(np.floor(travel[-1] / bin_m)) + 1)
-    supported = np.concatenate([[False], counts >= min_per_bin, [False]])
-    edges = np.flatnonzero(np.diff(supported.astype(np.int8)))
-    runs = edges[1::2] - edges[::2]  # lengths of the runs of supported bins
-    return float(runs.max() * bin_m) if runs.size else 0.0
+    counts = np.bincount(np.floor(travel[indices] / bin_m).astype(np.int64))
+    supported = np.flatnonzero(counts >= min_per_bin)
+    if supported.size == 0:
+        return 0.0
+    max_gap_bins = int(round(max_gap_m / bin_m))
+    breaks = np.flatnonzero(np.diff(supported) > max_gap_bins + 1)
+    starts = supported[np.concatenate([[0], breaks + 1])]
+    ends = supported[np.concatenate([breaks, [supported.size - 1]])]
+    return float((ends - starts + 1).max() * bin_m)
 
 
 def spread_evenly(loops: NDArray[np.int64], cap: int) -> NDArray[np.int64]:
@@ -168,8 +174,9 @@ def verify(query: Map, reference: Map, merged_query: NDArray[np.float64] | None,
     passed = loop_mahalanobis_sq(mq, mr, candidates, config) < chi2.ppf(config.merge_probability, LOOP_DOF)
     consistent = candidates[passed]
     n_consistent = int(consistent.shape[0])
-    cover = (supported_stretch_m(query.poses, consistent[:, 0], config.match_radius_m, config.merge_bin_loops),
-             supported_stretch_m(reference.poses, consistent[:, 1], config.match_radius_m, config.merge_bin_loops))
+    stretch = dict(bin_m=config.match_radius_m, min_per_bin=config.merge_bin_loops, max_gap_m=config.merge_max_gap_m)
+    cover = (supported_stretch_m(query.poses, consistent[:, 0], **stretch),
+             supported_stretch_m(reference.poses, consistent[:, 1], **stretch))
     transform = fit_se2(query.poses[consistent[:, 0], :2], mq[consistent[:, 0], :2]) if n_consistent else identity
     loops = spread_evenly(consistent, config.merge_max_loops)
     if n_consistent < config.merge_min_loops:

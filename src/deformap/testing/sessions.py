@@ -39,5 +39,5 @@ def write_small_world(folder: str | Path, sessions: int = 3, seed: int = 0, pose
 
 
 def merge_test_config() -> Config:
-    """Exact retrieval and an overlap bound scaled to sessions of a few hundred metres."""
-    return Config(brute_force_retrieval=True, merge_min_overlap_m=60.0)
+    """Exact retrieval (64-d descriptors are shorter than the paper's 128 PCA dimensions)."""
+    return Config(brute_force_retrieval=True)
