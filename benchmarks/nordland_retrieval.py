@@ -4,7 +4,7 @@ For each winter frame, the summer frames are ranked by L2 distance of the weight
 (patch-normalised, SeqSLAM-style) descriptor; a query is correct at k when one of its k nearest
 summer frames lies within ``tolerance`` frames of the same frame index (frames are aligned across
 seasons). The primary tolerance is +-1 frame, which is the match radius D = 10 m under the
-Nordland benchmark's 6 m frame spacing (deformap.benchmark.nordland); 0 and +-5 frames are shown
+Nordland benchmark's 6 m frame spacing (deformap.experiment.nordland); 0 and +-5 frames are shown
 beside it. Queries are the moving frames 17..3561 (the train stands still before and after).
 
     PYTHONPATH=src python benchmarks/nordland_retrieval.py [--data DIR] [--json out/nordland_retrieval.json]
@@ -19,8 +19,9 @@ from pathlib import Path
 import numpy as np
 
 from deformap.atomic import write_json
-from deformap.benchmark.nordland import END_FRAME, FIRST_FRAME, load_nordland
+from deformap.experiment.nordland import END_FRAME, FIRST_FRAME
 from deformap.features.patchnorm import PatchNormSpec, patchnorm_descriptors
+from deformap.io.nordland import read_nordland
 
 KS = (1, 5, 10)
 TOLERANCES = (0, 1, 5)
@@ -43,7 +44,7 @@ def main() -> None:
     parser.add_argument("--json", type=Path, default=Path("out/nordland_retrieval.json"))
     args = parser.parse_args()
 
-    data = load_nordland(args.data)
+    data = read_nordland(args.data)
     frames = np.arange(FIRST_FRAME, END_FRAME)
     rows = []
     variants = [("patchnorm 64x32 p8 (default)", PatchNormSpec()), ("patchnorm 64x32 p16", PatchNormSpec(patch=16)),

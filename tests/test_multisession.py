@@ -16,8 +16,9 @@ import pytest
 from deformap import se2
 from deformap.cli.app import main
 from deformap.config import Config
-from deformap.mapfile import load_map
-from deformap.multisession.align import ate_m, fit_se2, merged_ate_m
+from deformap.io.map import read_map as load_map
+from deformap.multisession.align import ate_m, merged_ate_m
+from deformap.trajectory_error import align_se2
 from deformap.multisession.joint import Link, solve_joint
 from deformap.multisession.pairjob import compute_pair, read_pair_file, revisit_retrieval
 from deformap.multisession.plan import PairJob, Session, file_digest, plan_pairs
@@ -53,12 +54,12 @@ def test_plan_every_ordered_pair_then_each_session_with_itself(tmp_path):
     assert other_map[0].key != jobs[0].key and other_map[3].key == jobs[3].key  # b->c does not read a
 
 
-def test_fit_se2_recovers_a_rigid_motion_and_ate_is_zero_for_it():
+def test_ate_is_zero_for_a_rigid_motion_and_one_fit_moves_all_sessions():
     rng = np.random.default_rng(3)
     truth = np.column_stack([rng.uniform(-50, 50, (40, 2)), rng.uniform(-3, 3, 40)])
     motion = np.array([12.0, -7.5, 0.8])
     moved = se2.compose(motion, truth)
-    np.testing.assert_allclose(fit_se2(truth[:, :2], moved[:, :2]), motion, atol=1e-9)
+    np.testing.assert_allclose(align_se2(truth, moved), motion, atol=1e-9)
     assert ate_m(moved, truth) < 1e-9
     # Hand-checked: one session 1 m off on a straight line, fitted together with an exact one.
     line = np.column_stack([np.arange(10.0), np.zeros(10), np.zeros(10)])

@@ -12,6 +12,11 @@ from typing import Any
 from deformap.errors import ConfigError
 from deformap.odometry import OdometryNoise
 
+RETRIEVAL_FRONT_ENDS: tuple[str, ...] = ("paper", "exact")
+"""Names of the retrieval front-ends (``Config.retrieval``). Each has one module in
+``deformap.retrieval`` registered under that name (docs/retrieval.md); a test checks that the
+registry and this list agree. Kept here because the config layer must not import retrieval."""
+
 
 @dataclass(frozen=True)
 class Config:
@@ -58,12 +63,59 @@ class Config:
     """Standard deviation (radians) of a loop constraint's rotation."""
     solver_max_iterations: int = 100
     """Iteration cap of the nonlinear least-squares solver."""
-    brute_force_retrieval: bool = False
-    """Retrieve by exact L2 k-NN over all reference images instead of the paper's hash table
-    (for descriptors whose leading principal directions are unstable across seasons)."""
+    # --- retrieval front-ends (docs/retrieval.md) ---
+    retrieval: str = "paper"
+    """Retrieval front-end: "paper" (the paper's 20-bit hash table, the default) or "exact"
+    (brute-force L2 k-NN over all reference images, for descriptors whose leading principal
+    directions are unstable across seasons); the list is ``RETRIEVAL_FRONT_ENDS``."""
     solver_optimizer: str = "gauss-newton"
     """Optimizer of the merged pose graph: "gauss-newton" or "levenberg-marquardt" (docs/rerank.md
     gives the measurement behind the default)."""
+    # --- solver ---
+    solver: str = "chain"
+    """Solver of the merged pose graph's Gauss-Newton: "chain" (our exact solver exploiting the two
+    odometry chains, docs/rerank.md; it hands a solve it cannot finish over to gtsam) or "gtsam"
+    (gtsam's own Gauss-Newton, the reference). Levenberg-Marquardt always runs in gtsam."""
+    solver_handover: tuple[str, ...] = ("diverged", "max-iterations")
+    """Chain-solver outcomes, besides numerical failures, that are solved again by gtsam from the
+    same initial values: any of "diverged" and "max-iterations" (the iteration cap)."""
+    # --- PCM and GNC baselines (anchors): deformap.consistency, deformap.methods.pcm / gnc ---
+    pcm_probability: float = 0.99
+    """Probability (0 < p < 1) of the chi-square bound (3 dof) below which two correspondences'
+    cycle error (squared Mahalanobis norm, dimensionless) counts as pairwise consistent."""
+    # --- robust method (deformap.methods.robust; docs/robust.md gives the measurement behind each default) ---
+    robust_consistency: bool = True
+    """Loops of a robust hypothesis: a pairwise-consistent subset of C holding its seed (the PCM
+    cycle test of deformap.consistency); false: every pair of C within D in the seed's rigid
+    alignment (the paper's notion of consistency)."""
+    robust_neighbourhood_cap: int = 300
+    """Most pairs of C (those with the smallest cycle error with the seed) whose mutual
+    consistency is tested per seed: bounds the cost on a dense C to this many squared tests."""
+    robust_residual_gate: bool = True
+    """After each solve drop the loops whose whitened residual exceeds the chi-square bound
+    (3 dof, pcm_probability) and solve again; the seed's loop is always kept."""
+    robust_augment_rounds: int = 1
+    """Rounds of guided augmentation (0: off): loops beyond C between poses that the aligned
+    hypothesis puts within robust_augment_radius_m of each other and whose descriptors are close."""
+    robust_augment_radius_m: float = 10.0
+    """Search radius (metres, in the merged map) of guided augmentation."""
+    robust_augment_quantile: float = 1.0
+    """A guided pair's descriptor L2 distance must be at most this quantile (0 < q <= 1) of C's
+    distances (1: the largest distance retrieval accepted)."""
+    robust_augment_rank: int = 0
+    """A guided pair (q, r) needs r among q's this many nearest reference images by descriptor L2
+    over the whole reference map (0: no such test)."""
+    robust_loop_sigma_xy_m: float | None = None
+    """Loop position sigma (metres) of the robust method's test and solves; None: loop_sigma_xy_m."""
+    robust_loop_sigma_theta_rad: float | None = None
+    """Loop heading sigma (radians) of the robust method; None: loop_sigma_theta_rad."""
+    robust_score: str = "loops"
+    """Ranking of robust hypotheses: "loops" (loops held after the gate), "support" (pairs of C
+    among them) or "paper" (pairs of C within D in the merged map)."""
+    robust_distinct: bool = True
+    """Rank each constraint set once (a second seed that reaches the same set adds nothing)."""
+    robust_min_score_ratio: float = 0.0
+    """Drop hypotheses scoring below this fraction (0 <= f <= 1) of the best one's score."""
     # --- multi-session merge (deformap merge, docs/merge.md) ---
     merge_min_loops: int = 30
     """A pair of sessions is accepted only with at least this many loops that pass the chi-square
@@ -124,21 +176,58 @@ class Config:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and value >= 0):
                 raise ConfigError(f"config field '{name}': must be a non-negative number, got {value!r}")
-        if not isinstance(self.brute_force_retrieval, bool):
+        if self.retrieval not in RETRIEVAL_FRONT_ENDS:
             raise ConfigError(
-                f"config field 'brute_force_retrieval': must be true or false, got {self.brute_force_retrieval!r}"
+                f"config field 'retrieval': must be one of {', '.join(RETRIEVAL_FRONT_ENDS)}, got {self.retrieval!r}"
             )
         if self.solver_optimizer not in ("gauss-newton", "levenberg-marquardt"):
             raise ConfigError(
                 "config field 'solver_optimizer': must be 'gauss-newton' or 'levenberg-marquardt', "
                 f"got {self.solver_optimizer!r}"
             )
+        if self.solver not in ("chain", "gtsam"):
+            raise ConfigError(f"config field 'solver': must be 'chain' or 'gtsam', got {self.solver!r}")
+        if not isinstance(self.solver_handover, tuple) or any(
+            h not in ("diverged", "max-iterations") for h in self.solver_handover
+        ):
+            raise ConfigError(
+                "config field 'solver_handover': must be a list of 'diverged' and 'max-iterations', "
+                f"got {self.solver_handover!r}"
+            )
+        if not (isinstance(self.pcm_probability, (int, float)) and 0.0 < self.pcm_probability < 1.0):
+            raise ConfigError(f"config field 'pcm_probability': must be a number in (0, 1), got {self.pcm_probability!r}")
+        self._validate_robust()
         if not (isinstance(self.merge_max_gap_m, (int, float)) and self.merge_max_gap_m >= 0):
             raise ConfigError(f"config field 'merge_max_gap_m': must be a non-negative number, got {self.merge_max_gap_m!r}")
         if not (isinstance(self.merge_probability, float) and 0.0 < self.merge_probability < 1.0):
             raise ConfigError(f"config field 'merge_probability': must be a number in (0, 1), got {self.merge_probability!r}")
         if not self.top_x or any((not isinstance(x, int)) or x < 1 for x in self.top_x):
             raise ConfigError(f"config field 'top_x': must be positive integers, got {self.top_x!r}")
+
+    def _validate_robust(self) -> None:
+        for name in ("robust_consistency", "robust_residual_gate", "robust_distinct"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"config field '{name}': must be true or false, got {getattr(self, name)!r}")
+        for name, low in (("robust_neighbourhood_cap", 1), ("robust_augment_rounds", 0), ("robust_augment_rank", 0)):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < low:
+                raise ConfigError(f"config field '{name}': must be an integer >= {low}, got {value!r}")
+        if not (isinstance(self.robust_augment_radius_m, (int, float)) and self.robust_augment_radius_m > 0):
+            raise ConfigError(f"config field 'robust_augment_radius_m': must be a positive number, "
+                              f"got {self.robust_augment_radius_m!r}")
+        if not (isinstance(self.robust_augment_quantile, (int, float)) and 0 < self.robust_augment_quantile <= 1):
+            raise ConfigError(f"config field 'robust_augment_quantile': must be a number in (0, 1], "
+                              f"got {self.robust_augment_quantile!r}")
+        for name in ("robust_loop_sigma_xy_m", "robust_loop_sigma_theta_rad"):
+            value = getattr(self, name)
+            if value is not None and not (isinstance(value, (int, float)) and value > 0):
+                raise ConfigError(f"config field '{name}': must be a positive number or null, got {value!r}")
+        if self.robust_score not in ("loops", "support", "paper"):
+            raise ConfigError(f"config field 'robust_score': must be 'loops', 'support' or 'paper', "
+                              f"got {self.robust_score!r}")
+        if not (isinstance(self.robust_min_score_ratio, (int, float)) and 0 <= self.robust_min_score_ratio <= 1):
+            raise ConfigError(f"config field 'robust_min_score_ratio': must be a number in [0, 1], "
+                              f"got {self.robust_min_score_ratio!r}")
 
     def odometry_noise(self) -> OdometryNoise:
         """The odometry noise model (SPEC section 6) these parameters describe."""
@@ -152,11 +241,13 @@ class Config:
         """All parameters as a JSON-ready dict."""
         out = dataclasses.asdict(self)
         out["top_x"] = list(self.top_x)
+        out["solver_handover"] = list(self.solver_handover)
         return out
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> Config:
         """Build a config from :meth:`to_dict` output; unknown keys raise :class:`ConfigError`."""
+        values = _legacy_retrieval(dict(values))
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(values) - known)
         if unknown:
@@ -164,8 +255,27 @@ class Config:
         values = dict(values)
         if "top_x" in values:
             values["top_x"] = tuple(values["top_x"])
+        if isinstance(values.get("solver_handover"), list):
+            values["solver_handover"] = tuple(values["solver_handover"])
         return cls(**values)
 
     def replace(self, **changes: Any) -> Config:
         """A copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
+
+
+def _legacy_retrieval(values: dict[str, Any]) -> dict[str, Any]:
+    """Read the boolean ``brute_force_retrieval`` of older config files and benchmark manifests as
+    ``retrieval``: true -> "exact", false -> the default (it was replaced by ``retrieval``)."""
+    if "brute_force_retrieval" not in values:
+        return values
+    legacy = values.pop("brute_force_retrieval")
+    if not isinstance(legacy, bool):
+        raise ConfigError(f"config field 'brute_force_retrieval': must be true or false, got {legacy!r} "
+                          "(it was replaced by 'retrieval': write {\"retrieval\": \"exact\"})")
+    if legacy:
+        if values.get("retrieval", "exact") != "exact":
+            raise ConfigError(f"config: 'brute_force_retrieval': true contradicts 'retrieval': "
+                              f"{values['retrieval']!r} (drop the old field)")
+        values["retrieval"] = "exact"
+    return values

@@ -6,43 +6,42 @@ from pathlib import Path
 
 import click
 
-from deformap.cli.common import check_output_file, config_option, console, load_config, load_map_pair
+from deformap.cli.common import check_output_file, config_option, console, load_config, load_map_pair, method_option
 
 
 def register(cli: click.Group) -> None:
     @cli.command("match")
     @click.argument("query", metavar="QUERY", type=click.Path(dir_okay=False, path_type=Path))
     @click.argument("reference", metavar="REF", type=click.Path(dir_okay=False, path_type=Path))
-    @click.option("--method", type=click.Choice(["naive", "single", "multiple"]), default="multiple",
-                  show_default=True, help="naive: rigid seeds by L2; single: one deformation per seed; "
-                  "multiple: preemptive re-ranking (the paper's method).")
+    @method_option(default="multiple")
     @click.option("-o", "--out", "out", type=click.Path(dir_okay=False, path_type=Path), required=True,
                   help="JSON file of the ranked hypotheses.")
     @click.option("--plot", "plot", type=click.Path(dir_okay=False, path_type=Path), default=None,
                   help="PNG of the best hypothesis (and the ground truth where the maps have it).")
     @click.option("--keep-poses", type=click.IntRange(min=0), default=10, show_default=True,
                   help="Write merged poses for this many top hypotheses.")
-    @click.option("--brute-force", is_flag=True, help="Exhaustive retrieval instead of the hash table.")
+    @click.option("--brute-force", is_flag=True, help="Exhaustive retrieval (the 'exact' front-end) instead of the config's.")
     @config_option
     def match_command(query: Path, reference: Path, method: str, out: Path, plot: Path | None,
                       keep_poses: int, brute_force: bool, config_file: Path | None) -> None:
         """Match QUERY against REF (map files) and write the ranked hypotheses to OUT."""
-        from deformap.atomic import write_json
-        from deformap.matchfile import match_payload
+        from deformap.io.match import write_match
         from deformap.matching import match, retrieval_summary
 
         check_output_file(out, "--out")
         check_output_file(plot, "--plot")
         config = load_config(config_file)
         q, r = load_map_pair(query, reference)
-        outcome = match(q, r, method, config, brute_force=brute_force or config.brute_force_retrieval)
+        if brute_force:  # recorded in the output's config, so the run can be reproduced from it
+            config = config.replace(retrieval="exact")
+        outcome = match(q, r, method, config)
         ranked = outcome.ranked
         extra = {
             "query": {"file": str(query), "name": q.name, "poses": len(q)},
             "reference": {"file": str(reference), "name": r.name, "poses": len(r)},
             "retrieval": retrieval_summary(outcome.retrieval),
         }
-        write_json(out, match_payload(ranked, config, keep_poses=keep_poses, extra=extra))
+        write_match(out, ranked, config, keep_poses=keep_poses, extra=extra)
         best = ranked[0] if len(ranked) else None
         console.print(
             f"{method}: {len(ranked)} hypotheses from {len(outcome.retrieval.pairs)} correspondences, "

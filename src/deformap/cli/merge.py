@@ -81,7 +81,7 @@ def merge_command(maps: tuple[Path, ...], out_dir: Path, method: str | None, sch
     console.print(f"joint graph: {payload['joint']['inliers']} of {payload['joint']['loops']} loops kept by GNC "
                   f"({payload['joint']['seconds']:.1f} s); {payload['pairs_computed']} pair(s) computed, "
                   f"{payload['pairs_kept']} kept; {payload['seconds']:.1f} s in all")
-    console.print(f"wrote {out_dir / 'merge.json'}, merged.npz, merged.g2o, trajectories/"
+    console.print(f"wrote {out_dir / 'merge.json'}, merged.npz, merged.g2o, trajectories/ (TUM, KITTI)"
                   + ("" if no_plots else ", merged.png, session_graph.png"))
 
 

@@ -7,11 +7,11 @@ pose graph of all sessions is solved robustly with GNC (:mod:`~deformap.multises
 The jobs run on any executor: a process pool or a Dask cluster (:mod:`deformap.scheduling`).
 """
 
-from deformap.multisession.align import ate_m, fit_se2, merged_ate_m
+from deformap.multisession.align import ate_m, merged_ate_m
 from deformap.multisession.joint import JointSolution, Link, solve_joint
 from deformap.multisession.plan import PairJob, Session, plan_pairs
 from deformap.multisession.run import MergeSummary, merge
 from deformap.multisession.verify import Verdict, verify
 
-__all__ = ["JointSolution", "Link", "MergeSummary", "PairJob", "Session", "Verdict", "ate_m", "fit_se2", "merge",
+__all__ = ["JointSolution", "Link", "MergeSummary", "PairJob", "Session", "Verdict", "ate_m", "merge",
            "merged_ate_m", "plan_pairs", "solve_joint", "verify"]

@@ -27,11 +27,15 @@ from deformap.multisession.verify import verify
 RESULT_FORMAT = "deformap-merge-pair"
 
 
-def _retrieval(query: Map, reference: Map, config: Config, exact: bool) -> Any:
-    """C and the seeds between two sessions (``exact``: by exhaustive L2, else the config's front-end)."""
+EXACT_FRONT_END = "exact"
+"""The retrieval front-end of the dense C (exhaustive L2 k-NN)."""
+
+
+def _retrieval(query: Map, reference: Map, config: Config, front_end: str) -> Any:
+    """C and the seeds between two sessions with the named retrieval front-end."""
     from deformap.retrieval import retrieve
 
-    return retrieve(query, reference, config, brute_force=True if exact else None)
+    return retrieve(query, reference, config.replace(retrieval=front_end))
 
 
 REVISIT_BLOCK_ROWS = 256
@@ -76,9 +80,9 @@ def revisit_retrieval(session: Map, config: Config) -> Any:
 
 
 def _run_method(name: str, query: Map, reference: Map, retrieval: Any, config: Config) -> Any:
-    from deformap import methods
+    from deformap.methods import run_method
 
-    return methods.run_method(name, query, reference, retrieval, config)
+    return run_method(name, query, reference, retrieval, config)
 
 
 def _ground_truth_check(query: Map, reference: Map, loops: np.ndarray, radius_m: float, is_self: bool
@@ -122,20 +126,22 @@ def best_hypothesis(ranked: Any, dense_pairs: np.ndarray, config: Config) -> tup
 
 def compute_pair(job: PairJob) -> dict[str, Any]:
     """The pair's result (JSON-ready); see :func:`run_pair_job`."""
-    from deformap.mapfile import load_map
+    from deformap.io.map import read_map
+    from deformap.methods import get_method
 
     started = time.perf_counter()
     config = Config.from_dict(job.config)
-    query = load_map(job.query.path)
-    reference = query if job.is_self else load_map(job.reference.path)
+    query = read_map(job.query.path)
+    reference = query if job.is_self else read_map(job.reference.path)
+    front_end = get_method(job.method).front_end(config)
     t0 = time.perf_counter()
     if job.is_self:
         retrieval = dense = revisit_retrieval(query, config)
     else:
-        retrieval = _retrieval(query, reference, config, exact=False)
+        retrieval = _retrieval(query, reference, config, front_end)
         # The acceptance test and the loops read the dense C of exhaustive retrieval: the hash
         # table's C is sparse (a few hundred pairs for 2,600 images), too few loops for a joint map.
-        dense = retrieval if config.brute_force_retrieval else _retrieval(query, reference, config, exact=True)
+        dense = retrieval if front_end == EXACT_FRONT_END else _retrieval(query, reference, config, EXACT_FRONT_END)
     retrieval_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     ranked = _run_method(job.method, query, reference, retrieval, config)
@@ -164,7 +170,7 @@ def compute_pair(job: PairJob) -> dict[str, Any]:
         "overlap_m": [round(v, 1) for v in verdict.overlap_m],
         "transform": [float(v) for v in verdict.transform],
         "loops": loops.tolist(),
-        "retrieval": {"correspondences": int(np.asarray(retrieval.pairs).reshape(-1, 2).shape[0]),
+        "retrieval": {"front_end": front_end, "correspondences": int(np.asarray(retrieval.pairs).reshape(-1, 2).shape[0]),
                       "seeds": int(np.asarray(retrieval.seeds).reshape(-1, 2).shape[0]),
                       "dense_correspondences": int(np.asarray(dense.pairs).reshape(-1, 2).shape[0])},
         "hypotheses": len(ranked),

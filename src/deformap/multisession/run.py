@@ -7,7 +7,7 @@
    writing its own file atomically as soon as it finishes.
 3. Solve the joint pose graph of all sessions with the accepted pairs' loops
    (:mod:`~deformap.multisession.joint`), write ``merged.npz``, ``trajectories/*.tum``,
-   ``merged.g2o``, ``merge.json`` and the two figures.
+   ``trajectories/*.kitti``, ``merged.g2o``, ``merge.json`` and the two figures.
 
 ``merge.json``: ``sessions`` (name, file, poses, component), ``pairs`` (``query``, ``reference``,
 ``accepted``, ``score``, ``seconds``, ``reason``, ``candidate_loops``, ``consistent_loops``,
@@ -35,7 +35,7 @@ from deformap.config import Config
 from deformap.errors import InputError
 from deformap.maps import Map
 from deformap.multisession.align import ate_m, merged_ate_m
-from deformap.multisession.export import write_g2o, write_merged_npz, write_trajectories
+from deformap.multisession.export import write_merged_g2o, write_merged_npz, write_trajectories
 from deformap.multisession.joint import JointSolution, Link, solve_joint
 from deformap.multisession.pairjob import read_pair_file, run_pair_job
 from deformap.multisession.plan import PairJob, Session, file_digest, plan_pairs
@@ -56,7 +56,7 @@ class MergeSummary:
 
 def load_sessions(paths: Sequence[str | Path]) -> tuple[list[Map], list[Session]]:
     """The maps and their :class:`Session` records; bad input names the file and the field."""
-    from deformap.mapfile import load_map
+    from deformap.io.map import read_map
 
     if len(paths) < 2:
         raise InputError(f"merge: needs at least two map files, got {len(paths)}")
@@ -64,7 +64,7 @@ def load_sessions(paths: Sequence[str | Path]) -> tuple[list[Map], list[Session]
     seen: dict[str, str] = {}
     for p in paths:
         path = Path(p).resolve()
-        m = load_map(path)
+        m = read_map(path)
         if not SAFE_NAME.match(m.name):
             raise InputError(f"{p}: field 'name': {m.name!r} is not usable as a file name (letters, digits, . _ -)")
         if m.name in seen:
@@ -85,10 +85,9 @@ def default_method() -> str:
 
 def _check_method(name: str) -> None:
     """An unknown method name is bad input listing the known ones."""
-    from deformap import methods
+    from deformap.methods import get_method
 
-    if name not in methods.METHODS:
-        raise InputError(f"method: expected one of {', '.join(methods.METHODS)}, got {name!r}")
+    get_method(name)
 
 
 def _run_jobs(todo: list[PairJob], scheduler: str, workers: int | None, on_note: Callable[[str], None] | None,
@@ -181,7 +180,7 @@ def merge(map_paths: Sequence[str | Path], out_dir: str | Path, method: str | No
     joint = solve_joint(maps, _links(results), config)
     write_merged_npz(out / "merged.npz", maps, joint.poses)
     write_trajectories(out / "trajectories", maps, joint.poses)
-    write_g2o(out / "merged.g2o", maps, joint.poses, joint.offsets, joint.loops[joint.inlier], config)
+    write_merged_g2o(out / "merged.g2o", maps, joint.poses, joint.offsets, joint.loops[joint.inlier], config)
     component_of = {n: k for k, comp in enumerate(joint.components) for n in comp}
     payload: dict[str, Any] = {
         "sessions": [{"name": s.name, "file": s.path, "poses": s.poses, "component": component_of[s.name]}

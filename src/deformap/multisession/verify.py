@@ -40,8 +40,8 @@ from scipy.stats import chi2
 from deformap import scoring, se2
 from deformap.config import Config
 from deformap.maps import Map
-from deformap.multisession.align import fit_se2
 from deformap.posegraph import MergedPoseGraph
+from deformap.trajectory_error import align_se2
 
 LOOP_DOF = 3
 """Degrees of freedom of an SE(2) loop residual."""
@@ -177,7 +177,7 @@ def verify(query: Map, reference: Map, merged_query: NDArray[np.float64] | None,
     stretch = dict(bin_m=config.match_radius_m, min_per_bin=config.merge_bin_loops, max_gap_m=config.merge_max_gap_m)
     cover = (supported_stretch_m(query.poses, consistent[:, 0], **stretch),
              supported_stretch_m(reference.poses, consistent[:, 1], **stretch))
-    transform = fit_se2(query.poses[consistent[:, 0], :2], mq[consistent[:, 0], :2]) if n_consistent else identity
+    transform = align_se2(query.poses[consistent[:, 0]], mq[consistent[:, 0]]) if n_consistent >= 2 else identity
     loops = spread_evenly(consistent, config.merge_max_loops)
     if n_consistent < config.merge_min_loops:
         reason = (f"consistency: {n_consistent} of {n_candidates} candidate loops pass the chi-square test "

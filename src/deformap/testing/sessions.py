@@ -40,4 +40,4 @@ def write_small_world(folder: str | Path, sessions: int = 3, seed: int = 0, pose
 
 def merge_test_config() -> Config:
     """Exact retrieval (64-d descriptors are shorter than the paper's 128 PCA dimensions)."""
-    return Config(brute_force_retrieval=True)
+    return Config(retrieval="exact")

@@ -1,0 +1,256 @@
+"""The benchmark report: the paper's Tables C and D layout, the paper's own numbers beside ours,
+the qualitative findings checked, the per-task F@1 figures (the paper's Figs. D/E) and a 3x3
+gallery of example tasks (the paper's Fig. B).
+
+Writes ``DIR/results.json``, ``DIR/report.md`` and ``DIR/figures/*.png``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from deformap.atomic import write_json, write_text
+from deformap.experiment.build import SCENARIOS
+from deformap.experiment.run import load_results
+from deformap.config import Config
+from deformap.experiment.summary import method_means, prf_table
+
+PAPER_CITATION = (
+    'K. Tanaka, "Deformable Map Matching for Uncertain Loop-Less Maps" (NCLT benchmark, 100 tasks), '
+    "Tables C and D"
+)
+_P = "precision"
+_R = "recall"
+_F = "f_measure"
+
+
+def _row(p: list[float], r: list[float], f: list[float]) -> dict[str, dict[str, float]]:
+    keys = ("1", "2", "5", "10")
+    return {_P: dict(zip(keys, p)), _R: dict(zip(keys, r)), _F: dict(zip(keys, f))}
+
+
+PAPER_RESULTS: dict[str, dict[str, dict[str, dict[str, float]]]] = {
+    "uncertain": {
+        "naive": _row([.54, .51, .51, .49], [.18, .16, .16, .15], [.25, .22, .22, .21]),
+        "single": _row([.72, .71, .69, .67], [.57, .55, .51, .46], [.63, .61, .58, .53]),
+        "multiple": _row([.73, .73, .73, .73], [.63, .62, .62, .61], [.67, .66, .66, .66]),
+    },
+    "precise": {
+        "naive": _row([.54, .52, .51, .50], [.19, .18, .17, .18], [.25, .25, .23, .24]),
+        "single": _row([.68, .68, .68, .68], [.41, .41, .41, .41], [.49, .49, .49, .49]),
+        "multiple": _row([.68, .68, .68, .68], [.41, .41, .41, .41], [.49, .49, .49, .49]),
+    },
+}
+"""The paper's mean quality over its 100 NCLT tasks (SPEC section 7), for comparison only."""
+
+SIMILAR_F = 0.05
+"""Two F-measures within this are "about equal" (single ≈ multiple; multiple insensitive to X)."""
+
+
+def pair_of(task: dict[str, Any]) -> str:
+    """The query/reference pair a task belongs to (its id less the scenario, where no "pair" key)."""
+    if "pair" in task:
+        return str(task["pair"])
+    tid, sc = str(task["id"]), str(task.get("scenario", ""))
+    for sep in ("_", "-"):
+        if sc and tid.endswith(sep + sc):
+            return tid[: -len(sc) - 1]
+    return tid
+
+
+def result_methods(results: list[dict[str, Any]]) -> tuple[str, ...]:
+    """The methods every task result has, registered ones first in registration order, then the
+    others (a run by a method registered elsewhere) in the order of the first result."""
+    from deformap.methods import method_names
+
+    if not results:
+        return ()
+    common = set(results[0]["methods"]).intersection(*(r["methods"] for r in results[1:]))
+    registered = [m for m in method_names() if m in common]
+    return tuple(registered + [m for m in results[0]["methods"] if m in common and m not in registered])
+
+
+def aggregate(results: list[dict[str, Any]], methods: tuple[str, ...] | None = None) -> dict[str, Any]:
+    """Per scenario and method: the mean over tasks (``{"scenarios": {sc: {"tasks", "methods"}}}``).
+
+    ``methods`` defaults to :func:`result_methods` (those every result has)."""
+    methods = result_methods(results) if methods is None else methods
+    scenarios: dict[str, Any] = {}
+    for sc in SCENARIOS:
+        rs = [r for r in results if r["task"]["scenario"] == sc]
+        if rs:
+            scenarios[sc] = {"tasks": len(rs), "methods": method_means(rs, methods)}
+    return scenarios
+
+
+def findings(scenarios: dict[str, Any]) -> dict[str, Any]:
+    """The paper's qualitative findings, checked on F-measure at every X.
+
+    - uncertain: F(multiple) > F(single) > F(naive) at every X;
+    - precise: |F(single) - F(multiple)| <= SIMILAR_F and both > F(naive) at every X;
+    - multiple insensitive to X: max - min of its F over X <= SIMILAR_F (in each scenario).
+    """
+    out: dict[str, Any] = {"similar_f": SIMILAR_F}
+    for sc, entry in scenarios.items():
+        f = {m: entry["methods"][m][_F] for m in entry["methods"]}
+        if not {"naive", "single", "multiple"} <= set(f):
+            continue  # the paper's findings compare its three methods
+        xs = list(f["multiple"])
+        order_at = {x: f["multiple"][x] > f["single"][x] > f["naive"][x] for x in xs}
+        similar_at = {x: abs(f["single"][x] - f["multiple"][x]) <= SIMILAR_F
+                      and min(f["single"][x], f["multiple"][x]) > f["naive"][x] for x in xs}
+        order_ok = all(order_at.values())
+        spread = max(f["multiple"].values()) - min(f["multiple"].values())
+        res: dict[str, Any] = {
+            "multiple_gt_single_gt_naive": order_ok,
+            "multiple_gt_single_gt_naive_at": order_at,
+            "single_about_multiple_gt_naive": all(similar_at.values()),
+            "single_about_multiple_gt_naive_at": similar_at,
+            "multiple_f_spread_over_x": round(spread, 4),
+            "multiple_insensitive_to_x": spread <= SIMILAR_F,
+        }
+        main_finding = order_ok if sc == "uncertain" else res["single_about_multiple_gt_naive"]
+        res["paper_finding_holds"] = main_finding and res["multiple_insensitive_to_x"]
+        out[sc] = res
+    return out
+
+
+def table_markdown(methods_entry: dict[str, Any], paper: dict[str, Any] | None,
+                   top_x: tuple[int, ...] = Config().top_x) -> str:
+    """One scenario's table in the paper's layout (P, R, F at each X of ``top_x``), each method's
+    paper row beside it (blank at an X the paper does not report)."""
+    rows: list[tuple[str, dict[str, Any]]] = []
+    for m, e in methods_entry.items():
+        rows.append((m, e))
+        if paper and m in paper:
+            rows.append((f"{m} (paper)", paper[m]))
+    return prf_table(rows, top_x).rstrip("\n")
+
+
+def _pair_table(manifest: dict[str, Any]) -> str:
+    rows = manifest.get("session_pairs") or []
+    if not rows:
+        return ""
+    lines = ["| query | reference | tasks | mean query length (m) | mean reference length (m) | mean view overlap (m) |",
+             "|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['query']} | {r['reference']} | {r['tasks']} | {r.get('mean_query_length_m', '')} | "
+                     f"{r.get('mean_reference_length_m', '')} | {r['mean_view_overlap_m']} |")
+    return "\n".join(lines)
+
+
+def _session_table(manifest: dict[str, Any]) -> str:
+    rows = manifest.get("sessions") or []
+    if not rows:
+        return ""
+    lines = ["| session | poses after down-sampling | length (m) | candidate loop-less maps |", "|---|---|---|---|"]
+    for s in rows:
+        lines.append(f"| {s['name']} | {s['poses']} | {s['length_m']:.0f} | {s.get('candidate_maps', '')} |")
+    return "\n".join(lines)
+
+
+def write_report(bench_dir: str | Path, figures: bool = True) -> dict[str, Any]:
+    """Aggregate the task results of ``bench_dir`` into ``results.json``, ``report.md`` and figures."""
+    bench = Path(bench_dir)
+    manifest, results = load_results(bench)
+    scenarios = aggregate(results)
+    checks = findings(scenarios)
+    pairs = sorted({pair_of(r["task"]) for r in results})
+    payload = {
+        "seed": manifest.get("seed"),
+        "config": manifest.get("config"),
+        "data": manifest.get("data"),
+        "build": manifest.get("build"),
+        "tasks": len(pairs),
+        "task_runs": len(results),
+        "scenarios": scenarios,
+        "findings": checks,
+        "paper": {"citation": PAPER_CITATION, "scenarios": PAPER_RESULTS},
+    }
+    figure_names: dict[str, str] = {}
+    if figures:
+        from deformap.plotting.bench import pick_gallery, plot_gallery, plot_per_task_f1
+
+        methods = result_methods(results)
+        fig_dir = bench / "figures"
+        for sc in scenarios:
+            name = f"figures/per_task_f1_{sc}.png"
+            plot_per_task_f1([r for r in results if r["task"]["scenario"] == sc], sc, bench / name, methods)
+            figure_names[f"per_task_{sc}"] = name
+        gallery = pick_gallery([r for r in results if r["task"]["scenario"] == "uncertain"] or results)
+        plot_gallery(gallery, [_ground_truth_view(bench, r) for r in gallery], fig_dir / "gallery.png", methods)
+        figure_names["gallery"] = "figures/gallery.png"
+        payload["figures"] = figure_names
+    write_json(bench / "results.json", payload)
+    write_text(bench / "report.md", report_markdown(manifest, payload, figure_names))
+    return payload
+
+
+def _ground_truth_view(bench: Path, result: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A task's ground truth as the gallery draws it: both maps' ground-truth poses seen from the
+    reference's first pose (the frame the hypotheses are in) and the ground-truth correspondences."""
+    from deformap import se2
+    from deformap.evaluation import ground_truth_correspondences
+    from deformap.io.map import read_map
+
+    query = read_map(bench / result["task"]["query"])
+    reference = read_map(bench / result["task"]["reference"])
+    radius = float(result["config"]["match_radius_m"])
+    gt_corr = ground_truth_correspondences(query.ground_truth, reference.ground_truth, radius)
+    to_ref = se2.inverse(reference.ground_truth[0])
+    return se2.compose(to_ref, query.ground_truth), se2.compose(to_ref, reference.ground_truth), gt_corr
+
+
+def _where(at: dict[str, bool]) -> str:
+    """" (holds at X = 1, 2; not at X = 5, 10)" for a per-X check, empty when all agree."""
+    yes = [x for x, ok in at.items() if ok]
+    no = [x for x, ok in at.items() if not ok]
+    if not yes or not no:
+        return ""
+    return f" (holds at X = {', '.join(yes)}; not at X = {', '.join(no)})"
+
+
+def report_markdown(manifest: dict[str, Any], payload: dict[str, Any], figure_names: dict[str, str]) -> str:
+    """The report text (markdown)."""
+    title = {"uncertain": 'Table C: "uncertain map" scenario (both maps from noisy odometry)',
+             "precise": 'Table D: "precise map" scenario (reference from ground truth)'}
+    out = [f"# Benchmark report: {payload['data']}", "",
+           f"{payload['tasks']} tasks (query/reference pairs), each in {len(payload['scenarios'])} scenario(s); "
+           f"seed {payload['seed']}. Mean over tasks of precision (P), recall (R) and F-measure (F) over the "
+           "top-X ranked hypotheses (SPEC section 5). Rows marked (paper) are the paper's own numbers on its "
+           f"NCLT benchmark: {PAPER_CITATION}; they are a different data set, shown for the pattern, not as a target "
+           "of equality.", ""]
+    for sc, entry in payload["scenarios"].items():
+        top_x = Config.from_dict(payload.get("config") or {}).top_x
+        out += [f"## {title.get(sc, sc)}", "", table_markdown(entry["methods"], PAPER_RESULTS.get(sc), top_x), ""]
+        f = payload["findings"].get(sc, {})
+        if sc == "uncertain":
+            out.append(f"- multiple > single > naive (F at every X): **{'holds' if f.get('multiple_gt_single_gt_naive') else 'does not hold'}**"
+                       + _where(f.get("multiple_gt_single_gt_naive_at", {})))
+        else:
+            out.append(f"- single ≈ multiple (|ΔF| ≤ {SIMILAR_F}) > naive (F at every X): "
+                       f"**{'holds' if f.get('single_about_multiple_gt_naive') else 'does not hold'}**"
+                       + _where(f.get("single_about_multiple_gt_naive_at", {})))
+        out.append(f"- multiple insensitive to X (F spread {f.get('multiple_f_spread_over_x')} ≤ {SIMILAR_F}): "
+                   f"**{'holds' if f.get('multiple_insensitive_to_x') else 'does not hold'}**")
+        out.append("")
+        if f"per_task_{sc}" in figure_names:
+            out += [f"![per-task F@1, {sc}]({figure_names[f'per_task_{sc}']})", ""]
+    if "gallery" in figure_names:
+        methods = list(next(iter(payload["scenarios"].values()))["methods"]) if payload["scenarios"] else []
+        out += ["## Example tasks (the paper's Fig. B layout)", "",
+                f"Each example: the top hypothesis of {', '.join(methods)} (row by row), then the ground truth; "
+                "query orange, reference red, correspondences blue.", "",
+                f"![gallery]({figure_names['gallery']})", ""]
+    sessions = _session_table(manifest)
+    if sessions:
+        out += ["## Sessions", "", sessions, ""]
+    pairs = _pair_table(manifest)
+    if pairs:
+        out += ["## Tasks per session pair", "", pairs, ""]
+    if manifest.get("covisibility_rule"):
+        out += [f"Image correspondence while building: {manifest['covisibility_rule']}.", ""]
+    return "\n".join(out)
