@@ -185,6 +185,10 @@ def test_merge_on_a_local_cluster_survives_a_killed_worker_and_resumes(world_fil
     for key in initial.keys():
         p = initial.atPose2(key)
         noisy.insert(key, gtsam.Pose2(p.x() + 0.3, p.y() - 0.2, p.theta()))
-    solved = gtsam.LevenbergMarquardtOptimizer(graph, noisy, gtsam.LevenbergMarquardtParams()).optimize()
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(500)
+    params.setRelativeErrorTol(1e-12)
+    params.setAbsoluteErrorTol(1e-12)
+    solved = gtsam.LevenbergMarquardtOptimizer(graph, noisy, params).optimize()
     again = np.asarray(gtsam.utilities.extractPose2(solved))
     assert np.abs(again[:, :2] - merged["poses"][:, :2]).max() < 0.01

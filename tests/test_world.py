@@ -185,7 +185,7 @@ def test_cli_world_sessions_option(tmp_path):
     payload = json.loads((out / "world.json").read_text())
     assert [e["name"] for e in payload["sessions"]] == ["01", "03", "08", "11", "s04"]
     assert payload["config"]["extra_routes"]["count"] == 1
-    assert load_map(out / "s04.npz").metadata["season"] == 4
+    assert read_map(out / "s04.npz").metadata["season"] == 4
     with pytest.raises(SystemExit) as info:
         main(["world", "--out", str(tmp_path / "x"), "--sessions", "3"])
     assert info.value.code == 2

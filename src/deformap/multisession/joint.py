@@ -45,6 +45,10 @@ GNC_INNER_ITERATIONS = 5
 """Levenberg-Marquardt iterations per GNC round (see the module docstring)."""
 CAUCHY_SCALE = 1.0
 """Scale (whitened units) of the Cauchy kernel of GNC's starting solve."""
+FINAL_MAX_ITERATIONS = 500
+"""Iteration cap of the final least-squares solve over the kept loops."""
+FINAL_ERROR_TOL = 1e-12
+"""Relative and absolute error decrease at which the final solve stops."""
 INLIER_WEIGHT = 0.5
 """A loop whose final GNC weight exceeds this is kept (TLS weights end at 0 or 1)."""
 
@@ -187,7 +191,11 @@ def solve_joint(maps: list[Map], links: list[Link], config: Config) -> JointSolu
         for k in np.flatnonzero(inlier).tolist():
             final.add(graph.at(known + k))
         lm = gtsam.LevenbergMarquardtParams()
-        lm.setMaxIterations(config.solver_max_iterations)
+        lm.setMaxIterations(FINAL_MAX_ITERATIONS)
+        # Tight tolerances: the tail of a session past its last loop bends softly, and a solve
+        # stopped at gtsam's default 1e-5 relative decrease leaves it decimetres short of the optimum.
+        lm.setRelativeErrorTol(FINAL_ERROR_TOL)
+        lm.setAbsoluteErrorTol(FINAL_ERROR_TOL)
         optimizer = gtsam.LevenbergMarquardtOptimizer(final, gnc_values, lm)
         values = optimizer.optimize()
         iterations = int(optimizer.iterations())

@@ -136,7 +136,7 @@ def robust_solve(graph_builder: MergedPoseGraph, merged_query: NDArray[np.float6
     offset, identity = graph_builder.query_size, gtsam.Pose2()
     for q, r in loops.tolist():
         graph.add(gtsam.BetweenFactorPose2(q, offset + r, identity, robust))
-    initial = graph_builder.values_from_poses(merged_query, merged_reference)
+    initial = graph_builder.gtsam_values(np.asarray(merged_query, dtype=np.float64), np.asarray(merged_reference, dtype=np.float64))
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(ROBUST_ITERATIONS)
     try:
