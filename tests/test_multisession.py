@@ -124,16 +124,6 @@ def test_merge_cli_bad_input_exits_2(world_files, tmp_path, capsys):
     assert info.value.code == 2
 
 
-def test_local_falls_back_to_processes_without_dask(monkeypatch):
-    import deformap.scheduling as scheduling
-
-    monkeypatch.setattr(scheduling, "dask_available", lambda: False)
-    notes: list[str] = []
-    with scheduling.open_executor("local", 1, notes.append) as executor:
-        assert executor.submit(abs, -3).result() == 3
-    assert notes and "falls back to the process pool" in notes[0]
-
-
 @pytest.mark.slow
 def test_merge_on_a_local_cluster_survives_a_killed_worker_and_resumes(world_files, tmp_path):
     distributed = pytest.importorskip("distributed")

@@ -21,6 +21,7 @@ from collections.abc import Callable, Iterator
 from concurrent.futures import Executor, ProcessPoolExecutor
 
 from deformap.errors import InputError
+from deformap.threads import threads_per_worker, worker_initializer
 
 PROCESSES = "processes"
 LOCAL = "local"
@@ -67,7 +68,9 @@ def open_executor(scheduler: str = PROCESSES, workers: int | None = None,
             on_note("dask is not installed (pip install \"deformap[dask]\"): --scheduler local falls back to the process pool")
         scheduler = PROCESSES
     if scheduler == PROCESSES:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        # Each worker's BLAS pool gets its share of the cores, as in the benchmark's default pool.
+        with ProcessPoolExecutor(max_workers=workers, initializer=worker_initializer,
+                                 initargs=(threads_per_worker(workers),)) as pool:
             yield pool
         return
     from distributed import Client, LocalCluster

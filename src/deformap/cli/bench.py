@@ -27,9 +27,12 @@ from deformap.cli.common import config_option, console, load_config
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the world, appearance and odometry noise.")
 @click.option("--jobs", type=int, default=None, help="Worker processes for --run (default: the machine's cores).")
 @click.option("--resume", is_flag=True, help="With --run: keep finished task results, compute only the rest.")
+@click.option("--scheduler", default="processes", show_default=True,
+              help="With --run: 'processes' (a local process pool of --jobs workers), 'local' (a Dask LocalCluster "
+                   "of --jobs worker processes) or the address of a running Dask scheduler (tcp://host:8786).")
 @config_option
 def bench(build_dir: Path | None, run_dir: Path | None, report_dir: Path | None, data: str, data_dir: Path | None,
-          descriptor_dir: Path | None, pairs: int, seed: int, jobs: int | None, resume: bool,
+          descriptor_dir: Path | None, pairs: int, seed: int, jobs: int | None, resume: bool, scheduler: str,
           config_file: Path | None) -> None:
     """Build (--build DIR) or run (--run DIR) the paper's map-matching benchmark.
 
@@ -40,12 +43,15 @@ def bench(build_dir: Path | None, run_dir: Path | None, report_dir: Path | None,
     """
     from deformap.errors import InputError
 
+    from deformap.scheduling import check_scheduler
+
+    check_scheduler(scheduler)
     if sum(d is not None for d in (build_dir, run_dir, report_dir)) == 0:
         raise InputError("bench: give --build DIR, --run DIR or --report DIR")
     if build_dir is not None:
         _build(build_dir, data, data_dir, descriptor_dir, pairs, seed, config_file)
     if run_dir is not None:
-        _run(run_dir, jobs, resume)
+        _run(run_dir, jobs, resume, scheduler)
     elif report_dir is not None:
         from deformap.experiment.report import write_report
 
@@ -80,7 +86,7 @@ def _build(out: Path, data: str, data_dir: Path | None, descriptor_dir: Path | N
     console.print(f"{len(manifest['tasks'])} task runs written to {out / 'manifest.json'}")
 
 
-def _run(bench_dir: Path, jobs: int | None, resume: bool) -> None:
+def _run(bench_dir: Path, jobs: int | None, resume: bool, scheduler: str = "processes") -> None:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     from deformap.experiment.report import write_report
@@ -94,8 +100,17 @@ def _run(bench_dir: Path, jobs: int | None, resume: bool) -> None:
             if kept:
                 progress.console.print(f"resuming: {kept} finished task(s) kept, {todo} to compute")
 
-        summary = run_benchmark(bench_dir, jobs=jobs, resume=resume, on_start=on_start,
-                                on_done=lambda _id: progress.advance(state["bar"]))
+        def run(executor: Any = None) -> Any:
+            return run_benchmark(bench_dir, jobs=jobs, resume=resume, on_start=on_start,
+                                 on_done=lambda _id: progress.advance(state["bar"]), executor=executor)
+
+        if scheduler == "processes":
+            summary = run()  # the runner's own pool (or this process for --jobs 1)
+        else:
+            from deformap.scheduling import open_executor
+
+            with open_executor(scheduler, jobs, on_note=progress.console.print) as executor:
+                summary = run(executor)
     payload = write_report(bench_dir)
     console.print(f"computed {len(summary.computed)} task(s), kept {len(summary.skipped)}; "
                   f"wrote {bench_dir / 'report.md'} and {bench_dir / 'results.json'}")

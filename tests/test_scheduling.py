@@ -1,0 +1,61 @@
+"""Executors behind --scheduler: the process pool, a Dask LocalCluster, the fallback without Dask,
+and ``bench --run --scheduler local`` through the runner's executor seam."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from deformap.cli.app import main
+from deformap.errors import InputError
+from deformap.experiment.run import run_benchmark, task_file
+from deformap.scheduling import check_scheduler, open_executor
+
+
+def test_scheduler_names_and_bad_input():
+    assert check_scheduler("processes") == "processes"
+    assert check_scheduler("local") == "local"
+    assert check_scheduler("tcp://10.0.0.2:8786") == "tcp://10.0.0.2:8786"
+    with pytest.raises(InputError, match="--scheduler"):
+        check_scheduler("cluster")
+    with pytest.raises(InputError, match="--workers"):
+        with open_executor("processes", -1):
+            pass
+
+
+def test_process_pool_runs_jobs():
+    with open_executor("processes", 2) as executor:
+        assert sorted(executor.map(abs, [-2, 1, -3])) == [1, 2, 3]
+
+
+def test_local_falls_back_to_processes_without_dask(monkeypatch):
+    import deformap.scheduling as scheduling
+
+    monkeypatch.setattr(scheduling, "dask_available", lambda: False)
+    notes: list[str] = []
+    with scheduling.open_executor("local", 1, notes.append) as executor:
+        assert executor.submit(abs, -3).result() == 3
+    assert notes and "falls back to the process pool" in notes[0]
+    with pytest.raises(InputError, match="dask extra"):
+        with scheduling.open_executor("tcp://127.0.0.1:1", 1):
+            pass
+
+
+@pytest.mark.slow
+def test_bench_run_on_a_dask_local_cluster_matches_the_inline_run(circuit_bench: Path, tmp_path: Path):
+    pytest.importorskip("distributed")
+    inline, dask = tmp_path / "inline", tmp_path / "dask"
+    shutil.copytree(circuit_bench, inline)
+    shutil.copytree(circuit_bench, dask)
+    run_benchmark(inline, jobs=1)
+    with pytest.raises(SystemExit) as info:
+        main(["bench", "--run", str(dask), "--scheduler", "local", "--jobs", "2"])
+    assert info.value.code == 0
+    ids = [t["id"] for t in json.loads((dask / "manifest.json").read_text())["tasks"]]
+    for task_id in ids:
+        a = json.loads(task_file(dask, task_id).read_text())["methods"]
+        b = json.loads(task_file(inline, task_id).read_text())["methods"]
+        assert {m: e["f_measure"] for m, e in a.items()} == {m: e["f_measure"] for m, e in b.items()}
