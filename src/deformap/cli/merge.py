@@ -46,7 +46,10 @@ def merge_command(maps: tuple[Path, ...], out_dir: Path, method: str | None, sch
 
     check_output_folder(out_dir, "--out")
     check_scheduler(scheduler)
-    config = load_config(config_file)
+    from deformap.multisession.run import default_config
+
+    # Without --config: the defaults with exact retrieval (docs/merge.md says why).
+    config = default_config() if config_file is None else load_config(config_file)
     done = {"n": 0, "total": 0}
 
     def started(todo: int, kept: int) -> None:

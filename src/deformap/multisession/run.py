@@ -78,6 +78,13 @@ def load_sessions(paths: Sequence[str | Path]) -> tuple[list[Map], list[Session]
     return maps, sessions
 
 
+def default_config() -> Config:
+    """The merge's defaults: the paper's parameters with exact retrieval. The acceptance test
+    judges every pair on the exact C anyway, so the method's own retrieval being exact costs one
+    retrieval per pair instead of two."""
+    return Config(retrieval="exact")
+
+
 def default_method() -> str:
     """The merge's default matching method (docs/merge.md has the measurement behind it)."""
     return "naive"
@@ -148,14 +155,14 @@ def merge(map_paths: Sequence[str | Path], out_dir: str | Path, method: str | No
 
     Args:
         method: a registered matching method (default :func:`default_method`).
-        config: the parameters (default ``Config()``); recorded in every pair file and merge.json.
+        config: the parameters (default :func:`default_config`); recorded in every pair file and merge.json.
         scheduler, workers: where the pair jobs run (:func:`deformap.scheduling.open_executor`).
         resume: keep pair files of an earlier run with the same key; compute only the others.
         seed: recorded in merge.json (the pipeline itself draws no random numbers).
         on_start: called with (pairs to compute, pairs kept); on_done with each computed pair's result.
     """
     started = time.perf_counter()
-    config = config or Config()
+    config = config or default_config()
     method = method or default_method()
     _check_method(method)
     out = Path(out_dir)
