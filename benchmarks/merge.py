@@ -107,7 +107,11 @@ def ceiling_ate(maps: list[Path]) -> dict[str, float]:
             frame = se2.compose(se2.inverse(align_se2(b.poses, b.ground_truth)), align_se2(a.poses, a.ground_truth))
             links.append(Link(a.name, b.name, np.column_stack([picks[ok], nearest[ok]]), frame))
     solution = solve_joint(sessions, links, config)
-    return merged_ate_m(solution.poses, {m.name: m.ground_truth for m in sessions})
+    truth = {m.name: m.ground_truth for m in sessions}
+    out: dict[str, float] = {}
+    for component in solution.components:  # one SE(2) fit per linked group, as merge.json's ATE
+        out.update(merged_ate_m({n: solution.poses[n] for n in component}, {n: truth[n] for n in component}))
+    return out
 
 
 def judge(payload: dict, streets: dict[str, tuple]) -> dict:
@@ -136,9 +140,20 @@ def compare_methods(args: argparse.Namespace) -> int:
     from deformap.multisession.plan import PairJob, Session, file_digest
 
     n = args.sessions[0]
-    world_dir = args.out / f"world{n}"
-    streets = build(n, args.seed, args.descriptor_dim, world_dir)
-    config = Config() if args.config is None else Config.from_dict(json.loads(args.config.read_text()))
+    if args.small_world:  # the tests' 500 m campus (deformap.testing.sessions): seconds per pair
+        from deformap.testing.sessions import small_world
+        from deformap.synthetic.world import write_world
+
+        world_dir = args.out / f"small{n}"
+        world = small_world(n, args.seed)
+        write_world(world, world_dir)
+        streets = {name: route.streets for name, route in world.routes.items()}
+    else:
+        world_dir = args.out / f"world{n}"
+        streets = build(n, args.seed, args.descriptor_dim, world_dir)
+    from deformap.multisession.run import default_config
+
+    config = default_config() if args.config is None else Config.from_dict(json.loads(args.config.read_text()))
     sessions = [Session(s, str(world_dir / f"{s}.npz"), file_digest(world_dir / f"{s}.npz"), 0) for s in streets]
     rows = []
     for method in args.compare_methods:
@@ -178,6 +193,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--json", type=Path, default=None)
     parser.add_argument("--compare-methods", nargs="+", default=None)
+    parser.add_argument("--small-world", action="store_true", help="--compare-methods on the tests' small campus")
+    parser.add_argument("--ceiling-only", action="store_true", help="only the ATE with ground-truth loops per N")
     args = parser.parse_args(argv)
     if args.compare_methods:
         return compare_methods(args)
@@ -192,6 +209,8 @@ def main(argv: list[str] | None = None) -> int:
         ceiling = ceiling_ate(maps)
         print(f"N={n}: ATE with ground-truth loops (ceiling) " + ", ".join(f"{k} {v:.1f}" for k, v in ceiling.items())
               + f"; mean {np.mean(list(ceiling.values())):.1f} m", flush=True)
+        if args.ceiling_only:
+            continue
         for w in args.workers:
             out = args.out / f"merge{n}_w{w}"
             run = one_run(maps, out, w, args.scheduler, args.method, args.config)
