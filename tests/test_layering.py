@@ -17,7 +17,8 @@ CORE = {"kinds", "config_checks", "diagnostics", "fingerprint", "se2", "lie2", "
         "trajectory_error"}
 """The computational core: geometry, maps, retrieval, hypotheses, pose graph, methods, scoring, evaluation."""
 
-UPPER = {"io", "synthetic", "features", "experiment", "demo", "plotting", "cli", "importer", "exporter", "testing",
+UPPER = {"io", "synthetic", "features", "experiment", "multisession", "scheduling", "demo", "plotting", "cli",
+         "importer", "exporter", "testing",
          "__main__"}
 """What the core must not import: file formats and data sources, the experiment, figures, the CLI."""
 
