@@ -1,4 +1,4 @@
-"""The one parameter object of the matching pipeline, with the paper's defaults (SPEC section 8).
+"""The one parameter object of the matching pipeline, with the paper's defaults (docs/design.md, "Parameters").
 
 Every JSON output records ``Config.to_dict()`` so a result can be reproduced exactly.
 """
@@ -11,6 +11,7 @@ from typing import Any
 
 from deformap.config_checks import check_field_types, tuple_fields
 from deformap.errors import ConfigError
+from deformap.kinds import Handover, Optimizer, Solver, names
 from deformap.odometry import OdometryNoise
 
 RETRIEVAL_FRONT_ENDS: tuple[str, ...] = ("paper", "exact")
@@ -196,15 +197,15 @@ class Config:
             raise ConfigError(
                 f"config field 'retrieval': must be one of {', '.join(RETRIEVAL_FRONT_ENDS)}, got {self.retrieval!r}"
             )
-        if self.solver_optimizer not in ("gauss-newton", "levenberg-marquardt"):
+        if self.solver_optimizer not in names(Optimizer):
             raise ConfigError(
                 "config field 'solver_optimizer': must be 'gauss-newton' or 'levenberg-marquardt', "
                 f"got {self.solver_optimizer!r}"
             )
-        if self.solver not in ("chain", "gtsam"):
+        if self.solver not in names(Solver):
             raise ConfigError(f"config field 'solver': must be 'chain' or 'gtsam', got {self.solver!r}")
         if not isinstance(self.solver_handover, tuple) or any(
-            h not in ("diverged", "max-iterations") for h in self.solver_handover
+            h not in names(Handover) for h in self.solver_handover
         ):
             raise ConfigError(
                 "config field 'solver_handover': must be a list of 'diverged' and 'max-iterations', "
@@ -256,7 +257,7 @@ class Config:
                               f"got {self.robust_min_score_ratio!r}")
 
     def odometry_noise(self) -> OdometryNoise:
-        """The odometry noise model (SPEC section 6) these parameters describe."""
+        """The odometry noise model (docs/design.md, "Benchmark") these parameters describe."""
         return OdometryNoise(
             translation_noise=self.odometry_translation_noise,
             rotation_noise_per_m=self.odometry_rotation_noise_per_m,
