@@ -1,4 +1,4 @@
-"""The one parameter object of the matching pipeline, with the paper's defaults (SPEC section 8).
+"""The one parameter object of the matching pipeline, with the paper's defaults (docs/design.md, "Parameters").
 
 Every JSON output records ``Config.to_dict()`` so a result can be reproduced exactly.
 """
@@ -11,6 +11,7 @@ from typing import Any
 
 from deformap.config_checks import check_field_types, tuple_fields
 from deformap.errors import ConfigError
+from deformap.kinds import Handover, Optimizer, Solver, names
 from deformap.odometry import OdometryNoise
 
 RETRIEVAL_FRONT_ENDS: tuple[str, ...] = ("paper", "exact")
@@ -129,6 +130,26 @@ class Config:
     """Rank each constraint set once (a second seed that reaches the same set adds nothing)."""
     robust_min_score_ratio: float = 0.0
     """Drop hypotheses scoring below this fraction (0 <= f <= 1) of the best one's score."""
+    # --- multi-session merge (deformap merge, docs/merge.md) ---
+    merge_min_loops: int = 30
+    """A pair of sessions is accepted only with at least this many loops that pass the chi-square
+    test after a robust solve of the pair's merged graph (consistent under both odometries)."""
+    merge_min_overlap_m: float = 100.0
+    """... and only if those loops cover a stretch of at least this many metres of travel in each
+    session (bins of ``match_radius_m`` holding at least ``merge_bin_loops`` loops each, gaps of at
+    most ``merge_max_gap_m``): a look-alike place matches over a few tens of metres at most."""
+    merge_bin_loops: int = 3
+    """Consistent loops a travel bin of ``match_radius_m`` needs to count towards the stretch."""
+    merge_max_gap_m: float = 20.0
+    """Longest run of travel (m) without supported bins that a stretch may bridge."""
+    merge_probability: float = 0.99
+    """Chi-square probability (3 dof) of a loop's residual test, in the pair and the joint graph."""
+    merge_hypotheses: int = 10
+    """The pair's best hypothesis is, among the method's top this many, the one whose merged map
+    has the most pairs of the dense (exact) C within D: the paper's score on all of C."""
+    merge_max_loops: int = 500
+    """At most this many loops per accepted pair go into the joint graph (evenly spread over the
+    query's travel), so the joint solve stays small."""
     extra: dict[str, Any] = field(default_factory=dict)
     """Free-form parameters of optional components, recorded with the rest."""
 
@@ -136,7 +157,8 @@ class Config:
         # Types first (integers that are not booleans, finite numbers, lists where lists are
         # meant), so the range checks below never see a value of the wrong kind.
         check_field_types(self)
-        positive_ints = ("pca_dim", "code_bits", "per_query", "seeds", "solver_max_iterations")
+        positive_ints = ("pca_dim", "code_bits", "per_query", "seeds", "solver_max_iterations", "merge_min_loops",
+                         "merge_bin_loops", "merge_max_loops", "merge_hypotheses")
         for name in positive_ints:
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
@@ -158,6 +180,7 @@ class Config:
             "loop_travel_m",
             "loop_sigma_xy_m",
             "loop_sigma_theta_rad",
+            "merge_min_overlap_m",
         ):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and value > 0):
@@ -174,15 +197,15 @@ class Config:
             raise ConfigError(
                 f"config field 'retrieval': must be one of {', '.join(RETRIEVAL_FRONT_ENDS)}, got {self.retrieval!r}"
             )
-        if self.solver_optimizer not in ("gauss-newton", "levenberg-marquardt"):
+        if self.solver_optimizer not in names(Optimizer):
             raise ConfigError(
                 "config field 'solver_optimizer': must be 'gauss-newton' or 'levenberg-marquardt', "
                 f"got {self.solver_optimizer!r}"
             )
-        if self.solver not in ("chain", "gtsam"):
+        if self.solver not in names(Solver):
             raise ConfigError(f"config field 'solver': must be 'chain' or 'gtsam', got {self.solver!r}")
         if not isinstance(self.solver_handover, tuple) or any(
-            h not in ("diverged", "max-iterations") for h in self.solver_handover
+            h not in names(Handover) for h in self.solver_handover
         ):
             raise ConfigError(
                 "config field 'solver_handover': must be a list of 'diverged' and 'max-iterations', "
@@ -201,6 +224,10 @@ class Config:
             raise ConfigError(
                 f"config field 'gnc_max_candidates': must be a positive integer, got {self.gnc_max_candidates!r}")
         self._validate_robust()
+        if not (isinstance(self.merge_max_gap_m, (int, float)) and self.merge_max_gap_m >= 0):
+            raise ConfigError(f"config field 'merge_max_gap_m': must be a non-negative number, got {self.merge_max_gap_m!r}")
+        if not (isinstance(self.merge_probability, float) and 0.0 < self.merge_probability < 1.0):
+            raise ConfigError(f"config field 'merge_probability': must be a number in (0, 1), got {self.merge_probability!r}")
         if not self.top_x or any((not isinstance(x, int)) or x < 1 for x in self.top_x):
             raise ConfigError(f"config field 'top_x': must be positive integers, got {self.top_x!r}")
 
@@ -230,7 +257,7 @@ class Config:
                               f"got {self.robust_min_score_ratio!r}")
 
     def odometry_noise(self) -> OdometryNoise:
-        """The odometry noise model (SPEC section 6) these parameters describe."""
+        """The odometry noise model (docs/design.md, "Benchmark") these parameters describe."""
         return OdometryNoise(
             translation_noise=self.odometry_translation_noise,
             rotation_noise_per_m=self.odometry_rotation_noise_per_m,

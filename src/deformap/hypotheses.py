@@ -1,4 +1,4 @@
-"""Map-matching hypotheses (SPEC section 3): rigid seeds, scoring, the next-constraint rule and
+"""Map-matching hypotheses (docs/design.md, "Hypotheses and their score"): rigid seeds, scoring, the next-constraint rule and
 children made by adding one loop constraint and solving the merged pose graph.
 
 A hypothesis is a merged map: the query and the reference poses, both in the reference frame,
@@ -18,11 +18,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from deformap import scoring, se2
 from deformap.config import Config
+from deformap.kinds import Origin
 from deformap.maps import Map
 from deformap.posegraph import MergedPoseGraph, SolveOutcome
 
-SEED = "seed"
-CHILD = "child"
+SEED = Origin.SEED
+CHILD = Origin.CHILD
+"""The two origins of a hypothesis (:class:`deformap.kinds.Origin`) under short names."""
 
 
 class CorrespondenceSet(Protocol):
@@ -85,7 +87,7 @@ class Hypothesis:
     seed_distance: float
     parent: int | None = None
     added: tuple[int, int] | None = None
-    origin: str = SEED
+    origin: str = Origin.SEED
     generation: int = 0
     failed: str | None = None
     solve_iterations: int = 0
@@ -147,7 +149,7 @@ def next_constraint(
     reference_size: int,
     config: Config,
 ) -> int | None:
-    """Index into C of the next constraint for ``hypothesis`` (SPEC section 4), or None.
+    """Index into C of the next constraint for ``hypothesis`` (docs/design.md, "Next constraint"), or None.
 
     Candidates: the pairs of C not among the hypothesis's constraints whose two poses are farther
     apart than ``T_p`` (``config.inconsistency_m``) in its merged map, and not yet tried from it
@@ -177,7 +179,7 @@ def child(
     outcome: SolveOutcome = graph.solve(constraints, initial)  # type: ignore[arg-type]
     common = dict(
         index=index, constraints=_frozen(constraints, np.int64), seed_pair=parent.seed_pair,
-        seed_distance=parent.seed_distance, parent=parent.index, added=(q, r), origin=CHILD,
+        seed_distance=parent.seed_distance, parent=parent.index, added=(q, r), origin=Origin.CHILD,
         generation=parent.generation + 1, solve_iterations=outcome.iterations, solve_seconds=outcome.seconds,
     )
     if outcome.values is None:
