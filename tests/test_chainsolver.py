@@ -158,7 +158,7 @@ def test_failure_hands_over_to_gtsam(monkeypatch) -> None:
     start = se2.compose(se2.rigid_alignment(query.poses[constraints[0, 0]], reference.poses[constraints[0, 1]]),
                         query.poses)
     graph = MergedPoseGraph(query, reference, Config())
-    monkeypatch.setattr(ChainSolver, "_step", lambda self, *a: "indeterminate")
+    monkeypatch.setattr(ChainSolver, "_step", lambda self, plan, x, *a: (x, ["indeterminate"] * len(plan.plans)))
     outcome = graph.solve(constraints, graph.values_from_poses(start, reference.poses))
     assert outcome.solver == "gtsam" and outcome.failed is None
     assert graph.handovers == 1

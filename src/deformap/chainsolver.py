@@ -179,26 +179,114 @@ class _Plan:
         self.pair_from = np.concatenate([self.seg_b_local, r_loc])  # Ad(x_from⁻¹ x_to)
         self.pair_to = np.concatenate([self.seg_a_local, q_loc])
         self.segments = self.seg_a.size
-        rows = np.concatenate([fa, fb, fa, fb])
-        cols = np.concatenate([fa, fb, fb, fa])
         reduced = np.arange(self.blocks) - (np.arange(self.blocks) > self.gauge)  # block -> reduced block
         self.dim = 3 * (self.blocks - 1)
         k3 = np.arange(3)
-        r_idx = 3 * reduced[rows][:, None, None] + k3[None, :, None]
-        c_idx = 3 * reduced[cols][:, None, None] + k3[None, None, :]
-        ok = ((rows != self.gauge) & (cols != self.gauge))[:, None, None] & np.ones((1, 3, 3), dtype=bool)
-        flat = (r_idx * self.dim + c_idx) * ok + (self.dim * self.dim) * ~ok  # gauge rows go to a spill bin
-        self.hess_index = flat.ravel()
-        g_blocks = np.concatenate([fa, fb])
-        g_ok = (g_blocks != self.gauge)[:, None] & np.ones((1, 3), dtype=bool)
-        self.grad_index = ((3 * reduced[g_blocks][:, None] + k3[None, :]) * g_ok + self.dim * ~g_ok).ravel()
-        self.reduced_of_block = reduced
+
+        def hess_entries(rows, cols):  # flat index into this plan's reduced Hessian; -1: the gauge
+            r_idx = 3 * reduced[rows][:, None, None] + k3[None, :, None]
+            c_idx = 3 * reduced[cols][:, None, None] + k3[None, None, :]
+            ok = ((rows != self.gauge) & (cols != self.gauge))[:, None, None] & np.ones((1, 3, 3), dtype=bool)
+            return np.where(ok, r_idx * self.dim + c_idx, -1).ravel()
+
+        def grad_entries(blocks):
+            ok = (blocks != self.gauge)[:, None] & np.ones((1, 3), dtype=bool)
+            return np.where(ok, 3 * reduced[blocks][:, None] + k3[None, :], -1).ravel()
+
+        # The step's block contributions, in its order: J_aᵀWJ_a, J_bᵀWJ_b, J_aᵀWJ_b, J_bᵀWJ_a.
+        self.hess_groups = [hess_entries(fa, fa), hess_entries(fb, fb), hess_entries(fa, fb), hess_entries(fb, fa)]
+        self.grad_groups = [grad_entries(fa), grad_entries(fb)]
 
 
-def _residuals(plan: _Plan, x: FloatArray, c: FloatArray, s: FloatArray
-               ) -> tuple[FloatArray, float, tuple[FloatArray, FloatArray]]:
-    """Every row's error ``Log(z⁻¹ ⊕ x_i⁻¹ ⊕ x_j)`` (rows: core odometry, then loops), the cost
-    (half the sum of squared whitened errors) and the rows' :func:`lie2.exp_coefficients`."""
+class _Batch:
+    """Several plans solved together: one vectorised pass per step for all of them (the children
+    of one preemption round are independent), each with its own reduced system.
+
+    Rows: the odometry steps of every plan (plan after plan), then the loops of every plan.
+    Binary factors (segments and loops) plan after plan, each plan's segments before its loops.
+    """
+
+    def __init__(self, plans: list[_Plan]) -> None:
+        self.plans = plans
+        pose_off = np.cumsum([0] + [p.n for p in plans])
+        step_off = np.cumsum([0] + [p.steps for p in plans])
+        loop_off = np.cumsum([0] + [p.loops for p in plans])
+        seg_off = np.cumsum([0] + [p.segments for p in plans])
+        block_off = np.cumsum([0] + [p.blocks for p in plans])
+        fac_off = np.cumsum([0] + [p.segments + p.loops for p in plans])
+        self.n, self.steps, self.loops = int(pose_off[-1]), int(step_off[-1]), int(loop_off[-1])
+        self.segments, self.blocks = int(seg_off[-1]), int(block_off[-1])
+        self.factors = int(fac_off[-1])
+        ns = [p.steps for p in plans]
+
+        def cat(parts, empty_shape=(0,), dtype=np.intp):
+            parts = [q for q in parts if q.size]
+            return np.concatenate(parts) if parts else np.zeros(empty_shape, dtype=dtype)
+
+        self.step_from = cat([p.step_from + o for p, o in zip(plans, pose_off)])
+        odo_to = self.step_from + 1
+        loop_from = cat([p.row_from[p.steps :] + o for p, o in zip(plans, pose_off)])
+        loop_to = cat([p.row_to[p.steps :] + o for p, o in zip(plans, pose_off)])
+        self.row_from = np.concatenate([self.step_from, loop_from])
+        self.row_to = np.concatenate([odo_to, loop_to])
+        self.row_problem = np.concatenate([np.repeat(np.arange(len(plans)), ns),
+                                           np.repeat(np.arange(len(plans)), [p.loops for p in plans])])
+        for name in ("z", "z_cos", "z_sin"):
+            arrays = [getattr(p, name) for p in plans]
+            setattr(self, name, np.concatenate([a[:k] for a, k in zip(arrays, ns)]
+                                               + [a[k:] for a, k in zip(arrays, ns)]))
+        diagonal = all(p.cov_diag is not None for p in plans)
+        if diagonal:
+            self.cov_diag = np.concatenate([p.cov_diag for p in plans])
+            d3 = [p.info_diag.reshape(-1, 3) for p in plans]
+            self.info_diag = np.concatenate([a[:k] for a, k in zip(d3, ns)] + [a[k:] for a, k in zip(d3, ns)]).ravel()
+            self.cov = self.info = None
+        else:
+            self.cov_diag = self.info_diag = None
+            self.cov = np.concatenate([p.cov if p.cov is not None else _full(p.cov_diag) for p in plans])
+            infos = [p.info if p.info is not None else _full(p.info_diag.reshape(-1, 3)) for p in plans]
+            self.info = np.concatenate([a[:k] for a, k in zip(infos, ns)] + [a[k:] for a, k in zip(infos, ns)])
+        self.seg_end = cat([p.seg_end + o for p, o in zip(plans, pose_off)])
+        self.starts = cat([p.starts + o for p, o in zip(plans, step_off)])
+        self.seg_of_step = cat([p.seg_of_step + o for p, o in zip(plans, seg_off)])
+        self.seg_a = cat([p.seg_a + o for p, o in zip(plans, block_off)])
+        self.seg_b = self.seg_a + 1
+        self.sep_local = cat([p.sep_local + o for p, o in zip(plans, pose_off)])
+        self.pair_from = cat([p.pair_from + o for p, o in zip(plans, pose_off)])
+        self.pair_to = cat([p.pair_to + o for p, o in zip(plans, pose_off)])
+        self.seg_factor = cat([np.arange(p.segments) + o for p, o in zip(plans, fac_off)])
+        self.loop_factor = cat([p.segments + np.arange(p.loops) + o for p, o in zip(plans, fac_off)])
+        self.loop_info = plans[0].loop_info
+        dims = [p.dim for p in plans]
+        self.hess_off = np.cumsum([0] + [d * d for d in dims])
+        self.grad_off = np.cumsum([0] + dims)
+        self.dims = dims
+        spill_h, spill_g = int(self.hess_off[-1]), int(self.grad_off[-1])
+        self.hess_index = np.concatenate([np.where(p.hess_groups[g] >= 0, p.hess_groups[g] + o, spill_h)
+                                          for g in range(4) for p, o in zip(plans, self.hess_off)])
+        self.grad_index = np.concatenate([np.where(p.grad_groups[g] >= 0, p.grad_groups[g] + o, spill_g)
+                                          for g in range(2) for p, o in zip(plans, self.grad_off)])
+        self.free_block = np.ones(self.blocks, dtype=bool)
+        self.free_block[block_off[:-1] + np.array([p.gauge for p in plans], dtype=np.intp)] = False
+        self.pose_off, self.step_off, self.loop_off = pose_off, step_off, loop_off
+
+    def rows_of(self, k: int) -> NDArray[np.intp]:
+        """Problem k's rows of the batch's residual array, in its plan's order (odometry, loops)."""
+        return np.concatenate([np.arange(self.step_off[k], self.step_off[k + 1]),
+                               self.steps + np.arange(self.loop_off[k], self.loop_off[k + 1])])
+
+
+def _full(diag: FloatArray) -> FloatArray:
+    out = np.zeros((diag.shape[0], 3, 3))
+    out[:, [0, 1, 2], [0, 1, 2]] = diag
+    return out
+
+
+def _residuals(plan: _Batch, x: FloatArray, c: FloatArray, s: FloatArray
+               ) -> tuple[FloatArray, FloatArray, tuple[FloatArray, FloatArray]]:
+    """Every row's error ``Log(z⁻¹ ⊕ x_i⁻¹ ⊕ x_j)`` (rows: core odometry, then loops), each
+    problem's cost (half the sum of squared whitened errors) and the rows'
+    :func:`lie2.exp_coefficients`."""
     i, j = plan.row_from, plan.row_to
     ci, si = c[i], s[i]
     dx, dy = x[j, 0] - x[i, 0], x[j, 1] - x[i, 1]
@@ -210,8 +298,10 @@ def _residuals(plan: _Plan, x: FloatArray, c: FloatArray, s: FloatArray
     e, a, b = lie2.log_with_coefficients(rel)
     if plan.info_diag is not None:
         sq = e.ravel()
-        return e, 0.5 * float(np.dot(sq * sq, plan.info_diag)), (a, b)
-    return e, 0.5 * float(np.einsum("ni,nij,nj->", e, plan.info, e)), (a, b)
+        row_cost = (sq * sq * plan.info_diag).reshape(-1, 3).sum(axis=1)
+    else:
+        row_cost = np.einsum("ni,nij,nj->n", e, plan.info, e)
+    return e, 0.5 * np.bincount(plan.row_problem, weights=row_cost, minlength=len(plan.plans)), (a, b)
 
 
 class ChainSolver:
@@ -273,10 +363,11 @@ class ChainSolver:
 
     # -- one Gauss-Newton step ---------------------------------------------------------------
 
-    def _step(self, plan: _Plan, x: FloatArray, c: FloatArray, s: FloatArray, e: FloatArray,
-              coefficients: tuple[FloatArray, FloatArray]) -> FloatArray | str:
-        """The Gauss-Newton step from core poses ``x`` (cosines ``c``, sines ``s``, row errors
-        ``e`` and their exp coefficients): the retracted core poses, or why the step failed."""
+    def _step(self, plan: _Batch, x: FloatArray, c: FloatArray, s: FloatArray, e: FloatArray,
+              coefficients: tuple[FloatArray, FloatArray]) -> tuple[FloatArray, list[str]]:
+        """The Gauss-Newton step of every problem of the batch from core poses ``x`` (cosines
+        ``c``, sines ``s``, row errors ``e`` and their exp coefficients): the retracted core poses
+        and each problem's status ("ok", or why its step failed)."""
         ns, nb = plan.steps, plan.blocks
         e_o, e_l = e[:ns], e[ns:]
         j, end = plan.step_from + 1, plan.seg_end
@@ -314,37 +405,47 @@ class ChainSolver:
         else:
             sigma, s_seg = np.zeros((0, 3, 3)), np.zeros((0, 3))
         ad = lie2.adjoint(lie2.between(x[plan.pair_from], x[plan.pair_to]))
-        nseg = plan.segments
-        phi = ad[:nseg]
+        seg_f, loop_f, nf = plan.seg_factor, plan.loop_factor, plan.factors
+        phi = ad[seg_f]
         try:
             lam = np.linalg.inv(sigma)
         except np.linalg.LinAlgError:
-            return "indeterminate"
+            return x, ["indeterminate"] * len(plan.plans)
         # Every binary factor as (J_a, J_b, information, residual): a segment's is (-Φ, I, Σ_eff⁻¹, s);
         # a loop's, e = Log(x_q⁻¹ x_r), is (-J_r(e)⁻¹ Ad(x_r⁻¹ x_q), J_r(e)⁻¹, W, e).
         j_inv = lie2.right_jacobian_inverse(e_l, (coefficients[0][ns:], coefficients[1][ns:], f_all[ns:], g_all[ns:]))
-        j_a = np.concatenate([-phi, -j_inv @ ad[nseg:]])
-        j_b = np.concatenate([np.broadcast_to(np.eye(3), (nseg, 3, 3)), j_inv])
-        info = np.concatenate([lam, np.broadcast_to(plan.loop_info, (plan.loops, 3, 3))])
-        res = np.concatenate([s_seg, e_l])
+        j_a, j_b, info = np.empty((nf, 3, 3)), np.empty((nf, 3, 3)), np.empty((nf, 3, 3))
+        res = np.empty((nf, 3))
+        j_a[seg_f], j_a[loop_f] = -phi, -j_inv @ ad[loop_f]
+        j_b[seg_f], j_b[loop_f] = np.eye(3), j_inv
+        info[seg_f], info[loop_f] = lam, plan.loop_info
+        res[seg_f], res[loop_f] = s_seg, e_l
         ja_t_w, jb_t_w = j_a.transpose(0, 2, 1) @ info, j_b.transpose(0, 2, 1) @ info
         h_ab = ja_t_w @ j_b
         mats = np.concatenate([ja_t_w @ j_a, jb_t_w @ j_b, h_ab, h_ab.transpose(0, 2, 1)])
-        dim = plan.dim
-        hess = np.bincount(plan.hess_index, weights=mats.ravel(), minlength=dim * dim + 1)[: dim * dim]
+        h_size, g_size = int(plan.hess_off[-1]), int(plan.grad_off[-1])
+        hess = np.bincount(plan.hess_index, weights=mats.ravel(), minlength=h_size + 1)[:h_size]
         grads = np.concatenate([np.einsum("nij,nj->ni", ja_t_w, res), np.einsum("nij,nj->ni", jb_t_w, res)])
-        rhs = -np.bincount(plan.grad_index, weights=grads.ravel(), minlength=dim + 1)[:dim]
-        if not (np.isfinite(hess).all() and np.isfinite(rhs).all()):
-            return "non-finite"
-        # Raw LAPACK (the scipy wrappers cost more than these small factorisations).
-        chol, info = dpotrf(hess.reshape(dim, dim), lower=1, clean=0)
-        if info != 0:
-            return "indeterminate"
-        solution, info = dpotrs(chol, rhs, lower=1)
-        if info != 0:
-            return "indeterminate"
+        rhs = -np.bincount(plan.grad_index, weights=grads.ravel(), minlength=g_size + 1)[:g_size]
+        solution = np.zeros(g_size)
+        status = []
+        for k, dim in enumerate(plan.dims):
+            h = hess[plan.hess_off[k] : plan.hess_off[k + 1]]
+            r = rhs[plan.grad_off[k] : plan.grad_off[k + 1]]
+            if not (np.isfinite(h).all() and np.isfinite(r).all()):
+                status.append("non-finite")
+                continue
+            # Raw LAPACK (the scipy wrappers cost more than these small factorisations).
+            chol, info_f = dpotrf(h.reshape(dim, dim), lower=1, clean=0)
+            if info_f == 0:
+                sol, info_f = dpotrs(chol, r, lower=1)
+            if info_f != 0:
+                status.append("indeterminate")
+                continue
+            solution[plan.grad_off[k] : plan.grad_off[k + 1]] = sol
+            status.append("ok")
         d_sep = np.zeros((nb, 3))
-        d_sep[np.arange(nb) != plan.gauge] = solution.reshape(-1, 3)
+        d_sep[plan.free_block] = solution.reshape(-1, 3)
 
         d = np.empty((plan.n, 3))
         if ns:
@@ -374,7 +475,7 @@ class ChainSolver:
         out[:, 0] = x[:, 0] + c * tx - s * ty
         out[:, 1] = x[:, 1] + s * tx + c * ty
         out[:, 2] = x[:, 2] + d[:, 2]
-        return out
+        return out, status
 
     # -- the solve ---------------------------------------------------------------------------
 
@@ -386,38 +487,81 @@ class ChainSolver:
         error by at most the absolute or relative tolerance; diverged when it then settles above
         the initial error; failed after ``max_iterations``.
         """
-        constraints = np.asarray(constraints, dtype=np.int64).reshape(-1, 2)
-        plan = _Plan(constraints, self.query, self.reference, self.loop_info, self.loop_cov, self.loop_diagonal)
-        query, reference = initial.query, initial.reference
-        x = np.concatenate([query[plan.q_lo : plan.q_hi + 1], reference[plan.r_lo : plan.r_hi + 1]]).astype(np.float64)
+        return self.solve_many([(constraints, initial)])[0]
+
+    def solve_many(self, jobs: list[tuple[NDArray[np.int64], ChainValues]]) -> list[ChainOutcome]:
+        """Several independent solves ``(constraints, initial)`` at once, each exactly as
+        :meth:`solve` would do it (its own iterations and stopping rules): one vectorised pass per
+        step over all problems still iterating, so numpy's per-call cost is paid once per batch."""
+        plans, cores, err0, outcomes = [], [], [], [None] * len(jobs)
+        for constraints, initial in jobs:
+            plan = _Plan(np.asarray(constraints, dtype=np.int64).reshape(-1, 2), self.query, self.reference,
+                         self.loop_info, self.loop_cov, self.loop_diagonal)
+            query, reference = initial.query, initial.reference
+            plans.append(plan)
+            cores.append(np.concatenate([query[plan.q_lo : plan.q_hi + 1],
+                                         reference[plan.r_lo : plan.r_hi + 1]]).astype(np.float64))
+        active = list(range(len(jobs)))
+        batch = _Batch(plans)
+        x = np.concatenate(cores)
         c, s = np.cos(x[:, 2]), np.sin(x[:, 2])
-        e, core_err, coefficients = _residuals(plan, x, c, s)
-        err0 = core_err + self._free_error(plan, initial)
+        e, core_err, coefficients = _residuals(batch, x, c, s)
+        for k, (_, initial) in enumerate(jobs):
+            err0.append(float(core_err[k]) + self._free_error(plans[k], initial))
+        err = list(err0)
 
-        def failure(kind: str, reason: str, iteration: int, err: float) -> ChainOutcome:
-            return ChainOutcome(None, kind, reason, iteration, err0, err)
+        def failure(i: int, kind: str, reason: str, iteration: int, last: float) -> ChainOutcome:
+            return ChainOutcome(None, kind, reason, iteration, err0[i], last)
 
-        if not math.isfinite(err0):
-            return failure("non-finite", "non-finite error at the initial values", 0, err0)
-        err = err0
-        for iteration in range(1, self.max_iterations + 1):
-            stepped = self._step(plan, x, c, s, e, coefficients)
-            if isinstance(stepped, str):
-                return failure(stepped, f"{stepped} reduced system at iteration {iteration}", iteration, err)
-            x = stepped
+        done = [k for k, i in enumerate(active) if not math.isfinite(err0[i])]
+        for k in done:
+            outcomes[active[k]] = failure(active[k], "non-finite", "non-finite error at the initial values", 0, err0[active[k]])
+        iteration = 0
+        while True:
+            if done:
+                keep = [k for k in range(len(active)) if k not in set(done)]
+                if not keep:
+                    break
+                xs = [x[batch.pose_off[k] : batch.pose_off[k + 1]] for k in keep]
+                active = [active[k] for k in keep]
+                batch = _Batch([plans[i] for i in active])
+                x = np.concatenate(xs)
+                c, s = np.cos(x[:, 2]), np.sin(x[:, 2])
+                e, _, coefficients = _residuals(batch, x, c, s)
+                done = []
+            if iteration == self.max_iterations:
+                for i in active:
+                    outcomes[i] = failure(i, "max-iterations", f"did not converge within {self.max_iterations} "
+                                          f"iterations (error {err0[i]:.6g} -> {err[i]:.6g})", iteration, err[i])
+                break
+            iteration += 1
+            x, status = self._step(batch, x, c, s, e, coefficients)
             c, s = np.cos(x[:, 2]), np.sin(x[:, 2])
-            e, new_err, coefficients = _residuals(plan, x, c, s)
-            if not math.isfinite(new_err):
-                return failure("non-finite", f"non-finite error after iteration {iteration}", iteration, new_err)
-            change = abs(err - new_err)
-            err = new_err
-            if change <= self.absolute_tol or change <= self.relative_tol * err:
-                if err > err0 * (1.0 + self.divergence_tol) + self.absolute_tol:
-                    return failure("diverged", f"diverged: settled at error {err:.6g} above the initial {err0:.6g}",
-                                   iteration, err)
-                return ChainOutcome(self._assemble(plan, x, e), "ok", None, iteration, err0, err)
-        return failure("max-iterations", f"did not converge within {self.max_iterations} iterations "
-                       f"(error {err0:.6g} -> {err:.6g})", self.max_iterations, err)
+            e, new_err, coefficients = _residuals(batch, x, c, s)
+            for k, i in enumerate(active):
+                if status[k] != "ok":
+                    outcomes[i] = failure(i, status[k], f"{status[k]} reduced system at iteration {iteration}",
+                                          iteration, err[i])
+                    done.append(k)
+                    continue
+                value = float(new_err[k])
+                if not math.isfinite(value):
+                    outcomes[i] = failure(i, "non-finite", f"non-finite error after iteration {iteration}",
+                                          iteration, value)
+                    done.append(k)
+                    continue
+                change = abs(err[i] - value)
+                err[i] = value
+                if change <= self.absolute_tol or change <= self.relative_tol * value:
+                    if value > err0[i] * (1.0 + self.divergence_tol) + self.absolute_tol:
+                        outcomes[i] = failure(i, "diverged", f"diverged: settled at error {value:.6g} above the "
+                                              f"initial {err0[i]:.6g}", iteration, value)
+                    else:
+                        xk = x[batch.pose_off[k] : batch.pose_off[k + 1]]
+                        outcomes[i] = ChainOutcome(self._assemble(plans[i], xk, e[batch.rows_of(k)]), "ok", None,
+                                                   iteration, err0[i], value)
+                    done.append(k)
+        return outcomes  # type: ignore[return-value]
 
     def _assemble(self, plan: _Plan, x: FloatArray, e: FloatArray) -> ChainValues:
         """All poses from the solved core: the free ends dead-reckoned from the core's end poses

@@ -170,11 +170,24 @@ def child(
     pairs: NDArray[np.int64], config: Config,
 ) -> Hypothesis:
     """The child of ``parent`` with one more constraint: solve the merged graph of all of the
-    parent's constraints plus ``constraint``, from ``initial`` (the parent's solution as gtsam
-    Values), and score it. A failed solve gives a hypothesis with ``failed`` set and no poses."""
-    q, r = int(constraint[0]), int(constraint[1])
-    constraints = np.vstack([parent.constraints, [[q, r]]]).astype(np.int64)
+    parent's constraints plus ``constraint``, from ``initial`` (the parent's solution as solver
+    values), and score it. A failed solve gives a hypothesis with ``failed`` set and no poses."""
+    constraints = child_constraints(parent, constraint)
     outcome: SolveOutcome = graph.solve(constraints, initial)  # type: ignore[arg-type]
+    return child_from_outcome(index, parent, constraint, constraints, outcome, graph, pairs, config)
+
+
+def child_constraints(parent: Hypothesis, constraint: tuple[int, int]) -> NDArray[np.int64]:
+    """The parent's constraints followed by ``constraint`` (q, r)."""
+    return np.vstack([parent.constraints, [[int(constraint[0]), int(constraint[1])]]]).astype(np.int64)
+
+
+def child_from_outcome(
+    index: int, parent: Hypothesis, constraint: tuple[int, int], constraints: NDArray[np.int64],
+    outcome: SolveOutcome, graph: MergedPoseGraph, pairs: NDArray[np.int64], config: Config,
+) -> Hypothesis:
+    """The child hypothesis of a finished solve of ``constraints`` (see :func:`child`)."""
+    q, r = int(constraint[0]), int(constraint[1])
     common = dict(
         index=index, constraints=_frozen(constraints, np.int64), seed_pair=parent.seed_pair,
         seed_distance=parent.seed_distance, parent=parent.index, added=(q, r), origin=CHILD,

@@ -261,6 +261,37 @@ class MergedPoseGraph:
         self.solve_seconds += outcome.seconds
         return outcome
 
+    def solve_many(self, jobs: list[tuple[ArrayLike, gtsam.Values | ChainValues]]) -> list[SolveOutcome]:
+        """Independent solves ``(constraints, initial)``, each with the outcome :meth:`solve`
+        gives it. The chain solver runs them as one batch (one vectorised pass per Gauss-Newton
+        step over all of them, each keeping its own iterations and stopping rules); a batched
+        solve's ``seconds`` is its share of the batch's wall time (the batch divided evenly).
+        With gtsam they run one after the other."""
+        if self.chain is None:
+            return [self.solve(c, v) for c, v in jobs]
+        start = time.perf_counter()
+        cons = [np.asarray(c, dtype=np.int64).reshape(-1, 2) for c, _ in jobs]
+        batched = [k for k, c in enumerate(cons) if c.shape[0] > 0]
+        starts = [jobs[k][1] if isinstance(jobs[k][1], ChainValues) else ChainValues(*self.poses_from_values(jobs[k][1]))
+                  for k in batched]
+        chained = self.chain.solve_many([(cons[k], v) for k, v in zip(batched, starts)]) if batched else []
+        share = (time.perf_counter() - start) / max(1, len(batched))
+        outcomes: list[SolveOutcome | None] = [None] * len(jobs)
+        for k, v, o in zip(batched, starts, chained):
+            self.iterations += o.iterations
+            outcome = SolveOutcome(o.values, o.failed, o.iterations, o.initial_error, o.final_error, share, "chain")
+            if o.kind in self.handover_on or o.kind in ("indeterminate", "non-finite"):
+                self.handovers += 1
+                outcome = self._gtsam_solve(cons[k], self.gtsam_values(v.query, v.reference), time.perf_counter())
+            outcomes[k] = outcome
+        for k, c in enumerate(cons):
+            if outcomes[k] is None:  # no constraint: gtsam reports the indeterminate system
+                outcomes[k] = self._gtsam_solve(c, self._as_gtsam(jobs[k][1]), time.perf_counter())
+        for o in outcomes:
+            self.solves += 1
+            self.solve_seconds += o.seconds  # type: ignore[union-attr]
+        return outcomes  # type: ignore[return-value]
+
     def _as_gtsam(self, values: gtsam.Values | ChainValues) -> gtsam.Values:
         if isinstance(values, ChainValues):
             return self.gtsam_values(values.query, values.reference)

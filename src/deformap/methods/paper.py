@@ -37,14 +37,18 @@ def naive(query: Map, reference: Map, retrieval: CorrespondenceSet, config: Conf
 def single(query: Map, reference: Map, retrieval: CorrespondenceSet, config: Config | None = None) -> RankedHypotheses:
     """Each seed makes one child with one new constraint; the K children ranked by score."""
     run = MethodRun(query, reference, retrieval, config or Config())
-    out = []
+    out: list[Hypothesis | None] = []
+    expansions = []
     for seed in run.make_seeds():
         constraint = run.candidate(seed)
         if constraint is None:
             out.append(seed)  # nothing inconsistent left to add: the seed is its own best deformation
         else:
-            out.append(run.expand(seed, constraint))
-    return run.result("single", rank_by_score(out))
+            out.append(None)
+            expansions.append((seed, constraint))
+    children = iter(run.expand_many(expansions))  # independent children: one batch of solves
+    ranked = [h if h is not None else next(children) for h in out]
+    return run.result("single", rank_by_score(ranked))
 
 
 @register_method("multiple", "preemptive re-ranking of seeds and their deformations (the paper's method)")
@@ -67,6 +71,6 @@ def multiple(query: Map, reference: Map, retrieval: CorrespondenceSet,
             parents.append((h, constraint))
         if not parents:
             break
-        for h, constraint in parents:
-            run.expand(h, constraint)
+        # The round's children are independent: their solves run as one batch.
+        run.expand_many(parents)
     return run.result("multiple", rank_by_score(run.hypotheses))

@@ -17,7 +17,15 @@ from numpy.typing import NDArray
 
 from deformap.config import Config
 from deformap.errors import InputError
-from deformap.hypotheses import CorrespondenceSet, Hypothesis, child, next_constraint, rigid_seed
+from deformap.hypotheses import (
+    CorrespondenceSet,
+    Hypothesis,
+    child,
+    child_constraints,
+    child_from_outcome,
+    next_constraint,
+    rigid_seed,
+)
 from deformap.maps import Map
 from deformap.methods.result import RankedHypotheses
 from deformap.posegraph import MergedPoseGraph
@@ -110,6 +118,32 @@ class MethodRun:
                           pairs, self.config)
         self.hypotheses.append(offspring)
         return offspring
+
+    def expand_many(self, expansions: Sequence[tuple[Hypothesis, int]]) -> list[Hypothesis]:
+        """The children of several (hypothesis, constraint) expansions, made as :meth:`expand`
+        would make them one after the other (same indices, same hypotheses), with their graph
+        solves run as one batch (:meth:`MergedPoseGraph.solve_many`)."""
+        pairs = self.correspondences.pairs
+        jobs, added = [], []
+        for h, constraint in expansions:
+            self.tried[h.index][constraint] = True
+            initial = h.values
+            if initial is None:  # a seed
+                initial = self._seed_values.get(h.index)
+                if initial is None:
+                    initial = self.graph.values_from_poses(h.merged_query, h.merged_reference)
+                    self._seed_values[h.index] = initial
+            pair = tuple(pairs[constraint].tolist())
+            added.append(pair)
+            jobs.append((child_constraints(h, pair), initial))
+        outcomes = self.graph.solve_many(jobs) if jobs else []
+        children = []
+        for (h, _), pair, (constraints, _), outcome in zip(expansions, added, jobs, outcomes):
+            offspring = child_from_outcome(len(self.hypotheses), h, pair, constraints, outcome, self.graph, pairs,
+                                           self.config)
+            self.hypotheses.append(offspring)
+            children.append(offspring)
+        return children
 
     def result(self, method: str, ranked: Sequence[Hypothesis]) -> RankedHypotheses:
         """The run's output under ``method``'s name, with its solver counters and wall time."""
