@@ -7,7 +7,8 @@ from typing import Any
 
 import click
 
-from deformap.cli.common import check_output_file, config_option, console, load_config, load_map_pair
+from deformap.cli.common import (check_distinct_paths, check_output_file, config_option, console, load_config,
+                                 load_map_pair, print_warnings)
 from deformap.config import RETRIEVAL_FRONT_ENDS
 
 
@@ -63,9 +64,11 @@ def register(group: click.Group) -> None:
         poses lie within match_radius_m in ground truth.
         """
         from deformap.atomic import write_json
+        from deformap.diagnostics import count_warnings
         from deformap.errors import InputError
 
         check_output_file(json_file, "--json")
+        check_distinct_paths({"QUERY": query_file, "REF": reference_file, "--config": config_file}, {"--json": json_file})
         config = load_config(config_file)
         if brute_force and front_end not in (None, "exact"):
             raise InputError(f"--brute-force contradicts --retrieval {front_end}: give one of them")
@@ -85,6 +88,8 @@ def register(group: click.Group) -> None:
         console.print(f"  correspondences within {config.match_radius_m:g} m in ground truth: "
                       f"{_fraction(payload['correspondence_precision'])}")
         console.print(f"  seeds within {config.match_radius_m:g} m in ground truth: {_fraction(payload['seed_precision'])}")
+        print_warnings(count_warnings(payload["correspondences"], payload["buckets_probed"],
+                                      payload["buckets_dropped"], config.bucket_cap))
         if json_file is not None:
             write_json(json_file, payload)
             console.print(f"  wrote {json_file}")
