@@ -137,7 +137,7 @@ class _Stages:
         self.solves: list[tuple] = []  # (graph, constraints, initial, seconds) of every solve
         self._undo: list[tuple] = []
 
-    def _wrap(self, stage: str, fn, record_solve: bool = False):
+    def _wrap(self, stage: str, fn, record_solve: str = ""):
         stages = self
 
         def wrapper(*args, **kwargs):
@@ -151,8 +151,12 @@ class _Stages:
                 stages.seconds[stage] += elapsed - inner
                 if stages._stack:
                     stages._stack[-1] += elapsed
-                if record_solve:
+                if record_solve == "one":
                     stages.solves.append((args[0], args[1], args[2], elapsed))
+                elif record_solve == "many" and getattr(args[0], "chain", None) is not None:
+                    # A batch: each job gets its share of the time (gtsam's path records its solves).
+                    jobs = list(args[1])
+                    stages.solves.extend((args[0], c, v, elapsed / max(1, len(jobs))) for c, v in jobs)
 
         return wrapper
 
@@ -169,9 +173,12 @@ class _Stages:
                         if value is fn:
                             self._undo.append((module, attr, value))
                             setattr(module, attr, wrapped)
-        for stage, attr, record in (("graph", "__init__", False), ("solve", "solve", True),
-                                    ("values", "values_from_poses", False), ("poses", "poses_from_values", False)):
-            fn = getattr(MergedPoseGraph, attr)
+        for stage, attr, record in (("graph", "__init__", ""), ("solve", "solve", "one"),
+                                    ("solve", "solve_many", "many"), ("values", "values_from_poses", ""),
+                                    ("poses", "poses_from_values", "")):
+            fn = getattr(MergedPoseGraph, attr, None)
+            if fn is None:  # an older checkout
+                continue
             self._undo.append((MergedPoseGraph, attr, fn))
             setattr(MergedPoseGraph, attr, self._wrap(stage, fn, record))
 
