@@ -198,3 +198,19 @@ def test_gtsam_solver_selectable_and_config_checked() -> None:
     with pytest.raises(ConfigError, match="'solver_handover'"):
         Config(solver_handover=("always",))
     assert Config.from_dict(Config().to_dict()) == Config()
+
+
+def test_large_reduced_system_takes_the_sparse_path(monkeypatch) -> None:
+    """Many loops (a method that adds hundreds) solve through the sparse path to gtsam's optimum."""
+    import deformap.chainsolver as cs
+
+    query, reference, constraints = _task(21, 20)
+    monkeypatch.setattr(cs, "DENSE_MAX_UNKNOWNS", 30)  # 20 loops: 3·(2·20 - 1) = 117 unknowns
+    start = se2.compose(se2.rigid_alignment(query.poses[constraints[0, 0]], reference.poses[constraints[0, 1]]),
+                        query.poses)
+    graph = MergedPoseGraph(query, reference, Config())
+    outcome = graph.solve(constraints, graph.values_from_poses(start, reference.poses))
+    assert outcome.failed is None and outcome.solver == "chain"
+    mq, mr = graph.poses_from_values(outcome.values)
+    tq, tr = _tight_gtsam(graph, constraints, graph.gtsam_values(start, reference.poses))
+    assert np.abs(mq[:, :2] - tq[:, :2]).max() < 1e-3 and np.abs(mr[:, :2] - tr[:, :2]).max() < 1e-3

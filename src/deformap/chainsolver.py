@@ -258,12 +258,23 @@ class _Batch:
         self.loop_factor = cat([p.segments + np.arange(p.loops) + o for p, o in zip(plans, fac_off)])
         self.loop_info = plans[0].loop_info
         dims = [p.dim for p in plans]
-        self.hess_off = np.cumsum([0] + [d * d for d in dims])
+        # Small reduced systems (every problem of the paper's methods: 3·(2L - 1) unknowns for
+        # L <= 11 constraints) are dense; large ones (methods that add hundreds of loops) sparse.
+        self.sparse = [d > DENSE_MAX_UNKNOWNS for d in dims]
+        self.hess_off = np.cumsum([0] + [0 if sp else d * d for d, sp in zip(dims, self.sparse)])
         self.grad_off = np.cumsum([0] + dims)
         self.dims = dims
         spill_h, spill_g = int(self.hess_off[-1]), int(self.grad_off[-1])
-        self.hess_index = np.concatenate([np.where(p.hess_groups[g] >= 0, p.hess_groups[g] + o, spill_h)
-                                          for g in range(4) for p, o in zip(plans, self.hess_off)])
+        self.hess_index = np.concatenate([np.where((p.hess_groups[g] >= 0) & (not sp), p.hess_groups[g] + o, spill_h)
+                                          for g in range(4) for p, o, sp in zip(plans, self.hess_off, self.sparse)])
+        self.sparse_entries: dict[int, tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]] = {}
+        if any(self.sparse):
+            problem = np.concatenate([np.full(p.hess_groups[g].size, k) for g in range(4) for k, p in enumerate(plans)])
+            local = np.concatenate([p.hess_groups[g] for g in range(4) for p in plans])
+            for k, sp in enumerate(self.sparse):
+                if sp:
+                    pos = np.flatnonzero((problem == k) & (local >= 0))
+                    self.sparse_entries[k] = (pos, local[pos] // dims[k], local[pos] % dims[k])
         self.grad_index = np.concatenate([np.where(p.grad_groups[g] >= 0, p.grad_groups[g] + o, spill_g)
                                           for g in range(2) for p, o in zip(plans, self.grad_off)])
         self.free_block = np.ones(self.blocks, dtype=bool)
@@ -274,6 +285,28 @@ class _Batch:
         """Problem k's rows of the batch's residual array, in its plan's order (odometry, loops)."""
         return np.concatenate([np.arange(self.step_off[k], self.step_off[k + 1]),
                                self.steps + np.arange(self.loop_off[k], self.loop_off[k + 1])])
+
+
+DENSE_MAX_UNKNOWNS = 150
+"""Reduced systems up to this many unknowns are factorised dense (LAPACK), larger ones sparse."""
+
+
+def _sparse_solve(mats: FloatArray, entries: tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]],
+                  dim: int, rhs: FloatArray, out: FloatArray) -> str:
+    """Solve one large reduced system from its scattered block entries (sparse LU, minimum
+    degree ordering of the symmetric pattern); the solution goes to ``out[:dim]``."""
+    from scipy.sparse import csc_matrix
+    from scipy.sparse.linalg import splu
+
+    pos, rows, cols = entries
+    data = mats[pos]
+    if not (np.isfinite(data).all() and np.isfinite(rhs).all()):
+        return "non-finite"
+    try:
+        out[:dim] = splu(csc_matrix((data, (rows, cols)), shape=(dim, dim)), permc_spec="MMD_AT_PLUS_A").solve(rhs)
+    except RuntimeError:  # an exactly singular factor
+        return "indeterminate"
+    return "ok" if np.isfinite(out[:dim]).all() else "indeterminate"
 
 
 def _full(diag: FloatArray) -> FloatArray:
@@ -429,9 +462,13 @@ class ChainSolver:
         rhs = -np.bincount(plan.grad_index, weights=grads.ravel(), minlength=g_size + 1)[:g_size]
         solution = np.zeros(g_size)
         status = []
+        flat_mats = mats.ravel()
         for k, dim in enumerate(plan.dims):
-            h = hess[plan.hess_off[k] : plan.hess_off[k + 1]]
             r = rhs[plan.grad_off[k] : plan.grad_off[k + 1]]
+            if plan.sparse[k]:
+                status.append(_sparse_solve(flat_mats, plan.sparse_entries[k], dim, r, solution[plan.grad_off[k] :]))
+                continue
+            h = hess[plan.hess_off[k] : plan.hess_off[k + 1]]
             if not (np.isfinite(h).all() and np.isfinite(r).all()):
                 status.append("non-finite")
                 continue
