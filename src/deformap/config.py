@@ -109,6 +109,10 @@ class Config:
     """Loop position sigma (metres) of the robust method's test and solves; None: loop_sigma_xy_m."""
     robust_loop_sigma_theta_rad: float | None = None
     """Loop heading sigma (radians) of the robust method; None: loop_sigma_theta_rad."""
+    robust_solver: str = "gtsam"
+    """Solver of the robust method's graphs ("gtsam" or "chain", as ``solver``): its graphs hold
+    hundreds of loops, where the chain solver's dense reduced system (cubic in loop endpoints) is
+    slower than gtsam's sparse elimination (docs/robust.md)."""
     robust_score: str = "loops"
     """Ranking of robust hypotheses: "loops" (loops held after the gate), "support" (pairs of C
     among them) or "paper" (pairs of C within D in the merged map)."""
@@ -196,6 +200,8 @@ class Config:
             value = getattr(self, name)
             if value is not None and not (isinstance(value, (int, float)) and value > 0):
                 raise ConfigError(f"config field '{name}': must be a positive number or null, got {value!r}")
+        if self.robust_solver not in ("gtsam", "chain"):
+            raise ConfigError(f"config field 'robust_solver': must be 'gtsam' or 'chain', got {self.robust_solver!r}")
         if self.robust_score not in ("loops", "support", "paper"):
             raise ConfigError(f"config field 'robust_score': must be 'loops', 'support' or 'paper', "
                               f"got {self.robust_score!r}")

@@ -52,13 +52,14 @@ GATE_ROUNDS = 3
 
 
 def loop_model(config: Config) -> Config:
-    """The config the robust method tests and solves with: its own loop sigmas where set."""
-    changes = {}
+    """The config the robust method tests and solves with: its own solver, and its own loop
+    sigmas where set."""
+    changes: dict[str, object] = {"solver": config.robust_solver}
     if config.robust_loop_sigma_xy_m is not None:
         changes["loop_sigma_xy_m"] = float(config.robust_loop_sigma_xy_m)
     if config.robust_loop_sigma_theta_rad is not None:
         changes["loop_sigma_theta_rad"] = float(config.robust_loop_sigma_theta_rad)
-    return config.replace(**changes) if changes else config
+    return config.replace(**changes)
 
 
 def _frozen(a: NDArray, dtype: type) -> NDArray:
