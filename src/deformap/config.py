@@ -118,7 +118,7 @@ class Config:
     among them) or "paper" (pairs of C within D in the merged map)."""
     robust_distinct: bool = True
     """Rank each constraint set once (a second seed that reaches the same set adds nothing)."""
-    robust_min_score_ratio: float = 0.0
+    robust_min_score_ratio: float = 0.5
     """Drop hypotheses scoring below this fraction (0 <= f <= 1) of the best one's score."""
     extra: dict[str, Any] = field(default_factory=dict)
     """Free-form parameters of optional components, recorded with the rest."""
