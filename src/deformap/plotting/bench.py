@@ -17,6 +17,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from deformap.plotting import save_figure  # noqa: E402
+
 METHOD_STYLE = {"naive": ("tab:gray", "o"), "single": ("tab:blue", "s"), "multiple": ("tab:red", "^")}
 """The paper's three methods keep their colours across figures; other methods take the next free ones."""
 _MORE_COLOURS = ("tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan", "black")
@@ -59,7 +61,7 @@ def plot_per_task_f1(results: list[dict[str, Any]], scenario: str, path: Path, m
     ax.set_title(f'Map-matching quality per task ("{scenario} map" scenario)')
     ax.legend(loc="upper center", ncol=min(len(methods), 6), fontsize=8, frameon=False)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return path
 
@@ -129,6 +131,6 @@ def plot_gallery(results: list[dict[str, Any]], ground_truth: Sequence[tuple[np.
         cell.suptitle(f"query:{t.get('query_session')}, ref:{t.get('reference_session')}", fontsize=8, y=0.02, va="bottom")
     for cell in np.ravel(cells)[len(results):]:
         cell.set_facecolor("white")
-    fig.savefig(path, dpi=100)
+    save_figure(fig, path, dpi=100)
     plt.close(fig)
     return path
