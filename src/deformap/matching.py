@@ -1,6 +1,6 @@
 """The whole matching pipeline in one call: retrieval, then one registered method.
 
-``match(query, reference, "multiple")`` is what ``deformap match`` runs.
+``match(query, reference, "robust")`` is what ``deformap match`` runs by default.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ class MatchOutcome:
     ranked: RankedHypotheses
 
 
-def match(query: Map, reference: Map, method: str = "multiple", config: Config | None = None,
+def match(query: Map, reference: Map, method: str = "robust", config: Config | None = None,
           brute_force: bool | None = None) -> MatchOutcome:
     """Retrieve image correspondences (SPEC section 2) and rank hypotheses with ``method``."""
     from deformap.retrieval import retrieve

@@ -14,7 +14,7 @@ def register(cli: click.Group) -> None:
     @cli.command("match")
     @click.argument("query", metavar="QUERY", type=click.Path(dir_okay=False, path_type=Path))
     @click.argument("reference", metavar="REF", type=click.Path(dir_okay=False, path_type=Path))
-    @method_option(default="multiple")
+    @method_option(default="robust")
     @click.option("-o", "--out", "out", type=click.Path(dir_okay=False, path_type=Path), required=True,
                   help="JSON file of the ranked hypotheses.")
     @click.option("--plot", "plot", type=click.Path(dir_okay=False, path_type=Path), default=None,
