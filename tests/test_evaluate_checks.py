@@ -36,7 +36,8 @@ def made(tmp_path_factory):
     for keep in (0, 3, 10):
         with pytest.raises(SystemExit) as info:
             main(["match", str(d / "q.npz"), str(d / "r.npz"), "--config", str(d / "small.json"),
-                  "--brute-force", "-o", str(d / f"m{keep}.json"), "--keep-poses", str(keep)])
+                  "--brute-force", "--method", "multiple", "-o", str(d / f"m{keep}.json"),
+                  "--keep-poses", str(keep)])
         assert info.value.code == 0
     return d, rp
 
