@@ -3,6 +3,8 @@ reference map, and every front-end is deterministic."""
 
 from __future__ import annotations
 
+import importlib.util
+
 import numpy as np
 import pytest
 
@@ -11,6 +13,11 @@ from deformap.errors import ConfigError
 from deformap.retrieval import build_index, front_end_names, get_front_end, retrieve
 from deformap.retrieval import registry as registry_module
 from deformap.testing.retrieval_data import planted_maps
+
+HAVE_FAISS = importlib.util.find_spec("faiss") is not None
+# The 'ann' front-end needs faiss (the 'ann' extra); without it its tests skip, the rest still run.
+FRONT_ENDS = [pytest.param(n, marks=pytest.mark.skipif(n == "ann" and not HAVE_FAISS, reason="faiss not installed"))
+              for n in RETRIEVAL_FRONT_ENDS]
 
 
 @pytest.fixture(scope="module")
@@ -27,7 +34,7 @@ def test_registry_and_config_list_the_same_front_ends() -> None:
         get_front_end("nope")
 
 
-@pytest.mark.parametrize("name", RETRIEVAL_FRONT_ENDS)
+@pytest.mark.parametrize("name", FRONT_ENDS)
 def test_every_front_end_returns_the_same_pairs_on_identical_inputs(name: str, planted: tuple) -> None:
     query, reference, _ = planted
     config = Config(retrieval=name)
@@ -44,7 +51,7 @@ def test_every_front_end_returns_the_same_pairs_on_identical_inputs(name: str, p
     assert index.front_end == name and index.size == len(reference)
 
 
-@pytest.mark.parametrize("name", RETRIEVAL_FRONT_ENDS)
+@pytest.mark.parametrize("name", FRONT_ENDS)
 def test_the_index_is_built_once_per_reference_map(name: str, planted: tuple,
                                                    monkeypatch: pytest.MonkeyPatch) -> None:
     query, reference, _ = planted
@@ -62,3 +69,21 @@ def test_the_index_is_built_once_per_reference_map(name: str, planted: tuple,
     results = [index.search(query.descriptors[part], query.name) for part in (slice(0, 30), slice(30, 60))]
     assert len(builds) == 1
     assert all(r.seconds_fit == fit_seconds for r in results)  # every result reports the one build
+
+
+def test_ann_without_faiss_names_the_extra(planted: tuple, monkeypatch: pytest.MonkeyPatch) -> None:
+    import builtins
+
+    from deformap.errors import InputError
+
+    real_import = builtins.__import__
+
+    def no_faiss(name, *args, **kwargs):  # type: ignore[no-untyped-def]
+        if name == "faiss" or name.startswith("faiss."):
+            raise ImportError("No module named 'faiss'")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_faiss)
+    _, reference, _ = planted
+    with pytest.raises(InputError, match=r"front-end 'ann' needs faiss.*'ann' extra"):
+        build_index(reference.descriptors, Config(retrieval="ann"), reference.name)

@@ -12,7 +12,7 @@ from typing import Any
 from deformap.errors import ConfigError
 from deformap.odometry import OdometryNoise
 
-RETRIEVAL_FRONT_ENDS: tuple[str, ...] = ("paper", "exact")
+RETRIEVAL_FRONT_ENDS: tuple[str, ...] = ("paper", "exact", "ann", "multihash", "sequence")
 """Names of the retrieval front-ends (``Config.retrieval``). Each has one module in
 ``deformap.retrieval`` registered under that name (docs/retrieval.md); a test checks that the
 registry and this list agree. Kept here because the config layer must not import retrieval."""
@@ -65,9 +65,42 @@ class Config:
     """Iteration cap of the nonlinear least-squares solver."""
     # --- retrieval front-ends (docs/retrieval.md) ---
     retrieval: str = "paper"
-    """Retrieval front-end: "paper" (the paper's 20-bit hash table, the default) or "exact"
-    (brute-force L2 k-NN over all reference images, for descriptors whose leading principal
-    directions are unstable across seasons); the list is ``RETRIEVAL_FRONT_ENDS``."""
+    """Retrieval front-end: "paper" (the paper's 20-bit hash table, the default), "exact"
+    (brute-force L2 k-NN over all reference images), "ann" (faiss nearest neighbours over the PCA
+    features), "multihash" (several hash tables of independent bits) or "sequence" (pairs scored
+    by their neighbours along both maps); docs/retrieval.md."""
+    ann_index: str = "flat"
+    """``ann``: the faiss index over the PCA features: "flat" (exhaustive), "hnsw" or "ivf"."""
+    ann_candidates: int = 40
+    """``ann``: nearest references per query image in PCA space, re-ranked by full-descriptor L2."""
+    pca_power_iterations: int = 2
+    """``ann`` and ``multihash``: power iterations of their randomized PCA subspace (more: closer to
+    the exact leading subspace, slower fit)."""
+    ann_hnsw_m: int = 32
+    """``ann`` with "hnsw": graph links per node."""
+    ann_hnsw_ef_construction: int = 80
+    """``ann`` with "hnsw": candidate list length while building the graph."""
+    ann_hnsw_ef_search: int = 96
+    """``ann`` with "hnsw": candidate list length while searching (at least ``ann_candidates``)."""
+    ann_ivf_lists: int = 64
+    """``ann`` with "ivf": k-means cells (capped at one per 39 reference images)."""
+    ann_ivf_probe: int = 8
+    """``ann`` with "ivf": cells visited per query image."""
+    multihash_tables: int = 8
+    """``multihash``: hash tables; table 0 holds the paper's codes, the others codes of random
+    rotations of the PCA features (each ``code_bits`` bits)."""
+    multihash_radius: int = 2
+    """``multihash``: Hamming radius probed in every table."""
+    multihash_seed: int = 0
+    """``multihash``: seed of the random rotations (recorded, so the tables can be rebuilt)."""
+    sequence_window: int = 20
+    """``sequence``: neighbours on each side of a pair (poses along both maps) whose descriptor
+    distances are averaged: a window of 2 * sequence_window + 1 poses (about that many metres at
+    the default pose spacing; chosen on the ``--seed 1`` synthetic benchmark, docs/retrieval.md)."""
+    sequence_normalise: bool = True
+    """``sequence``: contrast-normalise the distance matrix before averaging, each query image's row
+    and then each reference image's column (SeqSLAM's contrast enhancement), so that images that
+    look like every place do not dominate."""
     solver_optimizer: str = "gauss-newton"
     """Optimizer of the merged pose graph: "gauss-newton" or "levenberg-marquardt" (docs/rerank.md
     gives the measurement behind the default)."""
@@ -113,6 +146,22 @@ class Config:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and value >= 0):
                 raise ConfigError(f"config field '{name}': must be a non-negative number, got {value!r}")
+        for name in ("ann_candidates", "ann_hnsw_m", "ann_hnsw_ef_construction", "ann_hnsw_ef_search",
+                     "ann_ivf_lists", "ann_ivf_probe", "multihash_tables"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ConfigError(f"config field '{name}': must be a positive integer, got {value!r}")
+        for name in ("pca_power_iterations", "multihash_radius", "multihash_seed", "sequence_window"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+                raise ConfigError(f"config field '{name}': must be a non-negative integer, got {value!r}")
+        if self.ann_index not in ("flat", "hnsw", "ivf"):
+            raise ConfigError(f"config field 'ann_index': must be 'flat', 'hnsw' or 'ivf', got {self.ann_index!r}")
+        if self.multihash_radius > self.code_bits:
+            raise ConfigError(f"config field 'multihash_radius': must not exceed code_bits={self.code_bits}, "
+                              f"got {self.multihash_radius}")
+        if not isinstance(self.sequence_normalise, bool):
+            raise ConfigError(f"config field 'sequence_normalise': must be true or false, got {self.sequence_normalise!r}")
         if self.retrieval not in RETRIEVAL_FRONT_ENDS:
             raise ConfigError(
                 f"config field 'retrieval': must be one of {', '.join(RETRIEVAL_FRONT_ENDS)}, got {self.retrieval!r}"

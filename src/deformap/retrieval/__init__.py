@@ -9,8 +9,11 @@ Sits on the map type and the config; used by hypotheses, re-ranking, benchmark a
 """
 
 # One import line per front-end module: importing it registers the front-end (.registry).
+from deformap.retrieval import ann as _ann  # noqa: F401
 from deformap.retrieval import exact as _exact  # noqa: F401
+from deformap.retrieval import multihash as _multihash  # noqa: F401
 from deformap.retrieval import paper as _paper  # noqa: F401
+from deformap.retrieval import sequence as _sequence  # noqa: F401
 from deformap.retrieval.index import (
     ReferenceIndex,
     brute_force_search,

@@ -10,6 +10,9 @@ from numpy.typing import ArrayLike, NDArray
 
 # Rows of gathered descriptors processed at once: bounds the temporary to about 32 MB.
 _CHUNK_BYTES = 1 << 25
+# The re-rank's gathered rows: two reused buffers of this size stay in cache; fresh 32 MB
+# temporaries per chunk cost more in page faults than the arithmetic (measured 2x slower).
+_PAIR_CHUNK_BYTES = 1 << 19
 
 
 def pair_l2(query_descriptors: NDArray[np.float32], reference_descriptors: NDArray[np.float32],
@@ -24,10 +27,16 @@ def pair_l2(query_descriptors: NDArray[np.float32], reference_descriptors: NDArr
     ri = np.asarray(reference, dtype=np.int64)
     out = np.empty(qi.size, dtype=np.float64)
     dim = query_descriptors.shape[1]
-    step = max(1, _CHUNK_BYTES // (4 * max(dim, 1)))
+    step = max(1, _PAIR_CHUNK_BYTES // (4 * max(dim, 1)))
+    rows = min(step, qi.size)
+    a = np.empty((rows, dim), dtype=np.float32)
+    b = np.empty((rows, dim), dtype=np.float32)
     for start in range(0, qi.size, step):  # chunks of pairs, not a loop over query images
-        stop = start + step
-        diff = query_descriptors[qi[start:stop]] - reference_descriptors[ri[start:stop]]
+        stop = min(start + step, qi.size)
+        n = stop - start
+        np.take(query_descriptors, qi[start:stop], axis=0, out=a[:n])
+        np.take(reference_descriptors, ri[start:stop], axis=0, out=b[:n])
+        diff = np.subtract(a[:n], b[:n], out=a[:n])
         np.square(diff, out=diff)
         out[start:stop] = diff.sum(axis=1, dtype=np.float64)
     return np.sqrt(out, out=out)

@@ -131,3 +131,45 @@ def fit_pca(descriptors: ArrayLike, dim: int) -> Pca:
     for arr in (mean, comps32, variances):
         arr.setflags(write=False)
     return Pca(mean=mean, components=comps32, variances=variances)
+
+
+def fit_subspace(descriptors: ArrayLike, dim: int, power_iterations: int = 2, oversample: int = 16,
+                 seed: int = 0) -> Pca:
+    """An approximate ``dim``-dimensional PCA of (N, D) descriptors by a randomized range finder
+    with ``power_iterations`` subspace iterations and a Rayleigh-Ritz step (Halko, Martinsson and
+    Tropp, SIAM Review 2011, algorithms 4.4 and 5.1).
+
+    For front-ends that search candidates by L2 in the projected space and re-rank them on the
+    full descriptors, what matters is the subspace (L2 in it does not depend on the basis), and the
+    range finder captures nearly the variance of the exact leading subspace at the cost of a few
+    products with (N, dim + oversample) matrices, without forming a scatter matrix. Deterministic:
+    the Gaussian test matrix is drawn from ``seed``. Directions are sorted by variance and signed
+    like :func:`fit_pca`'s. Requires ``1 <= dim <= min(N, D)``.
+    """
+    x = np.asarray(descriptors, dtype=np.float32)
+    n, d = x.shape
+    if not 1 <= dim <= min(n, d):
+        raise ValueError(f"PCA dimension {dim} needs at least that many samples and features, got {x.shape}")
+    mean = x.mean(axis=0, dtype=np.float64).astype(np.float32)
+    xc = x - mean
+    width = min(dim + oversample, n, d)
+    test = np.random.default_rng(seed).standard_normal((d, width)).astype(np.float32)
+    basis, _ = np.linalg.qr(xc @ test)  # (N, width): an orthonormal basis of the sampled range
+    for _ in range(power_iterations):  # re-orthonormalised each time: float32 loses small directions
+        basis, _ = np.linalg.qr(xc @ (xc.T @ basis))
+    small = (basis.T @ xc).astype(np.float64)  # (width, D): the data in the found basis
+    eigval, eigvec = np.linalg.eigh(small @ small.T)
+    eigval, eigvec = eigval[::-1][:dim], eigvec[:, ::-1][:, :dim]
+    components = small.T @ eigvec  # (D, dim), column norms sqrt(eigval)
+    spread = np.clip(eigval, 0.0, None)
+    live = spread > _RELATIVE_EIGEN_TOL * max(float(spread.max()), np.finfo(np.float64).tiny)
+    norms = np.sqrt(np.einsum("ij,ij->j", components, components))
+    components = np.where(live, components / np.where(norms > 0, norms, 1.0), 0.0)
+    pivot = np.abs(components).argmax(axis=0)
+    signs = np.sign(components[pivot, np.arange(dim)])
+    components = components * np.where(signs == 0, 1.0, signs)
+    variances = np.where(live, spread, 0.0) / max(n - 1, 1)
+    comps32 = np.ascontiguousarray(components, dtype=np.float32)
+    for arr in (mean, comps32, variances):
+        arr.setflags(write=False)
+    return Pca(mean=mean, components=comps32, variances=variances)

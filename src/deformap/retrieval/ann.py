@@ -1,0 +1,128 @@
+"""Front-end ``ann``: approximate nearest neighbours from faiss over the PCA features, L2 re-rank.
+
+Fit (once per reference map): a ``pca_dim``-dimensional PCA subspace of the reference descriptors
+(randomized range finder, :func:`deformap.retrieval.pca.fit_subspace`, ``pca_power_iterations``
+power iterations), the reference images projected into it, and a faiss index over them:
+``ann_index`` = ``flat`` (exhaustive L2 in the subspace, ``IndexFlatL2``), ``hnsw`` (a
+hierarchical navigable small-world graph, ``IndexHNSWFlat`` with ``ann_hnsw_m`` links per node,
+``ann_hnsw_ef_construction``, searched with ``ann_hnsw_ef_search``) or ``ivf`` (an inverted file
+of ``ann_ivf_lists`` k-means cells, ``IndexIVFFlat``, ``ann_ivf_probe`` cells visited per query).
+
+Search: each query image's ``ann_candidates`` nearest references in the subspace are re-ranked by
+the L2 distance of the full descriptors (the same :func:`pair_l2` as every front-end), and the
+usual selection keeps ``per_query`` per query and the ``seeds`` best. faiss is an optional
+dependency (the ``ann`` extra); without it this front-end raises an InputError naming the extra.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from deformap.config import Config
+from deformap.errors import InputError
+from deformap.retrieval.common import as_descriptors, assemble, check_pair, check_pca_inputs
+from deformap.retrieval.distances import pair_l2
+from deformap.retrieval.pca import Pca, fit_subspace
+from deformap.retrieval.registry import register_front_end
+from deformap.retrieval.result import RetrievalResult
+
+
+def import_faiss() -> Any:
+    """The faiss module, or an InputError saying how to install it."""
+    try:
+        import faiss
+    except ImportError:
+        raise InputError(
+            "config field 'retrieval': front-end 'ann' needs faiss, which is not installed "
+            "(install the 'ann' extra: pip install 'deformap[ann]', or choose another front-end)"
+        ) from None
+    return faiss
+
+
+def _faiss_index(faiss: Any, features: NDArray[np.float32], config: Config) -> Any:
+    dim = features.shape[1]
+    if config.ann_index == "flat":
+        index = faiss.IndexFlatL2(dim)
+    elif config.ann_index == "hnsw":
+        index = faiss.IndexHNSWFlat(dim, config.ann_hnsw_m)
+        index.hnsw.efConstruction = config.ann_hnsw_ef_construction
+        index.hnsw.efSearch = config.ann_hnsw_ef_search
+    else:  # "ivf" (the config validates the name)
+        lists = max(1, min(config.ann_ivf_lists, features.shape[0] // 39))  # faiss wants >= 39 points per cell
+        index = faiss.IndexIVFFlat(faiss.IndexFlatL2(dim), dim, lists)
+        index.cp.seed = 0  # deterministic k-means
+        index.train(features)
+        index.nprobe = min(config.ann_ivf_probe, lists)
+    index.add(features)
+    return index
+
+
+@dataclass(frozen=True, eq=False)
+class AnnIndex:
+    """The ``ann`` index of one reference map.
+
+    Attributes:
+        name: the reference map's name.
+        config: its parameters (``ann_*``, ``pca_dim``, ``per_query``, ``seeds``).
+        descriptors: (R, D) float32 reference descriptors (for the full-L2 re-rank).
+        pca: the fitted PCA subspace.
+        faiss_index: the faiss index over the (R, pca_dim) projected reference images.
+        seconds_fit: wall seconds of the build (PCA, projection, index).
+    """
+
+    name: str
+    config: Config
+    descriptors: NDArray[np.float32]
+    pca: Pca
+    faiss_index: Any
+    seconds_fit: float = 0.0
+    front_end: str = "ann"
+
+    @property
+    def size(self) -> int:
+        return int(self.descriptors.shape[0])
+
+    def index_nbytes(self) -> int:
+        """Bytes of the faiss index (its stored vectors and graph or lists), as faiss serialises it."""
+        faiss = import_faiss()
+        return int(faiss.serialize_index(self.faiss_index).nbytes)
+
+    def model_nbytes(self) -> int:
+        """Bytes of the PCA model shared by all images."""
+        return self.pca.nbytes
+
+    def search(self, query_descriptors: ArrayLike, query_name: str = "query") -> RetrievalResult:
+        """Candidates from the faiss index, re-ranked by full-descriptor L2."""
+        start = time.perf_counter()
+        query = as_descriptors(query_descriptors, query_name, "query")
+        check_pair(query, self.descriptors, query_name, self.name)
+        k = min(self.config.ann_candidates, self.size)
+        _, found = self.faiss_index.search(np.ascontiguousarray(self.pca.transform(query)), k)
+        qi = np.repeat(np.arange(query.shape[0], dtype=np.int64), k)
+        ri = found.reshape(-1).astype(np.int64)
+        valid = ri >= 0  # faiss pads with -1 where it found fewer than k
+        qi, ri = qi[valid], ri[valid]
+        distance = pair_l2(query, self.descriptors, qi, ri)
+        result = assemble(qi, ri, distance, query.shape[0], self.config)
+        return dataclasses.replace(result, front_end=self.front_end, seconds_fit=self.seconds_fit,
+                                   seconds_search=time.perf_counter() - start)
+
+
+@register_front_end("ann", "faiss nearest neighbours (flat, HNSW or IVF) over the PCA features, "
+                    "ann_candidates per query re-ranked by full L2")
+def build_ann_index(reference_descriptors: ArrayLike, config: Config, name: str = "reference") -> AnnIndex:
+    """Fit the PCA subspace and the faiss index on (R, D) reference descriptors."""
+    faiss = import_faiss()
+    start = time.perf_counter()
+    ref = as_descriptors(reference_descriptors, name, "reference")
+    check_pca_inputs(ref, name, config)
+    pca = fit_subspace(ref, config.pca_dim, power_iterations=config.pca_power_iterations)
+    index = _faiss_index(faiss, np.ascontiguousarray(pca.transform(ref)), config)
+    return AnnIndex(name=name, config=config, descriptors=ref, pca=pca, faiss_index=index,
+                    seconds_fit=time.perf_counter() - start)
