@@ -1,23 +1,37 @@
-"""Retrieval benchmark: hash table vs brute force on every ordered session pair of a world.
+"""Retrieval benchmark: every front-end (``Config.retrieval``) on the same inputs, measured against
+exact search.
 
-For each ordered pair (query session, reference session) it measures, for the hash path and the
-brute-force path (exact L2 k-NN): time per query image, candidates compared per query image,
-the recall of the brute-force top-``per_query`` lists found by the hash path, and the fraction of
-seeds (and of all correspondences) within ``match_radius_m`` in ground truth. It also reports the
-index memory per reference image, and times the probe step of our hash table against faiss's
-``IndexBinaryHash`` (nflip probing, one thread; the bucket cap applied afterwards, since faiss
-has none), on the world and on a stress case of clustered codes where the cap bites.
+Sections (each can be skipped):
 
-It also times one 2,600 x 2,600 retrieval of 4,096-d descriptors, and (when the shared data is
-beside the repository) runs Nordland winter queries against the summer reference (real images,
-patch-normalised pixels as descriptors).
+* **sessions**: the synthetic world's whole sessions (``build_world(seed)``), every ordered pair
+  of sessions; each reference session's index is built once and searched by the three others.
+* **tasks**: the map-matching benchmark's tasks (``deformap bench --build``) of the synthetic
+  campus, KITTI, NCLT GPS and Nordland (uncertain scenario: retrieval reads only the descriptors
+  and ground truth, which both scenarios share); built into a temporary folder unless given
+  with ``--bench DATA=DIR``.
+* **nordland**: place recognition on Nordland (all moving winter frames against the summer
+  frames, the project's patch-normalised descriptor): recall@1/5/10 with a hit within 1 frame,
+  the convention of place-recognition papers.
+* **scale**: one 2,600 x 2,600 retrieval of 4,096-d generated descriptors, every front-end side by
+  side (``seconds_fit``, ``seconds_search``), with 1 BLAS thread and with 2; with ``--scale-100k``
+  also a 100,000-image reference.
+
+Per front-end it reports: recall of the exact top-``per_query`` lists (the fraction of exact's
+pairs of C that the front-end's C contains), true pairs of C per task (pairs whose poses lie
+within ``match_radius_m`` in ground truth), query poses covered (the fraction of query poses with
+a reference pose within ``match_radius_m`` that get at least one true pair), seed precision, time
+per query image, build time, memory per reference image, and for ``paper`` the PCA's share of its
+whole retrieval.
 
 Usage (from the repository root):
-    PYTHONPATH=src python benchmarks/retrieval.py [--seed 0] [--world DIR] [--out FILE]
-        [--no-scale] [--no-nordland] [--no-faiss]
+    PYTHONPATH=src python benchmarks/retrieval.py [--seed 0] [--out FILE] [--front-ends a,b,...]
+        [--data synthetic,kitti,nclt-gps,nordland] [--bench DATA=DIR ...] [--world DIR]
+        [--no-sessions] [--no-tasks] [--no-nordland] [--no-scale] [--scale-100k]
 
-Without ``--world`` the synthetic world is built in memory with ``build_world(seed=SEED)``; with
-it, every ``*.npz`` map file in DIR (e.g. written by ``deformap world --out DIR``) is a session.
+Timings: one BLAS and faiss thread unless a section says otherwise (``OPENBLAS_NUM_THREADS``,
+``OMP_NUM_THREADS`` are set to 1 unless already set, before numpy is imported); the scale section
+also runs with 2 threads (threadpoolctl and faiss). Each timing is the best of ``--repeats`` runs
+where stated: the development machine is shared.
 """
 
 from __future__ import annotations
@@ -25,314 +39,327 @@ from __future__ import annotations
 import os
 
 # Single-threaded BLAS unless the caller says otherwise: on a shared machine, multithreaded
-# OpenBLAS stalls when its threads are descheduled (the PCA's eigensolver took 3-18 s instead of
-# under 1 s on our 2 shared cores), and one thread for both paths keeps the comparison fair.
-# Must be set before numpy is imported.
+# OpenBLAS stalls when its threads are descheduled, and one thread for every front-end keeps the
+# comparison fair. Must be set before numpy is imported.
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
+import importlib.util  # noqa: E402
 import itertools  # noqa: E402
+import json  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
+from contextlib import contextmanager  # noqa: E402
 from pathlib import Path  # noqa: E402
-from typing import Any  # noqa: E402
+from typing import Any, Iterator  # noqa: E402
 
 import numpy as np  # noqa: E402
 
 from deformap.atomic import write_json  # noqa: E402
-from deformap.config import Config  # noqa: E402
+from deformap.config import RETRIEVAL_FRONT_ENDS, Config  # noqa: E402
 from deformap.maps import Map  # noqa: E402
-from deformap.retrieval import brute_force_search, build_index, ground_truth_precision  # noqa: E402
-from deformap.retrieval.hashtable import HashTable  # noqa: E402
+from deformap.retrieval import RetrievalResult, build_index  # noqa: E402
+from deformap.retrieval.pca import fit_pca  # noqa: E402
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "retrieval.json"
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
+TASK_DATA = ("synthetic", "kitti", "nclt-gps", "nordland")
 
 
-def _pair_set(pairs: np.ndarray) -> set[tuple[int, int]]:
-    return set(map(tuple, pairs.tolist()))
+def available_front_ends() -> tuple[str, ...]:
+    """Every registered front-end that can run here (``ann`` needs faiss)."""
+    have_faiss = importlib.util.find_spec("faiss") is not None
+    return tuple(n for n in RETRIEVAL_FRONT_ENDS if n != "ann" or have_faiss)
 
 
-def _faiss_probe(table: HashTable, reference_codes: np.ndarray, query_codes: np.ndarray, radius: int,
-                 cap: int) -> tuple[float, set[tuple[int, int]], int] | None:
-    """Candidates from faiss IndexBinaryHash (range search within ``radius``, cap applied after)."""
-    try:
+@contextmanager
+def threads(n: int) -> Iterator[None]:
+    """BLAS and faiss limited to ``n`` threads inside the block."""
+    from threadpoolctl import threadpool_limits
+
+    faiss = None
+    if importlib.util.find_spec("faiss") is not None:
         import faiss
-    except ImportError:
-        return None
-    bits = table.bits
-    nbytes = (bits + 7) // 8
-
-    def pack(codes: np.ndarray) -> np.ndarray:  # bit j of the key -> bit j of the byte string
-        return np.ascontiguousarray(codes.astype("<i8").view(np.uint8).reshape(-1, 8)[:, :nbytes])
-
-    faiss.omp_set_num_threads(1)  # our probe is single-threaded numpy: compare like with like
-    index = faiss.IndexBinaryHash(8 * nbytes, bits)
-    index.nflip = radius
-    index.add(pack(reference_codes))
-    size_of = np.empty(reference_codes.size, dtype=np.int64)
-    size_of[table.members] = np.repeat(table.sizes, table.sizes)
-    start = time.perf_counter()
-    lims, _, ids = index.range_search(pack(query_codes), radius + 1)  # faiss keeps distance < radius
-    query = np.repeat(np.arange(query_codes.size), np.diff(lims).astype(np.int64))
-    keep = size_of[ids] <= cap
-    seconds = time.perf_counter() - start
-    return seconds, set(zip(query[keep].tolist(), ids[keep].tolist())), int(ids.size)
+        previous = faiss.omp_get_max_threads()
+        faiss.omp_set_num_threads(n)
+    try:
+        with threadpool_limits(limits=n):
+            yield
+    finally:
+        if faiss is not None:
+            faiss.omp_set_num_threads(previous)
 
 
-def _probe_comparison(index: Any, query_codes: np.ndarray, config: Config, repeats: int = 7) -> dict[str, Any]:
-    """Best-of-``repeats`` seconds of the probe step, ours vs faiss (the machine is shared: the
-    minimum is the least disturbed run)."""
-    table = index.table
-    ours_s = float("inf")
-    for _ in range(repeats):
+# --- per-result measures --------------------------------------------------------------------------
+
+def pair_keys(pairs: np.ndarray, n_reference: int) -> np.ndarray:
+    return np.unique(pairs[:, 0].astype(np.int64) * n_reference + pairs[:, 1])
+
+
+def recall_of_exact(result: RetrievalResult, exact: RetrievalResult, n_reference: int) -> float:
+    """Fraction of exact's pairs of C that ``result``'s C contains."""
+    want = pair_keys(exact.pairs, n_reference)
+    return float(np.isin(want, pair_keys(result.pairs, n_reference)).mean()) if want.size else 1.0
+
+
+def truth_measures(result: RetrievalResult, query_gt: np.ndarray | None, reference_gt: np.ndarray | None,
+                   radius: float) -> dict[str, Any]:
+    """True pairs of C, covered query poses (of those with a reference pose within ``radius``) and
+    seed precision, from the ground truth (planar positions, metres, world frame)."""
+    if query_gt is None or reference_gt is None:
+        return {"true_pairs": None, "covered": None, "coverable": None, "seed_precision": None}
+    q, r = np.asarray(query_gt)[:, :2], np.asarray(reference_gt)[:, :2]
+    from scipy.spatial import cKDTree
+
+    coverable = np.zeros(q.shape[0], dtype=bool)
+    near = cKDTree(r).query(q, k=1)[0]
+    coverable[near < radius] = True
+    def right(pairs: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(q[pairs[:, 0]] - r[pairs[:, 1]], axis=1) < radius if len(pairs) else np.zeros(0, bool)
+    ok = right(result.pairs)
+    covered = np.unique(result.pairs[ok, 0]).size
+    seeds = right(result.seeds)
+    return {"true_pairs": int(ok.sum()), "covered": covered / max(int(coverable.sum()), 1),
+            "coverable": int(coverable.sum()), "seed_precision": float(seeds.mean()) if seeds.size else 0.0}
+
+
+def memory(index: Any) -> dict[str, float]:
+    """Bytes per reference image: the search structure, and the model shared by all images."""
+    model = index.model_nbytes() if hasattr(index, "model_nbytes") else 0
+    return {"index_bytes_per_image": index.index_nbytes() / index.size, "model_bytes_per_image": model / index.size}
+
+
+def run_front_ends(front_ends: tuple[str, ...], config: Config, query: np.ndarray, reference: np.ndarray,
+                   name: str = "reference") -> dict[str, tuple[Any, RetrievalResult]]:
+    """(index, result) of every front-end on one query/reference pair (an index per front-end)."""
+    out = {}
+    for fe in front_ends:
+        index = build_index(reference, config.replace(retrieval=fe), name)
+        out[fe] = (index, index.search(query))
+    return out
+
+
+def _mean(values: list[Any]) -> float | None:
+    kept = [float(v) for v in values if v is not None]
+    return float(np.mean(kept)) if kept else None
+
+
+def summarise_rows(rows: list[dict[str, Any]], front_ends: tuple[str, ...]) -> dict[str, dict[str, Any]]:
+    """Means over rows (tasks or session pairs) of every measure, per front-end."""
+    keys = ("recall_of_exact", "true_pairs", "covered", "seed_precision", "ms_per_query", "seconds_fit",
+            "seconds_search", "index_bytes_per_image", "model_bytes_per_image", "candidates_per_query")
+    return {fe: {k: _mean([r[fe].get(k) for r in rows]) for k in keys} for fe in front_ends}
+
+
+def measure_pair(front_ends: tuple[str, ...], results: dict[str, tuple[Any, RetrievalResult]], n_query: int,
+                 n_reference: int, query_gt: Any, reference_gt: Any, radius: float) -> dict[str, Any]:
+    exact = results["exact"][1]
+    row: dict[str, Any] = {}
+    for fe in front_ends:
+        index, res = results[fe]
+        row[fe] = {"recall_of_exact": recall_of_exact(res, exact, n_reference),
+                   "ms_per_query": 1e3 * res.seconds_search / n_query, "seconds_fit": res.seconds_fit,
+                   "seconds_search": res.seconds_search, "candidates_per_query": res.candidates_compared / n_query,
+                   "correspondences": res.correspondences,
+                   **memory(index), **truth_measures(res, query_gt, reference_gt, radius)}
+    return row
+
+
+# --- sections ---------------------------------------------------------------------------------------
+
+def sessions_section(sessions: dict[str, Map], front_ends: tuple[str, ...], config: Config) -> dict[str, Any]:
+    """Every ordered session pair; one index per (front-end, reference session), built once."""
+    indexes = {(fe, name): build_index(s.descriptors, config.replace(retrieval=fe), name)
+               for fe in front_ends for name, s in sessions.items()}
+    rows = []
+    for qname, rname in itertools.permutations(sessions, 2):
+        query, ref = sessions[qname], sessions[rname]
+        results = {fe: (indexes[fe, rname], indexes[fe, rname].search(query.descriptors, qname)) for fe in front_ends}
+        row = measure_pair(front_ends, results, len(query), len(ref), query.ground_truth, ref.ground_truth,
+                           config.match_radius_m)
+        rows.append({"query": qname, "reference": rname, **row})
+    return {"pairs": rows, "summary": summarise_rows(rows, front_ends),
+            "sessions": {k: len(v) for k, v in sessions.items()}}
+
+
+def task_dirs(data: tuple[str, ...], given: dict[str, Path], seed: int, scratch: Path,
+              data_root: Path) -> dict[str, Path]:
+    """A benchmark folder per data set: the given one, or one built now (skipped without its data)."""
+    from deformap.experiment.build import build_benchmark, default_data_dir
+
+    out = {}
+    for name in data:
+        if name in given:
+            out[name] = given[name]
+            continue
+        source = data_root / default_data_dir(name).name
+        if name != "synthetic" and not source.exists():
+            print(f"tasks: {name}: shared data absent ({source.name}), skipped")
+            continue
+        folder = scratch / f"bench-{name}"
         start = time.perf_counter()
-        ours = table.probe(query_codes, config.hamming_radius, config.bucket_cap)
-        ours_s = min(ours_s, time.perf_counter() - start)
-    best = None
-    for _ in range(repeats):
-        got = _faiss_probe(table, index.codes, query_codes, config.hamming_radius, config.bucket_cap)
-        if got is None:
-            return {"ours_s": ours_s, "faiss_s": None, "same_candidates": None}
-        best = got if best is None or got[0] < best[0] else best
-    if best is None:  # repeats < 1
-        raise ValueError("repeats must be at least 1")
-    same = best[1] == set(zip(ours.query.tolist(), ours.reference.tolist()))
-    return {"ours_s": ours_s, "faiss_s": best[0], "same_candidates": same, "candidates": int(ours.query.size),
-            "faiss_enumerated": best[2]}
+        build_benchmark(folder, data=name, seed=seed, data_dir=None if name == "synthetic" else source)
+        print(f"tasks: built {name} in {time.perf_counter() - start:.0f} s")
+        out[name] = folder
+    return out
 
 
-def _stress_codes(seed: int = 0, references: int = 26_000, queries: int = 2_600) -> tuple[np.ndarray, np.ndarray]:
-    """Codes piled into 60 clusters (so many buckets exceed the cap): where the cap matters."""
-    rng = np.random.default_rng(seed)
-    centres = rng.integers(0, 2**20, 60)
-    ref = centres[rng.integers(0, 60, references)] ^ ((1 << rng.integers(0, 20, references)) * (rng.random(references) < 0.3))
-    qry = ref[rng.integers(0, references, queries)] ^ (1 << rng.integers(0, 20, queries))
-    return ref.astype(np.int64), qry.astype(np.int64)
+def tasks_section(folder: Path, front_ends: tuple[str, ...], config: Config) -> dict[str, Any]:
+    """Every uncertain-scenario task of one benchmark folder."""
+    from deformap.mapfile import load_map
+
+    manifest = json.loads((folder / "manifest.json").read_text())
+    rows = []
+    for task in manifest["tasks"]:
+        if task["scenario"] != "uncertain":
+            continue
+        query, ref = load_map(folder / task["query"]), load_map(folder / task["reference"])
+        results = run_front_ends(front_ends, config, query.descriptors, ref.descriptors, ref.name)
+        rows.append({"task": task["id"], **measure_pair(front_ends, results, len(query), len(ref), query.ground_truth,
+                                                        ref.ground_truth, config.match_radius_m)})
+    return {"tasks": len(rows), "seed": manifest.get("seed"), "rows": rows, "summary": summarise_rows(rows, front_ends)}
 
 
-def scale_check(config: Config, images: int = 2_600, dim: int = 4_096, seed: int = 0) -> dict[str, Any]:
-    """Wall time of one ``images`` x ``images`` retrieval of ``dim``-d descriptors, both paths.
-
-    Descriptors: 64 latent factors of decreasing strength plus isotropic noise; the query is a
-    noisy, shuffled copy of the reference (so every query has a true counterpart).
-    """
-    rng = np.random.default_rng(seed)
-    latent = rng.standard_normal((images, 64)).astype(np.float32) * np.linspace(3, 0.5, 64).astype(np.float32)
-    mixing = rng.standard_normal((64, dim)).astype(np.float32) / 8
-    reference = latent @ mixing + 0.3 * rng.standard_normal((images, dim)).astype(np.float32)
-    truth = rng.permutation(images)
-    query = reference[truth] + 0.3 * rng.standard_normal((images, dim)).astype(np.float32)
-    start = time.perf_counter()
-    index = build_index(reference, config)
-    build_s = time.perf_counter() - start
-    hashed = index.search(query)
-    hash_s = time.perf_counter() - start
-    start = time.perf_counter()
-    exact = brute_force_search(query, reference, config)
-    brute_s = time.perf_counter() - start
-    def top1(result: Any) -> float:  # the planted counterpart is each query's best pair in C
-        best = {}
-        for (q, r) in result.pairs.tolist():  # C is sorted by L2: the first pair of a query is its best
-            best.setdefault(q, r)
-        return sum(truth[q] == r for q, r in best.items()) / images
-    return {"images": images, "dim": dim, "hash_build_s": build_s, "hash_total_s": hash_s,
-            "brute_force_s": brute_s, "hash_candidates_per_query": hashed.candidates_compared / images,
-            "hash_top1_recall": top1(hashed), "brute_force_top1_recall": top1(exact)}
-
-
-NORDLAND_DIR = Path(__file__).resolve().parents[2] / "shared" / "data" / "nordland_64x32_summer_winter"
-
-
-def nordland_check(config: Config, tolerance: int = 1) -> dict[str, Any] | None:
-    """Real appearance: Nordland winter queries against the summer reference, with the project's
-    weight-free patch-normalised descriptor (:mod:`deformap.features.patchnorm`) and the moving
-    frames of :mod:`deformap.experiment.nordland`. Frames are aligned across seasons, so query k's
-    true match is reference k; a pair is right within ``tolerance`` frames (1 frame = D = 10 m at
-    the Nordland benchmark's 6 m spacing). Reports each path's top-1 hit rate (best pair of C
-    right), seed precision, candidates per query and time. None when the shared data is absent."""
-    if not (NORDLAND_DIR / "nordland_64x32_gray.npz").exists():
+def nordland_section(front_ends: tuple[str, ...], config: Config, data_root: Path,
+                     tolerance: int = 1) -> dict[str, Any] | None:
+    """Winter frames against summer frames (aligned: frame k's match is frame k); recall@k = the
+    share of query frames with a reference frame within ``tolerance`` frames among their first k
+    pairs of C."""
+    folder = data_root / "nordland_64x32_summer_winter"
+    if not (folder / "nordland_64x32_gray.npz").exists():
         return None
     from deformap.experiment.nordland import END_FRAME, FIRST_FRAME, load_nordland
     from deformap.features.patchnorm import patchnorm_descriptors
-    from deformap.retrieval.codes import hamming
 
-    data = load_nordland(NORDLAND_DIR)
+    data = load_nordland(folder)
     summer = patchnorm_descriptors(data.summer[FIRST_FRAME:END_FRAME])
     winter = patchnorm_descriptors(data.winter[FIRST_FRAME:END_FRAME])
     n = winter.shape[0]
     out: dict[str, Any] = {"queries": n, "references": int(summer.shape[0]), "dim": int(summer.shape[1]),
                            "tolerance_frames": tolerance}
-    results = {}
-    for path in ("hash", "brute_force"):
-        start = time.perf_counter()
-        if path == "hash":
-            index = build_index(summer, config, "summer")
-            result = index.search(winter, "winter")
-        else:
-            result = brute_force_search(winter, summer, config, "winter", "summer")
-        seconds = time.perf_counter() - start
-        results[path] = result
-        first = np.unique(result.pairs[:, 0], return_index=True)[1]  # C is L2-sorted: first = best
-        best = result.pairs[first]
-        seeds_right = np.abs(result.seeds[:, 0] - result.seeds[:, 1]) <= tolerance
-        out[path] = {
-            "seconds": seconds,
-            "candidates_per_query": result.candidates_compared / n,
-            "queries_with_candidates": result.queries_with_candidates,
-            "top1_hit_rate": float((np.abs(best[:, 0] - best[:, 1]) <= tolerance).sum() / n),
-            "seed_precision": float(seeds_right.mean()) if seeds_right.size else 0.0,
-        }
-    found = _pair_set(results["hash"].pairs)
-    exact = _pair_set(results["brute_force"].pairs)
-    out["recall_of_brute_force_top"] = sum(p in found for p in exact) / max(len(exact), 1)
-    # Why the hash path finds little here: how many bits the true pair's codes differ by.
-    true_bits = hamming(index.projection.encode(winter), index.codes)
-    out["true_pair_hamming_quartiles"] = [float(v) for v in np.percentile(true_bits, [25, 50, 75])]
-    out["true_pair_within_radius"] = float((true_bits <= config.hamming_radius).mean())
+    results = run_front_ends(front_ends, config, winter, summer, "summer")
+    exact = results["exact"][1]
+    for fe in front_ends:
+        index, res = results[fe]
+        hit = np.abs(res.pairs[:, 0] - res.pairs[:, 1]) <= tolerance
+        # rank of each pair within its query's list (C is sorted by distance, ties by query)
+        order = np.lexsort((np.arange(len(res.pairs)), res.pairs[:, 0]))
+        q_sorted = res.pairs[order, 0]
+        rank = np.empty(len(order), dtype=np.int64)
+        rank[order] = np.arange(len(order)) - np.searchsorted(q_sorted, q_sorted, side="left")
+        recall = {}
+        for k in (1, 5, 10):
+            recall[str(k)] = float(np.unique(res.pairs[hit & (rank < k), 0]).size / n)
+        seeds = np.abs(res.seeds[:, 0] - res.seeds[:, 1]) <= tolerance
+        out[fe] = {"recall_at": recall, "seed_precision": float(seeds.mean()) if seeds.size else 0.0,
+                   "recall_of_exact": recall_of_exact(res, exact, summer.shape[0]),
+                   "queries_with_candidates": res.queries_with_candidates, "seconds_fit": res.seconds_fit,
+                   "seconds_search": res.seconds_search, **memory(index)}
     return out
 
 
-def run_benchmark(sessions: dict[str, Map], config: Config, compare_faiss: bool = True) -> dict[str, Any]:
-    """Measure hash vs brute-force retrieval on every ordered pair of ``sessions``."""
-    indexes: dict[str, Any] = {}
-    build_seconds: dict[str, float] = {}
-    memory: dict[str, dict[str, float]] = {}
-    for name, ref in sessions.items():
+def generated(images: int, references: int, dim: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Reference descriptors from 64 latent factors of decreasing strength plus isotropic noise; the
+    queries are noisy copies of the first ``images`` references in shuffled order (each query has
+    a true counterpart). Returns (query, reference, truth) with ``truth[i]`` query i's reference."""
+    rng = np.random.default_rng(seed)
+    mixing = rng.standard_normal((64, dim)).astype(np.float32) / 8
+    reference = np.empty((references, dim), dtype=np.float32)
+    for start in range(0, references, 10_000):  # blocks bound the temporaries at 100k images
+        stop = min(start + 10_000, references)
+        latent = rng.standard_normal((stop - start, 64)).astype(np.float32) * np.linspace(3, 0.5, 64).astype(np.float32)
+        reference[start:stop] = latent @ mixing + 0.3 * rng.standard_normal((stop - start, dim)).astype(np.float32)
+    truth = rng.permutation(images)
+    query = reference[truth] + 0.3 * rng.standard_normal((images, dim)).astype(np.float32)
+    return query, reference, truth
+
+
+def _pca_share(reference: np.ndarray, config: Config, total: float, repeats: int) -> float:
+    best = float("inf")
+    for _ in range(repeats):
         start = time.perf_counter()
-        indexes[name] = build_index(ref.descriptors, config, name)
-        build_seconds[name] = time.perf_counter() - start
-        index = indexes[name]
-        memory[name] = {
-            "index_bytes_per_reference": index.index_nbytes() / len(ref),
-            "pca_bytes_per_reference": index.projection.pca.nbytes / len(ref),
-            "descriptor_bytes_per_reference": ref.descriptors.nbytes / len(ref),
-        }
-    rows = []
-    for qname, rname in itertools.permutations(sessions, 2):
-        query, ref = sessions[qname], sessions[rname]
-        start = time.perf_counter()
-        hashed = indexes[rname].search(query.descriptors, qname)
-        hash_s = time.perf_counter() - start
-        start = time.perf_counter()
-        exact = brute_force_search(query.descriptors, ref.descriptors, config, qname, rname)
-        brute_s = time.perf_counter() - start
-        found = _pair_set(hashed.pairs)
-        recall = sum(p in found for p in _pair_set(exact.pairs)) / max(exact.pairs.shape[0], 1)
-        q_gt, r_gt, radius = query.ground_truth, ref.ground_truth, config.match_radius_m
-        row: dict[str, Any] = {
-            "query": qname,
-            "reference": rname,
-            "queries": len(query),
-            "references": len(ref),
-            "hash": {
-                "seconds_per_query": hash_s / len(query),
-                "candidates_per_query": hashed.candidates_compared / len(query),
-                "queries_with_candidates": hashed.queries_with_candidates,
-                "correspondences": hashed.correspondences,
-                "buckets_dropped": hashed.buckets_dropped,
-                "seed_precision": ground_truth_precision(q_gt, r_gt, hashed.seeds, radius),
-                "correspondence_precision": ground_truth_precision(q_gt, r_gt, hashed.pairs, radius),
-            },
-            "brute_force": {
-                "seconds_per_query": brute_s / len(query),
-                "candidates_per_query": exact.candidates_compared / len(query),
-                "correspondences": exact.correspondences,
-                "seed_precision": ground_truth_precision(q_gt, r_gt, exact.seeds, radius),
-                "correspondence_precision": ground_truth_precision(q_gt, r_gt, exact.pairs, radius),
-            },
-            "recall_of_brute_force_top": recall,
-        }
-        if compare_faiss:
-            codes = indexes[rname].projection.encode(query.descriptors)
-            row["probe"] = _probe_comparison(indexes[rname], codes, config)
-        rows.append(row)
-    out: dict[str, Any] = {"pairs": rows, "index_build_seconds": build_seconds, "memory": memory,
-                           "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS")}
-    if compare_faiss:
-        ref_codes, qry_codes = _stress_codes()
-        table = HashTable.build(ref_codes, 20)
-        stress_index = type("StressIndex", (), {"table": table, "codes": ref_codes})()
-        stress_config = config.replace(code_bits=20)
-        out["probe_stress"] = {"references": int(ref_codes.size), "queries": int(qry_codes.size),
-                               "oversized_buckets": table.oversized(config.bucket_cap),
-                               **_probe_comparison(stress_index, qry_codes, stress_config)}
+        fit_pca(reference, config.code_bits)
+        best = min(best, time.perf_counter() - start)
+    return best / total
+
+
+def scale_section(front_ends: tuple[str, ...], config: Config, images: int, references: int, dim: int,
+                  thread_counts: tuple[int, ...], repeats: int) -> dict[str, Any]:
+    """Every front-end on one generated retrieval: best-of-``repeats`` fit and search seconds per
+    thread count, recall of exact's top lists, top-1 recall of the planted counterpart."""
+    query, reference, truth = generated(images, references, dim)
+    out: dict[str, Any] = {"queries": images, "references": references, "dim": dim, "repeats": repeats}
+    for n_threads in thread_counts:
+        with threads(n_threads):
+            entry: dict[str, Any] = {}
+            results: dict[str, RetrievalResult] = {}
+            for fe in front_ends:
+                fit = search = float("inf")
+                for _ in range(repeats):
+                    index = build_index(reference, config.replace(retrieval=fe))
+                    res = index.search(query)
+                    fit, search = min(fit, res.seconds_fit), min(search, res.seconds_search)
+                results[fe] = res
+                first = np.unique(res.pairs[:, 0], return_index=True)
+                top1 = float((truth[first[0]] == res.pairs[first[1], 1]).sum() / images)
+                entry[fe] = {"seconds_fit": fit, "seconds_search": search, "seconds_total": fit + search,
+                             "top1_recall": top1, **memory(index)}
+                del index
+            for fe in front_ends:
+                entry[fe]["recall_of_exact"] = recall_of_exact(results[fe], results["exact"], references)
+            if "paper" in front_ends:
+                entry["paper"]["pca_share"] = _pca_share(reference, config, entry["paper"]["seconds_total"], repeats)
+            out[f"threads_{n_threads}"] = entry
     return out
 
 
-def _mean(values: list[float | None]) -> float | None:
-    kept = [v for v in values if v is not None]
-    return float(np.mean(kept)) if kept else None
+# --- printing ----------------------------------------------------------------------------------------
 
-
-def summarise(result: dict[str, Any]) -> dict[str, Any]:
-    """Means over all pairs of each measured quantity."""
-    rows = result["pairs"]
-    summary: dict[str, Any] = {}
-    for path in ("hash", "brute_force"):
-        summary[path] = {key: _mean([r[path][key] for r in rows])
-                         for key in ("seconds_per_query", "candidates_per_query", "seed_precision",
-                                     "correspondence_precision")}
-    summary["recall_of_brute_force_top"] = _mean([r["recall_of_brute_force_top"] for r in rows])
-    summary["index_bytes_per_reference"] = _mean([m["index_bytes_per_reference"] for m in result["memory"].values()])
-    return summary
-
-
-def _fmt(value: float | None, spec: str) -> str:
+def _f(value: Any, spec: str) -> str:
     return "-" if value is None else format(value, spec)
 
 
-def print_table(result: dict[str, Any]) -> None:
-    head = (f"{'pair':>7} | {'hash ms/q':>9} {'cand/q':>7} {'seedP':>5} {'CP':>5} | "
-            f"{'brute ms/q':>10} {'cand/q':>7} {'seedP':>5} {'CP':>5} | {'recall':>6} | {'probe ours/faiss ms':>19}")
+def print_summary(title: str, summary: dict[str, dict[str, Any]]) -> None:
+    print(f"\n{title}")
+    head = (f"{'front-end':>10} | {'recall':>6} | {'true/task':>9} | {'covered':>7} | {'seedP':>5} | {'ms/query':>8} | "
+            f"{'build s':>7} | {'cand/q':>7} | {'B/image':>8} | {'model B/image':>13}")
     print(head)
     print("-" * len(head))
-    for r in result["pairs"]:
-        h, b = r["hash"], r["brute_force"]
-        probe = r.get("probe") or {}
-        probe_txt = (f"{1e3 * probe['ours_s']:.2f}/{_fmt(None if probe.get('faiss_s') is None else 1e3 * probe['faiss_s'], '.2f')}"
-                     if probe else "-")
-        print(f"{r['query'] + '>' + r['reference']:>7} | {1e3 * h['seconds_per_query']:9.3f} {h['candidates_per_query']:7.1f} "
-              f"{_fmt(h['seed_precision'], '5.2f')} {_fmt(h['correspondence_precision'], '5.2f')} | "
-              f"{1e3 * b['seconds_per_query']:10.3f} {b['candidates_per_query']:7.0f} {_fmt(b['seed_precision'], '5.2f')} "
-              f"{_fmt(b['correspondence_precision'], '5.2f')} | {r['recall_of_brute_force_top']:6.3f} | {probe_txt:>19}")
-    s = result["summary"]
+    for fe, s in summary.items():
+        print(f"{fe:>10} | {_f(s['recall_of_exact'], '6.3f')} | {_f(s['true_pairs'], '9.1f')} | {_f(s['covered'], '7.3f')} | "
+              f"{_f(s['seed_precision'], '5.3f')} | {_f(s['ms_per_query'], '8.3f')} | {_f(s['seconds_fit'], '7.3f')} | "
+              f"{_f(s['candidates_per_query'], '7.0f')} | {_f(s['index_bytes_per_image'], '8.0f')} | "
+              f"{_f(s['model_bytes_per_image'], '13.0f')}")
+
+
+def print_nordland(nord: dict[str, Any], front_ends: tuple[str, ...]) -> None:
+    print(f"\nNordland winter -> summer ({nord['queries']} x {nord['references']}, {nord['dim']}-d, hit within "
+          f"{nord['tolerance_frames']} frame)")
+    head = f"{'front-end':>10} | {'R@1':>5} {'R@5':>5} {'R@10':>5} | {'seedP':>5} | {'recall':>6} | {'fit s':>6} | {'search s':>8}"
+    print(head)
     print("-" * len(head))
-    print(f"mean: hash {1e3 * s['hash']['seconds_per_query']:.3f} ms/query, {s['hash']['candidates_per_query']:.1f} "
-          f"candidates/query, seed precision {_fmt(s['hash']['seed_precision'], '.3f')}; brute force "
-          f"{1e3 * s['brute_force']['seconds_per_query']:.3f} ms/query, seed precision "
-          f"{_fmt(s['brute_force']['seed_precision'], '.3f')}; recall of the brute-force top-N "
-          f"{s['recall_of_brute_force_top']:.3f}")
-    builds = ", ".join(f"{k} {v:.2f} s" for k, v in result["index_build_seconds"].items())
-    print(f"index build (PCA + codes + table): {builds}")
-    print(f"index memory per reference image: {s['index_bytes_per_reference']:.1f} B (codes + table); "
-          + ", ".join(f"{k}: PCA model {m['pca_bytes_per_reference']:.0f} B, descriptors "
-                      f"{m['descriptor_bytes_per_reference']:.0f} B" for k, m in list(result["memory"].items())[:1]))
-    stress = result.get("probe_stress")
-    if stress:
-        print(f"probe stress ({stress['references']} references in clusters, {stress['oversized_buckets']} buckets over "
-              f"the cap, {stress['queries']} queries): ours {1e3 * stress['ours_s']:.2f} ms, faiss "
-              f"{_fmt(None if stress['faiss_s'] is None else 1e3 * stress['faiss_s'], '.2f')} ms, same candidates "
-              f"{stress['same_candidates']} ({stress.get('faiss_enumerated')} enumerated by faiss to keep "
-              f"{stress.get('candidates')})")
+    for fe in front_ends:
+        e = nord[fe]
+        r = e["recall_at"]
+        print(f"{fe:>10} | {r['1']:5.3f} {r['5']:5.3f} {r['10']:5.3f} | {e['seed_precision']:5.2f} | "
+              f"{e['recall_of_exact']:6.3f} | {e['seconds_fit']:6.2f} | {e['seconds_search']:8.2f}")
 
 
-def print_scale(scale: dict[str, Any]) -> None:
-    print(f"scale: {scale['images']} x {scale['images']} images, {scale['dim']}-d: hash {scale['hash_total_s']:.2f} s "
-          f"(build {scale['hash_build_s']:.2f} s, {scale['hash_candidates_per_query']:.1f} candidates/query, "
-          f"top-1 recall {scale['hash_top1_recall']:.3f}); brute force {scale['brute_force_s']:.2f} s "
-          f"(top-1 recall {scale['brute_force_top1_recall']:.3f})")
+def print_scale(scale: dict[str, Any], front_ends: tuple[str, ...]) -> None:
+    print(f"\nscale: {scale['queries']} queries x {scale['references']} references x {scale['dim']}-d "
+          f"(best of {scale['repeats']})")
+    for key in (k for k in scale if k.startswith("threads_")):
+        print(f"  {key.replace('_', ' ')}:")
+        for fe in front_ends:
+            e = scale[key][fe]
+            extra = f", PCA {100 * e['pca_share']:.0f}% of it" if "pca_share" in e else ""
+            print(f"    {fe:>10}: fit {e['seconds_fit']:7.3f} s  search {e['seconds_search']:7.3f} s  "
+                  f"total {e['seconds_total']:7.3f} s{extra}; recall of exact {e['recall_of_exact']:.3f}, "
+                  f"top-1 {e['top1_recall']:.3f}")
 
 
-def print_nordland(nord: dict[str, Any]) -> None:
-    h, b = nord["hash"], nord["brute_force"]
-    print(f"nordland winter->summer ({nord['queries']} x {nord['references']}, {nord['dim']}-d, hit = within "
-          f"{nord['tolerance_frames']} frames): hash top-1 {h['top1_hit_rate']:.3f}, seeds {h['seed_precision']:.2f}, "
-          f"{h['candidates_per_query']:.1f} cand/q, {h['queries_with_candidates']} queries with candidates, "
-          f"{h['seconds']:.2f} s; brute force top-1 {b['top1_hit_rate']:.3f}, seeds {b['seed_precision']:.2f}, "
-          f"{b['seconds']:.2f} s; recall of the brute-force top-N {nord['recall_of_brute_force_top']:.3f}; "
-          f"true pairs' code distance quartiles {nord['true_pair_hamming_quartiles']} bits, "
-          f"{nord['true_pair_within_radius']:.3f} within the radius")
-
+# --- main ---------------------------------------------------------------------------------------------
 
 def load_sessions(world: Path | None, seed: int) -> dict[str, Map]:
     if world is not None:
@@ -349,33 +376,54 @@ def load_sessions(world: Path | None, seed: int) -> dict[str, Map]:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--seed", type=int, default=0, help="seed of the synthetic world (default 0)")
-    parser.add_argument("--world", type=Path, default=None, help="folder of session map files instead of building the world")
-    parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"JSON output (default {DEFAULT_OUT.name} in benchmarks/results)")
-    parser.add_argument("--no-scale", action="store_true", help="skip the 2,600 x 2,600 4,096-d timing")
-    parser.add_argument("--no-nordland", action="store_true", help="skip the Nordland summer/winter real-data check")
-    parser.add_argument("--no-faiss", action="store_true", help="skip the probe comparison with faiss IndexBinaryHash")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the world and the benchmark builds (default 0)")
+    parser.add_argument("--world", type=Path, default=None, help="folder of session map files instead of the built world")
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="JSON output (default benchmarks/results/retrieval.json)")
+    parser.add_argument("--front-ends", default=None, help="comma-separated front-ends (default: all available)")
+    parser.add_argument("--data", default=",".join(TASK_DATA), help="benchmark data sets of the tasks section")
+    parser.add_argument("--bench", action="append", default=[], metavar="DATA=DIR",
+                        help="reuse a benchmark folder built by 'deformap bench --build' for DATA")
+    parser.add_argument("--data-root", type=Path, default=SHARED,
+                        help="the shared data folder (default ../shared/data beside the repository)")
+    parser.add_argument("--repeats", type=int, default=3, help="runs per timing in the scale section (best kept)")
+    for section in ("sessions", "tasks", "nordland", "scale"):
+        parser.add_argument(f"--no-{section}", action="store_true", help=f"skip the {section} section")
+    parser.add_argument("--scale-100k", action="store_true", help="also time a 100,000-image reference")
     args = parser.parse_args(argv)
+    front_ends = tuple(args.front_ends.split(",")) if args.front_ends else available_front_ends()
+    if "exact" not in front_ends:
+        front_ends = ("exact", *front_ends)  # the reference every measure is taken against
     config = Config()
     start = time.perf_counter()
-    sessions = load_sessions(args.world, args.seed)
-    world_s = time.perf_counter() - start
-    result = run_benchmark(sessions, config, compare_faiss=not args.no_faiss)
-    if not args.no_scale:
-        result["scale"] = scale_check(config)
+    result: dict[str, Any] = {"front_ends": list(front_ends), "config": config.to_dict(), "seed": args.seed,
+                              "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS")}
+    if not args.no_sessions:
+        result["sessions"] = sessions_section(load_sessions(args.world, args.seed), front_ends, config)
+        print_summary(f"whole sessions ({len(result['sessions']['pairs'])} ordered pairs, means)",
+                      result["sessions"]["summary"])
+    if not args.no_tasks:
+        given = dict(item.split("=", 1) for item in args.bench)
+        with tempfile.TemporaryDirectory() as scratch:
+            dirs = task_dirs(tuple(d for d in args.data.split(",") if d), {k: Path(v) for k, v in given.items()},
+                             args.seed, Path(scratch), args.data_root)
+            result["tasks"] = {}
+            for name, folder in dirs.items():
+                result["tasks"][name] = tasks_section(folder, front_ends, config)
+                print_summary(f"benchmark tasks: {name} ({result['tasks'][name]['tasks']} tasks, uncertain scenario, "
+                              f"seed {result['tasks'][name]['seed']}, means per task)", result["tasks"][name]["summary"])
     if not args.no_nordland:
-        result["nordland"] = nordland_check(config)
-    result["summary"] = summarise(result)
-    result.update({"sessions": {k: len(v) for k, v in sessions.items()}, "world_seconds": world_s,
-                   "total_seconds": time.perf_counter() - start, "config": config.to_dict(),
-                   "seed": args.seed if args.world is None else None})
-    print_table(result)
-    if "scale" in result:
-        print_scale(result["scale"])
-    if result.get("nordland"):
-        print_nordland(result["nordland"])
+        result["nordland"] = nordland_section(front_ends, config, args.data_root)
+        if result["nordland"]:
+            print_nordland(result["nordland"], front_ends)
+    if not args.no_scale:
+        result["scale"] = scale_section(front_ends, config, 2_600, 2_600, 4_096, (1, 2), args.repeats)
+        print_scale(result["scale"], front_ends)
+    if args.scale_100k:
+        result["scale_100k"] = scale_section(front_ends, config, 1_000, 100_000, 4_096, (1,), 1)
+        print_scale(result["scale_100k"], front_ends)
+    result["total_seconds"] = time.perf_counter() - start
     write_json(args.out, result)
-    print(f"wrote {args.out} (total {result['total_seconds']:.1f} s)")
+    print(f"\nwrote {args.out} (total {result['total_seconds']:.0f} s)")
 
 
 if __name__ == "__main__":

@@ -71,8 +71,10 @@ class Config:
     by their neighbours along both maps); docs/retrieval.md."""
     ann_index: str = "flat"
     """``ann``: the faiss index over the PCA features: "flat" (exhaustive), "hnsw" or "ivf"."""
-    ann_candidates: int = 40
-    """``ann``: nearest references per query image in PCA space, re-ranked by full-descriptor L2."""
+    ann_candidates: int = 25
+    """``ann``: nearest references per query image in PCA space, re-ranked by full-descriptor L2
+    (on the ``--seed 1`` whole sessions 20 kept 0.958 of the exact top-10 and 25 kept 0.980;
+    25 leaves a margin above 0.95, docs/retrieval.md)."""
     pca_power_iterations: int = 2
     """``ann`` and ``multihash``: power iterations of their randomized PCA subspace (more: closer to
     the exact leading subspace, slower fit)."""

@@ -45,6 +45,28 @@ def import_faiss() -> Any:
     return faiss
 
 
+def augmented(pca: Pca, descriptors: NDArray[np.float32], residual: bool) -> NDArray[np.float32]:
+    """(N, k + 1) float32 features for the faiss index: the PCA coordinates, then for reference
+    images (``residual``) the norm of the part of the descriptor outside the PCA subspace, for
+    queries 0.
+
+    Then the squared L2 between a query's and a reference's features is
+    |z_q - z_r|^2 + |e_r|^2, and adding the query's own |e_q|^2 (the same for all its candidates)
+    gives the squared full-descriptor distance with the cross term of the residuals dropped (their
+    expected value when the residuals are uncorrelated). Without it, reference images that
+    are far from the subspace rank as near as their projection (measured: recall of the exact
+    top-10 on whole synthetic sessions at 20 candidates rose from 0.87 without to the value in
+    docs/retrieval.md with it)."""
+    x = np.asarray(descriptors, dtype=np.float32)
+    z = pca.transform(x)
+    out = np.zeros((x.shape[0], z.shape[1] + 1), dtype=np.float32)
+    out[:, :-1] = z
+    if residual:
+        centred_sq = np.einsum("ij,ij->i", x - pca.mean, x - pca.mean, dtype=np.float64)
+        out[:, -1] = np.sqrt(np.maximum(centred_sq - np.einsum("ij,ij->i", z, z, dtype=np.float64), 0.0))
+    return out
+
+
 def _faiss_index(faiss: Any, features: NDArray[np.float32], config: Config) -> Any:
     dim = features.shape[1]
     if config.ann_index == "flat":
@@ -103,7 +125,7 @@ class AnnIndex:
         query = as_descriptors(query_descriptors, query_name, "query")
         check_pair(query, self.descriptors, query_name, self.name)
         k = min(self.config.ann_candidates, self.size)
-        _, found = self.faiss_index.search(np.ascontiguousarray(self.pca.transform(query)), k)
+        _, found = self.faiss_index.search(augmented(self.pca, query, residual=False), k)
         qi = np.repeat(np.arange(query.shape[0], dtype=np.int64), k)
         ri = found.reshape(-1).astype(np.int64)
         valid = ri >= 0  # faiss pads with -1 where it found fewer than k
@@ -123,6 +145,6 @@ def build_ann_index(reference_descriptors: ArrayLike, config: Config, name: str 
     ref = as_descriptors(reference_descriptors, name, "reference")
     check_pca_inputs(ref, name, config)
     pca = fit_subspace(ref, config.pca_dim, power_iterations=config.pca_power_iterations)
-    index = _faiss_index(faiss, np.ascontiguousarray(pca.transform(ref)), config)
+    index = _faiss_index(faiss, augmented(pca, ref, residual=True), config)
     return AnnIndex(name=name, config=config, descriptors=ref, pca=pca, faiss_index=index,
                     seconds_fit=time.perf_counter() - start)

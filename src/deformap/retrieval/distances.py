@@ -25,6 +25,9 @@ def pair_l2(query_descriptors: NDArray[np.float32], reference_descriptors: NDArr
     """
     qi = np.asarray(query, dtype=np.int64)
     ri = np.asarray(reference, dtype=np.int64)
+    for idx, rows, role in ((qi, query_descriptors.shape[0], "query"), (ri, reference_descriptors.shape[0], "reference")):
+        if idx.size and (idx.min() < 0 or idx.max() >= rows):  # checked once: the gathers below clip
+            raise IndexError(f"pair_l2: {role} index out of range [0, {rows})")
     out = np.empty(qi.size, dtype=np.float64)
     dim = query_descriptors.shape[1]
     step = max(1, _PAIR_CHUNK_BYTES // (4 * max(dim, 1)))
@@ -34,8 +37,10 @@ def pair_l2(query_descriptors: NDArray[np.float32], reference_descriptors: NDArr
     for start in range(0, qi.size, step):  # chunks of pairs, not a loop over query images
         stop = min(start + step, qi.size)
         n = stop - start
-        np.take(query_descriptors, qi[start:stop], axis=0, out=a[:n])
-        np.take(reference_descriptors, ri[start:stop], axis=0, out=b[:n])
+        # mode="clip" lets numpy write straight into the buffer ("raise" buffers a copy); the
+        # indices were range-checked above.
+        np.take(query_descriptors, qi[start:stop], axis=0, out=a[:n], mode="clip")
+        np.take(reference_descriptors, ri[start:stop], axis=0, out=b[:n], mode="clip")
         diff = np.subtract(a[:n], b[:n], out=a[:n])
         np.square(diff, out=diff)
         out[start:stop] = diff.sum(axis=1, dtype=np.float64)

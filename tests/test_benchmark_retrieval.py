@@ -1,0 +1,39 @@
+"""The retrieval benchmark script runs end to end on a small folder of maps."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from deformap.mapfile import save_map
+from deformap.testing.retrieval_data import planted_maps
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_benchmark_script_on_two_maps(tmp_path: Path) -> None:
+    query, reference, _ = planted_maps(n_query=150, n_reference=300, dim=160, noise=0.02, seed=5)
+    world = tmp_path / "world"
+    save_map(world / "a.npz", query)
+    save_map(world / "b.npz", reference)
+    out = tmp_path / "bench.json"
+    env = {**os.environ, "PYTHONPATH": str(REPO / "src")}
+    run = subprocess.run([sys.executable, str(REPO / "benchmarks" / "retrieval.py"), "--world", str(world),
+                          "--out", str(out), "--no-tasks", "--no-nordland", "--no-scale"],
+                         capture_output=True, text=True, env=env, timeout=120)
+    assert run.returncode == 0, run.stderr
+    result = json.loads(out.read_text())
+    pairs = result["sessions"]["pairs"]
+    assert [(r["query"], r["reference"]) for r in pairs] == [("a", "b"), ("b", "a")]
+    first = pairs[0]
+    assert first["exact"]["candidates_per_query"] == 300 and first["exact"]["recall_of_exact"] == 1.0
+    for fe in result["front_ends"]:
+        assert 0.0 <= first[fe]["recall_of_exact"] <= 1.0
+        assert first[fe]["true_pairs"] >= 0 and first[fe]["seconds_fit"] >= 0.0
+    # planted near-duplicates are the best pairs: the exact seeds are all right
+    assert first["exact"]["seed_precision"] == 1.0 and first["paper"]["seed_precision"] == 1.0
+    assert set(result["sessions"]["summary"]) == set(result["front_ends"])
+    assert "whole sessions" in run.stdout and "true/task" in run.stdout
