@@ -207,7 +207,7 @@ def task_dirs(data: tuple[str, ...], given: dict[str, Path], seed: int, scratch:
 
 def tasks_section(folder: Path, front_ends: tuple[str, ...], config: Config) -> dict[str, Any]:
     """Every uncertain-scenario task of one benchmark folder."""
-    from deformap.mapfile import load_map
+    from deformap.io.map import read_map as load_map
 
     manifest = json.loads((folder / "manifest.json").read_text())
     rows = []
@@ -229,10 +229,11 @@ def nordland_section(front_ends: tuple[str, ...], config: Config, data_root: Pat
     folder = data_root / "nordland_64x32_summer_winter"
     if not (folder / "nordland_64x32_gray.npz").exists():
         return None
-    from deformap.experiment.nordland import END_FRAME, FIRST_FRAME, load_nordland
+    from deformap.experiment.nordland import END_FRAME, FIRST_FRAME
     from deformap.features.patchnorm import patchnorm_descriptors
+    from deformap.io.nordland import read_nordland
 
-    data = load_nordland(folder)
+    data = read_nordland(folder)
     summer = patchnorm_descriptors(data.summer[FIRST_FRAME:END_FRAME])
     winter = patchnorm_descriptors(data.winter[FIRST_FRAME:END_FRAME])
     n = winter.shape[0]
@@ -363,12 +364,12 @@ def print_scale(scale: dict[str, Any], front_ends: tuple[str, ...]) -> None:
 
 def load_sessions(world: Path | None, seed: int) -> dict[str, Map]:
     if world is not None:
-        from deformap.mapfile import load_map
+        from deformap.io.map import read_map
 
         files = sorted(world.glob("*.npz"))
         if len(files) < 2:
             raise SystemExit(f"{world}: need at least two .npz map files, found {len(files)}")
-        return {f.stem: load_map(f) for f in files}
+        return {f.stem: read_map(f) for f in files}
     from deformap.synthetic.world import build_world
 
     return dict(build_world(seed=seed).sessions)

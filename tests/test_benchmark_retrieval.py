@@ -8,7 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from deformap.mapfile import save_map
+from deformap.io.map import write_map as save_map
 from deformap.testing.retrieval_data import planted_maps
 
 REPO = Path(__file__).resolve().parents[1]

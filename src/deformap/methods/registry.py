@@ -36,11 +36,6 @@ MethodFunction = Callable[[Map, Map, CorrespondenceSet, Config], RankedHypothese
 FrontEnd = Callable[[Config], str]
 """The name of the retrieval front-end a method needs, given the config."""
 
-PAPER_FRONT_END = "paper"
-"""The paper's retrieval: PCA binary codes in a hash table (``deformap.retrieval``)."""
-EXACT_FRONT_END = "exact"
-"""Exhaustive L2 retrieval over all image pairs."""
-
 
 def configured_front_end(config: Config) -> str:
     """The retrieval front-end the config asks for (the default of every method)."""
