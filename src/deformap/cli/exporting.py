@@ -35,6 +35,7 @@ def register(group: click.Group) -> None:
         from deformap.config import Config
         from deformap.errors import ConfigError, InputError
         from deformap.exporter import export_hypothesis, pick_hypothesis
+        from deformap.fingerprint import check_recorded_map
         from deformap.io.match import read_match
         from deformap.io.poses import parse_plane
         from deformap.io.trajectory import DEFAULT_PLANES
@@ -57,6 +58,8 @@ def register(group: click.Group) -> None:
             except (ConfigError, TypeError) as exc:
                 raise InputError(f"{match_file}: field 'config': {exc}") from None
         q, r = load_map_pair(query, reference)
+        for role, m, path in (("query", q, query), ("reference", r, reference)):  # the maps the match was made from
+            check_recorded_map(stored.payload.get(role), m, role, path, match_file)
         h = pick_hypothesis(stored, rank, str(match_file), q, r)
         written = export_hypothesis(out_dir, fmt, h, q, r, config, chosen)
         console.print(f"[bold]export[/bold] {stored.method} rank {rank} (score {h.score}, {len(h.constraints)} loop "
