@@ -285,30 +285,43 @@ def _pca_share(reference: np.ndarray, config: Config, total: float, repeats: int
     return best / total
 
 
+def variants_of(front_ends: tuple[str, ...]) -> dict[str, dict[str, Any]]:
+    """Config overrides per measured variant: every front-end with its defaults, and the other
+    faiss indexes of ``ann``."""
+    out: dict[str, dict[str, Any]] = {fe: {"retrieval": fe} for fe in front_ends}
+    if "ann" in front_ends:
+        out["ann-hnsw"] = {"retrieval": "ann", "ann_index": "hnsw"}
+        out["ann-ivf"] = {"retrieval": "ann", "ann_index": "ivf"}
+    return out
+
+
 def scale_section(front_ends: tuple[str, ...], config: Config, images: int, references: int, dim: int,
                   thread_counts: tuple[int, ...], repeats: int) -> dict[str, Any]:
-    """Every front-end on one generated retrieval: best-of-``repeats`` fit and search seconds per
-    thread count, recall of exact's top lists, top-1 recall of the planted counterpart."""
+    """Every front-end (and the faiss index variants of ``ann``) on one generated retrieval:
+    best-of-``repeats`` fit and search seconds per thread count, recall of exact's top lists,
+    top-1 recall of the planted counterpart."""
     query, reference, truth = generated(images, references, dim)
-    out: dict[str, Any] = {"queries": images, "references": references, "dim": dim, "repeats": repeats}
+    variants = variants_of(front_ends)
+    out: dict[str, Any] = {"queries": images, "references": references, "dim": dim, "repeats": repeats,
+                           "variants": list(variants)}
     for n_threads in thread_counts:
         with threads(n_threads):
             entry: dict[str, Any] = {}
             results: dict[str, RetrievalResult] = {}
-            for fe in front_ends:
+            for name, overrides in variants.items():
                 fit = search = float("inf")
                 for _ in range(repeats):
-                    index = build_index(reference, config.replace(retrieval=fe))
+                    index = build_index(reference, config.replace(**overrides))
                     res = index.search(query)
                     fit, search = min(fit, res.seconds_fit), min(search, res.seconds_search)
-                results[fe] = res
+                results[name] = res
                 first = np.unique(res.pairs[:, 0], return_index=True)
                 top1 = float((truth[first[0]] == res.pairs[first[1], 1]).sum() / images)
-                entry[fe] = {"seconds_fit": fit, "seconds_search": search, "seconds_total": fit + search,
-                             "top1_recall": top1, **memory(index)}
+                entry[name] = {"seconds_fit": fit, "seconds_search": search, "seconds_total": fit + search,
+                               "top1_recall": top1, **memory(index)}
                 del index
-            for fe in front_ends:
-                entry[fe]["recall_of_exact"] = recall_of_exact(results[fe], results["exact"], references)
+            for name in variants:
+                entry[name]["recall_of_exact"] = recall_of_exact(results[name], results["exact"], references)
             if "paper" in front_ends:
                 entry["paper"]["pca_share"] = _pca_share(reference, config, entry["paper"]["seconds_total"], repeats)
             out[f"threads_{n_threads}"] = entry
@@ -352,7 +365,7 @@ def print_scale(scale: dict[str, Any], front_ends: tuple[str, ...]) -> None:
           f"(best of {scale['repeats']})")
     for key in (k for k in scale if k.startswith("threads_")):
         print(f"  {key.replace('_', ' ')}:")
-        for fe in front_ends:
+        for fe in scale["variants"]:
             e = scale[key][fe]
             extra = f", PCA {100 * e['pca_share']:.0f}% of it" if "pca_share" in e else ""
             print(f"    {fe:>10}: fit {e['seconds_fit']:7.3f} s  search {e['seconds_search']:7.3f} s  "

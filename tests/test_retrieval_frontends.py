@@ -48,6 +48,9 @@ def test_every_front_end_returns_the_same_pairs_on_identical_inputs(name: str, p
         np.testing.assert_array_equal(first.distances, other.distances)
         np.testing.assert_array_equal(first.seeds, other.seeds)
     assert first.front_end == name and first.seconds_search >= 0.0 and first.seconds_fit >= 0.0
+    # l2_distances are the pairs' descriptor L2 for every front-end
+    q, r = query.descriptors[first.pairs[:, 0]].astype(np.float64), reference.descriptors[first.pairs[:, 1]]
+    np.testing.assert_allclose(first.l2_distances, np.linalg.norm(q - r, axis=1), rtol=1e-5)
     assert index.front_end == name and index.size == len(reference)
 
 

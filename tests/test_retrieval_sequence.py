@@ -87,3 +87,6 @@ def test_search_scores_the_descriptor_distance_matrix() -> None:
     expected = assemble(*rank_matrix(matrix, config), 50, config)
     np.testing.assert_allclose(result.distances, expected.distances, rtol=1e-4, atol=1e-4)
     assert result.candidates_compared == 50 * 120 and result.front_end == "sequence"
+    # l2_distances: each pair's plain descriptor L2, while distances are the window scores
+    np.testing.assert_allclose(result.l2_distances, matrix[result.pairs[:, 0], result.pairs[:, 1]], rtol=1e-6)
+    assert not np.allclose(result.l2_distances, result.distances)

@@ -32,6 +32,10 @@ class RetrievalResult:
             reference map: a search on a prebuilt index reports the build it used.
         seconds_search: wall seconds spent searching all query images (projection, probing,
             re-rank, selection).
+        l2_distances: (n,) float64 L2 distance between the full descriptors of each pair of C, in
+            descriptor units: the same array as ``distances`` except for the ``sequence``
+            front-end, whose ``distances`` are window scores. Use it for thresholds in
+            descriptor units; ``distances`` gives the order of C.
     """
 
     pairs: NDArray[np.int64]
@@ -46,9 +50,13 @@ class RetrievalResult:
     front_end: str = "paper"
     seconds_fit: float = 0.0
     seconds_search: float = 0.0
+    l2_distances: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
-        for name in ("pairs", "distances", "seeds", "seed_distances"):
+        for name in ("pairs", "distances", "seeds", "seed_distances", "l2_distances"):
+            if name == "l2_distances" and self.l2_distances is None:  # the same array as distances
+                object.__setattr__(self, name, self.distances)
+                continue
             arr = getattr(self, name)
             if arr.flags.writeable:
                 arr = arr.copy()
@@ -84,4 +92,6 @@ class RetrievalResult:
         if include_pairs:
             out["pairs"] = self.pairs.tolist()
             out["distances"] = self.distances.tolist()
+            if self.l2_distances is not self.distances:
+                out["l2_distances"] = self.l2_distances.tolist()
         return out

@@ -23,7 +23,8 @@ opposite directions. The front-end:
 4. keeps each query image's ``per_query`` best-scored pairs as C, and the ``seeds`` best overall.
 
 The ``distances`` of the result are these scores (lower is better): contrast-normalised units when
-normalised (negative for pairs better than average), else mean L2.
+normalised (negative for pairs better than average), else mean L2; ``l2_distances`` holds each
+pair's plain descriptor L2 (for thresholds in descriptor units).
 The cost is that of exact search (every pair's distance) plus two passes of 2w + 1 shifted sums
 over the distance matrix.
 """
@@ -40,6 +41,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from deformap.config import Config
 from deformap.retrieval.common import as_descriptors, assemble, check_pair
+from deformap.retrieval.distances import pair_l2
 from deformap.retrieval.registry import register_front_end
 from deformap.retrieval.result import RetrievalResult
 
@@ -172,8 +174,9 @@ class SequenceIndex:
         qi = np.repeat(np.arange(n_q, dtype=np.int64), keep)
         result = assemble(qi, picked.reshape(-1), picked_scores.reshape(-1).astype(np.float64), n_q, self.config,
                           candidates_compared=n_q * n_r)
+        l2 = pair_l2(query, self.descriptors, result.pairs[:, 0], result.pairs[:, 1])
         return dataclasses.replace(result, front_end=self.front_end, seconds_fit=self.seconds_fit,
-                                   seconds_search=time.perf_counter() - start)
+                                   seconds_search=time.perf_counter() - start, l2_distances=l2)
 
 
 def column_statistics(whole: NDArray[np.float32] | None, centred_query: NDArray[np.float32],
