@@ -164,6 +164,26 @@ class Config:
     """Rank each constraint set once (a second seed that reaches the same set adds nothing)."""
     robust_min_score_ratio: float = 0.0
     """Drop hypotheses scoring below this fraction (0 <= f <= 1) of the best one's score."""
+    # --- multi-session merge (deformap merge, docs/merge.md) ---
+    merge_min_loops: int = 30
+    """A pair of sessions is accepted only with at least this many loops that pass the chi-square
+    test after a robust solve of the pair's merged graph (consistent under both odometries)."""
+    merge_min_overlap_m: float = 100.0
+    """... and only if those loops cover a stretch of at least this many metres of travel in each
+    session (bins of ``match_radius_m`` holding at least ``merge_bin_loops`` loops each, gaps of at
+    most ``merge_max_gap_m``): a look-alike place matches over a few tens of metres at most."""
+    merge_bin_loops: int = 3
+    """Consistent loops a travel bin of ``match_radius_m`` needs to count towards the stretch."""
+    merge_max_gap_m: float = 20.0
+    """Longest run of travel (m) without supported bins that a stretch may bridge."""
+    merge_probability: float = 0.99
+    """Chi-square probability (3 dof) of a loop's residual test, in the pair and the joint graph."""
+    merge_hypotheses: int = 10
+    """The pair's best hypothesis is, among the method's top this many, the one whose merged map
+    has the most pairs of the dense (exact) C within D: the paper's score on all of C."""
+    merge_max_loops: int = 500
+    """At most this many loops per accepted pair go into the joint graph (evenly spread over the
+    query's travel), so the joint solve stays small."""
     extra: dict[str, Any] = field(default_factory=dict)
     """Free-form parameters of optional components, recorded with the rest."""
 
@@ -171,7 +191,8 @@ class Config:
         # Types first (integers that are not booleans, finite numbers, lists where lists are
         # meant), so the range checks below never see a value of the wrong kind.
         check_field_types(self)
-        positive_ints = ("pca_dim", "code_bits", "per_query", "seeds", "solver_max_iterations")
+        positive_ints = ("pca_dim", "code_bits", "per_query", "seeds", "solver_max_iterations", "merge_min_loops",
+                         "merge_bin_loops", "merge_max_loops", "merge_hypotheses")
         for name in positive_ints:
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
@@ -193,6 +214,7 @@ class Config:
             "loop_travel_m",
             "loop_sigma_xy_m",
             "loop_sigma_theta_rad",
+            "merge_min_overlap_m",
         ):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and value > 0):
@@ -252,6 +274,10 @@ class Config:
             raise ConfigError(
                 f"config field 'gnc_max_candidates': must be a positive integer, got {self.gnc_max_candidates!r}")
         self._validate_robust()
+        if not (isinstance(self.merge_max_gap_m, (int, float)) and self.merge_max_gap_m >= 0):
+            raise ConfigError(f"config field 'merge_max_gap_m': must be a non-negative number, got {self.merge_max_gap_m!r}")
+        if not (isinstance(self.merge_probability, float) and 0.0 < self.merge_probability < 1.0):
+            raise ConfigError(f"config field 'merge_probability': must be a number in (0, 1), got {self.merge_probability!r}")
         if not self.top_x or any((not isinstance(x, int)) or x < 1 for x in self.top_x):
             raise ConfigError(f"config field 'top_x': must be positive integers, got {self.top_x!r}")
 
