@@ -8,8 +8,26 @@ message on one line); anything else deriving from :class:`DeformapError` is an i
 from __future__ import annotations
 
 
+def _rebuild(cls: type, args: tuple, state: dict) -> BaseException:
+    """Unpickle a deformap error without calling its ``__init__`` (whose signature may differ
+    from its ``args``): same class, same message, same attributes."""
+    exc = cls.__new__(cls)
+    exc.args = args
+    exc.__dict__.update(state)
+    return exc
+
+
 class DeformapError(Exception):
-    """Root of every exception deformap raises on purpose."""
+    """Root of every exception deformap raises on purpose.
+
+    Every subclass pickles as itself with its message and attributes, so an error raised in a
+    worker process reaches the parent unchanged (the default pickling calls ``__init__`` with the
+    message alone, which fails for the classes below that take several arguments and turns into
+    a ``BrokenProcessPool`` naming nothing).
+    """
+
+    def __reduce__(self) -> tuple:
+        return (_rebuild, (type(self), self.args, dict(self.__dict__)))
 
 
 class InputError(DeformapError):

@@ -1,6 +1,7 @@
 """The ``deformap`` entry point: registers each command module and maps errors to exit codes.
 
-Exit codes: 0 success; 2 bad input or usage (one-line message, no traceback); 1 internal error.
+Exit codes: 0 success; 2 bad input or usage (one-line message, no traceback); 1 internal error;
+130 interrupted (Ctrl-C).
 Each command module exposes ``register(group)`` adding its click command; heavy libraries are
 imported inside the commands so that ``deformap --help`` stays fast.
 """
@@ -65,7 +66,11 @@ def main(argv: list[str] | None = None) -> None:
         cli.main(args=argv, prog_name="deformap", standalone_mode=False)
     except click.exceptions.Exit as exc:
         raise SystemExit(exc.exit_code) from None
-    except click.exceptions.Abort:
+    except click.exceptions.Abort as exc:
+        # click turns Ctrl-C (KeyboardInterrupt) into Abort; it is still an interrupt: 130
+        cause = exc.__cause__
+        if isinstance(cause, KeyboardInterrupt):
+            fail("interrupted" + (f": {cause}" if str(cause) else ""), 130)
         fail("aborted", 1)
     except _NO_ARGS_IS_HELP as exc:  # bare ``deformap``: the help text, as click prints it
         exc.show()
@@ -80,8 +85,8 @@ def main(argv: list[str] | None = None) -> None:
         fail(str(exc), 2)
     except DeformapError as exc:
         fail(str(exc), 1)
-    except KeyboardInterrupt:
-        fail("interrupted", 130)
+    except KeyboardInterrupt as exc:  # Ctrl-C: 130, with what was kept and how to go on where known
+        fail("interrupted" + (f": {exc}" if str(exc) else ""), 130)
     except Exception as exc:  # an internal error: say what it was, on one line
         fail(f"internal error: {type(exc).__name__}: {exc}", 1)
     raise SystemExit(0)

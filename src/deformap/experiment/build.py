@@ -369,6 +369,9 @@ def build_benchmark(
         records, summary = build_tasks(out, sessions, config, params, seed, describe, same_session)
     if not records:
         raise InputError(f"{data}: no task with a positive view overlap was found")
+    from deformap.experiment.provenance import record_map_hashes
+
+    records = record_map_hashes(out, records)  # resume is keyed on the maps' content
     manifest = {
         "format": "deformap-bench",
         "version": 1,

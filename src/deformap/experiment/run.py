@@ -25,6 +25,7 @@ from deformap.config import Config
 from deformap.errors import InputError
 from deformap.experiment.build import load_manifest
 from deformap.experiment.runner import InlineExecutor, TaskInput, default_executor, run_tasks
+from deformap.experiment.workers import stop_workers
 
 TASKS_DIR = "tasks"
 
@@ -36,15 +37,19 @@ def task_file(bench_dir: Path, task_id: str) -> Path:
 def task_input(bench_dir: Path, task: dict[str, Any], config: Config, seed: int,
                methods: Sequence[str]) -> TaskInput:
     """A manifest task as a self-contained runner input (its two maps loaded from ``bench_dir``)."""
+    from deformap.experiment.provenance import check_task_maps
     from deformap.io.map import read_map
 
-    return TaskInput(id=str(task["id"]), query=read_map(Path(bench_dir) / task["query"]),
-                     reference=read_map(Path(bench_dir) / task["reference"]), config=config,
+    query, reference = read_map(Path(bench_dir) / task["query"]), read_map(Path(bench_dir) / task["reference"])
+    check_task_maps(bench_dir, task, query, reference)
+    return TaskInput(id=str(task["id"]), query=query, reference=reference, config=config,
                      methods=tuple(methods), record=task, seed=seed)
 
 
-def finished(bench_dir: Path, task: dict[str, Any], config: Config, methods: Sequence[str]) -> bool:
-    """Whether a complete result for exactly this task record and config is on disk."""
+def finished(bench_dir: Path, task: dict[str, Any], config: Config, methods: Sequence[str],
+             seed: int | None = None) -> bool:
+    """Whether a complete result for exactly this task record (with its maps' content hashes, see
+    :mod:`deformap.experiment.provenance`), config and seed is on disk."""
     path = task_file(bench_dir, task["id"])
     try:
         result = json.loads(path.read_text())
@@ -54,8 +59,21 @@ def finished(bench_dir: Path, task: dict[str, Any], config: Config, methods: Seq
         isinstance(result, dict)
         and result.get("task") == task
         and result.get("config") == config.to_dict()
+        and (seed is None or result.get("seed") == seed)
         and set(methods) <= set(result.get("methods", {}))
     )
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """A benchmark run stopped by Ctrl-C; ``summary`` says what was computed and kept. Its message
+    is the one line the CLI prints: how many task files are kept and how to resume."""
+
+    def __init__(self, bench_dir: Path, summary: RunSummary) -> None:
+        self.summary = summary
+        kept = len(summary.computed) + len(summary.skipped)
+        super().__init__(f"{kept} finished task file(s) kept in {Path(bench_dir) / TASKS_DIR} "
+                         f"({len(summary.computed)} computed in this run); resume with "
+                         f"`deformap bench --run {bench_dir} --resume`")
 
 
 @dataclass
@@ -98,7 +116,7 @@ def run_benchmark(
     summary = RunSummary()
     todo = []
     for task in manifest["tasks"]:
-        if resume and finished(bench, task, config, methods):
+        if resume and finished(bench, task, config, methods, seed):
             summary.skipped.append(task["id"])
         else:
             todo.append(task)
@@ -116,12 +134,24 @@ def run_benchmark(
     # One task ahead per worker keeps the workers busy; in this process, each result is written
     # before the next task starts.
     in_flight = 1 if isinstance(pool, InlineExecutor) else 2 * (jobs or os.cpu_count() or 1)
+
+    def keep(result: dict[str, Any]) -> None:
+        write_json(task_file(bench, result["id"]), result)
+        summary.computed.append(result["id"])
+        if on_done is not None:
+            on_done(result["id"])
+
     try:
         for result in run_tasks(inputs(), pool, in_flight=in_flight):
-            write_json(task_file(bench, result["id"]), result)
-            summary.computed.append(result["id"])
-            if on_done is not None:
-                on_done(result["id"])
+            keep(result)
+    except KeyboardInterrupt as exc:
+        # Ctrl-C: queued tasks are cancelled and running ones stopped (not waited for); every
+        # task that had finished is written, so --resume starts from there.
+        if own:
+            stop_workers(pool)
+        for result in getattr(exc, "finished", []):
+            keep(result)
+        raise RunInterrupted(bench, summary) from None
     finally:
         if own:
             pool.shutdown(wait=True, cancel_futures=True)
@@ -137,9 +167,17 @@ def load_results(bench_dir: str | Path) -> tuple[dict[str, Any], list[dict[str, 
     for task in manifest["tasks"]:
         path = task_file(bench, task["id"])
         try:
-            results.append(json.loads(path.read_text()))
+            result = json.loads(path.read_text())
         except FileNotFoundError:
             missing.append(task["id"])
+            continue
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise InputError(f"{path}: not a task result (not JSON: {exc}); recompute it with "
+                             f"`deformap bench --run {bench} --resume`") from None
+        if not isinstance(result, dict) or not isinstance(result.get("methods"), dict):
+            raise InputError(f"{path}: not a task result (field 'methods' missing); recompute it with "
+                             f"`deformap bench --run {bench} --resume`")
+        results.append(result)
     if missing:
         raise InputError(f"{bench}: {len(missing)} task result(s) missing, e.g. {missing[0]} (run with --run --resume)")
     return manifest, results

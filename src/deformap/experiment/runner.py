@@ -34,7 +34,7 @@ from deformap.maps import Map
 from deformap.methods import RankedHypotheses, get_method
 from deformap.methods.registry import configured_front_end
 from deformap.retrieval import RetrievalResult, ground_truth_precision, retrieve
-from deformap.threads import threads_per_worker, worker_initializer
+from deformap.threads import threads_per_worker
 
 GALLERY_DECIMALS = 2
 """Merged poses of a method's top hypothesis are kept to the centimetre (they are drawn, not reused)."""
@@ -217,8 +217,11 @@ def default_executor(jobs: int | None, tasks: int) -> Executor:
     workers = min(jobs, tasks)
     # Each worker's BLAS pool gets its share of the cores (1 thread each on a 2-core machine under
     # --jobs 2): otherwise every worker starts one thread per core and they oversubscribe.
-    return ProcessPoolExecutor(max_workers=workers, initializer=worker_initializer,
-                               initargs=(threads_per_worker(workers),))
+    from deformap.experiment.workers import init_worker
+
+    # init_worker: perf's BLAS limit, plus SIGINT left to the parent and exit when the parent dies.
+    return ProcessPoolExecutor(max_workers=workers, initializer=init_worker,
+                               initargs=(threads_per_worker(workers), os.getpid()))
 
 
 def run_tasks(tasks: Iterable[TaskInput], executor: Executor, in_flight: int = 4,
@@ -231,11 +234,16 @@ def run_tasks(tasks: Iterable[TaskInput], executor: Executor, in_flight: int = 4
     """
     if in_flight < 1:
         raise ValueError(f"in_flight must be at least 1, got {in_flight}")
+    from functools import partial
+
+    from deformap.experiment.workers import call_reporting_errors
+
     source = iter(tasks)
     pending: set[Future[dict[str, Any]]] = set()
+    call = partial(call_reporting_errors, judge_fn)
     try:
         for task in source:
-            pending.add(executor.submit(judge_fn, task))
+            pending.add(executor.submit(call, task))
             while len(pending) >= in_flight:
                 done, pending = wait(pending, return_when=FIRST_COMPLETED)
                 for future in done:
@@ -244,6 +252,21 @@ def run_tasks(tasks: Iterable[TaskInput], executor: Executor, in_flight: int = 4
             done, pending = wait(pending, return_when=FIRST_COMPLETED)
             for future in done:
                 yield future.result()
+    except KeyboardInterrupt:
+        for future in pending:
+            future.cancel()
+        # results that completed while the interrupt arrived are not lost: the caller keeps them
+        finished = [f.result() for f in pending if f.done() and not f.cancelled() and f.exception() is None]
+        raise TasksInterrupted(finished) from None
     finally:
         for future in pending:
             future.cancel()
+
+
+class TasksInterrupted(KeyboardInterrupt):
+    """Ctrl-C during :func:`run_tasks`; ``finished`` holds the results that had completed but not
+    been yielded yet (the caller writes them before stopping)."""
+
+    def __init__(self, finished: list[dict[str, Any]]) -> None:
+        super().__init__(f"{len(finished)} completed result(s) not yet handed over")
+        self.finished = finished
