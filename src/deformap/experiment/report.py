@@ -181,8 +181,11 @@ def write_report(bench_dir: str | Path, figures: bool = True) -> dict[str, Any]:
             plot_per_task_f1([r for r in results if r["task"]["scenario"] == sc], sc, bench / name, methods)
             figure_names[f"per_task_{sc}"] = name
         gallery = pick_gallery([r for r in results if r["task"]["scenario"] == "uncertain"] or results)
-        plot_gallery(gallery, [_ground_truth_view(bench, r) for r in gallery], fig_dir / "gallery.png", methods)
+        pages = plot_gallery(gallery, [_ground_truth_view(bench, r) for r in gallery], fig_dir / "gallery.png",
+                             methods, seed=manifest.get("seed"))
         figure_names["gallery"] = "figures/gallery.png"
+        for k, page in enumerate(pages[1:], start=2):
+            figure_names[f"gallery_{k}"] = f"figures/{page.name}"
         payload["figures"] = figure_names
     write_json(bench / "results.json", payload)
     write_text(bench / "report.md", report_markdown(manifest, payload, figure_names))
@@ -242,9 +245,14 @@ def report_markdown(manifest: dict[str, Any], payload: dict[str, Any], figure_na
     if "gallery" in figure_names:
         methods = list(next(iter(payload["scenarios"].values()))["methods"]) if payload["scenarios"] else []
         out += ["## Example tasks (the paper's Fig. B layout)", "",
-                f"Each example: the top hypothesis of {', '.join(methods)} (row by row), then the ground truth; "
-                "query orange, reference red, correspondences blue.", "",
+                f"One task per session pair, one row each: the top hypothesis of {', '.join(methods)}, then the "
+                "ground truth; axes in metres, query orange, reference red, every 10th correspondence blue, the seed "
+                "constraint a large circle and constraints added by deformation small circles.", "",
                 f"![gallery]({figure_names['gallery']})", ""]
+        k = 2
+        while f"gallery_{k}" in figure_names:
+            out += [f"![gallery, page {k}]({figure_names[f'gallery_{k}']})", ""]
+            k += 1
     sessions = _session_table(manifest)
     if sessions:
         out += ["## Sessions", "", sessions, ""]

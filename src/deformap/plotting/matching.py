@@ -2,7 +2,8 @@
 truth exists, the ground-truth alignment beside it.
 
 Reference in red, query in orange, constraints as blue lines (a large circle at the seed
-constraint, small circles at the constraints added by deformation).
+constraint, small circles at the constraints added by deformation); a legend says so, and what the
+score in the title counts.
 """
 
 from __future__ import annotations
@@ -19,14 +20,41 @@ QUERY_COLOUR = "tab:orange"
 CONSTRAINT_COLOUR = "tab:blue"
 
 
+SEED_MARKER_SIZE = 10
+ADDED_MARKER_SIZE = 4
+
+
+def score_note(radius_m: float) -> str:
+    """What a hypothesis's score is, for a figure's legend (:func:`deformap.hypotheses.score_merged`)."""
+    return (f"score = image correspondences (retrieved pairs) whose two poses lie within D = {radius_m:g} m "
+            "of each other in the merged map")
+
+
+def legend_handles(with_false: bool = False) -> list:
+    """Legend entries of a matching panel: the maps, the seed and the added constraints."""
+    from matplotlib.lines import Line2D
+
+    handles = [
+        Line2D([], [], color=REFERENCE_COLOUR, lw=1.5, label="reference map"),
+        Line2D([], [], color=QUERY_COLOUR, lw=1.5, label="query map"),
+        Line2D([], [], color=CONSTRAINT_COLOUR, lw=1.0, marker="o", mfc="none", ms=SEED_MARKER_SIZE,
+               label="seed constraint (large circles)"),
+        Line2D([], [], color=CONSTRAINT_COLOUR, lw=1.0, marker="o", mfc="none", ms=ADDED_MARKER_SIZE,
+               label="constraints added by deformation (small circles)"),
+    ]
+    if with_false:
+        handles.append(Line2D([], [], color="0.5", lw=1.0, ls="--", label="constraint not true in ground truth"))
+    return handles
+
+
 def _draw(ax, q_xy, r_xy, constraints, title, constraint_ok=None) -> None:
-    ax.plot(r_xy[:, 0], r_xy[:, 1], color=REFERENCE_COLOUR, lw=1.5, label="reference")
-    ax.plot(q_xy[:, 0], q_xy[:, 1], color=QUERY_COLOUR, lw=1.5, label="query")
+    ax.plot(r_xy[:, 0], r_xy[:, 1], color=REFERENCE_COLOUR, lw=1.5)
+    ax.plot(q_xy[:, 0], q_xy[:, 1], color=QUERY_COLOUR, lw=1.5)
     for i, (q, r) in enumerate(np.asarray(constraints, dtype=np.int64).reshape(-1, 2)):
         ok = True if constraint_ok is None else bool(constraint_ok[i])
         style = dict(color=CONSTRAINT_COLOUR if ok else "0.5", lw=1.0, ls="-" if ok else "--")
         ax.plot([q_xy[q, 0], r_xy[r, 0]], [q_xy[q, 1], r_xy[r, 1]], **style)
-        size = 10 if i == 0 else 4
+        size = SEED_MARKER_SIZE if i == 0 else ADDED_MARKER_SIZE
         for x, y in (q_xy[q], r_xy[r]):
             ax.plot(x, y, "o", mfc="none", mec=style["color"], ms=size, mew=1.2)
     ax.set_title(title, fontsize=10)
@@ -55,16 +83,19 @@ def plot_match(path: str | Path, query: Map, reference: Map, merged_query: np.nd
     panels = int(merged_query is not None) + int(has_gt)
     if panels == 0:
         raise ValueError("nothing to plot: no merged poses and no ground truth")
-    fig, axes = plt.subplots(1, panels, figsize=(5.5 * panels, 5.0), squeeze=False)
+    fig, axes = plt.subplots(1, panels, figsize=(5.5 * panels, 6.2), squeeze=False)
     k = 0
     if merged_query is not None and merged_reference is not None:
-        _draw(axes[0, k], merged_query[:, :2], merged_reference[:, :2], constraints, title)
-        axes[0, k].legend(loc="best", fontsize=8)
+        _draw(axes[0, k], merged_query[:, :2], merged_reference[:, :2], constraints,
+              f"{title}\nmerged map ({query.name} onto {reference.name}, reference frame)")
         k += 1
     if has_gt:
         ok = scoring.consistent(query.ground_truth, reference.ground_truth, constraints, radius_m)
         _draw(axes[0, k], query.ground_truth[:, :2], reference.ground_truth[:, :2], constraints,
-              f"ground truth ({int(ok.sum())}/{len(ok)} constraints true)", ok)
-    fig.tight_layout()
+              f"ground truth ({int(ok.sum())}/{len(ok)} constraints true within {radius_m:g} m)", ok)
+    fig.legend(handles=legend_handles(with_false=has_gt), loc="lower center", ncol=3, fontsize=8, frameon=False,
+               bbox_to_anchor=(0.5, 0.035))
+    fig.text(0.5, 0.01, score_note(radius_m), ha="center", va="bottom", fontsize=8, color="0.25")
+    fig.tight_layout(rect=(0, 0.12, 1, 1))
     save_figure(fig, path, dpi=110)
     plt.close(fig)
