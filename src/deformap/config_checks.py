@@ -39,11 +39,17 @@ def _matches(value: Any, annotation: Any) -> str | None:
     if annotation is bool:
         return None if isinstance(value, bool) else "true or false"
     if annotation is int:
-        return None if isinstance(value, int) and not isinstance(value, bool) else "an integer"
+        if isinstance(value, bool) or not isinstance(value, int):
+            return "an integer"
+        # numpy and the solvers take 64-bit integers; JSON may hold any number of digits
+        return None if -2**63 <= value < 2**63 else "an integer of at most 64 bits"
     if annotation is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             return "a number"
-        return None if math.isfinite(value) else "a finite number"
+        try:
+            return None if math.isfinite(float(value)) else "a finite number"
+        except OverflowError:  # an integer too large for a float
+            return "a finite number"
     if annotation is str:
         return None if isinstance(value, str) else "a string"
     if origin is tuple or annotation is tuple:

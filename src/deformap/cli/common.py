@@ -68,8 +68,10 @@ def load_config(config_file: Path | None) -> Config:
         values = json.loads(config_file.read_text())
     except FileNotFoundError:
         raise ConfigError(f"{config_file}: no such config file") from None
-    except json.JSONDecodeError as exc:
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{config_file}: not valid JSON ({exc})") from None
+    except (OSError, RecursionError) as exc:  # a folder, unreadable, or nested too deep to parse
+        raise ConfigError(f"{config_file}: cannot be read as a config ({type(exc).__name__}: {exc})") from None
     if not isinstance(values, dict):
         raise ConfigError(f"{config_file}: expected a JSON object of parameters")
     if "config" in values and isinstance(values["config"], dict):  # accept a result file's record

@@ -77,13 +77,16 @@ def read_descriptors(path: str | os.PathLike[str]) -> DescriptorSet:
                 if key not in archive.files:
                     raise DescriptorFileError(p, key, "missing from the file")
             fields = {key: archive[key] for key in archive.files}
+            for key, value in fields.items():
+                if not isinstance(value, np.ndarray):  # a member that is not a .npy array (raw bytes)
+                    raise DescriptorFileError(p, key, "not a numpy array member")
     except DescriptorFileError:
         raise
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as exc:
+    except Exception as exc:  # zip CRC errors, truncated or pickled members: the file is corrupt
         raise DescriptorFileError(p, "<file>", f"not a readable descriptor archive ({type(exc).__name__}: {exc})") from None
     if str(fields["format"]) != FORMAT_NAME:
         raise DescriptorFileError(p, "format", f"expected {FORMAT_NAME!r}, got {str(fields['format'])!r}")
-    if fields["version"].shape != () or int(fields["version"]) != FORMAT_VERSION:
+    if fields["version"].shape != () or fields["version"].dtype.kind not in "iu" or int(fields["version"]) != FORMAT_VERSION:
         raise DescriptorFileError(p, "version", f"unsupported version {fields['version']!r}")
     desc = fields["descriptors"]
     if desc.ndim != 2 or desc.dtype != np.float32:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import os
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -81,12 +82,12 @@ def read_map(path: str | os.PathLike[str]) -> Map:
             fields = {key: _read(archive, p, key) for key in (*_REQUIRED, *_OPTIONAL) if key in keys}
     except MapFileError:
         raise
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as exc:
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError, NotImplementedError, zlib.error) as exc:
         raise MapFileError(p, "<file>", f"not a readable map archive ({type(exc).__name__}: {exc})") from None
     if str(fields["format"]) != FORMAT_NAME:
         raise MapFileError(p, "format", f"expected {FORMAT_NAME!r}, got {str(fields['format'])!r}")
     version = fields["version"]
-    if version.shape != () or int(version) != FORMAT_VERSION:
+    if version.shape != () or version.dtype.kind not in "iu" or int(version) != FORMAT_VERSION:
         raise MapFileError(p, "version", f"unsupported version {version!r} (this deformap reads {FORMAT_VERSION})")
     metadata: dict[str, Any] = {}
     if "metadata" in fields:
@@ -115,6 +116,9 @@ def read_map(path: str | os.PathLike[str]) -> Map:
 
 def _read(archive: Any, path: str, key: str) -> np.ndarray:
     try:
-        return archive[key]
+        value = archive[key]
     except Exception as exc:  # zip CRC errors, truncated members, pickled objects
         raise MapFileError(path, key, f"cannot be read ({type(exc).__name__}: {exc})") from None
+    if not isinstance(value, np.ndarray):  # a member that is not a .npy array (raw bytes)
+        raise MapFileError(path, key, "not a numpy array member")
+    return value

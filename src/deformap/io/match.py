@@ -121,8 +121,12 @@ def read_match(path: str | Path) -> MatchFile:
         raise InputError(f"{path}: no such file") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise InputError(f"{path}: not a match output (not JSON: {exc})") from None
+    except (OSError, RecursionError) as exc:  # a folder, unreadable, or nested too deep to parse
+        raise InputError(f"{path}: cannot be read as a match output ({type(exc).__name__}: {exc})") from None
     if not isinstance(payload, dict) or "method" not in payload or not isinstance(payload.get("hypotheses"), list):
         raise InputError(f"{path}: not a match output (needs the keys 'method' and 'hypotheses')")
+    if not isinstance(payload["method"], str):
+        raise InputError(f"{path}: field 'method': must be a string, got {payload['method']!r}")
     out = []
     for i, rec in enumerate(payload["hypotheses"]):
         where = f"{path}: hypotheses[{i}]"
@@ -136,10 +140,21 @@ def read_match(path: str | Path) -> MatchFile:
             if poses is not None:
                 mq = np.asarray(poses["query"], dtype=np.float64).reshape(-1, 3)
                 mr = np.asarray(poses["reference"], dtype=np.float64).reshape(-1, 3)
-        except (TypeError, ValueError, KeyError) as exc:
+        except (TypeError, ValueError, KeyError, OverflowError) as exc:
             raise InputError(f"{where}: malformed field ({exc})") from None
         if mq is not None and mq.shape[0] != corr.shape[0]:
             raise InputError(f"{where}: {mq.shape[0]} merged query poses for {corr.shape[0]} correspondences")
-        out.append(StoredHypothesis(int(rec["rank"]), rec.get("score"), constraints, corr, mq, mr, rec.get("failed")))
+        for name, arr in (("merged_poses.query", mq), ("merged_poses.reference", mr)):
+            if arr is not None and not np.isfinite(arr).all():
+                raise InputError(f"{where}: field '{name}': non-finite value (NaN or infinity)")
+        rank, score, failed = rec["rank"], rec.get("score"), rec.get("failed")
+        if isinstance(rank, bool) or not isinstance(rank, int) or not 1 <= rank < 2**63:
+            raise InputError(f"{where}: field 'rank': must be a positive integer, got {rank!r}")
+        if score is not None and (isinstance(score, bool) or not isinstance(score, (int, float))
+                                  or not np.isfinite(float(score) if abs(score) < 1e308 else np.inf)):
+            raise InputError(f"{where}: field 'score': must be a finite number or null, got {score!r}")
+        if failed is not None and not isinstance(failed, str):
+            raise InputError(f"{where}: field 'failed': must be a string or null, got {failed!r}")
+        out.append(StoredHypothesis(rank, score, constraints, corr, mq, mr, failed))
     out.sort(key=lambda h: h.rank)
     return MatchFile(method=str(payload["method"]), hypotheses=tuple(out), payload=payload)
