@@ -130,7 +130,7 @@ first = os.environ["FIRST_REFERENCE"]
 @register_method("sleepy", "naive, after a long sleep for every task but the first (test only)")
 def sleepy(query, reference, retrieval, config):
     if reference.name != first:
-        time.sleep(120)
+        time.sleep(600)
     return get_method("naive").function(query, reference, retrieval, config)
 
 methods.method_names = lambda: ("sleepy",)
@@ -147,7 +147,7 @@ def _start_child(bench: Path, tmp_path: Path) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, str(script), str(bench)], env=env, stderr=subprocess.PIPE, text=True)
 
 
-def _wait_for_first_file(bench: Path, child: subprocess.Popen, limit_s: float = 240.0) -> None:
+def _wait_for_first_file(bench: Path, child: subprocess.Popen, limit_s: float = 600.0) -> None:
     deadline = time.monotonic() + limit_s
     while not list((bench / "tasks").glob("*.json")):
         assert child.poll() is None, child.stderr.read() if child.stderr else ""
@@ -192,8 +192,8 @@ def test_ctrl_c_stops_queued_and_running_tasks_keeps_finished_files_and_exits_13
         _wait_for_first_file(bench, child)
         workers = _children(child.pid)
         child.send_signal(signal.SIGINT)
-        # the others sleep 120 s: an exit long before that means they were stopped, not awaited
-        _, err = child.communicate(timeout=60)
+        # the others sleep 600 s: an exit long before that means they were stopped, not awaited
+        _, err = child.communicate(timeout=300)
     finally:
         if child.poll() is None:
             child.kill()

@@ -60,7 +60,7 @@ def bench(build_dir: Path | None, run_dir: Path | None, report_dir: Path | None,
 
 
 _BUILD_ONLY = ("data", "data_dir", "descriptor_dir", "pairs", "seed", "config_file")
-_RUN_ONLY = ("jobs", "resume")
+_RUN_ONLY = ("jobs", "resume", "scheduler")
 
 
 def _check_one_step(ctx: click.Context, build_dir: Path | None, run_dir: Path | None, report_dir: Path | None) -> None:
