@@ -174,6 +174,13 @@ def _alive(pid: int) -> bool:
         return False
 
 
+def _reap(pids: list[int]) -> None:
+    """Kill test workers still alive (only when the behaviour under test failed)."""
+    for p in pids:
+        if _alive(p):
+            os.kill(p, signal.SIGKILL)
+
+
 def _wait_gone(pids: list[int], limit_s: float = 60.0) -> list[int]:
     deadline = time.monotonic() + limit_s
     while time.monotonic() < deadline:
@@ -188,6 +195,7 @@ def _wait_gone(pids: list[int], limit_s: float = 60.0) -> list[int]:
 def test_ctrl_c_stops_queued_and_running_tasks_keeps_finished_files_and_exits_130(circuit_bench, tmp_path) -> None:
     bench = _copy(circuit_bench, tmp_path)
     child = _start_child(bench, tmp_path)
+    workers: list[int] = []
     try:
         _wait_for_first_file(bench, child)
         workers = _children(child.pid)
@@ -197,6 +205,8 @@ def test_ctrl_c_stops_queued_and_running_tasks_keeps_finished_files_and_exits_13
     finally:
         if child.poll() is None:
             child.kill()
+        left = _wait_gone(workers, limit_s=30)
+        _reap(left)
     assert child.returncode == 130, err
     last = err.strip().splitlines()[-1]
     assert last.startswith("deformap: error: interrupted") and f"deformap bench --run {bench} --resume" in last
@@ -204,23 +214,26 @@ def test_ctrl_c_stops_queued_and_running_tasks_keeps_finished_files_and_exits_13
     assert [f.stem for f in files] == [_tasks(bench)[0]["id"]]  # the finished task kept, nothing else started
     assert json.loads(files[0].read_text())["methods"]["sleepy"]
     assert not [p.name for p in (bench / "tasks").iterdir() if p.name.endswith(".tmp")]
-    assert _wait_gone(workers) == []
+    assert left == [], "workers outlived the interrupted run"
 
 
 @pytest.mark.slow
 def test_workers_exit_when_their_parent_is_killed(circuit_bench, tmp_path) -> None:
     bench = _copy(circuit_bench, tmp_path)
     child = _start_child(bench, tmp_path)
+    workers: list[int] = []
     try:
         _wait_for_first_file(bench, child)
         workers = [p for p in _children(child.pid) if _alive(p)]
         assert workers, "expected worker processes"
         child.kill()
         child.wait(timeout=30)
-        assert _wait_gone(workers) == [], "workers outlived their parent"
+        left = _wait_gone(workers)
+        assert left == [], "workers outlived their parent"
     finally:
         if child.poll() is None:
             child.kill()
+        _reap(workers)
 
 
 # --- finding 4: resume is keyed on content ------------------------------------------------------
