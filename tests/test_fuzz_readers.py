@@ -90,3 +90,11 @@ def test_config_from_random_json_is_valid_or_a_config_error(values) -> None:
     except ConfigError:
         return
     json.dumps(config.to_dict(), allow_nan=False)  # whatever is accepted can be recorded in an output
+
+
+@pytest.mark.parametrize("value", ["paper", [1, 2], 5, ["ab"]])
+def test_a_match_files_config_that_is_not_an_object_is_a_config_error(value) -> None:
+    """Found by benchmarks/fuzz.py (seed 28001): ``evaluate`` read a match file whose 'config' was a
+    string and exited 1 with a ValueError from dict()."""
+    with pytest.raises(ConfigError, match="expected an object"):
+        Config.from_dict(value)

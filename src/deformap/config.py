@@ -273,6 +273,8 @@ class Config:
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> Config:
         """Build a config from :meth:`to_dict` output; unknown keys raise :class:`ConfigError`."""
+        if not isinstance(values, dict):  # a result file's 'config' may hold anything
+            raise ConfigError(f"config: expected an object of parameters, got {type(values).__name__}")
         values = _legacy_retrieval(dict(values))
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(values) - known)
