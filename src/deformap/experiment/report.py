@@ -16,6 +16,8 @@ from deformap.atomic import write_json, write_text
 from deformap.experiment.build import SCENARIOS
 from deformap.experiment.run import load_results
 from deformap.config import Config
+from deformap.experiment.accuracy import aggregate_diagnostics, diagnostics_markdown
+from deformap.kinds import Scenario
 from deformap.experiment.summary import method_means, prf_table
 
 PAPER_CITATION = (
@@ -44,13 +46,13 @@ PAPER_RESULTS: dict[str, dict[str, dict[str, dict[str, float]]]] = {
         "multiple": _row([.68, .68, .68, .68], [.41, .41, .41, .41], [.49, .49, .49, .49]),
     },
 }
-"""The paper's mean quality over its 100 NCLT tasks (SPEC section 7), for comparison only."""
+"""The paper's mean quality over its 100 NCLT tasks (docs/design.md, "Benchmark"), for comparison only."""
 
 SIMILAR_F = 0.05
 """Two F-measures within this are "about equal" (single ≈ multiple; multiple insensitive to X)."""
 
 
-def pair_of(task: dict[str, Any]) -> str:
+def task_pair_id(task: dict[str, Any]) -> str:
     """The query/reference pair a task belongs to (its id less the scenario, where no "pair" key)."""
     if "pair" in task:
         return str(task["pair"])
@@ -83,6 +85,9 @@ def aggregate(results: list[dict[str, Any]], methods: tuple[str, ...] | None = N
         rs = [r for r in results if r["task"]["scenario"] == sc]
         if rs:
             scenarios[sc] = {"tasks": len(rs), "methods": method_means(rs, methods)}
+            diagnostics = aggregate_diagnostics(rs, methods)
+            if diagnostics:
+                scenarios[sc]["diagnostics"] = diagnostics
     return scenarios
 
 
@@ -112,7 +117,7 @@ def findings(scenarios: dict[str, Any]) -> dict[str, Any]:
             "multiple_f_spread_over_x": round(spread, 4),
             "multiple_insensitive_to_x": spread <= SIMILAR_F,
         }
-        main_finding = order_ok if sc == "uncertain" else res["single_about_multiple_gt_naive"]
+        main_finding = order_ok if sc == Scenario.UNCERTAIN else res["single_about_multiple_gt_naive"]
         res["paper_finding_holds"] = main_finding and res["multiple_insensitive_to_x"]
         out[sc] = res
     return out
@@ -158,7 +163,7 @@ def write_report(bench_dir: str | Path, figures: bool = True) -> dict[str, Any]:
     manifest, results = load_results(bench)
     scenarios = aggregate(results)
     checks = findings(scenarios)
-    pairs = sorted({pair_of(r["task"]) for r in results})
+    pairs = sorted({task_pair_id(r["task"]) for r in results})
     payload = {
         "seed": manifest.get("seed"),
         "config": manifest.get("config"),
@@ -180,7 +185,7 @@ def write_report(bench_dir: str | Path, figures: bool = True) -> dict[str, Any]:
             name = f"figures/per_task_f1_{sc}.png"
             plot_per_task_f1([r for r in results if r["task"]["scenario"] == sc], sc, bench / name, methods)
             figure_names[f"per_task_{sc}"] = name
-        gallery = pick_gallery([r for r in results if r["task"]["scenario"] == "uncertain"] or results)
+        gallery = pick_gallery([r for r in results if r["task"]["scenario"] == Scenario.UNCERTAIN] or results)
         pages = plot_gallery(gallery, [_ground_truth_view(bench, r) for r in gallery], fig_dir / "gallery.png",
                              methods, seed=manifest.get("seed"))
         figure_names["gallery"] = "figures/gallery.png"
@@ -223,14 +228,14 @@ def report_markdown(manifest: dict[str, Any], payload: dict[str, Any], figure_na
     out = [f"# Benchmark report: {payload['data']}", "",
            f"{payload['tasks']} tasks (query/reference pairs), each in {len(payload['scenarios'])} scenario(s); "
            f"seed {payload['seed']}. Mean over tasks of precision (P), recall (R) and F-measure (F) over the "
-           "top-X ranked hypotheses (SPEC section 5). Rows marked (paper) are the paper's own numbers on its "
+           "top-X ranked hypotheses (docs/design.md, 'Evaluation'). Rows marked (paper) are the paper's own numbers on its "
            f"NCLT benchmark: {PAPER_CITATION}; they are a different data set, shown for the pattern, not as a target "
            "of equality.", ""]
     for sc, entry in payload["scenarios"].items():
         top_x = Config.from_dict(payload.get("config") or {}).top_x
         out += [f"## {title.get(sc, sc)}", "", table_markdown(entry["methods"], PAPER_RESULTS.get(sc), top_x), ""]
         f = payload["findings"].get(sc, {})
-        if sc == "uncertain":
+        if sc == Scenario.UNCERTAIN:
             out.append(f"- multiple > single > naive (F at every X): **{'holds' if f.get('multiple_gt_single_gt_naive') else 'does not hold'}**"
                        + _where(f.get("multiple_gt_single_gt_naive_at", {})))
         else:
@@ -240,6 +245,12 @@ def report_markdown(manifest: dict[str, Any], payload: dict[str, Any], figure_na
         out.append(f"- multiple insensitive to X (F spread {f.get('multiple_f_spread_over_x')} ≤ {SIMILAR_F}): "
                    f"**{'holds' if f.get('multiple_insensitive_to_x') else 'does not hold'}**")
         out.append("")
+        if entry.get("diagnostics"):
+            out += [f"### Where accuracy is lost ({sc})", "",
+                    "From ground truth, never seen by a method (docs/baselines.md defines each figure): oracle F = "
+                    "the best F among all of a method's hypotheses; loss = its 1 - F@1 attributed to retrieval "
+                    "(no true seed or fewer than 5 true pairs in C), generation (oracle below 0.9), ranking "
+                    "(oracle above F@1 by more than 0.1) or other.", "", diagnostics_markdown(entry["diagnostics"])]
         if f"per_task_{sc}" in figure_names:
             out += [f"![per-task F@1, {sc}]({figure_names[f'per_task_{sc}']})", ""]
     if "gallery" in figure_names:
