@@ -65,7 +65,7 @@ def bench(build_dir: Path | None, run_dir: Path | None, report_dir: Path | None,
 
 
 _BUILD_ONLY = ("data", "data_dir", "descriptor_dir", "pairs", "seed", "config_file")
-_RUN_ONLY = ("jobs", "resume", "methods")
+_RUN_ONLY = ("jobs", "resume", "scheduler", "methods")
 
 
 def _check_one_step(ctx: click.Context, build_dir: Path | None, run_dir: Path | None, report_dir: Path | None) -> None:
