@@ -242,19 +242,22 @@ def _build(out: Path, seed: int) -> None:
     from deformap.experiment import build as build_mod
     from deformap.experiment.build import BuildParams, build_benchmark
     from deformap.experiment.sessions import Session
+    from deformap.experiment.sources import LoadedSessions, register_data_source, unregister_data_source
     from deformap.testing.bench import circuit_poses, grid_appearance
 
     rect = [(0, 0), (100, 0), (100, 50), (0, 50)]
     sessions = [Session("a", circuit_poses(rect, laps=1.5), season=0),
                 Session("b", circuit_poses(rect, laps=1.2, start_m=50.0), season=1)]
     mp = pytest.MonkeyPatch()
-    mp.setattr(build_mod, "synthetic_sessions_for", lambda s: sessions)
     mp.setattr(build_mod, "simulated_appearance", lambda s: grid_appearance(seed=s))
+    register_data_source("circuit-seeded", "two sessions round a rectangle (test only)")(
+        lambda request: LoadedSessions(sessions))
     try:
-        build_benchmark(out, data="synthetic", config=CIRCUIT_CONFIG,
+        build_benchmark(out, data="circuit-seeded", config=CIRCUIT_CONFIG,
                         params=BuildParams(pairs=1, stride_m=50.0, min_length_m=100.0, max_length_m=200.0), seed=seed)
     finally:
         mp.undo()
+        unregister_data_source("circuit-seeded")
 
 
 def test_a_rebuild_with_another_seed_recomputes_every_task(tmp_path) -> None:
