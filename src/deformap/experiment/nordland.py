@@ -18,7 +18,7 @@ pose, so the frames get a synthetic track geometry, stated here and recorded in 
 - **Ground truth**: one track, shared by both seasons by frame index: pose k of the winter map and
   pose k of the summer map are the same world pose, so the ground-truth correspondence of a query
   frame is the same reference frame.
-- **Odometry**: SPEC section 6 noise (``deformap.odometry.simulate_odometry`` with the config's
+- **Odometry**: the noise of docs/design.md, "Benchmark" (``deformap.odometry.simulate_odometry`` with the config's
   noise fields) on the frame-to-frame motion; "uncertain" tasks have both maps noisy, "precise"
   tasks a reference from exact odometry (``odometry.exact_odometry``) and the same noisy query.
 - **Descriptors**: the weight-free patch-normalised descriptor (SeqSLAM's, 64x32, 8x8 patches) of
@@ -30,7 +30,7 @@ pose, so the frames get a synthetic track geometry, stated here and recorded in 
   start or its end, at random), all drawn from the seed.
 - **View overlap**: the ground-truth travel distance along the reference between the first and the
   last reference frame that is also a query frame (the image correspondence used for building is
-  "same frame index", decided from ground truth, as SPEC section 6 allows).
+  "same frame index", decided from ground truth, as docs/design.md, "Benchmark" allows for building).
 """
 
 from __future__ import annotations
@@ -45,6 +45,7 @@ from numpy.typing import NDArray
 from deformap import se2
 from deformap.config import Config
 from deformap.errors import InputError
+from deformap.kinds import Scenario
 from deformap.features.patchnorm import PatchNormSpec, patchnorm_descriptors
 from deformap.io.map import write_map
 from deformap.io.nordland import DATA_FILE, DATASET, read_nordland
@@ -186,7 +187,7 @@ def build_nordland(out_dir: Path, config: Config, seed: int, pairs: int, data_di
             "descriptor": spec.record(),
             **geometry,
         }
-        for scenario, r_odo in (("uncertain", r_noisy), ("precise", exact_odometry(truth[r0:r1]))):
+        for scenario, r_odo in ((Scenario.UNCERTAIN.value, r_noisy), (Scenario.PRECISE.value, exact_odometry(truth[r0:r1]))):
             task_id = f"nordland-{number:03d}-{scenario}"
             meta = {"source": "nordland", "task": task_id, "scenario": scenario, **geometry}
             query = _window_map(f"{task_id}-query", QUERY_SEASON, (q0, q1), truth, descriptors[QUERY_SEASON],
