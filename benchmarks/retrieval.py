@@ -58,12 +58,13 @@ import numpy as np  # noqa: E402
 
 from deformap.atomic import write_json  # noqa: E402
 from deformap.config import RETRIEVAL_FRONT_ENDS, Config  # noqa: E402
+from deformap.experiment.sources import data_root  # noqa: E402
 from deformap.maps import Map  # noqa: E402
 from deformap.retrieval import RetrievalResult, build_index  # noqa: E402
 from deformap.retrieval.pca import fit_pca  # noqa: E402
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "retrieval.json"
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
+SHARED = data_root() or Path("no-shared-data")  # $DEFORMAP_DATA_DIR, else ../shared/data
 TASK_DATA = ("synthetic", "kitti", "nclt-gps", "nordland")
 
 
