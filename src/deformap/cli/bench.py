@@ -7,7 +7,7 @@ from typing import Any
 
 import click
 
-from deformap.cli.common import config_option, console, load_config
+from deformap.cli.common import config_option, console, data_source_option, load_config
 
 
 @click.command(name="bench")
@@ -17,23 +17,28 @@ from deformap.cli.common import config_option, console, load_config
               help="Run every task of the benchmark in DIR; writes DIR/tasks/, DIR/results.json, DIR/report.md.")
 @click.option("--report", "report_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Only (re)write the report of a finished run in DIR.")
-@click.option("--data", type=click.Choice(["synthetic", "nclt-gps", "kitti", "nordland", "nclt"]),
-              default="synthetic", show_default=True, help="Where the sessions come from (with --build).")
+@data_source_option(default="synthetic", lead="Where the sessions come from (with --build): ")
 @click.option("--data-dir", type=click.Path(file_okay=False, path_type=Path), default=None,
-              help="Data folder for nclt-gps, kitti, nordland and nclt (default: the shared data beside the checkout).")
+              help="The data source's own folder (default: its folder inside $DEFORMAP_DATA_DIR, else, in a "
+                   "source checkout, inside ../shared/data).")
 @click.option("--descriptors", "descriptor_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="nclt: folder of <date>.npz descriptor files (from `deformap features`) instead of simulated appearance.")
 @click.option("--pairs", type=int, default=10, show_default=True, help="Tasks kept per ordered session pair.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the world, appearance and odometry noise.")
 @click.option("--jobs", type=click.IntRange(min=1), default=None,
               help="Worker processes for --run, at least 1 (default: the machine's cores).")
-@click.option("--resume", is_flag=True, help="With --run: keep finished task results, compute only the rest.")
+@click.option("--resume", is_flag=True,
+              help="With --run: keep finished task results and compute only what they lack (methods "
+                   "missing from a task's result are added to it, the others' entries kept).")
+@click.option("--methods", "methods", type=str, default=None,
+              help="With --run: comma-separated registered methods to run (default: every registered method).")
 @click.option("--scheduler", default="processes", show_default=True,
               help="With --run: 'processes' (a local process pool of --jobs workers), 'local' (a Dask LocalCluster "
                    "of --jobs worker processes) or the address of a running Dask scheduler (tcp://host:8786).")
 @config_option
 def bench(build_dir: Path | None, run_dir: Path | None, report_dir: Path | None, data: str, data_dir: Path | None,
-          descriptor_dir: Path | None, pairs: int, seed: int, jobs: int | None, resume: bool, scheduler: str,
+          descriptor_dir: Path | None, pairs: int, seed: int, jobs: int | None, resume: bool, methods: str | None,
+          scheduler: str,
           config_file: Path | None) -> None:
     """Build (--build DIR) or run (--run DIR) the paper's map-matching benchmark.
 
@@ -51,7 +56,7 @@ def bench(build_dir: Path | None, run_dir: Path | None, report_dir: Path | None,
     if build_dir is not None:
         _build(build_dir, data, data_dir, descriptor_dir, pairs, seed, config_file)
     if run_dir is not None:
-        _run(run_dir, jobs, resume, scheduler)
+        _run(run_dir, jobs, resume, scheduler, _method_list(methods))
     elif report_dir is not None:
         from deformap.experiment.report import write_report
 
@@ -60,7 +65,7 @@ def bench(build_dir: Path | None, run_dir: Path | None, report_dir: Path | None,
 
 
 _BUILD_ONLY = ("data", "data_dir", "descriptor_dir", "pairs", "seed", "config_file")
-_RUN_ONLY = ("jobs", "resume")
+_RUN_ONLY = ("jobs", "resume", "methods")
 
 
 def _check_one_step(ctx: click.Context, build_dir: Path | None, run_dir: Path | None, report_dir: Path | None) -> None:
@@ -119,7 +124,21 @@ def _build(out: Path, data: str, data_dir: Path | None, descriptor_dir: Path | N
     console.print(f"{len(manifest['tasks'])} task runs written to {out / 'manifest.json'}")
 
 
-def _run(bench_dir: Path, jobs: int | None, resume: bool, scheduler: str = "processes") -> None:
+def _method_list(methods: str | None) -> tuple[str, ...] | None:
+    """``--methods a,b``: registered names (an unknown one is bad input naming the registered ones)."""
+    if methods is None:
+        return None
+    from deformap.errors import InputError
+    from deformap.methods import get_method
+
+    names = tuple(m.strip() for m in methods.split(",") if m.strip())
+    if not names:
+        raise InputError(f"--methods: expected comma-separated method names, got {methods!r}")
+    return tuple(get_method(name).name for name in names)
+
+
+def _run(bench_dir: Path, jobs: int | None, resume: bool, scheduler: str = "processes",
+         methods: tuple[str, ...] | None = None) -> None:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     from deformap.experiment.report import write_report
@@ -134,7 +153,7 @@ def _run(bench_dir: Path, jobs: int | None, resume: bool, scheduler: str = "proc
                 progress.console.print(f"resuming: {kept} finished task(s) kept, {todo} to compute")
 
         def run(executor: Any = None) -> Any:
-            return run_benchmark(bench_dir, jobs=jobs, resume=resume, on_start=on_start,
+            return run_benchmark(bench_dir, jobs=jobs, resume=resume, on_start=on_start, methods=methods,
                                  on_done=lambda _id: progress.advance(state["bar"]), executor=executor)
 
         if scheduler == "processes":
@@ -149,8 +168,9 @@ def _run(bench_dir: Path, jobs: int | None, resume: bool, scheduler: str = "proc
                   f"wrote {bench_dir / 'report.md'} and {bench_dir / 'results.json'}")
     for sc, entry in payload["scenarios"].items():
         f = {m: e["f_measure"]["1"] for m, e in entry["methods"].items()}
+        finding = payload["findings"].get(sc, {}).get("paper_finding_holds")  # needs the paper's three
         console.print(f"{sc}: F@1 " + ", ".join(f"{m} {v:.2f}" for m, v in f.items())
-                      + f"; paper finding holds: {payload['findings'][sc]['paper_finding_holds']}")
+                      + ("" if finding is None else f"; paper finding holds: {finding}"))
 
 
 def register(cli: click.Group) -> None:
