@@ -26,10 +26,12 @@ def test_exp_log_and_jacobians_are_gtsams(vx: float, vy: float, w: float) -> Non
     xi = np.array([[vx, vy, w]])
     pose = gtsam.Pose2.Expmap(xi[0])
     # (gtsam rounds Exp to the identity's Jacobian below |w| ~ 1e-5: agreement to ~|v|·|w|/2.)
-    np.testing.assert_allclose(lie2.exp(xi)[0], [pose.x(), pose.y(), pose.theta()], atol=1e-8 * (1 + abs(vx) + abs(vy)))
-    # gtsam's Logmap loses digits to cancellation for tiny nonzero w (|v|·eps/|w|); ours does not.
+    # and its Expmap, like its Logmap, loses digits to cancellation for tiny nonzero w (|v|·eps/|w|).
     size = abs(vx) + abs(vy)
-    log_tol = 1e-8 * (1 + size) + (1e-15 * size / abs(w) if w else 0.0)
+    tiny = 1e-15 * size / abs(w) if w else 0.0
+    np.testing.assert_allclose(lie2.exp(xi)[0], [pose.x(), pose.y(), pose.theta()], atol=1e-8 * (1 + size) + tiny)
+    # gtsam's Logmap loses digits to cancellation for tiny nonzero w (|v|·eps/|w|); ours does not.
+    log_tol = 1e-8 * (1 + size) + tiny
     np.testing.assert_allclose(lie2.log(lie2.exp(xi))[0], gtsam.Pose2.Logmap(pose), atol=log_tol)
     np.testing.assert_allclose(lie2.log(lie2.exp(xi))[0], xi[0], atol=1e-9 * (1 + size))
     np.testing.assert_allclose(lie2.adjoint(xi)[0], gtsam.Pose2(vx, vy, w).AdjointMap(), atol=1e-12)
