@@ -53,8 +53,13 @@ def call_reporting_errors(fn: Callable[[Any], Any], arg: Any) -> Any:
         try:
             pickle.loads(pickle.dumps(exc))
         except Exception:
-            raise RuntimeError(f"{type(exc).__name__}: {exc}") from None
-        raise
+            message = f"{type(exc).__name__}: {exc}"
+        else:
+            raise
+    # Raised outside the handler so that it carries no __context__: once dask.distributed is
+    # imported, tblib's pickling support pickles an exception's context too, and the
+    # unpicklable original would break the worker's reply again.
+    raise RuntimeError(message)
 
 
 def stop_workers(executor: Executor) -> None:
