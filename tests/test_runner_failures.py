@@ -26,6 +26,7 @@ from deformap.errors import ConfigError, InputError, MapFileError, MapValidation
 from deformap.experiment.run import run_benchmark, task_file
 from deformap.experiment.runner import run_tasks
 from deformap.testing.bench import CIRCUIT_CONFIG
+from deformap.testing.failing import raise_map_error, raise_unpicklable
 
 FAST = ("naive",)
 
@@ -60,24 +61,13 @@ def test_deformap_errors_pickle_as_themselves(error: Exception) -> None:
     assert type(back) is type(error) and str(back) == str(error) and back.__dict__ == error.__dict__
 
 
-def _raise_map_error(task: object) -> dict:
-    raise MapFileError(f"maps/{task}.npz", "descriptors", "truncated archive")
-
-
-def _raise_unpicklable(task: object) -> dict:
-    class Local(Exception):  # a class defined in a function cannot be pickled
-        pass
-
-    raise Local(f"task {task} went wrong")
-
-
 def test_a_worker_error_reaches_the_parent_with_class_and_message() -> None:
     with ProcessPoolExecutor(max_workers=1) as pool:
         with pytest.raises(MapFileError) as info:
-            list(run_tasks(["t1"], pool, judge_fn=_raise_map_error))
+            list(run_tasks(["t1"], pool, judge_fn=raise_map_error))
         assert str(info.value) == "maps/t1.npz: field 'descriptors': truncated archive"
         with pytest.raises(RuntimeError, match="Local: task t2 went wrong"):
-            list(run_tasks(["t2"], pool, judge_fn=_raise_unpicklable))
+            list(run_tasks(["t2"], pool, judge_fn=raise_unpicklable))
 
 
 def test_a_corrupt_task_map_with_two_jobs_is_bad_input_naming_the_file(circuit_bench, tmp_path, capsys) -> None:
