@@ -26,10 +26,12 @@ def test_exp_log_and_jacobians_are_gtsams(vx: float, vy: float, w: float) -> Non
     xi = np.array([[vx, vy, w]])
     pose = gtsam.Pose2.Expmap(xi[0])
     # (gtsam rounds Exp to the identity's Jacobian below |w| ~ 1e-5: agreement to ~|v|·|w|/2.)
-    np.testing.assert_allclose(lie2.exp(xi)[0], [pose.x(), pose.y(), pose.theta()], atol=1e-8 * (1 + abs(vx) + abs(vy)))
-    # gtsam's Logmap loses digits to cancellation for tiny nonzero w (|v|·eps/|w|); ours does not.
+    # and its Expmap, like its Logmap, loses digits to cancellation for tiny nonzero w (|v|·eps/|w|).
     size = abs(vx) + abs(vy)
-    log_tol = 1e-8 * (1 + size) + (1e-15 * size / abs(w) if w else 0.0)
+    tiny = 1e-15 * size / abs(w) if w else 0.0
+    np.testing.assert_allclose(lie2.exp(xi)[0], [pose.x(), pose.y(), pose.theta()], atol=1e-8 * (1 + size) + tiny)
+    # gtsam's Logmap loses digits to cancellation for tiny nonzero w (|v|·eps/|w|); ours does not.
+    log_tol = 1e-8 * (1 + size) + tiny
     np.testing.assert_allclose(lie2.log(lie2.exp(xi))[0], gtsam.Pose2.Logmap(pose), atol=log_tol)
     np.testing.assert_allclose(lie2.log(lie2.exp(xi))[0], xi[0], atol=1e-9 * (1 + size))
     np.testing.assert_allclose(lie2.adjoint(xi)[0], gtsam.Pose2(vx, vy, w).AdjointMap(), atol=1e-12)
@@ -158,7 +160,7 @@ def test_failure_hands_over_to_gtsam(monkeypatch) -> None:
     start = se2.compose(se2.rigid_alignment(query.poses[constraints[0, 0]], reference.poses[constraints[0, 1]]),
                         query.poses)
     graph = MergedPoseGraph(query, reference, Config())
-    monkeypatch.setattr(ChainSolver, "_step", lambda self, *a: "indeterminate")
+    monkeypatch.setattr(ChainSolver, "_step", lambda self, plan, x, *a: (x, ["indeterminate"] * len(plan.plans)))
     outcome = graph.solve(constraints, graph.values_from_poses(start, reference.poses))
     assert outcome.solver == "gtsam" and outcome.failed is None
     assert graph.handovers == 1
@@ -198,3 +200,19 @@ def test_gtsam_solver_selectable_and_config_checked() -> None:
     with pytest.raises(ConfigError, match="'solver_handover'"):
         Config(solver_handover=("always",))
     assert Config.from_dict(Config().to_dict()) == Config()
+
+
+def test_large_reduced_system_takes_the_sparse_path(monkeypatch) -> None:
+    """Many loops (a method that adds hundreds) solve through the sparse path to gtsam's optimum."""
+    import deformap.chainsolver as cs
+
+    query, reference, constraints = _task(21, 20)
+    monkeypatch.setattr(cs, "DENSE_MAX_UNKNOWNS", 30)  # 20 loops: 3·(2·20 - 1) = 117 unknowns
+    start = se2.compose(se2.rigid_alignment(query.poses[constraints[0, 0]], reference.poses[constraints[0, 1]]),
+                        query.poses)
+    graph = MergedPoseGraph(query, reference, Config())
+    outcome = graph.solve(constraints, graph.values_from_poses(start, reference.poses))
+    assert outcome.failed is None and outcome.solver == "chain"
+    mq, mr = graph.poses_from_values(outcome.values)
+    tq, tr = _tight_gtsam(graph, constraints, graph.gtsam_values(start, reference.poses))
+    assert np.abs(mq[:, :2] - tq[:, :2]).max() < 1e-3 and np.abs(mr[:, :2] - tr[:, :2]).max() < 1e-3
