@@ -57,6 +57,19 @@ def config_option(func: Any) -> Any:
     )(func)
 
 
+def match_config(stored: Any, match_file: Path, config_file: Path | None) -> Config:
+    """The config to judge or export a match with: ``--config FILE`` when given, else the one the
+    match file recorded (a bad recorded config is bad input naming the match file)."""
+    from deformap.errors import ConfigError, InputError
+
+    if config_file is not None:
+        return load_config(config_file)
+    try:
+        return Config.from_dict(stored.payload.get("config") or {})
+    except (ConfigError, TypeError) as exc:
+        raise InputError(f"{match_file}: field 'config': {exc}") from None
+
+
 def load_config(config_file: Path | None) -> Config:
     """The config from ``--config FILE`` or the defaults."""
     import json

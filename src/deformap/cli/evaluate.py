@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from deformap.cli.common import (check_distinct_paths, check_output_file, config_option, console, load_config,
+from deformap.cli.common import (check_distinct_paths, check_output_file, config_option, console, match_config,
                                  load_map_arg, print_warnings)
 
 
@@ -32,8 +32,7 @@ def register(cli: click.Group) -> None:
 
         from deformap.assessment import ranked_qualities, require_ground_truth
         from deformap.atomic import write_json
-        from deformap.config import Config
-        from deformap.errors import ConfigError, InputError
+        from deformap.errors import InputError
         from deformap.evaluation import judgeable_depths, top_x_means
         from deformap.fingerprint import check_recorded_map
         from deformap.io.match import read_match
@@ -43,13 +42,7 @@ def register(cli: click.Group) -> None:
         check_distinct_paths({"MATCH_FILE": match_file, "QUERY": query, "REF": reference, "--config": config_file},
                              {"--json": json_out})
         stored = read_match(match_file)
-        if config_file is not None:
-            config = load_config(config_file)
-        else:
-            try:
-                config = Config.from_dict(stored.payload.get("config") or {})
-            except (ConfigError, TypeError) as exc:
-                raise InputError(f"{match_file}: field 'config': {exc}") from None
+        config = match_config(stored, match_file, config_file)
         q, r = load_map_arg(query), load_map_arg(reference)
         verified = [check_recorded_map(stored.payload.get(role), m, role, path, match_file)
                     for role, m, path in (("query", q, query), ("reference", r, reference))]

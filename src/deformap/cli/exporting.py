@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from deformap.cli.common import check_output_folder, config_option, console, load_config, load_map_pair
+from deformap.cli.common import check_output_folder, config_option, console, match_config, load_map_pair
 
 
 def register(group: click.Group) -> None:
@@ -32,8 +32,7 @@ def register(group: click.Group) -> None:
         also merged.g2o: both maps' odometry edges and the hypothesis's loop edges (loop
         information from the match's config unless --config is given), readable by any g2o tool.
         """
-        from deformap.config import Config
-        from deformap.errors import ConfigError, InputError
+        from deformap.errors import InputError
         from deformap.exporter import export_hypothesis, pick_hypothesis
         from deformap.fingerprint import check_recorded_map
         from deformap.io.match import read_match
@@ -50,13 +49,7 @@ def register(group: click.Group) -> None:
         elif plane is not None or forward is not None:
             raise InputError(f"--plane/--forward: {fmt} poses are planar already; the options apply to tum and kitti")
         stored = read_match(match_file)
-        if config_file is not None:
-            config = load_config(config_file)
-        else:
-            try:
-                config = Config.from_dict(stored.payload.get("config") or {})
-            except (ConfigError, TypeError) as exc:
-                raise InputError(f"{match_file}: field 'config': {exc}") from None
+        config = match_config(stored, match_file, config_file)
         q, r = load_map_pair(query, reference)
         for role, m, path in (("query", q, query), ("reference", r, reference)):  # the maps the match was made from
             check_recorded_map(stored.payload.get(role), m, role, path, match_file)
