@@ -59,8 +59,10 @@ class Config:
     """Two poses this far apart in travel distance that see the same place make a large loop."""
     top_x: tuple[int, ...] = (1, 2, 5, 10)
     """Evaluation depths: means over the top-X ranked hypotheses."""
-    loop_sigma_xy_m: float = 1.0
-    """Standard deviation (metres) of a loop constraint's translation (relative pose = identity)."""
+    loop_sigma_xy_m: float = 5.0
+    """Standard deviation (metres) of a loop constraint's translation (relative pose = identity).
+    5 m, chosen by the loop-model study on the seed-1 synthetic build (docs/baselines.md): two
+    views of one place are metres apart, and a tighter loop bends both maps onto them."""
     loop_sigma_theta_rad: float = 0.5
     """Standard deviation (radians) of a loop constraint's rotation."""
     solver_max_iterations: int = 100
@@ -154,8 +156,9 @@ class Config:
     robust_augment_rank: int = 0
     """A guided pair (q, r) needs r among q's this many nearest reference images by descriptor L2
     over the whole reference map (0: no such test)."""
-    robust_loop_sigma_xy_m: float | None = None
-    """Loop position sigma (metres) of the robust method's test and solves; None: loop_sigma_xy_m."""
+    robust_loop_sigma_xy_m: float | None = 1.0
+    """Loop position sigma (metres) of the robust method's test and solves; None: loop_sigma_xy_m.
+    1 m: the value the robust method was tuned with on the seed-1 builds (docs/robust.md)."""
     robust_loop_sigma_theta_rad: float | None = None
     """Loop heading sigma (radians) of the robust method; None: loop_sigma_theta_rad."""
     robust_solver: str = "gtsam"
