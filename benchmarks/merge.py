@@ -52,7 +52,8 @@ def build(n: int, seed: int, descriptor_dim: int, folder: Path) -> dict[str, tup
 def one_run(maps: list[Path], out: Path, workers: int, scheduler: str, method: str | None,
             config_file: Path | None) -> dict:
     """Run one merge in a child process; its wall time and peak memory (MB)."""
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    before, cpu_before = usage.ru_maxrss, usage.ru_utime + usage.ru_stime
     cmd = [sys.executable, "-m", "deformap", "merge", *map(str, maps), "-o", str(out), "--workers", str(workers),
            "--scheduler", scheduler, "--no-plots"]
     if method:
@@ -64,10 +65,12 @@ def one_run(maps: list[Path], out: Path, workers: int, scheduler: str, method: s
     wall = time.perf_counter() - start
     if proc.returncode != 0:
         raise SystemExit(f"merge failed ({proc.returncode}): {proc.stderr[-2000:]}")
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    peak, cpu = usage.ru_maxrss, usage.ru_utime + usage.ru_stime - cpu_before
     # ru_maxrss of the children is the largest of any one waited-for descendant (kB on Linux);
     # it never decreases, so a run whose peak is below an earlier one's reports the earlier one.
-    return {"wall_s": wall, "peak_rss_mb": peak / 1024.0, "peak_is_new": peak > before}
+    # CPU seconds (user + system) of the merge process and every worker it waited for.
+    return {"wall_s": wall, "cpu_s": cpu, "peak_rss_mb": peak / 1024.0, "peak_is_new": peak > before}
 
 
 CEILING_STEP = 5
@@ -76,13 +79,36 @@ CEILING_RADIUS_M = 5.0
 CEILING_HEADING_RAD = 0.5
 
 
-def ceiling_ate(maps: list[Path]) -> dict[str, float]:
-    """Each session's ATE after the same joint solve with ground-truth loops instead of matched
-    ones: every 5th pose tied to the nearest pose of every session (itself: more than
-    ``loop_travel_m`` away in travel) within 5 m and 0.5 rad in ground truth. What the joint graph
-    with the identity loop model can reach on this world when matching is perfect."""
+def ground_truth_loops(a, b, loop_travel_m: float) -> np.ndarray:
+    """(k, 2) ground-truth loops from every ``CEILING_STEP``-th pose of ``a`` to the nearest pose of
+    ``b`` within ``CEILING_RADIUS_M`` whose heading differs by less than ``CEILING_HEADING_RAD``
+    (same-direction passes); for ``a`` itself only poses more than ``loop_travel_m`` away in travel
+    (its revisits: the nearest pose of a session to its own pose is that pose)."""
     from scipy.spatial import cKDTree
 
+    from deformap import se2
+
+    picks = np.arange(0, len(a), CEILING_STEP)
+    ta, tb = se2.travel_distance(a.ground_truth), se2.travel_distance(b.ground_truth)
+    rows = []
+    tree = cKDTree(b.ground_truth[:, :2])
+    for i, near in zip(picks.tolist(), tree.query_ball_point(a.ground_truth[picks, :2], CEILING_RADIUS_M)):
+        js = np.asarray(near, dtype=np.int64)
+        if a.name == b.name:
+            js = js[np.abs(tb[js] - ta[i]) > loop_travel_m]
+        js = js[np.abs(se2.wrap_angle(a.ground_truth[i, 2] - b.ground_truth[js, 2])) < CEILING_HEADING_RAD]
+        if js.size:
+            d = np.linalg.norm(b.ground_truth[js, :2] - a.ground_truth[i, :2], axis=1)
+            rows.append((i, int(js[np.argmin(d)])))
+    return np.asarray(rows, dtype=np.int64).reshape(-1, 2)
+
+
+def ceiling_ate(maps: list[Path], config=None) -> dict[str, float]:
+    """Each session's ATE after the same joint solve with ground-truth loops instead of matched
+    ones (:func:`ground_truth_loops` between every pair of sessions and each session and itself).
+    What the joint graph with the identity loop model can reach on this world when matching is
+    perfect: the parts of a session that no same-direction pass of any session (itself included)
+    comes near are corrected by nothing."""
     from deformap import se2
     from deformap.config import Config
     from deformap.io.map import read_map
@@ -90,22 +116,16 @@ def ceiling_ate(maps: list[Path]) -> dict[str, float]:
     from deformap.multisession.joint import Link, solve_joint
     from deformap.trajectory_error import align_se2
 
-    config = Config()
+    config = config or Config()
     sessions = [read_map(p) for p in maps]
     links = []
     for a in sessions:
-        picks = np.arange(0, len(a), CEILING_STEP)
         for b in sessions:
-            dist, nearest = cKDTree(b.ground_truth[:, :2]).query(a.ground_truth[picks, :2])
-            ok = (dist < CEILING_RADIUS_M) & (np.abs(se2.wrap_angle(a.ground_truth[picks, 2]
-                                                                     - b.ground_truth[nearest, 2])) < CEILING_HEADING_RAD)
-            if a.name == b.name:
-                travel = se2.travel_distance(a.poses)
-                ok &= np.abs(travel[picks] - travel[nearest]) > config.loop_travel_m
-            if ok.sum() < 2:
+            loops = ground_truth_loops(a, b, config.loop_travel_m)
+            if loops.shape[0] < 2:
                 continue
             frame = se2.compose(se2.inverse(align_se2(b.poses, b.ground_truth)), align_se2(a.poses, a.ground_truth))
-            links.append(Link(a.name, b.name, np.column_stack([picks[ok], nearest[ok]]), frame))
+            links.append(Link(a.name, b.name, loops, frame))
     solution = solve_joint(sessions, links, config)
     truth = {m.name: m.ground_truth for m in sessions}
     out: dict[str, float] = {}
@@ -127,6 +147,7 @@ def judge(payload: dict, streets: dict[str, tuple]) -> dict:
         "cross_accepted": sum(p["accepted"] for p in cross),
         "pairs_sharing_no_street": len(apart),
         "of_them_accepted": sum(p["accepted"] for p in apart),
+        "of_them_in_joint_graph": sum(bool(p.get("joint_loops")) for p in apart),
         "accepted_with_mostly_false_loops": [[p["query"], p["reference"]] for p in false_accepts],
         "self_accepted": sum(p["accepted"] for p in payload["pairs"] if p["query"] == p["reference"]),
     }
@@ -233,11 +254,11 @@ def main(argv: list[str] | None = None) -> int:
                   f"no-street pairs accepted {row['of_them_accepted']}/{row['pairs_sharing_no_street']}, "
                   f"ATE mean {row['ate_before_mean']:.1f} -> {row['ate_after_mean']:.1f} m", flush=True)
     print()
-    print("| sessions | workers | wall (s) | peak RSS (MB) | pairs | pairs/s | joint (s) | accepted | "
+    print("| sessions | workers | wall (s) | CPU (s) | peak RSS (MB) | pairs | pairs/s | joint (s) | accepted | "
           "no-street pairs accepted | ATE before mean (m) | ATE after mean (m) | min before/after |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['sessions']} | {r['workers']} | {r['wall_s']:.0f} | {r['peak_rss_mb']:.0f} | {r['pairs']} | "
+        print(f"| {r['sessions']} | {r['workers']} | {r['wall_s']:.0f} | {r['cpu_s']:.0f} | {r['peak_rss_mb']:.0f} | {r['pairs']} | "
               f"{r['pairs_per_s']:.3f} | {r['joint_s']:.0f} | {r['accepted_pairs']} | "
               f"{r['of_them_accepted']} of {r['pairs_sharing_no_street']} | {r['ate_before_mean']:.1f} | "
               f"{r['ate_after_mean']:.1f} | {r['ate_ratio_min']:.2f} |")

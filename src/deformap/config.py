@@ -186,6 +186,16 @@ class Config:
     """Longest run of travel (m) without supported bins that a stretch may bridge."""
     merge_probability: float = 0.99
     """Chi-square probability (3 dof) of a loop's residual test, in the pair and the joint graph."""
+    merge_max_heading_rad: float = 0.15
+    """A loop counts as consistent only if its two poses face the same way within this (radians)
+    in the solved map, in the pair's test and in the joint gathering. A correspondence is a view
+    of the same scene, and the loop says "same pose"; two poses within D at a corner or a crossing
+    face different ways, pass the chi-square test under the loose loop heading sigma, and as an
+    identity loop turn the soft odometry heading (docs/merge.md, "The loops")."""
+    merge_joint_rounds: int = 0
+    """Rounds of joint-level loop gathering after the first joint solve (0: none). Each round reads
+    every pair's dense C again in the joint map and solves again (docs/merge.md, "Joint-level
+    gathering"); measured on the seed-1 world it made the map worse, so it is off by default."""
     merge_hypotheses: int = 10
     """The pair's best hypothesis is, among the method's top this many, the one whose merged map
     has the most pairs of the dense (exact) C within D: the paper's score on all of C."""
@@ -205,7 +215,7 @@ class Config:
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
                 raise ConfigError(f"config field '{name}': must be a positive integer, got {value!r}")
-        for name in ("hamming_radius", "bucket_cap", "keep", "iterations"):
+        for name in ("hamming_radius", "bucket_cap", "keep", "iterations", "merge_joint_rounds"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 0:
                 raise ConfigError(f"config field '{name}': must be a non-negative integer, got {value!r}")
@@ -223,6 +233,7 @@ class Config:
             "loop_sigma_xy_m",
             "loop_sigma_theta_rad",
             "merge_min_overlap_m",
+            "merge_max_heading_rad",
         ):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and value > 0):

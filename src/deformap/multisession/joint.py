@@ -121,8 +121,13 @@ def _placements(names: list[str], links: list[Link]) -> tuple[dict[str, NDArray[
     return frames, components
 
 
-def solve_joint(maps: list[Map], links: list[Link], config: Config) -> JointSolution:
-    """Build and solve the joint pose graph (module docstring) of ``maps`` with ``links``."""
+def solve_joint(maps: list[Map], links: list[Link], config: Config,
+                initial: dict[str, NDArray[np.float64]] | None = None) -> JointSolution:
+    """Build and solve the joint pose graph (module docstring) of ``maps`` with ``links``.
+
+    ``initial``: each session's start poses in the common frame (a previous joint solution);
+    default: the rigid placement of each session's dead reckoning by the pairs' transforms.
+    """
     started = time.perf_counter()
     names = [m.name for m in maps]
     index = {n: k for k, n in enumerate(names)}
@@ -131,7 +136,10 @@ def solve_joint(maps: list[Map], links: list[Link], config: Config) -> JointSolu
         offsets[m.name] = total
         total += len(m)
     frames, components = _placements(names, links)
-    initial_poses = {m.name: se2.compose(frames[m.name], m.poses) for m in maps}
+    if initial is None:
+        initial_poses = {m.name: se2.compose(frames[m.name], m.poses) for m in maps}
+    else:
+        initial_poses = {m.name: np.asarray(initial[m.name], dtype=np.float64) for m in maps}
 
     graph = gtsam.NonlinearFactorGraph()
     prior_noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([PRIOR_SIGMA_XY_M, PRIOR_SIGMA_XY_M, PRIOR_SIGMA_THETA_RAD]))

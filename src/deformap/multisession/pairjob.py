@@ -155,7 +155,7 @@ def compute_pair(job: PairJob) -> dict[str, Any]:
     if job.is_self and loops.shape[0]:
         # (i, j) and (j, i) are the same loop of one session: keep each once, i < j.
         loops = np.unique(np.sort(loops, axis=1), axis=0)
-    return {
+    return _with_correspondences({
         "format": RESULT_FORMAT,
         "key": job.key,
         "query": job.query.name,
@@ -178,7 +178,15 @@ def compute_pair(job: PairJob) -> dict[str, Any]:
         "seconds_parts": {"retrieval": round(retrieval_s, 3), "method": round(method_s, 3),
                           "verify": round(verify_s, 3)},
         "ground_truth": _ground_truth_check(query, reference, loops, config.match_radius_m, job.is_self),
-    }
+    }, dense, config)
+
+
+def _with_correspondences(result: dict[str, Any], dense: Any, config: Config) -> dict[str, Any]:
+    """The dense C in the result where joint-level gathering will read it (``merge_joint_rounds``
+    > 0; about 15 bytes per pair in the file, so only then)."""
+    if config.merge_joint_rounds > 0:
+        result["correspondences"] = np.asarray(dense.pairs, dtype=np.int64).reshape(-1, 2).tolist()
+    return result
 
 
 def run_pair_job(job: PairJob) -> dict[str, Any]:

@@ -20,6 +20,7 @@ map after one SE(2) fit of all sessions of its component together), the ``method
 
 from __future__ import annotations
 
+import dataclasses
 import re
 import time
 from collections.abc import Callable, Sequence
@@ -38,6 +39,7 @@ from deformap.multisession.align import ate_m, merged_ate_m
 from deformap.multisession.export import write_merged_g2o, write_merged_npz, write_trajectories
 from deformap.multisession.joint import JointSolution, Link, solve_joint
 from deformap.multisession.pairjob import read_pair_file, run_pair_job
+from deformap.multisession.regather import MIN_GAIN, gather_links
 from deformap.multisession.plan import PairJob, Session, file_digest, plan_pairs
 
 SAFE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
@@ -133,6 +135,30 @@ def _links(results: list[dict[str, Any]]) -> list[Link]:
             for r in results if r["accepted"]]
 
 
+def _gather_rounds(maps: list[Map], results: list[dict[str, Any]], joint: JointSolution, config: Config
+                   ) -> tuple[JointSolution, list[dict[str, Any]], dict[tuple[str, str], int]]:
+    """Joint-level gathering (:mod:`~deformap.multisession.regather`), ``merge_joint_rounds``
+    rounds at most; stops when the loops grow by less than 5%. Returns the last solution, one
+    record per round (loops, inliers, pairs giving loops, seconds) and each pair's loops in the
+    final graph."""
+    links = _links(results)
+    rounds = [{"loops": int(len(joint.loops)), "inliers": int(joint.inlier.sum()),
+               "pairs": len(links), "seconds": round(joint.seconds, 3)}]
+    seconds = joint.seconds
+    for _ in range(config.merge_joint_rounds):
+        grown, _gathered = gather_links(maps, results, joint.poses, joint.components, config)
+        total = sum(len(link.loops) for link in grown)
+        if total < MIN_GAIN * len(joint.loops):
+            break
+        joint = solve_joint(maps, grown, config, initial=joint.poses)
+        links = grown
+        seconds += joint.seconds
+        rounds.append({"loops": int(len(joint.loops)), "inliers": int(joint.inlier.sum()),
+                       "pairs": len(grown), "seconds": round(joint.seconds, 3)})
+    joint = dataclasses.replace(joint, seconds=seconds)
+    return joint, rounds, {(link.query, link.reference): int(len(link.loops)) for link in links}
+
+
 def _ate(maps: list[Map], joint: JointSolution) -> dict[str, dict[str, float]] | None:
     if any(m.ground_truth is None for m in maps):
         return None
@@ -185,6 +211,7 @@ def merge(map_paths: Sequence[str | Path], out_dir: str | Path, method: str | No
     results = [kept.get(job.label) or computed[job.label] for job in jobs]
 
     joint = solve_joint(maps, _links(results), config)
+    joint, rounds, joint_loops = _gather_rounds(maps, results, joint, config)
     write_merged_npz(out / "merged.npz", maps, joint.poses)
     write_trajectories(out / "trajectories", maps, joint.poses)
     write_merged_g2o(out / "merged.g2o", maps, joint.poses, joint.offsets, joint.loops[joint.inlier], config)
@@ -194,11 +221,12 @@ def merge(map_paths: Sequence[str | Path], out_dir: str | Path, method: str | No
                      for s in sessions],
         "pairs": [{k: r.get(k) for k in ("query", "reference", "accepted", "score", "seconds", "reason",
                                          "candidate_loops", "consistent_loops", "overlap_m", "ground_truth")}
+                  | {"joint_loops": joint_loops.get((r["query"], r["reference"]), 0)}
                   for r in results],
         "accepted_pairs": [[r["query"], r["reference"]] for r in results if r["accepted"]],
         "joint": {"loops": int(len(joint.loops)), "inliers": int(joint.inlier.sum()),
                   "components": joint.components, "seconds": round(joint.seconds, 3),
-                  "iterations": joint.iterations},
+                  "iterations": joint.iterations, "rounds": rounds},
         "ate_m": _ate(maps, joint),
         "method": method,
         "scheduler": scheduler,

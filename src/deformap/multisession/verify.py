@@ -87,6 +87,19 @@ def loop_mahalanobis_sq(merged_query: NDArray[np.float64], merged_reference: NDA
             + se2.wrap_angle(rel[:, 2]) ** 2 / config.loop_sigma_theta_rad**2)
 
 
+def loop_consistent(merged_query: NDArray[np.float64], merged_reference: NDArray[np.float64],
+                    loops: NDArray[np.int64], config: Config) -> NDArray[np.bool_]:
+    """(k,) which loops are consistent with the solved poses: the squared Mahalanobis norm of the
+    residual passes ``chi2.ppf(merge_probability, 3)`` and the two poses' headings differ by less
+    than ``merge_max_heading_rad``."""
+    loops = np.asarray(loops, dtype=np.int64).reshape(-1, 2)
+    if loops.shape[0] == 0:
+        return np.zeros(0, dtype=bool)
+    rel = se2.between(merged_query[loops[:, 0]], merged_reference[loops[:, 1]])
+    return ((loop_mahalanobis_sq(merged_query, merged_reference, loops, config) < chi2.ppf(config.merge_probability, LOOP_DOF))
+            & (np.abs(se2.wrap_angle(rel[:, 2])) < config.merge_max_heading_rad))
+
+
 def supported_stretch_m(poses: NDArray[np.float64], indices: NDArray[np.int64], bin_m: float,
                         min_per_bin: int, max_gap_m: float = 0.0) -> float:
     """The longest stretch of travel (m) along which the bins of ``bin_m`` (of the travel distance
@@ -171,8 +184,7 @@ def verify(query: Map, reference: Map, merged_query: NDArray[np.float64] | None,
             break
         candidates = grown
     n_candidates = int(candidates.shape[0])
-    passed = loop_mahalanobis_sq(mq, mr, candidates, config) < chi2.ppf(config.merge_probability, LOOP_DOF)
-    consistent = candidates[passed]
+    consistent = candidates[loop_consistent(mq, mr, candidates, config)]
     n_consistent = int(consistent.shape[0])
     stretch = dict(bin_m=config.match_radius_m, min_per_bin=config.merge_bin_loops, max_gap_m=config.merge_max_gap_m)
     cover = (supported_stretch_m(query.poses, consistent[:, 0], **stretch),
