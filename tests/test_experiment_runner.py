@@ -118,3 +118,30 @@ def test_every_registered_method_by_default_in_the_demo_inputs() -> None:
     rp = road_pair(120.0, seed=4)
     inp = task_input(Task(id=0, query=rp.query, reference=rp.reference, covisible_query_poses=1), CONFIG)
     assert inp.methods == method_names()
+
+
+def test_the_index_is_built_once_per_reference_map_across_tasks(monkeypatch: pytest.MonkeyPatch) -> None:
+    # Two scenarios of one session pair: the same reference descriptors under two map names.
+    from deformap.retrieval import registry as registry_module
+    from deformap.retrieval.cache import IndexCache
+
+    spec = registry_module.get_front_end("paper")
+    builds: list[str] = []
+
+    def counting(descriptors, config, name):  # noqa: ANN001, ANN202
+        builds.append(name)
+        return spec.build(descriptors, config, name)
+
+    monkeypatch.setitem(registry_module._REGISTRY, "paper", spec.__class__(spec.name, spec.description, counting))
+    monkeypatch.setattr(runner, "INDEX_CACHE", IndexCache())
+    first = _task(4)
+    second = TaskInput(id="t4-precise", query=first.query, reference=first.reference.replace(name="other"),
+                       config=CONFIG, methods=first.methods, record={"id": "t4-precise"}, seed=4)
+    other = _task(5)  # different descriptors: a build of its own
+    results = list(run_tasks([first, second, other], InlineExecutor()))
+    assert builds == [first.reference.name, other.reference.name]
+    assert runner.INDEX_CACHE.builds == 2 and runner.INDEX_CACHE.hits == 1
+    by_id = {r["id"]: r for r in results}
+    assert _quality(by_id["t4"]) == _quality(by_id["t4-precise"])  # reuse changes no answer
+    fresh = judge_task(_task(4))  # now a hit as well, and the same numbers as the first build
+    assert _quality(fresh) == _quality(by_id["t4"]) and len(builds) == 2

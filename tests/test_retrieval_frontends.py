@@ -90,3 +90,24 @@ def test_ann_without_faiss_names_the_extra(planted: tuple, monkeypatch: pytest.M
     _, reference, _ = planted
     with pytest.raises(InputError, match=r"front-end 'ann' needs faiss.*'ann' extra"):
         build_index(reference.descriptors, Config(retrieval="ann"), reference.name)
+
+
+@pytest.mark.parametrize("name", FRONT_ENDS)
+def test_the_index_cache_builds_once_per_reference_descriptors_and_config(name: str, planted: tuple) -> None:
+    from deformap.retrieval.cache import IndexCache, descriptor_digest
+
+    query, reference, _ = planted
+    cache = IndexCache(capacity=2)
+    config = Config(retrieval=name)
+    first = cache.index(reference.descriptors, config, "a")
+    again = cache.index(reference.descriptors.copy(), config, "b")  # equal values, another map's name
+    assert (cache.builds, cache.hits) == (1, 1) and again.name == "b" and first.name == "a"
+    np.testing.assert_array_equal(first.search(query.descriptors).pairs, again.search(query.descriptors).pairs)
+    cache.index(reference.descriptors, config.replace(per_query=3), "a")  # another config: another build
+    changed = reference.descriptors.copy()
+    changed[0, 0] += 1.0
+    assert descriptor_digest(changed) != descriptor_digest(reference.descriptors)
+    cache.index(changed, config, "a")  # other descriptors: another build; capacity 2 evicts the first
+    assert cache.builds == 3 and len(cache) == 2
+    cache.index(reference.descriptors, config, "a")
+    assert cache.builds == 4

@@ -2,8 +2,9 @@
 
 A task is a query map and a reference map, both with ground truth, plus the config and the
 methods to compare. :func:`judge_task` runs retrieval once per distinct front-end the methods
-need (:attr:`deformap.methods.MethodSpec.front_end`), each method on its front-end's
-correspondences, the evaluation at every X of ``config.top_x``, the seed precision, the per-task
+need (:attr:`deformap.methods.MethodSpec.front_end`; each reference map's index is fitted once per
+process and reused by later tasks with the same reference descriptors, :data:`INDEX_CACHE`), each method on
+its front-end's correspondences, the evaluation at every X of ``config.top_x``, the seed precision, the per-task
 diagnostics (:mod:`deformap.experiment.diagnostics`) and the timings, and returns one JSON-ready
 record. ``deformap demo`` and ``deformap bench --run`` both use it.
 
@@ -33,7 +34,8 @@ from deformap.evaluation import Quality, top_x_means
 from deformap.maps import Map
 from deformap.methods import RankedHypotheses, get_method
 from deformap.methods.registry import configured_front_end
-from deformap.retrieval import RetrievalResult, ground_truth_precision, retrieve
+from deformap.retrieval import RetrievalResult, ground_truth_precision
+from deformap.retrieval.cache import IndexCache
 from deformap.threads import threads_per_worker
 
 GALLERY_DECIMALS = 2
@@ -69,7 +71,8 @@ class JudgedTask:
     Attributes:
         input: the task.
         retrievals: retrieval result per front-end name, in the order they were run.
-        retrieval_seconds: seconds per front-end.
+        retrieval_seconds: seconds per front-end (its search, plus its index fit unless a task
+            before reused the reference map's index).
         ranked: each method's ranked hypotheses.
         method_seconds: each method's seconds (its retrieval not included).
         qualities: each method's top ``max(config.top_x)`` hypotheses judged against ground truth.
@@ -83,9 +86,17 @@ class JudgedTask:
     qualities: dict[str, list[Quality]]
 
 
+INDEX_CACHE = IndexCache(capacity=4)
+"""This process's fitted retrieval indexes: tasks whose reference maps have equal descriptors
+(the two scenarios of a session pair) and equal configs share one build per front-end."""
+
+
 def retrieve_front_end(front_end: str, query: Map, reference: Map, config: Config) -> RetrievalResult:
-    """Retrieval between two maps with the named front-end (one of :func:`deformap.retrieval.front_end_names`)."""
-    return retrieve(query, reference, config.replace(retrieval=front_end))
+    """Retrieval between two maps with the named front-end (one of :func:`deformap.retrieval.front_end_names`):
+    :func:`deformap.retrieval.retrieve`, with the reference map's index taken from :data:`INDEX_CACHE`
+    (fitted once per reference map and config in this process; the same result either way)."""
+    cfg = config.replace(retrieval=front_end)
+    return INDEX_CACHE.index(reference.descriptors, cfg, reference.name).search(query.descriptors, query.name)
 
 
 def seed_precision(query: Map, reference: Map, retrieval: RetrievalResult, config: Config) -> float | None:

@@ -47,32 +47,50 @@ def pair_l2(query_descriptors: NDArray[np.float32], reference_descriptors: NDArr
     return np.sqrt(out, out=out)
 
 
+class ExhaustiveL2:
+    """Reference descriptors prepared for exhaustive L2 ranking: centred on their mean (which
+    leaves distances unchanged and shrinks the norms, so the expansion |q|^2 + |r|^2 - 2 q.r loses
+    less to cancellation), with half their squared norms. Built once per reference map."""
+
+    def __init__(self, reference_descriptors: NDArray[np.float32]) -> None:
+        self.mean = reference_descriptors.mean(axis=0, dtype=np.float64).astype(np.float32)
+        self.centred = reference_descriptors - self.mean
+        self.half_sq = (0.5 * np.einsum("ij,ij->i", self.centred, self.centred, dtype=np.float64)).astype(np.float32)
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.mean.nbytes + self.centred.nbytes + self.half_sq.nbytes)
+
+    def nearest(self, query_descriptors: NDArray[np.float32], k: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """Candidate pairs (query, reference): a superset of each query's ``k`` nearest references
+        (``2k`` per query, at most R), ranked by a float32 matrix product (single-precision BLAS,
+        as fast as exhaustive search gets; faiss's ``IndexFlatL2`` does the same product). The
+        caller re-scores them with :func:`pair_l2` and cuts to ``k``, so ties and rounding are
+        decided exactly as on every other path. The float32 ranking errs by about 1e-7 of the
+        squared norms; a true k-th neighbour is lost only if ``k`` other references lie within
+        that of it, which the ``2k`` margin covers."""
+        n_q, n_r = query_descriptors.shape[0], self.centred.shape[0]
+        keep = min(n_r, 2 * k)
+        if n_q == 0 or n_r == 0 or keep == 0:
+            empty = np.zeros(0, dtype=np.int64)
+            return empty, empty.copy()
+        rows = max(1, _CHUNK_BYTES // (4 * n_r))
+        picked = np.empty((n_q, keep), dtype=np.int64)
+        for start in range(0, n_q, rows):  # blocks of query rows bound the distance matrix's memory
+            q = query_descriptors[start : start + rows] - self.mean
+            # |q - r|^2 / 2 - |q|^2 / 2 = |r|^2 / 2 - q.r: |q|^2 is constant per row, not needed to rank
+            score = q @ self.centred.T
+            np.subtract(self.half_sq[None, :], score, out=score)
+            if keep < n_r:
+                picked[start : start + rows] = np.argpartition(score, keep - 1, axis=1)[:, :keep]
+            else:
+                picked[start : start + rows] = np.arange(n_r)[None, :]
+        query = np.repeat(np.arange(n_q, dtype=np.int64), keep)
+        return query, picked.reshape(-1)
+
+
 def nearest_references(query_descriptors: NDArray[np.float32], reference_descriptors: NDArray[np.float32],
                        k: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """Exact k-NN (L2) of every query among all references, as candidate pairs (query, reference).
-
-    Returns a superset of each query's ``k`` nearest references (up to ``2k``, at most R): ranked by
-    a float64 matrix product on centred data, then to be re-scored by :func:`pair_l2` and cut to
-    ``k`` by the caller, so that ties and rounding are decided exactly as on the hash path.
-    """
-    n_q, n_r = query_descriptors.shape[0], reference_descriptors.shape[0]
-    keep = min(n_r, 2 * k)
-    if n_q == 0 or n_r == 0 or keep == 0:
-        empty = np.zeros(0, dtype=np.int64)
-        return empty, empty.copy()
-    # Centring on the reference mean leaves distances unchanged and shrinks the norms, so the
-    # expansion |q|^2 + |r|^2 - 2 q.r loses less to cancellation.
-    mean = reference_descriptors.mean(axis=0, dtype=np.float64)
-    ref = reference_descriptors.astype(np.float64) - mean
-    ref_sq = np.einsum("ij,ij->i", ref, ref)
-    rows = max(1, _CHUNK_BYTES // (8 * n_r))
-    picked = np.empty((n_q, keep), dtype=np.int64)
-    for start in range(0, n_q, rows):  # blocks of query rows bound the distance matrix's memory
-        q = query_descriptors[start : start + rows].astype(np.float64) - mean
-        sq = ref_sq[None, :] - 2.0 * (q @ ref.T)  # |q|^2 is constant per row: not needed to rank
-        if keep < n_r:
-            picked[start : start + rows] = np.argpartition(sq, keep - 1, axis=1)[:, :keep]
-        else:
-            picked[start : start + rows] = np.arange(n_r)[None, :]
-    query = np.repeat(np.arange(n_q, dtype=np.int64), keep)
-    return query, picked.reshape(-1)
+    """Exact k-NN (L2) of every query among all references, as candidate pairs (query, reference):
+    :meth:`ExhaustiveL2.nearest` without keeping the prepared references."""
+    return ExhaustiveL2(reference_descriptors).nearest(query_descriptors, k)

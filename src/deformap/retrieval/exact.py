@@ -2,7 +2,8 @@
 
 The oracle of the tests and the baseline of the benchmark. It needs no PCA, so it also works on
 references with fewer than ``pca_dim`` images; its "index" is the reference descriptors
-themselves (centred in float64 once, at build time, for the distance matrix products).
+themselves, centred once at build time for the float32 distance-matrix products
+(:class:`deformap.retrieval.distances.ExhaustiveL2`).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from deformap.config import Config
 from deformap.retrieval.common import as_descriptors, assemble, check_pair
-from deformap.retrieval.distances import nearest_references, pair_l2
+from deformap.retrieval.distances import ExhaustiveL2, pair_l2
 from deformap.retrieval.registry import register_front_end
 from deformap.retrieval.result import RetrievalResult
 
@@ -29,12 +30,14 @@ class ExactIndex:
         name: the reference map's name.
         config: ``per_query`` and ``seeds`` are read from it.
         descriptors: (R, D) float32 reference descriptors.
-        seconds_fit: wall seconds the build took (input checks only).
+        prepared: the same, centred, with half their squared norms (for the ranking products).
+        seconds_fit: wall seconds the build took (input checks and centring).
     """
 
     name: str
     config: Config
     descriptors: NDArray[np.float32]
+    prepared: ExhaustiveL2
     seconds_fit: float = 0.0
     front_end: str = "exact"
 
@@ -43,8 +46,8 @@ class ExactIndex:
         return int(self.descriptors.shape[0])
 
     def index_nbytes(self) -> int:
-        """Nothing beyond the descriptors the re-rank keeps anyway."""
-        return 0
+        """The centred copy of the descriptors and their norms."""
+        return self.prepared.nbytes
 
     def search(self, query_descriptors: ArrayLike, query_name: str = "query") -> RetrievalResult:
         """Each query's ``per_query`` nearest references by L2 over all of them.
@@ -54,7 +57,7 @@ class ExactIndex:
         start = time.perf_counter()
         query = as_descriptors(query_descriptors, query_name, "query")
         check_pair(query, self.descriptors, query_name, self.name)
-        qi, ri = nearest_references(query, self.descriptors, self.config.per_query)
+        qi, ri = self.prepared.nearest(query, self.config.per_query)
         distance = pair_l2(query, self.descriptors, qi, ri)
         result = assemble(qi, ri, distance, query.shape[0], self.config,
                           candidates_compared=query.shape[0] * self.size)
@@ -64,7 +67,8 @@ class ExactIndex:
 
 @register_front_end("exact", "exact L2 k-NN over all reference images (brute force)")
 def build_exact_index(reference_descriptors: ArrayLike, config: Config, name: str = "reference") -> ExactIndex:
-    """Check (R, D) reference descriptors and keep them for exhaustive search."""
+    """Check (R, D) reference descriptors and prepare them for exhaustive search."""
     start = time.perf_counter()
     ref = as_descriptors(reference_descriptors, name, "reference")
-    return ExactIndex(name=name, config=config, descriptors=ref, seconds_fit=time.perf_counter() - start)
+    return ExactIndex(name=name, config=config, descriptors=ref, prepared=ExhaustiveL2(ref),
+                      seconds_fit=time.perf_counter() - start)
