@@ -296,11 +296,38 @@ def variants_of(front_ends: tuple[str, ...]) -> dict[str, dict[str, Any]]:
     return out
 
 
+def faiss_flat_exact(query: np.ndarray, reference: np.ndarray, k: int, repeats: int) -> dict[str, float] | None:
+    """Best exact search a user could call instead of the ``exact`` front-end: faiss's
+    ``IndexFlatL2`` over the full descriptors (a float32 matrix product with a fused top-k, float32
+    distances), best-of-``repeats`` wall and CPU seconds of its build (``add``) and search."""
+    if importlib.util.find_spec("faiss") is None:
+        return None
+    import faiss
+
+    best = {"seconds_fit": float("inf"), "seconds_search": float("inf"), "cpu_fit": float("inf"),
+            "cpu_search": float("inf")}
+    for _ in range(repeats):
+        wall, cpu = time.perf_counter(), time.process_time()
+        index = faiss.IndexFlatL2(reference.shape[1])
+        index.add(reference)
+        fit_wall, fit_cpu = time.perf_counter() - wall, time.process_time() - cpu
+        wall, cpu = time.perf_counter(), time.process_time()
+        index.search(query, k)
+        search_wall, search_cpu = time.perf_counter() - wall, time.process_time() - cpu
+        for key, value in (("seconds_fit", fit_wall), ("cpu_fit", fit_cpu), ("seconds_search", search_wall),
+                           ("cpu_search", search_cpu)):
+            best[key] = min(best[key], value)
+        del index
+    best["seconds_total"] = best["seconds_fit"] + best["seconds_search"]
+    return best
+
+
 def scale_section(front_ends: tuple[str, ...], config: Config, images: int, references: int, dim: int,
                   thread_counts: tuple[int, ...], repeats: int) -> dict[str, Any]:
     """Every front-end (and the faiss index variants of ``ann``) on one generated retrieval:
-    best-of-``repeats`` fit and search seconds per thread count, recall of exact's top lists,
-    top-1 recall of the planted counterpart."""
+    best-of-``repeats`` fit and search seconds (wall, and CPU of this process: all its threads)
+    per thread count, recall of exact's top lists, top-1 recall of the planted counterpart; and
+    faiss ``IndexFlatL2`` over the full descriptors, the fastest exact search at hand."""
     query, reference, truth = generated(images, references, dim)
     variants = variants_of(front_ends)
     out: dict[str, Any] = {"queries": images, "references": references, "dim": dim, "repeats": repeats,
@@ -310,21 +337,28 @@ def scale_section(front_ends: tuple[str, ...], config: Config, images: int, refe
             entry: dict[str, Any] = {}
             results: dict[str, RetrievalResult] = {}
             for name, overrides in variants.items():
-                fit = search = float("inf")
+                fit = search = cpu_fit = cpu_search = float("inf")
                 for _ in range(repeats):
+                    cpu = time.process_time()
                     index = build_index(reference, config.replace(**overrides))
+                    cpu_fit = min(cpu_fit, time.process_time() - cpu)
+                    cpu = time.process_time()
                     res = index.search(query)
+                    cpu_search = min(cpu_search, time.process_time() - cpu)
                     fit, search = min(fit, res.seconds_fit), min(search, res.seconds_search)
                 results[name] = res
                 first = np.unique(res.pairs[:, 0], return_index=True)
                 top1 = float((truth[first[0]] == res.pairs[first[1], 1]).sum() / images)
                 entry[name] = {"seconds_fit": fit, "seconds_search": search, "seconds_total": fit + search,
-                               "top1_recall": top1, **memory(index)}
+                               "cpu_fit": cpu_fit, "cpu_search": cpu_search, "top1_recall": top1, **memory(index)}
                 del index
             for name in variants:
                 entry[name]["recall_of_exact"] = recall_of_exact(results[name], results["exact"], references)
             if "paper" in front_ends:
                 entry["paper"]["pca_share"] = _pca_share(reference, config, entry["paper"]["seconds_total"], repeats)
+            flat = faiss_flat_exact(query, reference, config.per_query, repeats)
+            if flat is not None:
+                entry["faiss-flat"] = flat
             out[f"threads_{n_threads}"] = entry
     return out
 
@@ -363,15 +397,21 @@ def print_nordland(nord: dict[str, Any], front_ends: tuple[str, ...]) -> None:
 
 def print_scale(scale: dict[str, Any], front_ends: tuple[str, ...]) -> None:
     print(f"\nscale: {scale['queries']} queries x {scale['references']} references x {scale['dim']}-d "
-          f"(best of {scale['repeats']})")
+          f"(best of {scale['repeats']}; wall seconds, CPU seconds of all threads in brackets)")
     for key in (k for k in scale if k.startswith("threads_")):
         print(f"  {key.replace('_', ' ')}:")
+        exact = scale[key]["exact"]
         for fe in scale["variants"]:
             e = scale[key][fe]
             extra = f", PCA {100 * e['pca_share']:.0f}% of it" if "pca_share" in e else ""
-            print(f"    {fe:>10}: fit {e['seconds_fit']:7.3f} s  search {e['seconds_search']:7.3f} s  "
-                  f"total {e['seconds_total']:7.3f} s{extra}; recall of exact {e['recall_of_exact']:.3f}, "
-                  f"top-1 {e['top1_recall']:.3f}")
+            print(f"    {fe:>10}: fit {e['seconds_fit']:7.3f} ({e['cpu_fit']:7.3f}) s  search {e['seconds_search']:7.3f} "
+                  f"({e['cpu_search']:7.3f}) s  total {e['seconds_total']:7.3f} s{extra}; recall of exact "
+                  f"{e['recall_of_exact']:.3f}, top-1 {e['top1_recall']:.3f}; search {exact['seconds_search'] / e['seconds_search']:.1f}x "
+                  f"faster than exact (CPU {exact['cpu_search'] / e['cpu_search']:.1f}x)")
+        flat = scale[key].get("faiss-flat")
+        if flat is not None:
+            print(f"    faiss IndexFlatL2 over the full descriptors (exact, float32): fit {flat['seconds_fit']:7.3f} "
+                  f"({flat['cpu_fit']:7.3f}) s  search {flat['seconds_search']:7.3f} ({flat['cpu_search']:7.3f}) s")
 
 
 # --- main ---------------------------------------------------------------------------------------------

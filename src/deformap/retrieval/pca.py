@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
+from threadpoolctl import threadpool_limits
 
 # Eigenvalues below this fraction of the largest are treated as zero variance: their
 # components carry no information (fewer distinct reference images than dimensions). The fit
@@ -82,7 +83,10 @@ def leading_eigenpairs(scatter: NDArray[np.float32], dim: int) -> tuple[NDArray[
         # Not the all-ones vector: it lies in the null space of a centred Gram matrix.
         start = np.random.default_rng(0).standard_normal(m).astype(scatter.dtype)
         try:
-            eigval, eigvec = eigsh(scatter, k=dim, which="LA", v0=start, tol=0)
+            # One BLAS thread: ARPACK's matrix-vector products (m^2 values each) are too small to
+            # share, and a second thread spins on them (measured 5x the CPU time with 2 threads).
+            with threadpool_limits(limits=1, user_api="blas"):
+                eigval, eigvec = eigsh(scatter, k=dim, which="LA", v0=start, tol=0)
         except ArpackNoConvergence:
             pass
         else:
