@@ -36,7 +36,7 @@ def test_shifted_pair_fails_with_the_hand_computed_norm() -> None:
     # a pure -10 m along x. Along a straight road x decouples from (y, θ) (the adjoint of a pure
     # x-translation only mixes θ into y), so var(x) = 2 loops · 1 m² + (40 + 50) steps · σx².
     road = _road(100)
-    config = Config()
+    config = Config(loop_sigma_xy_m=1.0)  # the hand sum below takes 1 m loops
     errors, cov = consistency.cycle_errors(road, road, [[10, 10]], [[50, 60]], config)
     np.testing.assert_allclose(errors[0], [-10.0, 0.0, 0.0], atol=1e-12)
     np.testing.assert_allclose(cov[0, 0, 0], 2.0 + 90 * SIGMA_X**2)

@@ -39,5 +39,8 @@ def write_small_world(folder: str | Path, sessions: int = 3, seed: int = 0, pose
 
 
 def merge_test_config() -> Config:
-    """Exact retrieval (64-d descriptors are shorter than the paper's 128 PCA dimensions)."""
-    return Config(retrieval="exact")
+    """The merge's defaults (exact retrieval: 64-d descriptors are shorter than the paper's 128
+    PCA dimensions)."""
+    from deformap.multisession.run import default_config
+
+    return default_config()
