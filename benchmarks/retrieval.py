@@ -187,20 +187,22 @@ def sessions_section(sessions: dict[str, Map], front_ends: tuple[str, ...], conf
 def task_dirs(data: tuple[str, ...], given: dict[str, Path], seed: int, scratch: Path,
               data_root: Path) -> dict[str, Path]:
     """A benchmark folder per data set: the given one, or one built now (skipped without its data)."""
-    from deformap.experiment.build import build_benchmark, default_data_dir
-
     out = {}
     for name in data:
         if name in given:
             out[name] = given[name]
             continue
-        source = data_root / default_data_dir(name).name
-        if name != "synthetic" and not source.exists():
+        from deformap.experiment.build import build_benchmark
+        from deformap.experiment.sources import get_data_source
+
+        folder_name = get_data_source(name).folder
+        source = data_root / (folder_name or "")
+        if folder_name is not None and not source.exists():
             print(f"tasks: {name}: shared data absent ({source.name}), skipped")
             continue
         folder = scratch / f"bench-{name}"
         start = time.perf_counter()
-        build_benchmark(folder, data=name, seed=seed, data_dir=None if name == "synthetic" else source)
+        build_benchmark(folder, data=name, seed=seed, data_dir=None if folder_name is None else source)
         print(f"tasks: built {name} in {time.perf_counter() - start:.0f} s")
         out[name] = folder
     return out
