@@ -178,3 +178,21 @@ def test_public_names_are_stable() -> None:
     assert [f.name for f in dataclasses.fields(RetrievalResult)] == [
         "pairs", "distances", "seeds", "seed_distances", "queries", "queries_with_candidates", "buckets_probed",
         "candidates_compared", "buckets_dropped", "front_end", "seconds_fit", "seconds_search", "l2_distances"]
+
+
+def test_brute_force_in_reference_blocks_equals_one_block(monkeypatch: pytest.MonkeyPatch) -> None:
+    from deformap.retrieval import distances
+
+    rng = np.random.default_rng(4)
+    ref = rng.standard_normal((101, 24)).astype(np.float32)
+    qry = rng.standard_normal((37, 24)).astype(np.float32)
+    config = Config(per_query=4, seeds=6)
+    whole = retrieve_descriptors(qry, ref, config, brute_force=True)
+    monkeypatch.setattr(distances, "_REFERENCE_BLOCK", 9)  # 12 blocks, the last of 2 columns
+    monkeypatch.setattr(distances, "_CHUNK_BYTES", 4 * 9 * 5)  # 5 query rows per block
+    blocked = retrieve_descriptors(qry, ref, config, brute_force=True)
+    np.testing.assert_array_equal(whole.pairs, blocked.pairs)
+    np.testing.assert_array_equal(whole.distances, blocked.distances)
+    full = np.sqrt(((qry[:, None, :].astype(np.float64) - ref[None, :, :]) ** 2).sum(axis=2))
+    expected = sorted((q, int(r)) for q in range(37) for r in np.argsort(full[q])[:4])
+    assert sorted(map(tuple, blocked.pairs.tolist())) == expected

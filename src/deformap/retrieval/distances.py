@@ -10,6 +10,8 @@ from numpy.typing import ArrayLike, NDArray
 
 # Rows of gathered descriptors processed at once: bounds the temporary to about 32 MB.
 _CHUNK_BYTES = 1 << 25
+# Reference images per column block of the exhaustive ranking (64 MB of 4,096-d float32 rows).
+_REFERENCE_BLOCK = 4096
 # The re-rank's gathered rows: two reused buffers of this size stay in cache; fresh 32 MB
 # temporaries per chunk cost more in page faults than the arithmetic (measured 2x slower).
 _PAIR_CHUNK_BYTES = 1 << 19
@@ -74,17 +76,32 @@ class ExhaustiveL2:
         if n_q == 0 or n_r == 0 or keep == 0:
             empty = np.zeros(0, dtype=np.int64)
             return empty, empty.copy()
-        rows = max(1, _CHUNK_BYTES // (4 * n_r))
+        # Tiles of (query rows x reference columns): each product's inputs stay in cache, and the
+        # score tile is bounded (about 32 MB); a large reference is swept in column blocks whose
+        # best ``keep`` per row are merged (as faiss's flat index does), instead of streaming the
+        # whole reference from memory for every few query rows.
+        cols = min(n_r, _REFERENCE_BLOCK)
+        rows = max(1, min(n_q, _CHUNK_BYTES // (4 * cols)))
         picked = np.empty((n_q, keep), dtype=np.int64)
         for start in range(0, n_q, rows):  # blocks of query rows bound the distance matrix's memory
             q = query_descriptors[start : start + rows] - self.mean
-            # |q - r|^2 / 2 - |q|^2 / 2 = |r|^2 / 2 - q.r: |q|^2 is constant per row, not needed to rank
-            score = q @ self.centred.T
-            np.subtract(self.half_sq[None, :], score, out=score)
-            if keep < n_r:
-                picked[start : start + rows] = np.argpartition(score, keep - 1, axis=1)[:, :keep]
-            else:
-                picked[start : start + rows] = np.arange(n_r)[None, :]
+            found_ids, found_scores = [], []
+            for first in range(0, n_r, cols):
+                ref = self.centred[first : first + cols]
+                # |q - r|^2 / 2 - |q|^2 / 2 = |r|^2 / 2 - q.r: |q|^2 is constant per row, not needed to rank
+                score = q @ ref.T
+                np.subtract(self.half_sq[None, first : first + ref.shape[0]], score, out=score)
+                if keep < ref.shape[0]:
+                    best = np.argpartition(score, keep - 1, axis=1)[:, :keep]
+                else:
+                    best = np.broadcast_to(np.arange(ref.shape[0]), score.shape)
+                found_ids.append(best + first)
+                found_scores.append(np.take_along_axis(score, best, axis=1))
+            ids, scores = np.hstack(found_ids), np.hstack(found_scores)
+            if ids.shape[1] > keep:
+                best = np.argpartition(scores, keep - 1, axis=1)[:, :keep]
+                ids = np.take_along_axis(ids, best, axis=1)
+            picked[start : start + rows] = ids
         query = np.repeat(np.arange(n_q, dtype=np.int64), keep)
         return query, picked.reshape(-1)
 

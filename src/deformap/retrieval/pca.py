@@ -137,6 +137,13 @@ def fit_pca(descriptors: ArrayLike, dim: int) -> Pca:
     return Pca(mean=mean, components=comps32, variances=variances)
 
 
+def _orthonormal(matrix: NDArray[np.float32]) -> NDArray[np.float32]:
+    """An orthonormal basis of a tall matrix's columns (reduced QR), on one BLAS thread."""
+    with threadpool_limits(limits=1, user_api="blas"):
+        basis, _ = np.linalg.qr(matrix)
+    return basis
+
+
 def fit_subspace(descriptors: ArrayLike, dim: int, power_iterations: int = 2, oversample: int = 16,
                  seed: int = 0) -> Pca:
     """An approximate ``dim``-dimensional PCA of (N, D) descriptors by a randomized range finder
@@ -158,11 +165,16 @@ def fit_subspace(descriptors: ArrayLike, dim: int, power_iterations: int = 2, ov
     xc = x - mean
     width = min(dim + oversample, n, d)
     test = np.random.default_rng(seed).standard_normal((d, width)).astype(np.float32)
-    basis, _ = np.linalg.qr(xc @ test)  # (N, width): an orthonormal basis of the sampled range
+    # The (N, width) QR factorisations and the (width, width) eigensolver are small: on one BLAS
+    # thread, since a second one only spins on them (measured on the loaded 2-core machine: one QR
+    # of the 2,600 x 144 sample took 2.3 s of CPU with 2 threads, 0.02 s with one); the large
+    # products keep the process's threads.
+    basis = _orthonormal(xc @ test)  # (N, width): an orthonormal basis of the sampled range
     for _ in range(power_iterations):  # re-orthonormalised each time: float32 loses small directions
-        basis, _ = np.linalg.qr(xc @ (xc.T @ basis))
+        basis = _orthonormal(xc @ (xc.T @ basis))
     small = (basis.T @ xc).astype(np.float64)  # (width, D): the data in the found basis
-    eigval, eigvec = np.linalg.eigh(small @ small.T)
+    with threadpool_limits(limits=1, user_api="blas"):
+        eigval, eigvec = np.linalg.eigh(small @ small.T)
     eigval, eigvec = eigval[::-1][:dim], eigvec[:, ::-1][:, :dim]
     components = small.T @ eigvec  # (D, dim), column norms sqrt(eigval)
     spread = np.clip(eigval, 0.0, None)
