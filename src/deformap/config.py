@@ -134,6 +134,10 @@ class Config:
     gnc_max_candidates: int = 500
     """Loop candidates of one gnc run: all of C up to this many pairs, else this many pairs of C
     closest together in the seed's rigid alignment (keeps dense C tractable)."""
+    gnc_inner_iterations: int = 1
+    """Gauss-Newton iterations per graduated step of gnc (gtsam's base optimizer's
+    ``maxIterations``): 1 makes each step one Gauss-Newton update warm-started from the last step
+    (docs/baselines.md measures it against solving every step to convergence)."""
     # --- robust method (deformap.methods.robust; docs/robust.md gives the measurement behind each default) ---
     robust_consistency: bool = True
     """Loops of a robust hypothesis: a pairwise-consistent subset of C holding its seed (the PCM
@@ -277,10 +281,10 @@ class Config:
                 or self.pcm_clique_budget < 0:
             raise ConfigError(
                 f"config field 'pcm_clique_budget': must be a non-negative integer, got {self.pcm_clique_budget!r}")
-        if not isinstance(self.gnc_max_candidates, int) or isinstance(self.gnc_max_candidates, bool) \
-                or self.gnc_max_candidates < 1:
-            raise ConfigError(
-                f"config field 'gnc_max_candidates': must be a positive integer, got {self.gnc_max_candidates!r}")
+        for name in ("gnc_max_candidates", "gnc_inner_iterations"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ConfigError(f"config field '{name}': must be a positive integer, got {value!r}")
         self._validate_robust()
         if not (isinstance(self.merge_max_gap_m, (int, float)) and self.merge_max_gap_m >= 0):
             raise ConfigError(f"config field 'merge_max_gap_m': must be a non-negative number, got {self.merge_max_gap_m!r}")

@@ -13,7 +13,8 @@ For each of the K seeds (``config.seeds``):
    candidates within D (``config.match_radius_m``) in that alignment, 0 for the others, so each
    seed's run starts in its own basin (with all weights 1 the first, non-robust solve would pull
    every seed to the same compromise).
-4. TLS with gtsam's schedule; a loop is an inlier when its cost (half its squared whitened
+4. TLS with gtsam's schedule (mu step 1.4), each graduated step ``config.gnc_inner_iterations``
+   Gauss-Newton iterations (default 1) warm-started from the last step's solution; a loop is an inlier when its cost (half its squared whitened
    residual) is below half the chi-square quantile at ``config.pcm_probability`` (3 dof), the
    bound of the PCM test.
 
@@ -55,7 +56,7 @@ def candidates_for_seed(seed: Hypothesis, pairs: NDArray[np.int64], cap: int) ->
 
 def _gnc_params(config: Config, known_inliers: int) -> gtsam.GncGaussNewtonParams:
     base = gtsam.GaussNewtonParams()
-    base.setMaxIterations(config.solver_max_iterations)
+    base.setMaxIterations(config.gnc_inner_iterations)
     params = gtsam.GncGaussNewtonParams(base)
     params.setLossType(gtsam.GncLossType.TLS)
     params.setKnownInliers(list(range(known_inliers)))
