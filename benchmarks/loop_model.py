@@ -12,8 +12,8 @@ methods with ``deformap.experiment.run.run_benchmark`` (``resume``: a model alre
 and prints a table of mean F@1 per model and method; OUT/loop_model.json holds the table.
 
 Models (MODELS): position sigma 0.5, 1, 2, 5 and 10 m with the config's heading sigma, and
-"position only": position sigma 1 m with a heading sigma of 1000 rad, which leaves the loop's
-relative heading free.
+"position only": position sigma 1 m (and 5 m, the default since the study) with a heading sigma
+of 1000 rad, which leaves the loop's relative heading free.
 """
 
 from __future__ import annotations
@@ -38,6 +38,7 @@ MODELS: dict[str, tuple[float, float | None]] = {
     "xy5": (5.0, None),
     "xy10": (10.0, None),
     "xy1-position-only": (1.0, FREE_HEADING_RAD),
+    "xy5-position-only": (5.0, FREE_HEADING_RAD),
 }
 """Model name -> (loop_sigma_xy_m, loop_sigma_theta_rad; None keeps the config's)."""
 
