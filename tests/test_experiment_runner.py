@@ -13,6 +13,7 @@ from deformap.config import Config
 from deformap.experiment import runner
 from deformap.experiment.diagnostics import diagnostic_names, register_diagnostic, unregister_diagnostic
 from deformap.experiment.runner import InlineExecutor, TaskInput, judge_task, run_tasks
+from deformap.experiment.summary import method_means
 from deformap.methods import method_names, naive, register_method, unregister_method
 from deformap.testing.roads import road_pair
 
@@ -38,7 +39,10 @@ def test_a_judged_task_has_every_method_at_every_x() -> None:
         assert set(entry["f_measure"]) == {"1", "3"}
         assert len(entry["quality"]) == min(3, entry["hypotheses"])
         assert entry["seconds"] >= result["retrieval"]["seconds"]
+        assert entry["method_cpu_seconds"] > 0.0
     assert result["methods"]["multiple"]["hypotheses"] == 3 + 2 * 2
+    means = method_means([result, result], ["multiple"])["multiple"]
+    assert means["median_method_cpu_seconds"] == result["methods"]["multiple"]["method_cpu_seconds"]
     assert result["retrieval"]["seeds"] == 3 and 0.0 <= result["retrieval"]["seed_precision"] <= 1.0
     assert list(result["front_ends"]) == ["paper"]
     assert set(result["diagnostics"]) == set(diagnostic_names())

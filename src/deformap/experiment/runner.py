@@ -76,6 +76,8 @@ class JudgedTask:
         ranked: each method's ranked hypotheses.
         method_seconds: each method's seconds (its retrieval not included).
         qualities: each method's top ``max(config.top_x)`` hypotheses judged against ground truth.
+        method_cpu_seconds: each method's process CPU seconds (one core; retrieval not included),
+            which a loaded machine inflates far less than wall time.
     """
 
     input: TaskInput
@@ -84,6 +86,7 @@ class JudgedTask:
     ranked: dict[str, RankedHypotheses]
     method_seconds: dict[str, float]
     qualities: dict[str, list[Quality]]
+    method_cpu_seconds: dict[str, float] = field(default_factory=dict)
 
 
 INDEX_CACHE = IndexCache(capacity=4)
@@ -158,13 +161,15 @@ def judge(task: TaskInput) -> JudgedTask:
     depth = max(config.top_x)
     ranked: dict[str, RankedHypotheses] = {}
     method_seconds: dict[str, float] = {}
+    method_cpu_seconds: dict[str, float] = {}
     qualities: dict[str, list[Quality]] = {}
     for spec in specs:
-        started = time.perf_counter()
+        started, cpu_started = time.perf_counter(), time.process_time()
         ranked[spec.name] = spec.function(query, reference, retrievals[spec.front_end(config)], config)
         method_seconds[spec.name] = time.perf_counter() - started
+        method_cpu_seconds[spec.name] = time.process_time() - cpu_started
         qualities[spec.name] = ranked_qualities(query, reference, ranked[spec.name][:depth], config)
-    return JudgedTask(task, retrievals, retrieval_seconds, ranked, method_seconds, qualities)
+    return JudgedTask(task, retrievals, retrieval_seconds, ranked, method_seconds, qualities, method_cpu_seconds)
 
 
 def task_record(judged: JudgedTask) -> dict[str, Any]:
@@ -179,6 +184,8 @@ def task_record(judged: JudgedTask) -> dict[str, Any]:
         front_end = get_method(name).front_end(config)
         seconds = judged.method_seconds[name] + judged.retrieval_seconds[front_end]
         methods[name] = _method_entry(ranked, judged.qualities[name], seconds, front_end, config)
+        if name in judged.method_cpu_seconds:
+            methods[name]["method_cpu_seconds"] = judged.method_cpu_seconds[name]
     primary = configured_front_end(config)
     return {
         "id": task.id,
@@ -199,7 +206,7 @@ def judge_task(task: TaskInput) -> dict[str, Any]:
     correspondences, seeds and seed precision of the configured front-end, or of the first one run
     when no method uses it), ``front_ends`` (the same per front-end run), ``methods`` (per method:
     P, R and F at each X of ``config.top_x``, hypotheses, seconds with its front-end's retrieval
-    included, the (tp, fp, fn) of its top hypotheses, its front-end, solver counters, and its top
+    included, ``method_cpu_seconds`` (the method alone, process CPU time), the (tp, fp, fn) of its top hypotheses, its front-end, solver counters, and its top
     hypothesis's merged poses) and ``diagnostics``.
     """
     return task_record(judge(task))

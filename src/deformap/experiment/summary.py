@@ -49,6 +49,9 @@ def method_means(results: Sequence[Mapping[str, Any]], methods: Sequence[str]) -
             "seconds_per_solve": solve_seconds / sum(solves) if sum(solves) else 0.0,
             "failed_per_task": _mean([e.get("failed", 0) for e in entries]),
         }
+        cpu = [e["method_cpu_seconds"] for e in entries if "method_cpu_seconds" in e]
+        if cpu:
+            out[m]["median_method_cpu_seconds"] = float(np.median(cpu))
     return out
 
 
@@ -58,12 +61,16 @@ def _cell(value: Any, fmt: str) -> str:
 
 def prf_table(rows: Sequence[tuple[str, Mapping[str, Any]]], top_x: Sequence[int | str]) -> str:
     """The P/R/F table in Markdown: one row per (label, entry), P, R and F at each X, then
-    hypotheses and seconds per task (blank where an entry lacks them, or lacks an X)."""
+    hypotheses and seconds per task (wall, retrieval included), and, where any entry has it, the
+    median CPU seconds of the method alone (blank where an entry lacks a value, or lacks an X)."""
     xs = [str(x) for x in top_x]
+    cpu = any("median_method_cpu_seconds" in entry for _, entry in rows)
     head = ["method"] + [f"{p}@{x}" for p, _ in MEASURES for x in xs] + ["hyp./task", "s/task"]
+    head += ["method CPU s (median)"] if cpu else []
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for label, entry in rows:
         cells = [label] + [_cell(entry.get(key, {}).get(x), ".2f") for _, key in MEASURES for x in xs]
         cells += [_cell(entry.get("hypotheses_per_task"), ".0f"), _cell(entry.get("seconds_per_task"), ".2f")]
+        cells += [_cell(entry.get("median_method_cpu_seconds"), ".2f")] if cpu else []
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
