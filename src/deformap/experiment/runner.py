@@ -2,8 +2,9 @@
 
 A task is a query map and a reference map, both with ground truth, plus the config and the
 methods to compare. :func:`judge_task` runs retrieval once per distinct front-end the methods
-need (:attr:`deformap.methods.MethodSpec.front_end`), each method on its front-end's
-correspondences, the evaluation at every X of ``config.top_x``, the seed precision, the per-task
+need (:attr:`deformap.methods.MethodSpec.front_end`; each reference map's index is fitted once per
+process and reused by later tasks with the same reference descriptors, :data:`INDEX_CACHE`), each method on
+its front-end's correspondences, the evaluation at every X of ``config.top_x``, the seed precision, the per-task
 diagnostics (:mod:`deformap.experiment.diagnostics`) and the timings, and returns one JSON-ready
 record. ``deformap demo`` and ``deformap bench --run`` both use it.
 
@@ -33,7 +34,8 @@ from deformap.evaluation import Quality, top_x_means
 from deformap.maps import Map
 from deformap.methods import RankedHypotheses, get_method
 from deformap.methods.registry import configured_front_end
-from deformap.retrieval import RetrievalResult, ground_truth_precision, retrieve
+from deformap.retrieval import RetrievalResult, ground_truth_precision
+from deformap.retrieval.cache import IndexCache
 from deformap.threads import threads_per_worker
 
 GALLERY_DECIMALS = 2
@@ -69,10 +71,13 @@ class JudgedTask:
     Attributes:
         input: the task.
         retrievals: retrieval result per front-end name, in the order they were run.
-        retrieval_seconds: seconds per front-end.
+        retrieval_seconds: seconds per front-end (its search, plus its index fit unless a task
+            before reused the reference map's index).
         ranked: each method's ranked hypotheses.
         method_seconds: each method's seconds (its retrieval not included).
         qualities: each method's top ``max(config.top_x)`` hypotheses judged against ground truth.
+        method_cpu_seconds: each method's process CPU seconds (one core; retrieval not included),
+            which a loaded machine inflates far less than wall time.
     """
 
     input: TaskInput
@@ -81,11 +86,20 @@ class JudgedTask:
     ranked: dict[str, RankedHypotheses]
     method_seconds: dict[str, float]
     qualities: dict[str, list[Quality]]
+    method_cpu_seconds: dict[str, float] = field(default_factory=dict)
+
+
+INDEX_CACHE = IndexCache(capacity=4)
+"""This process's fitted retrieval indexes: tasks whose reference maps have equal descriptors
+(the two scenarios of a session pair) and equal configs share one build per front-end."""
 
 
 def retrieve_front_end(front_end: str, query: Map, reference: Map, config: Config) -> RetrievalResult:
-    """Retrieval between two maps with the named front-end (one of :func:`deformap.retrieval.front_end_names`)."""
-    return retrieve(query, reference, config.replace(retrieval=front_end))
+    """Retrieval between two maps with the named front-end (one of :func:`deformap.retrieval.front_end_names`):
+    :func:`deformap.retrieval.retrieve`, with the reference map's index taken from :data:`INDEX_CACHE`
+    (fitted once per reference map and config in this process; the same result either way)."""
+    cfg = config.replace(retrieval=front_end)
+    return INDEX_CACHE.index(reference.descriptors, cfg, reference.name).search(query.descriptors, query.name)
 
 
 def seed_precision(query: Map, reference: Map, retrieval: RetrievalResult, config: Config) -> float | None:
@@ -147,13 +161,15 @@ def judge(task: TaskInput) -> JudgedTask:
     depth = max(config.top_x)
     ranked: dict[str, RankedHypotheses] = {}
     method_seconds: dict[str, float] = {}
+    method_cpu_seconds: dict[str, float] = {}
     qualities: dict[str, list[Quality]] = {}
     for spec in specs:
-        started = time.perf_counter()
+        started, cpu_started = time.perf_counter(), time.process_time()
         ranked[spec.name] = spec.function(query, reference, retrievals[spec.front_end(config)], config)
         method_seconds[spec.name] = time.perf_counter() - started
+        method_cpu_seconds[spec.name] = time.process_time() - cpu_started
         qualities[spec.name] = ranked_qualities(query, reference, ranked[spec.name][:depth], config)
-    return JudgedTask(task, retrievals, retrieval_seconds, ranked, method_seconds, qualities)
+    return JudgedTask(task, retrievals, retrieval_seconds, ranked, method_seconds, qualities, method_cpu_seconds)
 
 
 def task_record(judged: JudgedTask) -> dict[str, Any]:
@@ -168,6 +184,8 @@ def task_record(judged: JudgedTask) -> dict[str, Any]:
         front_end = get_method(name).front_end(config)
         seconds = judged.method_seconds[name] + judged.retrieval_seconds[front_end]
         methods[name] = _method_entry(ranked, judged.qualities[name], seconds, front_end, config)
+        if name in judged.method_cpu_seconds:
+            methods[name]["method_cpu_seconds"] = judged.method_cpu_seconds[name]
     primary = configured_front_end(config)
     return {
         "id": task.id,
@@ -188,7 +206,7 @@ def judge_task(task: TaskInput) -> dict[str, Any]:
     correspondences, seeds and seed precision of the configured front-end, or of the first one run
     when no method uses it), ``front_ends`` (the same per front-end run), ``methods`` (per method:
     P, R and F at each X of ``config.top_x``, hypotheses, seconds with its front-end's retrieval
-    included, the (tp, fp, fn) of its top hypotheses, its front-end, solver counters, and its top
+    included, ``method_cpu_seconds`` (the method alone, process CPU time), the (tp, fp, fn) of its top hypotheses, its front-end, solver counters, and its top
     hypothesis's merged poses) and ``diagnostics``.
     """
     return task_record(judge(task))
