@@ -1,13 +1,13 @@
 """Ablation of the robust method: each ingredient switched off in turn, on a built benchmark.
 
 For every task of a benchmark built by ``deformap bench --build DIR``, retrieval runs once (the
-manifest's front-end) and the robust method runs once per variant (a few config fields changed);
-each variant's top-X F-measure means per scenario and its median seconds per task (process CPU
-time of the method alone, retrieval excluded: one core) are printed as a table and written as
-JSON.
+manifest's front-end, or the one ``--retrieval`` names) and the robust method runs once per
+variant (a few config fields changed); each variant's top-X F-measure means per scenario and
+its median seconds per task (process CPU time of the method alone, retrieval excluded: one core)
+are printed as a table and written as JSON.
 
     PYTHONPATH=src python benchmarks/robust_ablation.py out/bench-s1 [--variants full,no-augment]
-        [--tasks N] [--out FILE] [--compare DIR]
+        [--retrieval paper|exact|sequence|...] [--tasks N] [--out FILE] [--compare DIR]
 
 ``--compare DIR`` prints, beside the variants, the other methods' F@1 / F@10 and seconds per task
 read from the task files ``DIR/tasks/<id>.json`` of ``deformap bench --run`` on the same build
@@ -27,7 +27,7 @@ import numpy as np
 
 from deformap.assessment import ranked_qualities
 from deformap.atomic import write_json
-from deformap.config import Config
+from deformap.config import RETRIEVAL_FRONT_ENDS, Config
 from deformap.evaluation import top_x_means
 from deformap.experiment.build import load_manifest
 from deformap.io.map import read_map
@@ -43,14 +43,18 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "score-paper": {"robust_score": "paper"},
     "not-distinct": {"robust_distinct": False},
     "no-score-ratio": {"robust_min_score_ratio": 0.0},
+    "no-evidence-test": {"robust_evidence_alpha": 0.0},
+    "no-alternative-cut": {"robust_min_score_ratio": 0.0, "robust_evidence_alpha": 0.0},
     "loop-3m": {"robust_loop_sigma_xy_m": 3.0},
 }
 """Each variant: the config fields it changes from the manifest's config."""
 
 
-def run(bench: Path, variants: list[str], limit: int | None) -> dict[str, Any]:
+def run(bench: Path, variants: list[str], limit: int | None, front_end: str | None = None) -> dict[str, Any]:
     manifest = load_manifest(bench)
     base = Config.from_dict(manifest.get("config", {}))
+    if front_end is not None:
+        base = base.replace(retrieval=front_end)
     rows: dict[str, list[dict[str, Any]]] = {v: [] for v in variants}
     configs = {v: base.replace(**VARIANTS[v]) for v in variants}
     for n, task in enumerate(manifest["tasks"]):
@@ -120,6 +124,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("bench", type=Path, help="a benchmark folder from `deformap bench --build`")
     parser.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated variant names")
+    parser.add_argument("--retrieval", default=None, choices=RETRIEVAL_FRONT_ENDS,
+                        help="front-end of every task's retrieval (default: the manifest config's)")
     parser.add_argument("--tasks", type=int, default=None, help="only the first N tasks of the manifest")
     parser.add_argument("--compare", type=Path, default=None,
                         help="a `bench --run` folder of the same build whose task files hold other methods")
@@ -129,7 +135,7 @@ def main() -> None:
     unknown = [v for v in variants if v not in VARIANTS]
     if unknown:
         parser.error(f"unknown variant(s) {', '.join(unknown)}; choose from {', '.join(VARIANTS)}")
-    result = run(args.bench, variants, args.tasks)
+    result = run(args.bench, variants, args.tasks, args.retrieval)
     out = args.out or args.bench / "robust_ablation.json"
     write_json(out, result)
     print(table(result))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -13,6 +15,7 @@ from deformap.hypotheses import pair_codes
 from deformap.methods import get_method, method_names
 from deformap.methods.robust import robust
 from deformap.methods.robust_loops import DescriptorDistances, gate, guided_pairs, loop_residuals_sq
+from deformap.methods.robust_rank import outweighed, plausible, violated
 from deformap.methods.robust_support import greedy_clique, spectral_order
 from deformap.odometry import OdometryNoise
 from deformap.testing.correspondences import from_pairs
@@ -148,10 +151,52 @@ def test_guided_pairs_by_hand():
     assert guided_pairs(mq, mq, dist, 1.5, -1.0).shape == (0, 2)  # every distance above the bound
 
 
+def _hyp(loops, shift_m: float = 0.0, length: int = 60):
+    """A stand-in hypothesis on the straight road: the reference shifted by ``shift_m`` along it."""
+    mq = np.column_stack([np.arange(float(length)), np.zeros(length), np.zeros(length)])
+    mr = mq.copy()
+    mr[:, 0] -= shift_m
+    return SimpleNamespace(constraints=np.asarray(loops, dtype=np.int64).reshape(-1, 2), merged_query=mq,
+                           merged_reference=mr)
+
+
+def test_evidence_test_by_hand():
+    assert violated(np.array([[0, 0], [5, 25]]), _hyp([]).merged_query, _hyp([]).merged_reference, 10.0) == 1
+    assert outweighed(0, 10, 0.05) and not outweighed(9, 10, 0.05) and not outweighed(0, 0, 0.05)
+    true = _hyp([[i, i] for i in range(0, 60, 2)])          # 30 loops, the road as it is
+    alias = _hyp([[i, i + 20] for i in range(0, 40, 3)], 20.0)  # 14 loops, reference 20 m off
+    same = _hyp([[i, i] for i in range(1, 50, 4)])          # 13 loops of the same answer
+    even = _hyp([[i, i + 20] for i in range(0, 40, 1)][:29], 20.0)  # 29 loops against 30
+    # The alias contradicts the best on all its loops and is contradicted on all of the best's.
+    assert plausible([true, alias], 0.05, 10.0) == [0]
+    # A second hypothesis of the same answer, and an even split of the evidence, are both kept.
+    assert plausible([true, same, even], 0.05, 10.0) == [0, 1, 2]
+    assert plausible([true, alias], 0.0, 10.0) == [0, 1]
+
+
+def test_augmentation_bound_reads_l2_distances_not_order_scores():
+    # A front-end whose distances are order scores (the sequence front-end's window means, here
+    # negative) keeps the plain L2 in l2_distances: robust must give the same answer as with L2.
+    query, reference = _road_pair()
+    grid = DescriptorDistances(query, reference).grid
+    pairs = [[10, 10], [20, 20], [30, 29]]
+    plain = from_pairs(pairs, [grid[q, r] for q, r in pairs], seeds=3)
+    scored = SimpleNamespace(pairs=plain.pairs, distances=plain.distances - 100.0, seeds=plain.seeds,
+                             seed_distances=plain.seed_distances - 100.0, l2_distances=plain.distances)
+    a, b = robust(query, reference, plain), robust(query, reference, scored)
+    assert [_constraint_set(h) for h in a] == [_constraint_set(h) for h in b]
+    # Reading the scores as L2 would reject every guided pair (all distances above a negative bound).
+    wrong = SimpleNamespace(pairs=plain.pairs, distances=scored.distances, seeds=plain.seeds,
+                            seed_distances=scored.seed_distances)
+    assert len(a[0].constraints) > 3
+    assert len(robust(query, reference, wrong)[0].constraints) <= 3
+
+
 @pytest.mark.parametrize("field,value", [
     ("robust_augment_rounds", -1), ("robust_neighbourhood_cap", 0), ("robust_augment_quantile", 0.0),
     ("robust_augment_radius_m", 0.0), ("robust_loop_sigma_xy_m", -1.0), ("robust_score", "best"),
-    ("robust_min_score_ratio", 1.5), ("robust_consistency", "yes"),
+    ("robust_min_score_ratio", 1.5), ("robust_consistency", "yes"), ("robust_evidence_alpha", 1.0),
+    ("robust_evidence_alpha", -0.1),
 ])
 def test_config_rejects_bad_robust_fields(field, value):
     with pytest.raises(ConfigError, match=field):

@@ -172,6 +172,10 @@ class Config:
     """Rank each constraint set once (a second seed that reaches the same set adds nothing)."""
     robust_min_score_ratio: float = 0.5
     """Drop hypotheses scoring below this fraction (0 <= f <= 1) of the best one's score."""
+    robust_evidence_alpha: float = 0.05
+    """Drop a hypothesis that a better-ranked kept one outweighs on the loops where the two
+    disagree (one-sided sign test at this level, 0 <= alpha < 1; 0: off;
+    deformap.methods.robust_rank)."""
     # --- multi-session merge (deformap merge, docs/merge.md) ---
     merge_min_loops: int = 30
     """A pair of sessions is accepted only with at least this many loops that pass the chi-square
@@ -315,6 +319,9 @@ class Config:
         if not (isinstance(self.robust_min_score_ratio, (int, float)) and 0 <= self.robust_min_score_ratio <= 1):
             raise ConfigError(f"config field 'robust_min_score_ratio': must be a number in [0, 1], "
                               f"got {self.robust_min_score_ratio!r}")
+        alpha = self.robust_evidence_alpha
+        if not (isinstance(alpha, (int, float)) and not isinstance(alpha, bool) and 0 <= alpha < 1):
+            raise ConfigError(f"config field 'robust_evidence_alpha': must be a number in [0, 1), got {alpha!r}")
 
     def odometry_noise(self) -> OdometryNoise:
         """The odometry noise model (docs/design.md, "Benchmark") these parameters describe."""

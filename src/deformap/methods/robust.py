@@ -19,7 +19,9 @@ and its score (pairs of C within D, which bending onto a false loop raises). For
 4. **Score** (``robust_score``): the loops the hypothesis holds after the gate, i.e. how much of
    the overlap agrees with it under the odometry; hypotheses are ranked by it, each constraint set
    once (``robust_distinct``), and those far below the best are dropped
-   (``robust_min_score_ratio``).
+   (``robust_min_score_ratio``); a hypothesis that a better one outweighs on the loops where
+   the two disagree is not a plausible alternative and is dropped (``robust_evidence_alpha``,
+   :mod:`deformap.methods.robust_rank`).
 
 The loop model of the test and the solves can be set apart from the paper's
 (``robust_loop_sigma_xy_m``, ``robust_loop_sigma_theta_rad``). Every ingredient is a config field
@@ -43,6 +45,7 @@ from deformap.maps import Map
 from deformap.methods.registry import register_method
 from deformap.methods.result import RankedHypotheses
 from deformap.methods.robust_loops import DescriptorDistances, gate, guided_pairs
+from deformap.methods.robust_rank import plausible
 from deformap.methods.robust_support import seed_support
 from deformap.methods.run_state import CheckedCorrespondences
 from deformap.posegraph import MergedPoseGraph
@@ -96,14 +99,17 @@ class _Task:
         missing = ~np.isin(pair_codes(c.seeds, len(reference)), codes)
         self.c_size = c.pairs.shape[0]
         self.pairs = np.vstack([c.pairs, c.seeds[missing]]).astype(np.int64)
-        self.distances = np.concatenate([c.distances, c.seed_distances[missing]])
         self.codes = pair_codes(self.pairs, len(reference))
         self.chains = (chain_covariance(query), chain_covariance(reference))
         self.bound = threshold(self.model)
         self.graph = MergedPoseGraph(query, reference, self.model)
         self.descriptors = DescriptorDistances(query, reference)
-        self.max_descriptor_distance = (float(np.quantile(self.distances, config.robust_augment_quantile))
-                                        if self.distances.size else 0.0)
+        # The augmentation's bound is in descriptor units: C's plain L2 distances, not the order
+        # scores of a front-end such as ``sequence`` (window means, contrast-normalised).
+        l2 = getattr(retrieval, "l2_distances", None)
+        l2 = c.distances if l2 is None else np.asarray(l2, dtype=np.float64).reshape(-1)
+        self.max_descriptor_distance = (float(np.quantile(l2, config.robust_augment_quantile))
+                                        if l2.size else 0.0)
 
     def seed_index(self, seed: NDArray[np.int64]) -> int:
         code = int(seed[0]) * len(self.reference) + int(seed[1])
@@ -195,6 +201,7 @@ def robust(query: Map, reference: Map, retrieval: CorrespondenceSet, config: Con
     best = max((s for s, _ in made), default=0)
     kept = [(s, h) for s, h in made if s >= config.robust_min_score_ratio * best]
     ranked = [h for _, h in sorted(kept, key=lambda sh: (-sh[0], sh[1].index))]
+    ranked = [ranked[i] for i in plausible(ranked, config.robust_evidence_alpha, config.match_radius_m)]
     return RankedHypotheses(method="robust", hypotheses=tuple(ranked), solves=task.graph.solves,
                             solve_seconds=task.graph.solve_seconds, seconds=time.perf_counter() - started)
 
