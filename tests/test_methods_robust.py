@@ -16,7 +16,7 @@ from deformap.methods import get_method, method_names
 from deformap.methods.robust import robust
 from deformap.methods.robust_loops import DescriptorDistances, gate, guided_pairs, loop_residuals_sq
 from deformap.methods.robust_rank import outweighed, plausible, violated
-from deformap.methods.robust_support import greedy_clique, spectral_order
+from deformap.methods.robust_support import SupportTests, greedy_clique, seed_support, spectral_order
 from deformap.odometry import OdometryNoise
 from deformap.testing.correspondences import from_pairs
 from deformap.testing.maps import straight_road_map
@@ -149,6 +149,25 @@ def test_guided_pairs_by_hand():
     got = guided_pairs(mq, mq, dist, 1.5, 1e9)
     assert got.tolist() == [[i, i] for i in range(5)]  # the nearest descriptor is the same place
     assert guided_pairs(mq, mq, dist, 1.5, -1.0).shape == (0, 2)  # every distance above the bound
+
+
+def test_shared_support_tests_give_the_per_seed_results():
+    # The task-level cache of pairwise tests must not change any seed's support.
+    from deformap.consistency import chain_covariance, consistency_matrix
+
+    noise = OdometryNoise(translation_noise=0.02, rotation_noise_per_m=0.002, rotation_noise_fraction=0.01)
+    query, reference = _road_pair(noise)
+    rng = np.random.default_rng(3)
+    pairs = np.vstack([[[i, i] for i in range(0, 60, 3)], rng.integers(0, 60, size=(15, 2))]).astype(np.int64)
+    chains = (chain_covariance(query), chain_covariance(reference))
+    config = Config(loop_sigma_xy_m=1.0)
+    tests = SupportTests(chains, pairs, config)
+    for seed_index in range(0, pairs.shape[0], 4):
+        fresh = seed_support(query, reference, chains, pairs, seed_index, config, 12)
+        shared = seed_support(query, reference, chains, pairs, seed_index, config, 12, tests)
+        assert np.array_equal(fresh, shared)
+    near = np.arange(0, pairs.shape[0], 2)
+    assert np.array_equal(tests.matrix(near), consistency_matrix(query, reference, pairs[near], config))
 
 
 def _hyp(loops, shift_m: float = 0.0, length: int = 60):

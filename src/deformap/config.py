@@ -165,6 +165,9 @@ class Config:
     """Solver of the robust method's graphs ("gtsam" or "chain", as ``solver``): its graphs hold
     hundreds of loops, where the chain solver's dense reduced system (cubic in loop endpoints) is
     slower than gtsam's sparse elimination (docs/robust.md)."""
+    robust_max_iterations: int | None = None
+    """Gauss-Newton iterations of one robust solve before it counts as failed (the hypothesis
+    keeps its previous solution); None: solver_max_iterations."""
     robust_score: str = "loops"
     """Ranking of robust hypotheses: "loops" (loops held after the gate), "support" (pairs of C
     among them) or "paper" (pairs of C within D in the merged map)."""
@@ -311,6 +314,9 @@ class Config:
             value = getattr(self, name)
             if value is not None and not (isinstance(value, (int, float)) and value > 0):
                 raise ConfigError(f"config field '{name}': must be a positive number or null, got {value!r}")
+        it = self.robust_max_iterations
+        if it is not None and (not isinstance(it, int) or isinstance(it, bool) or it < 1):
+            raise ConfigError(f"config field 'robust_max_iterations': must be an integer >= 1 or null, got {it!r}")
         if self.robust_solver not in ("gtsam", "chain"):
             raise ConfigError(f"config field 'robust_solver': must be 'gtsam' or 'chain', got {self.robust_solver!r}")
         if self.robust_score not in ("loops", "support", "paper"):

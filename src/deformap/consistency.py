@@ -269,3 +269,20 @@ def consistency_matrix(query: Map, reference: Map, pairs: ArrayLike, config: Con
         out[i[ok], j[ok]] = True
         out[j[ok], i[ok]] = True
     return out
+
+
+class PairTests:
+    """The pairwise test on index pairs of one fixed correspondence set, for callers that test
+    many overlapping subsets of it (the per-correspondence quantities are gathered once).
+
+    ``mahalanobis_sq(i, j)`` equals :func:`pairwise_mahalanobis_sq` of ``pairs[i]`` against
+    ``pairs[j]``, and for ``i < j`` the entry :func:`consistency_matrix` tests.
+    """
+
+    def __init__(self, query: ChainCovariance, reference: ChainCovariance, pairs: ArrayLike, config: Config) -> None:
+        self.pairs = _pairs("pairs", pairs, len(query), len(reference))
+        self._per = _PerCorrespondence.gather(query, reference, self.pairs, loop_covariance(config))
+
+    def mahalanobis_sq(self, i: ArrayLike, j: ArrayLike) -> NDArray[np.float64]:
+        """(m,) squared norms of the cycles of ``pairs[i]`` (as (q1, r1)) with ``pairs[j]``."""
+        return _mahalanobis_sq_indexed(self._per, np.asarray(i, dtype=np.int64), np.asarray(j, dtype=np.int64))

@@ -46,7 +46,7 @@ from deformap.methods.registry import register_method
 from deformap.methods.result import RankedHypotheses
 from deformap.methods.robust_loops import DescriptorDistances, gate, guided_pairs
 from deformap.methods.robust_rank import plausible
-from deformap.methods.robust_support import seed_support
+from deformap.methods.robust_support import SupportTests, seed_support
 from deformap.methods.run_state import CheckedCorrespondences
 from deformap.posegraph import MergedPoseGraph
 
@@ -62,6 +62,8 @@ def loop_model(config: Config) -> Config:
         changes["loop_sigma_xy_m"] = float(config.robust_loop_sigma_xy_m)
     if config.robust_loop_sigma_theta_rad is not None:
         changes["loop_sigma_theta_rad"] = float(config.robust_loop_sigma_theta_rad)
+    if config.robust_max_iterations is not None:
+        changes["solver_max_iterations"] = int(config.robust_max_iterations)
     return config.replace(**changes)
 
 
@@ -101,6 +103,7 @@ class _Task:
         self.pairs = np.vstack([c.pairs, c.seeds[missing]]).astype(np.int64)
         self.codes = pair_codes(self.pairs, len(reference))
         self.chains = (chain_covariance(query), chain_covariance(reference))
+        self.tests = SupportTests(self.chains, self.pairs, self.model) if config.robust_consistency else None
         self.bound = threshold(self.model)
         self.graph = MergedPoseGraph(query, reference, self.model)
         self.descriptors = DescriptorDistances(query, reference)
@@ -119,7 +122,7 @@ class _Task:
         """Indices into :attr:`pairs` of the seed's loops before solving."""
         if self.config.robust_consistency:
             return seed_support(self.query, self.reference, self.chains, self.pairs, seed_index, self.model,
-                                self.config.robust_neighbourhood_cap)
+                                self.config.robust_neighbourhood_cap, self.tests)
         within = scoring.consistent(rigid.merged_query, rigid.merged_reference, self.pairs, self.config.match_radius_m)
         within[seed_index] = True
         return np.flatnonzero(within)
@@ -129,7 +132,7 @@ class _Task:
         cfg, graph = self.config, self.graph
         initial = state.values if state.values is not None else graph.values_from_poses(
             state.merged_query, state.merged_reference)
-        for _ in range(GATE_ROUNDS + 1):
+        for _ in range(int(cfg.extra.get("gate_rounds", GATE_ROUNDS)) + 1):
             outcome = graph.solve(loops, initial)
             if outcome.values is None:
                 return state

@@ -22,11 +22,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from deformap.config import Config
-from deformap.consistency import ChainCovariance, consistency_matrix, pairwise_mahalanobis_sq, threshold
+from deformap.consistency import BLOCK_PAIRS, ChainCovariance, PairTests, consistency_matrix, pairwise_mahalanobis_sq, threshold
 from deformap.maps import Map
 
 POWER_ITERATIONS = 100
 """Cap on the power iterations of the spectral ordering (it converges in tens on our graphs)."""
+CACHE_MAX_PAIRS = 6_000
+"""Largest C whose pairwise test results are kept between the seeds of one task (an (n, n)
+boolean matrix twice over: 72 MB at this size); a larger C is tested afresh per seed."""
 POWER_TOL = 1e-10
 """Stop the power iteration when no entry of the unit eigenvector estimate moves more than this."""
 
@@ -65,6 +68,47 @@ def greedy_clique(adjacency: NDArray[np.bool_], order: NDArray[np.int64], first:
     return np.array(sorted(chosen), dtype=np.int64)
 
 
+class SupportTests:
+    """The pairwise tests of one task's C, shared by its seeds: each unordered pair is tested at
+    most once per task (the seeds' neighbourhoods overlap where they agree), with the same result
+    :func:`deformap.consistency.consistency_matrix` gives."""
+
+    def __init__(self, chains: tuple[ChainCovariance, ChainCovariance], pairs: NDArray[np.int64], config: Config) -> None:
+        self.tests = PairTests(chains[0], chains[1], pairs, config)
+        self.bound = threshold(config)
+        n = pairs.shape[0]
+        self._known = np.zeros((n, n), dtype=bool) if n <= CACHE_MAX_PAIRS else None
+        self._ok = np.zeros((n, n), dtype=bool) if n <= CACHE_MAX_PAIRS else None
+
+    def with_seed(self, seed_index: int) -> NDArray[np.float64]:
+        """(n,) squared cycle norm of the seed with every pair of C (the seed as (q1, r1))."""
+        n = self.tests.pairs.shape[0]
+        return self.tests.mahalanobis_sq(np.full(n, seed_index), np.arange(n))
+
+    def matrix(self, near: NDArray[np.int64]) -> NDArray[np.bool_]:
+        """(m, m) consistency matrix of the pairs ``near`` (sorted indices into C)."""
+        m = near.size
+        rows, cols = np.triu_indices(m, k=1)
+        gi, gj = near[rows], near[cols]
+        if self._known is None or self._ok is None:
+            ok = np.empty(rows.size, dtype=bool)
+            for start in range(0, rows.size, BLOCK_PAIRS):
+                sl = slice(start, start + BLOCK_PAIRS)
+                ok[sl] = self.tests.mahalanobis_sq(gi[sl], gj[sl]) <= self.bound
+        else:
+            todo = ~self._known[gi, gj]
+            ti, tj = gi[todo], gj[todo]
+            for start in range(0, ti.size, BLOCK_PAIRS):
+                a, b = ti[start : start + BLOCK_PAIRS], tj[start : start + BLOCK_PAIRS]
+                self._ok[a, b] = self.tests.mahalanobis_sq(a, b) <= self.bound
+                self._known[a, b] = True
+            ok = self._ok[gi, gj]
+        out = np.eye(m, dtype=bool)
+        out[rows[ok], cols[ok]] = True
+        out[cols[ok], rows[ok]] = True
+        return out
+
+
 def seed_support(
     query: Map,
     reference: Map,
@@ -73,6 +117,7 @@ def seed_support(
     seed_index: int,
     config: Config,
     cap: int,
+    tests: SupportTests | None = None,
 ) -> NDArray[np.int64]:
     """Indices into ``pairs`` (C) of a pairwise-consistent set holding ``pairs[seed_index]``, sorted.
 
@@ -83,15 +128,20 @@ def seed_support(
         seed_index: the seed's index into ``pairs``.
         config: the loop model and ``pcm_probability`` of the test.
         cap: most pairs in the seed's neighbourhood (the ``cap`` smallest cycle errors).
+        tests: the task's :class:`SupportTests` of ``pairs`` (same results, each pair tested once
+            per task); None: tested here.
     """
     n = pairs.shape[0]
     seed = pairs[seed_index]
-    d2 = pairwise_mahalanobis_sq(chains[0], chains[1], np.repeat(seed[None, :], n, axis=0), pairs, config)
+    if tests is not None:
+        d2 = tests.with_seed(seed_index)
+    else:
+        d2 = pairwise_mahalanobis_sq(chains[0], chains[1], np.repeat(seed[None, :], n, axis=0), pairs, config)
     d2[seed_index] = 0.0  # the seed's cycle with itself is the identity
     near = np.flatnonzero(d2 <= threshold(config))
     if near.size > cap:
         near = near[np.argsort(d2[near], kind="stable")[:cap]]
     near = np.sort(near)
-    adjacency = consistency_matrix(query, reference, pairs[near], config)
+    adjacency = tests.matrix(near) if tests is not None else consistency_matrix(query, reference, pairs[near], config)
     first = int(np.flatnonzero(near == seed_index)[0])
     return near[greedy_clique(adjacency, spectral_order(adjacency), first)]
