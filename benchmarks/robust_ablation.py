@@ -1,10 +1,11 @@
 """Ablation of the robust method: each ingredient switched off in turn, on a built benchmark.
 
 For every task of a benchmark built by ``deformap bench --build DIR``, retrieval runs once (the
-manifest's front-end, or the one ``--retrieval`` names) and the robust method runs once per
-variant (a few config fields changed); each variant's top-X F-measure means per scenario and
-its median seconds per task (process CPU time of the method alone, retrieval excluded: one core)
-are printed as a table and written as JSON.
+front-end robust runs on, ``robust_retrieval`` of the manifest's config, or the one
+``--retrieval`` names) and the robust method runs once per variant (a few config fields
+changed); each variant's top-X F-measure means per scenario and its median seconds per task
+(process CPU time of the method alone, retrieval excluded: one core) are printed as a table and
+written as JSON.
 
     PYTHONPATH=src python benchmarks/robust_ablation.py out/bench-s1 [--variants full,no-augment]
         [--retrieval paper|exact|sequence|...] [--tasks N] [--out FILE] [--compare DIR]
@@ -31,7 +32,7 @@ from deformap.config import RETRIEVAL_FRONT_ENDS, Config
 from deformap.evaluation import top_x_means
 from deformap.experiment.build import load_manifest
 from deformap.io.map import read_map
-from deformap.methods.robust import robust
+from deformap.methods.robust import robust, robust_front_end
 from deformap.retrieval import retrieve
 
 VARIANTS: dict[str, dict[str, Any]] = {
@@ -46,6 +47,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "no-evidence-test": {"robust_evidence_alpha": 0.0},
     "no-alternative-cut": {"robust_min_score_ratio": 0.0, "robust_evidence_alpha": 0.0},
     "loop-3m": {"robust_loop_sigma_xy_m": 3.0},
+    "iterations-100": {"robust_max_iterations": None},
 }
 """Each variant: the config fields it changes from the manifest's config."""
 
@@ -53,8 +55,8 @@ VARIANTS: dict[str, dict[str, Any]] = {
 def run(bench: Path, variants: list[str], limit: int | None, front_end: str | None = None) -> dict[str, Any]:
     manifest = load_manifest(bench)
     base = Config.from_dict(manifest.get("config", {}))
-    if front_end is not None:
-        base = base.replace(retrieval=front_end)
+    # Retrieval as the benchmark runs robust: its own front-end (robust_retrieval), unless named.
+    base = base.replace(retrieval=front_end if front_end is not None else robust_front_end(base))
     rows: dict[str, list[dict[str, Any]]] = {v: [] for v in variants}
     configs = {v: base.replace(**VARIANTS[v]) for v in variants}
     for n, task in enumerate(manifest["tasks"]):
@@ -125,7 +127,7 @@ def main() -> None:
     parser.add_argument("bench", type=Path, help="a benchmark folder from `deformap bench --build`")
     parser.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated variant names")
     parser.add_argument("--retrieval", default=None, choices=RETRIEVAL_FRONT_ENDS,
-                        help="front-end of every task's retrieval (default: the manifest config's)")
+                        help="front-end of every task's retrieval (default: robust's own, robust_retrieval)")
     parser.add_argument("--tasks", type=int, default=None, help="only the first N tasks of the manifest")
     parser.add_argument("--compare", type=Path, default=None,
                         help="a `bench --run` folder of the same build whose task files hold other methods")

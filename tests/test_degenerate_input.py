@@ -95,7 +95,8 @@ def test_identical_descriptors_are_bad_input(files, tmp_path, capsys, command) -
 def test_a_cap_that_drops_every_bucket_is_reported(files, tmp_path, capsys, command) -> None:
     d, _ = files
     cfg = tmp_path / "cap0.json"
-    cfg.write_text(json.dumps({**SMALL.to_dict(), "bucket_cap": 0}))
+    # The cap is the paper's hash front-end's: robust (match's default) runs on it too here.
+    cfg.write_text(json.dumps({**SMALL.to_dict(), "bucket_cap": 0, "robust_retrieval": None}))
     out_opt = ["-o", tmp_path / "m.json"] if command == "match" else ["--json", tmp_path / "m.json"]
     code, err = _run([command, d / "q.npz", d / "r.npz", "--config", cfg, *out_opt], capsys)
     assert code == 0, err

@@ -40,6 +40,27 @@ def test_registered_after_the_paper_methods():
     assert get_method("robust").function is robust
 
 
+def test_robust_runs_on_its_own_front_end_and_robust_configured_on_the_configured_one():
+    config = Config()
+    assert config.robust_retrieval == "sequence" and config.retrieval == "paper"
+    assert get_method("robust").front_end(config) == "sequence"
+    assert get_method("robust-configured").front_end(config) == "paper"
+    assert get_method("robust").front_end(config.replace(robust_retrieval=None)) == "paper"
+    assert get_method("multiple").front_end(config) == "paper"
+
+
+def test_match_retrieves_with_the_methods_front_end():
+    from deformap.matching import match
+    from deformap.testing.roads import road_pair
+
+    pair = road_pair(120.0, descriptor_dim=64, seed=4)
+    query, reference = pair.query, pair.reference
+    config = Config(seeds=3, pca_dim=16, code_bits=12)
+    assert match(query, reference, "robust", config).retrieval.front_end == "sequence"
+    outcome = match(query, reference, "robust-configured", config)
+    assert outcome.retrieval.front_end == "paper" and outcome.ranked.method == "robust-configured"
+
+
 def test_false_candidate_of_equal_descriptor_distance_rejected_true_one_kept():
     # Seed (10, 10) is true. Candidates (40, 40) (true) and (40, 33) (false: 7 m off along the
     # road, so within D of the seed's rigid alignment) have the same descriptor distance; only
@@ -215,7 +236,7 @@ def test_augmentation_bound_reads_l2_distances_not_order_scores():
     ("robust_augment_rounds", -1), ("robust_neighbourhood_cap", 0), ("robust_augment_quantile", 0.0),
     ("robust_augment_radius_m", 0.0), ("robust_loop_sigma_xy_m", -1.0), ("robust_score", "best"),
     ("robust_min_score_ratio", 1.5), ("robust_consistency", "yes"), ("robust_evidence_alpha", 1.0),
-    ("robust_evidence_alpha", -0.1),
+    ("robust_evidence_alpha", -0.1), ("robust_retrieval", "hash"), ("robust_max_iterations", 0),
 ])
 def test_config_rejects_bad_robust_fields(field, value):
     with pytest.raises(ConfigError, match=field):

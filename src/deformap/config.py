@@ -165,13 +165,19 @@ class Config:
     1 m: the value the robust method was tuned with on the seed-1 builds (docs/robust.md)."""
     robust_loop_sigma_theta_rad: float | None = None
     """Loop heading sigma (radians) of the robust method; None: loop_sigma_theta_rad."""
+    robust_retrieval: str | None = "sequence"
+    """Retrieval front-end of the robust method (one of RETRIEVAL_FRONT_ENDS; None: the configured
+    ``retrieval``, as the paper's methods). "sequence": the best by F@1 for robust on the seed-1
+    synthetic and Nordland builds (docs/robust.md); ``robust-configured`` runs it on ``retrieval``."""
     robust_solver: str = "gtsam"
     """Solver of the robust method's graphs ("gtsam" or "chain", as ``solver``): its graphs hold
     hundreds of loops, where the chain solver's dense reduced system (cubic in loop endpoints) is
     slower than gtsam's sparse elimination (docs/robust.md)."""
-    robust_max_iterations: int | None = None
+    robust_max_iterations: int | None = 15
     """Gauss-Newton iterations of one robust solve before it counts as failed (the hypothesis
-    keeps its previous solution); None: solver_max_iterations."""
+    keeps its previous solution); None: solver_max_iterations. A solve that needs more fights
+    false loops: on the seed-1 Nordland build 15 gave F@1 .915 / .888 at half the time of 100
+    (.846 / .888); docs/robust.md."""
     robust_score: str = "loops"
     """Ranking of robust hypotheses: "loops" (loops held after the gate), "support" (pairs of C
     among them) or "paper" (pairs of C within D in the merged map)."""
@@ -321,6 +327,9 @@ class Config:
         it = self.robust_max_iterations
         if it is not None and (not isinstance(it, int) or isinstance(it, bool) or it < 1):
             raise ConfigError(f"config field 'robust_max_iterations': must be an integer >= 1 or null, got {it!r}")
+        if self.robust_retrieval is not None and self.robust_retrieval not in RETRIEVAL_FRONT_ENDS:
+            raise ConfigError(f"config field 'robust_retrieval': must be null or one of "
+                              f"{', '.join(RETRIEVAL_FRONT_ENDS)}, got {self.robust_retrieval!r}")
         if self.robust_solver not in ("gtsam", "chain"):
             raise ConfigError(f"config field 'robust_solver': must be 'gtsam' or 'chain', got {self.robust_solver!r}")
         if self.robust_score not in ("loops", "support", "paper"):

@@ -10,7 +10,7 @@ from typing import Any
 
 from deformap.config import Config
 from deformap.maps import Map
-from deformap.methods import RankedHypotheses, run_method
+from deformap.methods import RankedHypotheses, get_method, run_method
 from deformap.retrieval import RetrievalResult, retrieve
 
 
@@ -24,9 +24,12 @@ class MatchOutcome:
 
 def match(query: Map, reference: Map, method: str = "robust", config: Config | None = None,
           brute_force: bool | None = None) -> MatchOutcome:
-    """Retrieve image correspondences (docs/design.md, "Retrieval") and rank hypotheses with ``method``."""
+    """Retrieve image correspondences (docs/design.md, "Retrieval") with the front-end ``method``
+    runs on (:attr:`deformap.methods.MethodSpec.front_end`: the configured ``retrieval`` for all
+    but ``robust``, which takes ``robust_retrieval``) and rank hypotheses with ``method``."""
     config = config or Config()
-    retrieval = retrieve(query, reference, config, brute_force=brute_force)
+    front_end = get_method(method).front_end(config)
+    retrieval = retrieve(query, reference, config.replace(retrieval=front_end), brute_force=brute_force)
     return MatchOutcome(retrieval=retrieval, ranked=run_method(method, query, reference, retrieval, config))
 
 

@@ -38,7 +38,7 @@ def register(cli: click.Group) -> None:
         config = load_config(config_file)
         q, r = load_map_pair(query, reference)
         if brute_force:  # recorded in the output's config, so the run can be reproduced from it
-            config = config.replace(retrieval="exact")
+            config = config.replace(retrieval="exact", robust_retrieval=None)  # every method on exact
         outcome = match(q, r, method, config)
         ranked = outcome.ranked
         print_warnings(retrieval_warnings(outcome.retrieval, config))

@@ -31,6 +31,7 @@ random draws; ties go to seed order.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 
@@ -50,8 +51,9 @@ from deformap.methods.robust_support import SupportTests, seed_support
 from deformap.methods.run_state import CheckedCorrespondences
 from deformap.posegraph import MergedPoseGraph
 
-GATE_ROUNDS = 3
-"""Most re-solves of the residual gate after one solve (each drops every loop over the bound)."""
+GATE_ROUNDS = 1
+"""Most re-solves of the residual gate after one solve (each drops every loop over the bound).
+3 gave the same F on the seed-1 Nordland build (exact retrieval) at more solves (docs/robust.md)."""
 
 
 def loop_model(config: Config) -> Config:
@@ -132,7 +134,7 @@ class _Task:
         cfg, graph = self.config, self.graph
         initial = state.values if state.values is not None else graph.values_from_poses(
             state.merged_query, state.merged_reference)
-        for _ in range(int(cfg.extra.get("gate_rounds", GATE_ROUNDS)) + 1):
+        for _ in range(GATE_ROUNDS + 1):
             outcome = graph.solve(loops, initial)
             if outcome.values is None:
                 return state
@@ -176,8 +178,14 @@ class _Task:
                                          self.config.match_radius_m)
 
 
+def robust_front_end(config: Config) -> str:
+    """The retrieval front-end ``robust`` runs on: ``robust_retrieval``, else the configured one."""
+    return config.robust_retrieval if config.robust_retrieval is not None else config.retrieval
+
+
 @register_method("robust", "consistent loops per seed (PCM test), residual gate and guided augmentation; "
-                           "ranked by the loops each hypothesis holds (deformap's own method)")
+                           "ranked by the loops each hypothesis holds, on its own front-end robust_retrieval "
+                           "(deformap's own method)", front_end=robust_front_end)
 def robust(query: Map, reference: Map, retrieval: CorrespondenceSet, config: Config | None = None) -> RankedHypotheses:
     """Rank hypotheses grown from each seed with pairwise-consistent loops (module docstring)."""
     config = config or Config()
@@ -220,3 +228,11 @@ def _hypothesis(index: int, rigid: Hypothesis, state: _State, task: _Task) -> Hy
         origin=CHILD if state.solved else SEED, generation=1 if state.solved else 0,
         solve_iterations=state.iterations, solve_seconds=state.seconds,
     )
+
+
+@register_method("robust-configured", "the robust method on the configured retrieval front-end (the one the "
+                                      "paper's methods use) instead of its own robust_retrieval")
+def robust_configured(query: Map, reference: Map, retrieval: CorrespondenceSet,
+                      config: Config | None = None) -> RankedHypotheses:
+    """:func:`robust` on the correspondences of the configured front-end (the benchmark runs both)."""
+    return dataclasses.replace(robust(query, reference, retrieval, config), method="robust-configured")
