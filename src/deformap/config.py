@@ -169,10 +169,10 @@ class Config:
     """Retrieval front-end of the robust method (one of RETRIEVAL_FRONT_ENDS; None: the configured
     ``retrieval``, as the paper's methods). "sequence": the best by F@1 for robust on the seed-1
     synthetic and Nordland builds (docs/robust.md); ``robust-configured`` runs it on ``retrieval``."""
-    robust_solver: str = "gtsam"
-    """Solver of the robust method's graphs ("gtsam" or "chain", as ``solver``): its graphs hold
-    hundreds of loops, where the chain solver's dense reduced system (cubic in loop endpoints) is
-    slower than gtsam's sparse elimination (docs/robust.md)."""
+    robust_solver: str = "chain"
+    """Solver of the robust method's graphs ("gtsam" or "chain", as ``solver``). The chain solver
+    (sparse since this round) gave the same F as gtsam on the seed-1 synthetic and Nordland
+    builds in about 0.6 of the time (docs/robust.md)."""
     robust_max_iterations: int | None = 15
     """Gauss-Newton iterations of one robust solve before it counts as failed (the hypothesis
     keeps its previous solution); None: solver_max_iterations. A solve that needs more fights
