@@ -19,7 +19,9 @@ and its score (pairs of C within D, which bending onto a false loop raises). For
 4. **Score** (``robust_score``): the loops the hypothesis holds after the gate, i.e. how much of
    the overlap agrees with it under the odometry; hypotheses are ranked by it, each constraint set
    once (``robust_distinct``), and those far below the best are dropped
-   (``robust_min_score_ratio``).
+   (``robust_min_score_ratio``); a hypothesis that a better one outweighs on the loops where
+   the two disagree is not a plausible alternative and is dropped (``robust_evidence_alpha``,
+   :mod:`deformap.methods.robust_rank`).
 
 The loop model of the test and the solves can be set apart from the paper's
 (``robust_loop_sigma_xy_m``, ``robust_loop_sigma_theta_rad``). Every ingredient is a config field
@@ -29,6 +31,7 @@ random draws; ties go to seed order.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 
@@ -43,12 +46,14 @@ from deformap.maps import Map
 from deformap.methods.registry import register_method
 from deformap.methods.result import RankedHypotheses
 from deformap.methods.robust_loops import DescriptorDistances, gate, guided_pairs
-from deformap.methods.robust_support import seed_support
+from deformap.methods.robust_rank import plausible
+from deformap.methods.robust_support import SupportTests, seed_support
 from deformap.methods.run_state import CheckedCorrespondences
 from deformap.posegraph import MergedPoseGraph
 
-GATE_ROUNDS = 3
-"""Most re-solves of the residual gate after one solve (each drops every loop over the bound)."""
+GATE_ROUNDS = 1
+"""Most re-solves of the residual gate after one solve (each drops every loop over the bound).
+3 gave the same F on the seed-1 Nordland build (exact retrieval) at more solves (docs/robust.md)."""
 
 
 def loop_model(config: Config) -> Config:
@@ -59,6 +64,8 @@ def loop_model(config: Config) -> Config:
         changes["loop_sigma_xy_m"] = float(config.robust_loop_sigma_xy_m)
     if config.robust_loop_sigma_theta_rad is not None:
         changes["loop_sigma_theta_rad"] = float(config.robust_loop_sigma_theta_rad)
+    if config.robust_max_iterations is not None:
+        changes["solver_max_iterations"] = int(config.robust_max_iterations)
     return config.replace(**changes)
 
 
@@ -96,14 +103,18 @@ class _Task:
         missing = ~np.isin(pair_codes(c.seeds, len(reference)), codes)
         self.c_size = c.pairs.shape[0]
         self.pairs = np.vstack([c.pairs, c.seeds[missing]]).astype(np.int64)
-        self.distances = np.concatenate([c.distances, c.seed_distances[missing]])
         self.codes = pair_codes(self.pairs, len(reference))
         self.chains = (chain_covariance(query), chain_covariance(reference))
+        self.tests = SupportTests(self.chains, self.pairs, self.model) if config.robust_consistency else None
         self.bound = threshold(self.model)
         self.graph = MergedPoseGraph(query, reference, self.model)
         self.descriptors = DescriptorDistances(query, reference)
-        self.max_descriptor_distance = (float(np.quantile(self.distances, config.robust_augment_quantile))
-                                        if self.distances.size else 0.0)
+        # The augmentation's bound is in descriptor units: C's plain L2 distances, not the order
+        # scores of a front-end such as ``sequence`` (window means, contrast-normalised).
+        l2 = getattr(retrieval, "l2_distances", None)
+        l2 = c.distances if l2 is None else np.asarray(l2, dtype=np.float64).reshape(-1)
+        self.max_descriptor_distance = (float(np.quantile(l2, config.robust_augment_quantile))
+                                        if l2.size else 0.0)
 
     def seed_index(self, seed: NDArray[np.int64]) -> int:
         code = int(seed[0]) * len(self.reference) + int(seed[1])
@@ -113,7 +124,7 @@ class _Task:
         """Indices into :attr:`pairs` of the seed's loops before solving."""
         if self.config.robust_consistency:
             return seed_support(self.query, self.reference, self.chains, self.pairs, seed_index, self.model,
-                                self.config.robust_neighbourhood_cap)
+                                self.config.robust_neighbourhood_cap, self.tests)
         within = scoring.consistent(rigid.merged_query, rigid.merged_reference, self.pairs, self.config.match_radius_m)
         within[seed_index] = True
         return np.flatnonzero(within)
@@ -167,8 +178,14 @@ class _Task:
                                          self.config.match_radius_m)
 
 
+def robust_front_end(config: Config) -> str:
+    """The retrieval front-end ``robust`` runs on: ``robust_retrieval``, else the configured one."""
+    return config.robust_retrieval if config.robust_retrieval is not None else config.retrieval
+
+
 @register_method("robust", "consistent loops per seed (PCM test), residual gate and guided augmentation; "
-                           "ranked by the loops each hypothesis holds (deformap's own method)")
+                           "ranked by the loops each hypothesis holds, on its own front-end robust_retrieval "
+                           "(deformap's own method)", front_end=robust_front_end)
 def robust(query: Map, reference: Map, retrieval: CorrespondenceSet, config: Config | None = None) -> RankedHypotheses:
     """Rank hypotheses grown from each seed with pairwise-consistent loops (module docstring)."""
     config = config or Config()
@@ -195,6 +212,7 @@ def robust(query: Map, reference: Map, retrieval: CorrespondenceSet, config: Con
     best = max((s for s, _ in made), default=0)
     kept = [(s, h) for s, h in made if s >= config.robust_min_score_ratio * best]
     ranked = [h for _, h in sorted(kept, key=lambda sh: (-sh[0], sh[1].index))]
+    ranked = [ranked[i] for i in plausible(ranked, config.robust_evidence_alpha, config.match_radius_m)]
     return RankedHypotheses(method="robust", hypotheses=tuple(ranked), solves=task.graph.solves,
                             solve_seconds=task.graph.solve_seconds, seconds=time.perf_counter() - started)
 
@@ -210,3 +228,11 @@ def _hypothesis(index: int, rigid: Hypothesis, state: _State, task: _Task) -> Hy
         origin=CHILD if state.solved else SEED, generation=1 if state.solved else 0,
         solve_iterations=state.iterations, solve_seconds=state.seconds,
     )
+
+
+@register_method("robust-configured", "the robust method on the configured retrieval front-end (the one the "
+                                      "paper's methods use) instead of its own robust_retrieval")
+def robust_configured(query: Map, reference: Map, retrieval: CorrespondenceSet,
+                      config: Config | None = None) -> RankedHypotheses:
+    """:func:`robust` on the correspondences of the configured front-end (the benchmark runs both)."""
+    return dataclasses.replace(robust(query, reference, retrieval, config), method="robust-configured")
