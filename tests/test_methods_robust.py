@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -13,7 +15,8 @@ from deformap.hypotheses import pair_codes
 from deformap.methods import get_method, method_names
 from deformap.methods.robust import robust
 from deformap.methods.robust_loops import DescriptorDistances, gate, guided_pairs, loop_residuals_sq
-from deformap.methods.robust_support import greedy_clique, spectral_order
+from deformap.methods.robust_rank import outweighed, plausible, violated
+from deformap.methods.robust_support import SupportTests, greedy_clique, seed_support, spectral_order
 from deformap.odometry import OdometryNoise
 from deformap.testing.correspondences import from_pairs
 from deformap.testing.maps import straight_road_map
@@ -35,6 +38,27 @@ def test_registered_after_the_paper_methods():
     assert method_names()[:3] == ("naive", "single", "multiple")
     assert "robust" in method_names()
     assert get_method("robust").function is robust
+
+
+def test_robust_runs_on_its_own_front_end_and_robust_configured_on_the_configured_one():
+    config = Config()
+    assert config.robust_retrieval == "sequence" and config.retrieval == "paper"
+    assert get_method("robust").front_end(config) == "sequence"
+    assert get_method("robust-configured").front_end(config) == "paper"
+    assert get_method("robust").front_end(config.replace(robust_retrieval=None)) == "paper"
+    assert get_method("multiple").front_end(config) == "paper"
+
+
+def test_match_retrieves_with_the_methods_front_end():
+    from deformap.matching import match
+    from deformap.testing.roads import road_pair
+
+    pair = road_pair(120.0, descriptor_dim=64, seed=4)
+    query, reference = pair.query, pair.reference
+    config = Config(seeds=3, pca_dim=16, code_bits=12)
+    assert match(query, reference, "robust", config).retrieval.front_end == "sequence"
+    outcome = match(query, reference, "robust-configured", config)
+    assert outcome.retrieval.front_end == "paper" and outcome.ranked.method == "robust-configured"
 
 
 def test_false_candidate_of_equal_descriptor_distance_rejected_true_one_kept():
@@ -148,10 +172,71 @@ def test_guided_pairs_by_hand():
     assert guided_pairs(mq, mq, dist, 1.5, -1.0).shape == (0, 2)  # every distance above the bound
 
 
+def test_shared_support_tests_give_the_per_seed_results():
+    # The task-level cache of pairwise tests must not change any seed's support.
+    from deformap.consistency import chain_covariance, consistency_matrix
+
+    noise = OdometryNoise(translation_noise=0.02, rotation_noise_per_m=0.002, rotation_noise_fraction=0.01)
+    query, reference = _road_pair(noise)
+    rng = np.random.default_rng(3)
+    pairs = np.vstack([[[i, i] for i in range(0, 60, 3)], rng.integers(0, 60, size=(15, 2))]).astype(np.int64)
+    chains = (chain_covariance(query), chain_covariance(reference))
+    config = Config(loop_sigma_xy_m=1.0)
+    tests = SupportTests(chains, pairs, config)
+    for seed_index in range(0, pairs.shape[0], 4):
+        fresh = seed_support(query, reference, chains, pairs, seed_index, config, 12)
+        shared = seed_support(query, reference, chains, pairs, seed_index, config, 12, tests)
+        assert np.array_equal(fresh, shared)
+    near = np.arange(0, pairs.shape[0], 2)
+    assert np.array_equal(tests.matrix(near), consistency_matrix(query, reference, pairs[near], config))
+
+
+def _hyp(loops, shift_m: float = 0.0, length: int = 60):
+    """A stand-in hypothesis on the straight road: the reference shifted by ``shift_m`` along it."""
+    mq = np.column_stack([np.arange(float(length)), np.zeros(length), np.zeros(length)])
+    mr = mq.copy()
+    mr[:, 0] -= shift_m
+    return SimpleNamespace(constraints=np.asarray(loops, dtype=np.int64).reshape(-1, 2), merged_query=mq,
+                           merged_reference=mr)
+
+
+def test_evidence_test_by_hand():
+    assert violated(np.array([[0, 0], [5, 25]]), _hyp([]).merged_query, _hyp([]).merged_reference, 10.0) == 1
+    assert outweighed(0, 10, 0.05) and not outweighed(9, 10, 0.05) and not outweighed(0, 0, 0.05)
+    true = _hyp([[i, i] for i in range(0, 60, 2)])          # 30 loops, the road as it is
+    alias = _hyp([[i, i + 20] for i in range(0, 40, 3)], 20.0)  # 14 loops, reference 20 m off
+    same = _hyp([[i, i] for i in range(1, 50, 4)])          # 13 loops of the same answer
+    even = _hyp([[i, i + 20] for i in range(0, 40, 1)][:29], 20.0)  # 29 loops against 30
+    # The alias contradicts the best on all its loops and is contradicted on all of the best's.
+    assert plausible([true, alias], 0.05, 10.0) == [0]
+    # A second hypothesis of the same answer, and an even split of the evidence, are both kept.
+    assert plausible([true, same, even], 0.05, 10.0) == [0, 1, 2]
+    assert plausible([true, alias], 0.0, 10.0) == [0, 1]
+
+
+def test_augmentation_bound_reads_l2_distances_not_order_scores():
+    # A front-end whose distances are order scores (the sequence front-end's window means, here
+    # negative) keeps the plain L2 in l2_distances: robust must give the same answer as with L2.
+    query, reference = _road_pair()
+    grid = DescriptorDistances(query, reference).grid
+    pairs = [[10, 10], [20, 20], [30, 29]]
+    plain = from_pairs(pairs, [grid[q, r] for q, r in pairs], seeds=3)
+    scored = SimpleNamespace(pairs=plain.pairs, distances=plain.distances - 100.0, seeds=plain.seeds,
+                             seed_distances=plain.seed_distances - 100.0, l2_distances=plain.distances)
+    a, b = robust(query, reference, plain), robust(query, reference, scored)
+    assert [_constraint_set(h) for h in a] == [_constraint_set(h) for h in b]
+    # Reading the scores as L2 would reject every guided pair (all distances above a negative bound).
+    wrong = SimpleNamespace(pairs=plain.pairs, distances=scored.distances, seeds=plain.seeds,
+                            seed_distances=scored.seed_distances)
+    assert len(a[0].constraints) > 3
+    assert len(robust(query, reference, wrong)[0].constraints) <= 3
+
+
 @pytest.mark.parametrize("field,value", [
     ("robust_augment_rounds", -1), ("robust_neighbourhood_cap", 0), ("robust_augment_quantile", 0.0),
     ("robust_augment_radius_m", 0.0), ("robust_loop_sigma_xy_m", -1.0), ("robust_score", "best"),
-    ("robust_min_score_ratio", 1.5), ("robust_consistency", "yes"),
+    ("robust_min_score_ratio", 1.5), ("robust_consistency", "yes"), ("robust_evidence_alpha", 1.0),
+    ("robust_evidence_alpha", -0.1), ("robust_retrieval", "hash"), ("robust_max_iterations", 0),
 ])
 def test_config_rejects_bad_robust_fields(field, value):
     with pytest.raises(ConfigError, match=field):

@@ -165,10 +165,19 @@ class Config:
     1 m: the value the robust method was tuned with on the seed-1 builds (docs/robust.md)."""
     robust_loop_sigma_theta_rad: float | None = None
     """Loop heading sigma (radians) of the robust method; None: loop_sigma_theta_rad."""
-    robust_solver: str = "gtsam"
-    """Solver of the robust method's graphs ("gtsam" or "chain", as ``solver``): its graphs hold
-    hundreds of loops, where the chain solver's dense reduced system (cubic in loop endpoints) is
-    slower than gtsam's sparse elimination (docs/robust.md)."""
+    robust_retrieval: str | None = "sequence"
+    """Retrieval front-end of the robust method (one of RETRIEVAL_FRONT_ENDS; None: the configured
+    ``retrieval``, as the paper's methods). "sequence": the best by F@1 for robust on the seed-1
+    synthetic and Nordland builds (docs/robust.md); ``robust-configured`` runs it on ``retrieval``."""
+    robust_solver: str = "chain"
+    """Solver of the robust method's graphs ("gtsam" or "chain", as ``solver``). The chain solver
+    (sparse since this round) gave the same F as gtsam on the seed-1 synthetic and Nordland
+    builds in about 0.6 of the time (docs/robust.md)."""
+    robust_max_iterations: int | None = 15
+    """Gauss-Newton iterations of one robust solve before it counts as failed (the hypothesis
+    keeps its previous solution); None: solver_max_iterations. A solve that needs more fights
+    false loops: on the seed-1 Nordland build 15 gave F@1 .915 / .888 at half the time of 100
+    (.846 / .888); docs/robust.md."""
     robust_score: str = "loops"
     """Ranking of robust hypotheses: "loops" (loops held after the gate), "support" (pairs of C
     among them) or "paper" (pairs of C within D in the merged map)."""
@@ -176,6 +185,10 @@ class Config:
     """Rank each constraint set once (a second seed that reaches the same set adds nothing)."""
     robust_min_score_ratio: float = 0.5
     """Drop hypotheses scoring below this fraction (0 <= f <= 1) of the best one's score."""
+    robust_evidence_alpha: float = 0.05
+    """Drop a hypothesis that a better-ranked kept one outweighs on the loops where the two
+    disagree (one-sided sign test at this level, 0 <= alpha < 1; 0: off;
+    deformap.methods.robust_rank)."""
     # --- multi-session merge (deformap merge, docs/merge.md) ---
     merge_min_loops: int = 30
     """A pair of sessions is accepted only with at least this many loops that pass the chi-square
@@ -322,6 +335,12 @@ class Config:
             value = getattr(self, name)
             if value is not None and not (isinstance(value, (int, float)) and value > 0):
                 raise ConfigError(f"config field '{name}': must be a positive number or null, got {value!r}")
+        it = self.robust_max_iterations
+        if it is not None and (not isinstance(it, int) or isinstance(it, bool) or it < 1):
+            raise ConfigError(f"config field 'robust_max_iterations': must be an integer >= 1 or null, got {it!r}")
+        if self.robust_retrieval is not None and self.robust_retrieval not in RETRIEVAL_FRONT_ENDS:
+            raise ConfigError(f"config field 'robust_retrieval': must be null or one of "
+                              f"{', '.join(RETRIEVAL_FRONT_ENDS)}, got {self.robust_retrieval!r}")
         if self.robust_solver not in ("gtsam", "chain"):
             raise ConfigError(f"config field 'robust_solver': must be 'gtsam' or 'chain', got {self.robust_solver!r}")
         if self.robust_score not in ("loops", "support", "paper"):
@@ -330,6 +349,9 @@ class Config:
         if not (isinstance(self.robust_min_score_ratio, (int, float)) and 0 <= self.robust_min_score_ratio <= 1):
             raise ConfigError(f"config field 'robust_min_score_ratio': must be a number in [0, 1], "
                               f"got {self.robust_min_score_ratio!r}")
+        alpha = self.robust_evidence_alpha
+        if not (isinstance(alpha, (int, float)) and not isinstance(alpha, bool) and 0 <= alpha < 1):
+            raise ConfigError(f"config field 'robust_evidence_alpha': must be a number in [0, 1), got {alpha!r}")
 
     def odometry_noise(self) -> OdometryNoise:
         """The odometry noise model (docs/design.md, "Benchmark") these parameters describe."""
