@@ -80,16 +80,12 @@ def load_sessions(paths: Sequence[str | Path]) -> tuple[list[Map], list[Session]
     return maps, sessions
 
 
-MERGE_LOOP_SIGMA_XY_M = 1.0
-"""Loop position sigma (metres) the merge's acceptance test and joint graph were measured with
-(docs/merge.md); the matching default moved to 5 m, the merge's did not."""
-
-
 def default_config() -> Config:
-    """The merge's defaults: the paper's parameters with exact retrieval and 1 m loops
-    (:data:`MERGE_LOOP_SIGMA_XY_M`). The acceptance test judges every pair on the exact C anyway,
-    so the method's own retrieval being exact costs one retrieval per pair instead of two."""
-    return Config(retrieval="exact", loop_sigma_xy_m=MERGE_LOOP_SIGMA_XY_M)
+    """The merge's defaults: the project's parameters (5 m loops: docs/merge.md measured 1, 3, 5
+    and 10 m on seed-1 worlds) with exact retrieval. The acceptance test judges every pair on the
+    exact C anyway, so the method's own retrieval being exact costs one retrieval per pair instead
+    of two."""
+    return Config(retrieval="exact")
 
 
 def default_method() -> str:
