@@ -88,9 +88,9 @@ def test_a_shared_street_is_accepted_and_a_look_alike_rejected(world_files, tmp_
     assert shared["accepted"], shared["reason"]
     assert shared["ground_truth"]["overlap_m"] > 300
     assert shared["consistent_loops"] >= CONFIG.merge_min_loops
-    # Under the 5 m loop sigma the chi-square bound (16.8 m) admits every candidate within D of
-    # the solved map; 469 of these 500 lie within D in ground truth (94%; 95%+ under 1 m).
-    assert shared["ground_truth"]["true_loops"] >= 0.9 * len(shared["loops"])
+    # Under the merge's 1 m loop sigma at least 95% of the loops lie within D in ground truth
+    # (under 5 m, whose chi-square bound admits every candidate within D, 469 of 500).
+    assert shared["ground_truth"]["true_loops"] >= 0.95 * len(shared["loops"])
     apart = _pair(world_files, 0, 2, tmp_path)    # t0 and t2: 9 m in common, a crossing
     assert apart["ground_truth"]["overlap_m"] < 20
     assert not apart["accepted"] and apart["reason"].startswith(("score", "consistency", "extent"))

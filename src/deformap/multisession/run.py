@@ -80,12 +80,17 @@ def load_sessions(paths: Sequence[str | Path]) -> tuple[list[Map], list[Session]
     return maps, sessions
 
 
+MERGE_LOOP_SIGMA_XY_M = 1.0
+"""Loop position sigma (metres) of the merge's acceptance test and joint graph. Chosen on the
+seed-1 worlds (docs/merge.md): on 16 sessions 5 m accepted 3 of the 142 pairs that share no
+street (mean ATE 173 m after the merge), 1 m none (48 m); the matching default is 5 m."""
+
+
 def default_config() -> Config:
-    """The merge's defaults: the project's parameters (5 m loops: docs/merge.md measured 1, 3, 5
-    and 10 m on seed-1 worlds) with exact retrieval. The acceptance test judges every pair on the
-    exact C anyway, so the method's own retrieval being exact costs one retrieval per pair instead
-    of two."""
-    return Config(retrieval="exact")
+    """The merge's defaults: the project's parameters with 1 m loops (:data:`MERGE_LOOP_SIGMA_XY_M`)
+    and exact retrieval. The acceptance test judges every pair on the exact C anyway, so the
+    method's own retrieval being exact costs one retrieval per pair instead of two."""
+    return Config(retrieval="exact", loop_sigma_xy_m=MERGE_LOOP_SIGMA_XY_M)
 
 
 def default_method() -> str:
