@@ -111,7 +111,10 @@ def test_results_are_handed_over_while_other_tasks_still_run() -> None:
 
 
 CHILD = r'''
-import os, sys, time
+import os, signal, sys, time
+# Ctrl-C as a terminal delivers it: a shell that starts jobs in the background (and so this
+# test's own runner) may hand SIGINT down ignored, which Python then leaves ignored.
+signal.signal(signal.SIGINT, signal.default_int_handler)
 import deformap.methods as methods
 from deformap.methods import get_method, register_method
 
