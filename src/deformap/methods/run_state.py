@@ -104,15 +104,21 @@ class MethodRun:
             self.exhausted_events += 1
         return constraint
 
+    def _start_values(self, h: Hypothesis):  # noqa: ANN202 - the graph's solver values
+        """The values ``h``'s children are solved from: its own solution, or for a seed its rigid
+        alignment, built once per seed."""
+        if h.values is not None:
+            return h.values
+        initial = self._seed_values.get(h.index)
+        if initial is None:
+            initial = self.graph.values_from_poses(h.merged_query, h.merged_reference)
+            self._seed_values[h.index] = initial
+        return initial
+
     def expand(self, h: Hypothesis, constraint: int) -> Hypothesis:
         """Make ``h``'s child with constraint ``constraint`` (an index into C), marked tried from ``h``."""
         self.tried[h.index][constraint] = True
-        initial = h.values
-        if initial is None:  # a seed
-            initial = self._seed_values.get(h.index)
-            if initial is None:
-                initial = self.graph.values_from_poses(h.merged_query, h.merged_reference)
-                self._seed_values[h.index] = initial
+        initial = self._start_values(h)
         pairs = self.correspondences.pairs
         offspring = child(len(self.hypotheses), h, tuple(pairs[constraint].tolist()), self.graph, initial,
                           pairs, self.config)
@@ -127,12 +133,7 @@ class MethodRun:
         jobs, added = [], []
         for h, constraint in expansions:
             self.tried[h.index][constraint] = True
-            initial = h.values
-            if initial is None:  # a seed
-                initial = self._seed_values.get(h.index)
-                if initial is None:
-                    initial = self.graph.values_from_poses(h.merged_query, h.merged_reference)
-                    self._seed_values[h.index] = initial
+            initial = self._start_values(h)
             pair = tuple(pairs[constraint].tolist())
             added.append(pair)
             jobs.append((child_constraints(h, pair), initial))

@@ -105,12 +105,8 @@ def fit_pca(descriptors: ArrayLike, dim: int) -> Pca:
     largest-magnitude entry is positive. Requires ``1 <= dim <= min(N, D)``; callers check the
     inputs and raise a domain error first (see :func:`deformap.retrieval.index.build_index`).
     """
-    x = np.asarray(descriptors, dtype=np.float32)
-    n, d = x.shape
-    if not 1 <= dim <= min(n, d):
-        raise ValueError(f"PCA dimension {dim} needs at least that many samples and features, got {x.shape}")
-    mean = x.mean(axis=0, dtype=np.float64).astype(np.float32)
-    xc = x - mean
+    mean, xc = _centred(descriptors, dim)
+    n, d = xc.shape
     # float32 throughout: the descriptors are float32, so a float64 eigensolver would only refine
     # the eigenvectors of an already rounded scatter matrix, at twice the cost.
     if n <= d:
@@ -123,14 +119,33 @@ def fit_pca(descriptors: ArrayLike, dim: int) -> Pca:
         eigval, eigvec = leading_eigenpairs(xc.T @ xc, dim)
         components = eigvec.astype(np.float64)
         spread = eigval.astype(np.float64)
+    return _finished(mean, components, spread, n)
+
+
+def _centred(descriptors: ArrayLike, dim: int) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """The (N, D) descriptors' mean and the centred float32 copy, after checking
+    ``1 <= dim <= min(N, D)``."""
+    x = np.asarray(descriptors, dtype=np.float32)
+    n, d = x.shape
+    if not 1 <= dim <= min(n, d):
+        raise ValueError(f"PCA dimension {dim} needs at least that many samples and features, got {x.shape}")
+    mean = x.mean(axis=0, dtype=np.float64).astype(np.float32)
+    return mean, x - mean
+
+
+def _finished(mean: NDArray[np.float32], components: NDArray[np.float64], spread: NDArray[np.float64],
+              n: int) -> Pca:
+    """A read-only :class:`Pca` from (D, dim) unnormalised directions and their spreads (sums of
+    squares along them): unit directions, null ones (spread at rounding level) zeroed, each signed
+    so that its largest-magnitude loading is positive, variances over ``n - 1``."""
+    spread = np.clip(spread, 0.0, None)
     live = spread > _RELATIVE_EIGEN_TOL * max(float(spread.max()), np.finfo(np.float64).tiny)
     norms = np.sqrt(np.einsum("ij,ij->j", components, components))
     components = np.where(live, components / np.where(norms > 0, norms, 1.0), 0.0)
-    # Deterministic sign: the largest-magnitude loading of each direction is positive.
     pivot = np.abs(components).argmax(axis=0)
-    signs = np.sign(components[pivot, np.arange(dim)])
+    signs = np.sign(components[pivot, np.arange(components.shape[1])])
     components = components * np.where(signs == 0, 1.0, signs)
-    variances = np.where(live, np.clip(spread, 0.0, None), 0.0) / max(n - 1, 1)
+    variances = np.where(live, spread, 0.0) / max(n - 1, 1)
     comps32 = np.ascontiguousarray(components, dtype=np.float32)
     for arr in (mean, comps32, variances):
         arr.setflags(write=False)
@@ -157,12 +172,8 @@ def fit_subspace(descriptors: ArrayLike, dim: int, power_iterations: int = 2, ov
     the Gaussian test matrix is drawn from ``seed``. Directions are sorted by variance and signed
     like :func:`fit_pca`'s. Requires ``1 <= dim <= min(N, D)``.
     """
-    x = np.asarray(descriptors, dtype=np.float32)
-    n, d = x.shape
-    if not 1 <= dim <= min(n, d):
-        raise ValueError(f"PCA dimension {dim} needs at least that many samples and features, got {x.shape}")
-    mean = x.mean(axis=0, dtype=np.float64).astype(np.float32)
-    xc = x - mean
+    mean, xc = _centred(descriptors, dim)
+    n, d = xc.shape
     width = min(dim + oversample, n, d)
     test = np.random.default_rng(seed).standard_normal((d, width)).astype(np.float32)
     # The (N, width) QR factorisations and the (width, width) eigensolver are small: on one BLAS
@@ -178,14 +189,4 @@ def fit_subspace(descriptors: ArrayLike, dim: int, power_iterations: int = 2, ov
     eigval, eigvec = eigval[::-1][:dim], eigvec[:, ::-1][:, :dim]
     components = small.T @ eigvec  # (D, dim), column norms sqrt(eigval)
     spread = np.clip(eigval, 0.0, None)
-    live = spread > _RELATIVE_EIGEN_TOL * max(float(spread.max()), np.finfo(np.float64).tiny)
-    norms = np.sqrt(np.einsum("ij,ij->j", components, components))
-    components = np.where(live, components / np.where(norms > 0, norms, 1.0), 0.0)
-    pivot = np.abs(components).argmax(axis=0)
-    signs = np.sign(components[pivot, np.arange(dim)])
-    components = components * np.where(signs == 0, 1.0, signs)
-    variances = np.where(live, spread, 0.0) / max(n - 1, 1)
-    comps32 = np.ascontiguousarray(components, dtype=np.float32)
-    for arr in (mean, comps32, variances):
-        arr.setflags(write=False)
-    return Pca(mean=mean, components=comps32, variances=variances)
+    return _finished(mean, components, spread, n)
