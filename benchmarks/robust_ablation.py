@@ -48,6 +48,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "no-alternative-cut": {"robust_min_score_ratio": 0.0, "robust_evidence_alpha": 0.0},
     "loop-3m": {"robust_loop_sigma_xy_m": 3.0},
     "iterations-100": {"robust_max_iterations": None},
+    "neighbourhood-cycle": {"robust_neighbourhood_order": "cycle"},
 }
 """Each variant: the config fields it changes from the manifest's config."""
 

@@ -191,6 +191,76 @@ def test_shared_support_tests_give_the_per_seed_results():
     assert np.array_equal(tests.matrix(near), consistency_matrix(query, reference, pairs[near], config))
 
 
+def _stretched_road_pair(scale: float = 1.1, sigma_step_m: float = 0.2, length: int = 60):
+    """The straight road twice: the reference with exact odometry, the query with odometry that
+    reads every 1 m step as ``scale`` m (a drift the covariance, ``sigma_step_m`` per step along
+    and across, allows). Truth: query pose k and reference pose k are one place."""
+    from deformap.maps import Map
+    from deformap.odometry import covariances
+
+    reference = straight_road_map("r", length=length, seed=2)
+    odo = np.tile([scale, 0.0, 0.0], (length - 1, 1))
+    cov = covariances(np.tile([sigma_step_m, sigma_step_m, 0.001], (length - 1, 1)))
+    query = Map.from_odometry("q", odo, cov, np.asarray(reference.descriptors), ground_truth=reference.ground_truth)
+    return query, reference
+
+
+def test_capped_neighbourhood_keeps_the_best_ranked_pairs_not_the_smallest_cycle_errors():
+    # Seed (0, 0). The query's odometry reads 1.1 m per metre, so the true pair (k, k) has a cycle
+    # error of 0.1 k m with the seed (1 m at k = 10 ... 5.5 m at k = 55, all within the test's
+    # bound under the drift's covariance), while the aliased pair (k, round(1.1 k)) cancels the
+    # drift (error at most 0.5 m). Retrieval ranks the true pairs better (distance 1 vs 2).
+    from deformap.consistency import chain_covariance
+
+    query, reference = _stretched_road_pair(length=70)
+    ks = list(range(10, 60, 5))
+    true = [[k, k] for k in ks]
+    alias = [[k, int(np.floor(1.1 * k + 0.5))] for k in ks]
+    pairs = np.array([[0, 0]] + true + alias, dtype=np.int64)
+    rank = np.array([0.0] + [1.0] * len(true) + [2.0] * len(alias))
+    chains = (chain_covariance(query), chain_covariance(reference))
+    config = Config(loop_sigma_xy_m=1.0)
+    # Uncapped, all 21 pairs pass the seed test; a cap of 11 must choose.
+    everything = seed_support(query, reference, chains, pairs, 0, config, len(pairs), rank=rank)
+    assert everything.size >= len(true)
+    by_rank = seed_support(query, reference, chains, pairs, 0, config, 1 + len(true), rank=rank)
+    assert {tuple(p) for p in pairs[by_rank].tolist()} == {(0, 0), *map(tuple, true)}
+    by_cycle = seed_support(query, reference, chains, pairs, 0, config, 1 + len(true))
+    assert not {tuple(p) for p in pairs[by_cycle].tolist()} & set(map(tuple, true))
+    # The method reads the order from the config; C's distances are the rank.
+    c = from_pairs(pairs.tolist(), rank + 1.0, seeds=1)
+    capped = NO_AUGMENT.replace(robust_neighbourhood_cap=1 + len(true))
+    assert _constraint_set(robust(query, reference, c, capped)[0]) == {(0, 0), *map(tuple, true)}
+    old = robust(query, reference, c, capped.replace(robust_neighbourhood_order="cycle"))[0]
+    assert not _constraint_set(old) & set(map(tuple, true))
+
+
+def test_a_solve_stopped_by_the_iteration_cap_keeps_its_last_iterate():
+    # True loops (k, k), k = 0, 5, ..., 55, on the stretched road: the seed's rigid alignment puts
+    # query pose 55 at 60.5 m, 5.5 m from reference pose 55. One Gauss-Newton iteration (the cap)
+    # almost solves this nearly linear graph, but convergence is only seen at the second.
+    query, reference = _stretched_road_pair()
+    loops = [[k, k] for k in range(0, 60, 5)]
+    c = from_pairs(loops, np.arange(len(loops), dtype=float), seeds=1)
+    capped = NO_AUGMENT.replace(robust_max_iterations=1)
+
+    def gaps(h):
+        mq, mr = np.asarray(h.merged_query), np.asarray(h.merged_reference)
+        return np.array([np.linalg.norm(mq[k, :2] - mr[k, :2]) for k, _ in loops])
+
+    kept = robust(query, reference, c, capped)[0]
+    assert _constraint_set(kept) == set(map(tuple, loops))
+    assert kept.generation == 1 and gaps(kept).max() < 1.0
+    failed = robust(query, reference, c, capped.replace(robust_accept_capped=False))[0]
+    assert failed.generation == 0  # the solve counted as failed: still the rigid alignment
+    assert gaps(failed).max() == pytest.approx(5.5, abs=1e-6)
+    # A solve that converges within the cap is not affected.
+    converged = NO_AUGMENT.replace(robust_max_iterations=15)
+    a = robust(query, reference, c, converged)[0]
+    b = robust(query, reference, c, converged.replace(robust_accept_capped=False))[0]
+    assert np.array_equal(a.merged_query, b.merged_query)
+
+
 def _hyp(loops, shift_m: float = 0.0, length: int = 60):
     """A stand-in hypothesis on the straight road: the reference shifted by ``shift_m`` along it."""
     mq = np.column_stack([np.arange(float(length)), np.zeros(length), np.zeros(length)])
@@ -237,6 +307,7 @@ def test_augmentation_bound_reads_l2_distances_not_order_scores():
     ("robust_augment_radius_m", 0.0), ("robust_loop_sigma_xy_m", -1.0), ("robust_score", "best"),
     ("robust_min_score_ratio", 1.5), ("robust_consistency", "yes"), ("robust_evidence_alpha", 1.0),
     ("robust_evidence_alpha", -0.1), ("robust_retrieval", "hash"), ("robust_max_iterations", 0),
+    ("robust_neighbourhood_order", "distance"), ("robust_accept_capped", 1),
 ])
 def test_config_rejects_bad_robust_fields(field, value):
     with pytest.raises(ConfigError, match=field):

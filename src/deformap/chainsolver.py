@@ -65,7 +65,9 @@ class ChainOutcome:
     """One chain solve: the poses (None if failed), why it failed, iterations and errors.
 
     ``kind`` is ``"ok"``, ``"indeterminate"``, ``"non-finite"``, ``"diverged"`` or
-    ``"max-iterations"``; ``failed`` is the message (None when ok).
+    ``"max-iterations"``; ``failed`` is the message (None when ok). ``last`` holds the last
+    iterate of a solve stopped by the iteration cap (None otherwise), for callers that judge it
+    themselves (``robust_accept_capped``).
     """
 
     values: ChainValues | None
@@ -74,6 +76,7 @@ class ChainOutcome:
     iterations: int
     initial_error: float
     final_error: float
+    last: ChainValues | None = None
 
 
 class _Chain:
@@ -567,9 +570,12 @@ class ChainSolver:
                 e, _, coefficients = _residuals(batch, x, c, s)
                 done = []
             if iteration == self.max_iterations:
-                for i in active:
-                    outcomes[i] = failure(i, "max-iterations", f"did not converge within {self.max_iterations} "
-                                          f"iterations (error {err0[i]:.6g} -> {err[i]:.6g})", iteration, err[i])
+                for k, i in enumerate(active):
+                    xk = x[batch.pose_off[k] : batch.pose_off[k + 1]]
+                    outcomes[i] = ChainOutcome(None, "max-iterations", f"did not converge within "
+                                               f"{self.max_iterations} iterations (error {err0[i]:.6g} -> "
+                                               f"{err[i]:.6g})", iteration, err0[i], err[i],
+                                               self._assemble(plans[i], xk, e[batch.rows_of(k)]))
                 break
             iteration += 1
             x, status = self._step(batch, x, c, s, e, coefficients)

@@ -144,8 +144,15 @@ class Config:
     cycle test of deformap.consistency); false: every pair of C within D in the seed's rigid
     alignment (the paper's notion of consistency)."""
     robust_neighbourhood_cap: int = 300
-    """Most pairs of C (those with the smallest cycle error with the seed) whose mutual
-    consistency is tested per seed: bounds the cost on a dense C to this many squared tests."""
+    """Most pairs of C (chosen by robust_neighbourhood_order among those consistent with the
+    seed) whose mutual consistency is tested per seed: bounds the cost on a dense C to this many
+    squared tests."""
+    robust_neighbourhood_order: str = "score"
+    """Which consistent pairs fill a capped neighbourhood: "score" (the best by retrieval
+    distance, lowest first) or "cycle" (the smallest cycle error with the seed). Far from the seed
+    noisy odometry passes many aliased pairs, and the smallest cycle errors are those whose offset
+    happens to cancel the drift: on the seed-1 Nordland build "cycle" kept a third of the true
+    pairs (docs/robust.md, "Neighbourhood order and capped solves")."""
     robust_residual_gate: bool = True
     """After each solve drop the loops whose whitened residual exceeds the chi-square bound
     (3 dof, pcm_probability) and solve again; the seed's loop is always kept."""
@@ -174,10 +181,17 @@ class Config:
     (sparse since this round) gave the same F as gtsam on the seed-1 synthetic and Nordland
     builds in about 0.6 of the time (docs/robust.md)."""
     robust_max_iterations: int | None = 15
-    """Gauss-Newton iterations of one robust solve before it counts as failed (the hypothesis
-    keeps its previous solution); None: solver_max_iterations. A solve that needs more fights
+    """Gauss-Newton iterations of one robust solve before it stops (then judged by
+    robust_accept_capped); None: solver_max_iterations. A solve that needs more fights
     false loops: on the seed-1 Nordland build 15 gave F@1 .915 / .888 at half the time of 100
     (.846 / .888); docs/robust.md."""
+    robust_accept_capped: bool = True
+    """A robust solve stopped by robust_max_iterations keeps its last iterate when that lowered
+    the graph error (the residual gate then judges its loops, the next solve starts from it);
+    false: it counts as failed and the hypothesis keeps its previous solution. Gauss-Newton from
+    a seed's rigid alignment under drifting odometry can need more than the cap, or settle without
+    meeting the relative tolerance on a stiff (precise) map: failing there left true hypotheses
+    rigid (docs/robust.md, "Neighbourhood order and capped solves")."""
     robust_score: str = "loops"
     """Ranking of robust hypotheses: "loops" (loops held after the gate), "support" (pairs of C
     among them) or "paper" (pairs of C within D in the merged map)."""
@@ -318,7 +332,7 @@ class Config:
             raise ConfigError(f"config field 'top_x': must be positive integers, got {self.top_x!r}")
 
     def _validate_robust(self) -> None:
-        for name in ("robust_consistency", "robust_residual_gate", "robust_distinct"):
+        for name in ("robust_consistency", "robust_residual_gate", "robust_distinct", "robust_accept_capped"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"config field '{name}': must be true or false, got {getattr(self, name)!r}")
         for name, low in (("robust_neighbourhood_cap", 1), ("robust_augment_rounds", 0), ("robust_augment_rank", 0)):
@@ -343,6 +357,9 @@ class Config:
                               f"{', '.join(RETRIEVAL_FRONT_ENDS)}, got {self.robust_retrieval!r}")
         if self.robust_solver not in ("gtsam", "chain"):
             raise ConfigError(f"config field 'robust_solver': must be 'gtsam' or 'chain', got {self.robust_solver!r}")
+        if self.robust_neighbourhood_order not in ("score", "cycle"):
+            raise ConfigError(f"config field 'robust_neighbourhood_order': must be 'score' or 'cycle', "
+                              f"got {self.robust_neighbourhood_order!r}")
         if self.robust_score not in ("loops", "support", "paper"):
             raise ConfigError(f"config field 'robust_score': must be 'loops', 'support' or 'paper', "
                               f"got {self.robust_score!r}")

@@ -69,6 +69,8 @@ class SolveOutcome:
             whitened residuals; ``nan`` where not computed).
         seconds: wall time of the solve, including appending the loop factors.
         solver: which solver gave the outcome: ``"chain"`` or ``"gtsam"`` (also after a handover).
+        last: the last iterate of a solve stopped by the iteration cap (None otherwise: also
+            when ``values`` is set); the solve still counts as failed, a caller may judge it.
     """
 
     values: gtsam.Values | ChainValues | None
@@ -78,6 +80,7 @@ class SolveOutcome:
     final_error: float
     seconds: float
     solver: str = "gtsam"
+    last: gtsam.Values | ChainValues | None = None
 
 
 def _diagonal_noise(sigma_xy_m: float, sigma_theta_rad: float) -> gtsam.noiseModel.Base:
@@ -241,7 +244,7 @@ class MergedPoseGraph:
             chained = self.chain.solve(cons, start_values)
             self.iterations += chained.iterations
             outcome = SolveOutcome(chained.values, chained.failed, chained.iterations, chained.initial_error,
-                                   chained.final_error, time.perf_counter() - start, "chain")
+                                   chained.final_error, time.perf_counter() - start, "chain", chained.last)
             if chained.kind in self.handover_on or chained.kind in ("indeterminate", "non-finite"):
                 self.handovers += 1
                 outcome = self._gtsam_solve(cons, self.gtsam_values(start_values.query, start_values.reference), start)
@@ -272,7 +275,8 @@ class MergedPoseGraph:
         outcomes: list[SolveOutcome | None] = [None] * len(jobs)
         for k, v, o in zip(batched, starts, chained):
             self.iterations += o.iterations
-            outcome = SolveOutcome(o.values, o.failed, o.iterations, o.initial_error, o.final_error, share, "chain")
+            outcome = SolveOutcome(o.values, o.failed, o.iterations, o.initial_error, o.final_error, share, "chain",
+                                   o.last)
             if o.kind in self.handover_on or o.kind in ("indeterminate", "non-finite"):
                 self.handovers += 1
                 outcome = self._gtsam_solve(cons[k], self.gtsam_values(v.query, v.reference), time.perf_counter())
@@ -346,5 +350,6 @@ class MergedPoseGraph:
                     return failure(f"diverged: settled at error {err:.6g} above the initial {err0:.6g}",
                                    iteration, err0, err)
                 return SolveOutcome(optimizer.values(), None, iteration, err0, err, time.perf_counter() - start)
-        return failure(f"did not converge within {self.max_iterations} iterations "
-                       f"(error {err0:.6g} -> {err:.6g})", self.max_iterations, err0, err)
+        return SolveOutcome(None, f"did not converge within {self.max_iterations} iterations "
+                            f"(error {err0:.6g} -> {err:.6g})", self.max_iterations, err0, err,
+                            time.perf_counter() - start, last=optimizer.values())

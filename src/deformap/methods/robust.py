@@ -8,9 +8,12 @@ and its score (pairs of C within D, which bending onto a false loop raises). For
 1. **Support** (``robust_consistency``, :mod:`deformap.methods.robust_support`): the pairs of C
    pairwise consistent with the seed and with each other under both maps' odometry (the PCM cycle
    test, :mod:`deformap.consistency`), a large clique found by a spectral relaxation restricted
-   to the seed's neighbourhood (``robust_neighbourhood_cap``). All of them become loops at once,
+   to the seed's neighbourhood (``robust_neighbourhood_cap`` pairs, the best by retrieval
+   distance: ``robust_neighbourhood_order``). All of them become loops at once,
    so the constraints are spread over the whole consistent overlap, not picked next to the seed.
-2. **Solve** the merged pose graph from the seed's rigid alignment with those loops, then the
+2. **Solve** the merged pose graph from the seed's rigid alignment with those loops (a solve
+   stopped by ``robust_max_iterations`` keeps its last iterate if that lowered the error:
+   ``robust_accept_capped``), then the
    **residual gate** (``robust_residual_gate``, :mod:`deformap.methods.robust_loops`): loops the
    solution cannot satisfy within the chi-square bound are dropped and the graph solved again.
 3. **Guided augmentation** (``robust_augment_rounds``): pairs of poses that the aligned
@@ -104,6 +107,10 @@ class _Task:
         self.c_size = c.pairs.shape[0]
         self.pairs = np.vstack([c.pairs, c.seeds[missing]]).astype(np.int64)
         self.codes = pair_codes(self.pairs, len(reference))
+        # Retrieval's order of the pairs (lower: better) for a capped neighbourhood; an appended
+        # seed ranks first (it is always kept anyway).
+        self.rank = np.concatenate([np.asarray(c.distances, dtype=np.float64),
+                                    np.full(int(missing.sum()), -np.inf)])
         self.chains = (chain_covariance(query), chain_covariance(reference))
         self.tests = SupportTests(self.chains, self.pairs, self.model) if config.robust_consistency else None
         self.bound = threshold(self.model)
@@ -123,8 +130,9 @@ class _Task:
     def support(self, seed_index: int, rigid: Hypothesis) -> NDArray[np.int64]:
         """Indices into :attr:`pairs` of the seed's loops before solving."""
         if self.config.robust_consistency:
+            rank = self.rank if self.config.robust_neighbourhood_order == "score" else None
             return seed_support(self.query, self.reference, self.chains, self.pairs, seed_index, self.model,
-                                self.config.robust_neighbourhood_cap, self.tests)
+                                self.config.robust_neighbourhood_cap, self.tests, rank)
         within = scoring.consistent(rigid.merged_query, rigid.merged_reference, self.pairs, self.config.match_radius_m)
         within[seed_index] = True
         return np.flatnonzero(within)
@@ -136,17 +144,20 @@ class _Task:
             state.merged_query, state.merged_reference)
         for _ in range(GATE_ROUNDS + 1):
             outcome = graph.solve(loops, initial)
-            if outcome.values is None:
+            values = outcome.values
+            if values is None and cfg.robust_accept_capped and _improved(outcome):
+                values = outcome.last  # stopped by the cap, not failed: the gate judges its loops
+            if values is None:
                 return state
-            mq, mr = graph.poses_from_values(outcome.values)
-            state = _State(loops, keep, mq, mr, outcome.values, True, state.iterations + outcome.iterations,
+            mq, mr = graph.poses_from_values(values)
+            state = _State(loops, keep, mq, mr, values, True, state.iterations + outcome.iterations,
                            state.seconds + outcome.seconds)
             if not cfg.robust_residual_gate:
                 break
             ok = gate(mq, mr, loops, keep, self.model.loop_sigma_xy_m, self.model.loop_sigma_theta_rad, self.bound)
             if ok.all():
                 break
-            loops, keep, initial = loops[ok], keep[ok], outcome.values
+            loops, keep, initial = loops[ok], keep[ok], values
         return state
 
     def grow(self, seed_index: int, rigid: Hypothesis, support: NDArray[np.int64]) -> _State:
@@ -176,6 +187,13 @@ class _Task:
             return int(np.isin(pair_codes(state.loops, len(self.reference)), self.codes[: self.c_size]).sum())
         return scoring.consistency_score(state.merged_query, state.merged_reference, self.pairs[: self.c_size],
                                          self.config.match_radius_m)
+
+
+def _improved(outcome: object) -> bool:
+    """True for a solve stopped by the iteration cap whose last iterate has a finite error below
+    the initial one (Gauss-Newton's steps reduced the error; it had not settled yet)."""
+    last, err0, err = getattr(outcome, "last", None), outcome.initial_error, outcome.final_error  # type: ignore[attr-defined]
+    return last is not None and np.isfinite(err) and err < err0
 
 
 def robust_front_end(config: Config) -> str:

@@ -4,8 +4,12 @@
 For a seed ``s`` (one pair of C):
 
 1. its neighbourhood: the pairs of C whose cycle with ``s`` passes the pairwise test (O(n) tests);
-   at most ``cap`` of them, those with the smallest cycle error, so that a dense C (thousands of
-   pairs, e.g. Nordland with exact retrieval) costs at most ``cap²`` tests per seed;
+   at most ``cap`` of them, so that a dense C (thousands of pairs, e.g. Nordland with exact
+   retrieval) costs at most ``cap²`` tests per seed: those with the best retrieval ``rank``
+   (lowest first; the seed always), or without a rank those with the smallest cycle error. Far
+   from the seed noisy odometry makes the test weak, so many aliased pairs pass there, and the
+   smallest cycle errors are then the pairs whose offset happens to cancel the odometry's drift,
+   not the true ones: the rank keeps the pairs retrieval trusts most, spread over the overlap;
 2. the consistency graph of the neighbourhood (``deformap.consistency.consistency_matrix``);
 3. a large clique of it that contains ``s``: the graph's leading eigenvector (power iteration, the
    spectral relaxation of the maximum clique used by CLIPPER, Lusk, Fathian, How, ICRA 2021) orders
@@ -118,6 +122,7 @@ def seed_support(
     config: Config,
     cap: int,
     tests: SupportTests | None = None,
+    rank: NDArray[np.float64] | None = None,
 ) -> NDArray[np.int64]:
     """Indices into ``pairs`` (C) of a pairwise-consistent set holding ``pairs[seed_index]``, sorted.
 
@@ -130,6 +135,8 @@ def seed_support(
         cap: most pairs in the seed's neighbourhood (the ``cap`` smallest cycle errors).
         tests: the task's :class:`SupportTests` of ``pairs`` (same results, each pair tested once
             per task); None: tested here.
+        rank: (n,) retrieval distances of ``pairs`` (lower: better); a neighbourhood over ``cap``
+            keeps the seed and the best-ranked (ties: index order). None: the smallest cycle errors.
     """
     n = pairs.shape[0]
     seed = pairs[seed_index]
@@ -140,7 +147,8 @@ def seed_support(
     d2[seed_index] = 0.0  # the seed's cycle with itself is the identity
     near = np.flatnonzero(d2 <= threshold(config))
     if near.size > cap:
-        near = near[np.argsort(d2[near], kind="stable")[:cap]]
+        key = d2[near] if rank is None else np.where(near == seed_index, -np.inf, rank[near])
+        near = near[np.argsort(key, kind="stable")[:cap]]
     near = np.sort(near)
     adjacency = tests.matrix(near) if tests is not None else consistency_matrix(query, reference, pairs[near], config)
     first = int(np.flatnonzero(near == seed_index)[0])
