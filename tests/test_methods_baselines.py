@@ -9,7 +9,8 @@ import pytest
 from deformap import scoring
 from deformap.config import Config
 from deformap.methods import get_method, method_names
-from deformap.methods.gnc import candidates_for_seed, gnc
+from deformap.methods import gnc as gnc_module
+from deformap.methods.gnc import candidates_for_seed, covering_run, gnc
 from deformap.methods.pcm import pcm
 from deformap.odometry import OdometryNoise
 from deformap.testing.correspondences import from_pairs
@@ -83,6 +84,29 @@ def test_gnc_candidate_cap_keeps_the_pairs_closest_in_the_seed_alignment(road_ta
     assert candidates_for_seed(seed, c.pairs, 100).tolist() == list(range(c.pairs.shape[0]))
     res = gnc(query, reference, c, Config(seeds=1, gnc_max_candidates=5))
     assert res[0].constraints.shape[0] <= 5
+
+
+def test_gnc_runs_once_per_basin(road_task, monkeypatch) -> None:
+    """Seeds (4, 4) and (12, 12) are true pairs the first run accepts, so with the skip on only the
+    first seed runs GNC and the others take its answer; with it off every seed runs, to the same
+    top answer here."""
+    query, reference, c = road_task
+    runs = []
+    real = gnc_module.run_gnc
+    monkeypatch.setattr(gnc_module, "run_gnc", lambda run, seed, i: runs.append(seed.seed_pair) or real(run, seed, i))
+    every = gnc(query, reference, c, Config(seeds=3, gnc_skip_covered_seeds=False))
+    assert runs == [FAR_OFF, (4, 4), (12, 12)]
+    runs.clear()
+    once = gnc(query, reference, c, Config(seeds=3))
+    assert runs == [FAR_OFF]
+    assert sorted(h.seed_pair for h in once) == sorted([FAR_OFF, (4, 4), (12, 12)])
+    first = next(h for h in once if h.seed_pair == FAR_OFF)
+    for h in once:
+        assert h.constraints.tolist() == first.constraints.tolist()
+        np.testing.assert_array_equal(h.merged_query, first.merged_query)
+    assert once[0].constraints.tolist() == every[0].constraints.tolist()
+    # With no earlier run a seed has no basin.
+    assert covering_run(first, []) is None
 
 
 def test_deterministic(road_task) -> None:

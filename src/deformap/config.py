@@ -138,6 +138,10 @@ class Config:
     """Gauss-Newton iterations per graduated step of gnc (gtsam's base optimizer's
     ``maxIterations``): 1 makes each step one Gauss-Newton update warm-started from the last step
     (docs/baselines.md measures it against solving every step to convergence)."""
+    gnc_skip_covered_seeds: bool = True
+    """gnc runs once per basin: a seed whose own pair an earlier seed's run accepted as an inlier
+    takes that run's answer instead of a run of its own (docs/baselines.md measures it against
+    one run per seed); False runs every seed."""
     # --- robust method (deformap.methods.robust; docs/robust.md gives the measurement behind each default) ---
     robust_consistency: bool = True
     """Loops of a robust hypothesis: a pairwise-consistent subset of C holding its seed (the PCM
@@ -309,6 +313,9 @@ class Config:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ConfigError(f"config field '{name}': must be a positive integer, got {value!r}")
+        if not isinstance(self.gnc_skip_covered_seeds, bool):
+            raise ConfigError(
+                f"config field 'gnc_skip_covered_seeds': must be true or false, got {self.gnc_skip_covered_seeds!r}")
         self._validate_robust()
         if not (isinstance(self.merge_max_gap_m, (int, float)) and self.merge_max_gap_m >= 0):
             raise ConfigError(f"config field 'merge_max_gap_m': must be a non-negative number, got {self.merge_max_gap_m!r}")

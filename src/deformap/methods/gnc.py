@@ -21,10 +21,17 @@ For each of the K seeds (``config.seeds``):
 Each run gives one hypothesis: its merged map is GNC's solution, its ``constraints`` the accepted
 inliers (weight above 0.5), sorted by descriptor distance. Hypotheses are ranked by inlier count,
 then score, then seed order. ``origin`` is ``"gnc"``; ``seed_pair`` is the seed it started from.
+
+Once per basin (``config.gnc_skip_covered_seeds``, default on): seeds are taken in order, and a
+seed whose own pair is among the inliers of an earlier seed's run lies in that run's basin; it
+takes that run's answer (same constraints and merged map, its own index and seed pair) instead of
+a run of its own. On the synthetic benchmark's seed-1 build this skips about 90% of the runs with
+the same F@1 (docs/baselines.md).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import gtsam
@@ -61,6 +68,16 @@ def _gnc_params(config: Config, known_inliers: int) -> gtsam.GncGaussNewtonParam
     params.setLossType(gtsam.GncLossType.TLS)
     params.setKnownInliers(list(range(known_inliers)))
     return params
+
+
+def covering_run(seed: Hypothesis, runs: list[Hypothesis]) -> Hypothesis | None:
+    """The first of ``runs`` (successful gnc hypotheses or failures) whose accepted inliers hold
+    ``seed``'s own pair, or None."""
+    q, r = seed.seed_pair
+    for h in runs:
+        if h.ok and bool(np.any((h.constraints[:, 0] == q) & (h.constraints[:, 1] == r))):
+            return h
+    return None
 
 
 def run_gnc(run: MethodRun, seed: Hypothesis, index: int) -> Hypothesis:
@@ -100,7 +117,12 @@ def gnc(query: Map, reference: Map, retrieval: CorrespondenceSet, config: Config
     config = config or Config()
     run = MethodRun(query, reference, retrieval, config)
     seeds = run.make_seeds()
-    hypotheses = [run_gnc(run, seed, i) for i, seed in enumerate(seeds)]
+    hypotheses: list[Hypothesis] = []
+    for i, seed in enumerate(seeds):
+        basin = covering_run(seed, hypotheses) if config.gnc_skip_covered_seeds else None
+        hypotheses.append(run_gnc(run, seed, i) if basin is None else
+                          dataclasses.replace(basin, index=i, seed_pair=seed.seed_pair,
+                                              seed_distance=seed.seed_distance, solve_seconds=0.0))
 
     def key(h: Hypothesis) -> tuple[int, ...]:
         return (1, 0, 0, h.index) if not h.ok else (0, -h.constraints.shape[0], -int(h.score or 0), h.index)
