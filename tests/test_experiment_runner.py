@@ -41,6 +41,7 @@ def test_a_judged_task_has_every_method_at_every_x() -> None:
         assert entry["seconds"] >= result["retrieval"]["seconds"]
         assert entry["method_cpu_seconds"] > 0.0
     assert result["methods"]["multiple"]["hypotheses"] == 3 + 2 * 2
+    assert result["methods"]["multiple"]["origins"] == {"child": 4, "seed": 3}
     means = method_means([result, result], ["multiple"])["multiple"]
     assert means["median_method_cpu_seconds"] == result["methods"]["multiple"]["method_cpu_seconds"]
     assert result["retrieval"]["seeds"] == 3 and 0.0 <= result["retrieval"]["seed_precision"] <= 1.0

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import os
 import time
+from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
@@ -131,6 +132,7 @@ def _method_entry(ranked: RankedHypotheses, qualities: list[Quality], seconds: f
         "solve_seconds": ranked.solve_seconds,
         "failed": ranked.failed,
         "exhausted": ranked.exhausted,
+        "origins": dict(sorted(Counter(h.origin for h in ranked).items())),
     }
     if len(ranked) and ranked[0].merged_query is not None:
         top = ranked[0]
@@ -206,7 +208,9 @@ def judge_task(task: TaskInput) -> dict[str, Any]:
     correspondences, seeds and seed precision of the configured front-end, or of the first one run
     when no method uses it), ``front_ends`` (the same per front-end run), ``methods`` (per method:
     P, R and F at each X of ``config.top_x``, hypotheses, seconds with its front-end's retrieval
-    included, ``method_cpu_seconds`` (the method alone, process CPU time), the (tp, fp, fn) of its top hypotheses, its front-end, solver counters, and its top
+    included, ``method_cpu_seconds`` (the method alone, process CPU time), the (tp, fp, fn) of its top
+    hypotheses, its front-end, solver counters, ``origins`` (how many of its ranked hypotheses have
+    each origin, e.g. pcm's ``"greedy clique"`` when its work cap was hit), and its top
     hypothesis's merged poses) and ``diagnostics``.
     """
     return task_record(judge(task))
