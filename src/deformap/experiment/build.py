@@ -36,6 +36,7 @@ from deformap.experiment.tasks import (
 )
 from deformap.config import Config
 from deformap.errors import ConfigError, InputError
+from deformap.fingerprint import map_content_hash
 from deformap.kinds import Scenario, names
 from deformap.maps import Map
 from deformap.odometry import exact_odometry, simulate_odometry
@@ -188,8 +189,9 @@ def write_pair_maps(
     config: Config,
     seed: int,
     describe: Describe | None,
-) -> dict[str, str]:
-    """Write the three maps of one pair; returns their paths relative to ``out_dir``."""
+) -> tuple[dict[str, str], dict[str, str]]:
+    """Write the three maps of one pair; returns their paths relative to ``out_dir`` and their
+    content hashes (:func:`deformap.fingerprint.map_content_hash`), both keyed by role."""
     from deformap.io.map import write_map
 
     noise = config.odometry_noise()
@@ -211,12 +213,12 @@ def write_pair_maps(
                                       exact_odometry(r_gt), r_desc,
                                       {"role": "reference", "scenario": Scenario.PRECISE.value, "season": r_season}),
     }
-    paths = {}
+    paths, hashes = {}, {}
     for key, m in maps.items():
         rel = f"maps/{pair_id}_{key}.npz"
         write_map(out_dir / rel, m, compress=True)
-        paths[key] = rel
-    return paths
+        paths[key], hashes[key] = rel, map_content_hash(m)
+    return paths, hashes
 
 
 def _id_part(name: str) -> str:
@@ -246,7 +248,7 @@ def build_tasks(
         k = counters.get((p.query_session, p.reference_session), 0)
         counters[(p.query_session, p.reference_session)] = k + 1
         pair_id = f"q{_id_part(p.query_session)}_r{_id_part(p.reference_session)}_{k:02d}"
-        paths = write_pair_maps(out_dir, pair_id, number, p, by_name, config, seed, describe)
+        paths, hashes = write_pair_maps(out_dir, pair_id, number, p, by_name, config, seed, describe)
         q_len = _length(by_name[p.query_session], p.query_range)
         r_len = _length(by_name[p.reference_session], p.reference_range)
         for scenario in SCENARIOS:
@@ -265,6 +267,9 @@ def build_tasks(
                 "reference_poses": p.reference_range[1] - p.reference_range[0],
                 "query_length_m": round(q_len, 3),
                 "reference_length_m": round(r_len, 3),
+                # the maps' content hashes, taken from the maps written (record_map_hashes need not read them back)
+                "query_sha256": hashes["query"],
+                "reference_sha256": hashes[f"reference_{scenario}"],
             })
     summary = {
         "sessions": [

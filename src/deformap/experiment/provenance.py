@@ -22,12 +22,15 @@ ROLES = ("query", "reference")
 
 
 def record_map_hashes(bench_dir: str | Path, records: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Add ``<role>_sha256`` to each task record (each distinct map file is read and hashed once)."""
+    """Add ``<role>_sha256`` to each task record that lacks it (each distinct map file is read and
+    hashed once; a hash the builder took from the map it wrote is kept)."""
     from deformap.io.map import read_map
 
     cache: dict[str, str] = {}
     for record in records:
         for role in ROLES:
+            if f"{role}_sha256" in record:
+                continue
             rel = str(record[role])
             if rel not in cache:
                 cache[rel] = map_content_hash(read_map(Path(bench_dir) / rel))
