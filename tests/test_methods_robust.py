@@ -261,6 +261,55 @@ def test_a_solve_stopped_by_the_iteration_cap_keeps_its_last_iterate():
     assert np.array_equal(a.merged_query, b.merged_query)
 
 
+def test_an_accepted_capped_iterate_holds_only_the_loops_it_satisfies():
+    # Without the pairwise test every pair within D of the seed's rigid alignment is a loop, so
+    # the false (30, 37) (7 m off in truth, 4 m in the rigid alignment) joins the true ones. Every
+    # solve stops at the cap of 1 iteration; the hypothesis must not keep a loop its solution
+    # violates (whitened residual over the chi-square bound), and the false one is dropped.
+    from deformap.consistency import threshold
+    from deformap.methods.robust import loop_model
+
+    query, reference = _stretched_road_pair()
+    loops = [[k, k] for k in range(0, 60, 5)] + [[30, 37]]
+    c = from_pairs(loops, np.arange(len(loops), dtype=float), seeds=1)
+    config = NO_AUGMENT.replace(robust_max_iterations=1, robust_consistency=False)
+    top = robust(query, reference, c, config)[0]
+    assert top.generation == 1
+    assert (30, 37) not in _constraint_set(top)
+    model = loop_model(config)
+    res = loop_residuals_sq(np.asarray(top.merged_query), np.asarray(top.merged_reference),
+                            np.asarray(top.constraints), model.loop_sigma_xy_m, model.loop_sigma_theta_rad)
+    assert (res <= threshold(model)).all()
+
+
+def test_a_failed_re_solve_leaves_only_the_loops_the_last_solution_satisfies():
+    # A stand-in graph: the first solve stops at the cap with an improved iterate in which the
+    # true loops (k, k) close and (30, 37) is 7 m open; the re-solve after the gate fails. The
+    # hypothesis keeps that iterate, without (30, 37).
+    from deformap.methods.robust import _State, _Task
+
+    query, reference = _stretched_road_pair()
+    loops = np.array([[k, k] for k in range(0, 60, 5)] + [[30, 37]], dtype=np.int64)
+    c = from_pairs(loops.tolist(), np.arange(len(loops), dtype=float), seeds=1)
+    task = _Task(query, reference, c, NO_AUGMENT)
+    truth = np.asarray(reference.ground_truth, dtype=np.float64)
+    outcomes = iter([SimpleNamespace(values=None, last=(truth, truth), initial_error=100.0, final_error=5.0,
+                                     iterations=15, seconds=0.0),
+                     SimpleNamespace(values=None, last=None, initial_error=5.0, final_error=9.0,
+                                     iterations=3, seconds=0.0)])
+    task.graph = SimpleNamespace(solve=lambda cons, initial: next(outcomes), poses_from_values=lambda v: v,
+                                 values_from_poses=lambda q, r: (q, r))
+    start = _State(loops, np.arange(len(loops)) == 0, truth, truth, None)
+    state = task.solve(start, loops, start.keep)
+    assert state.solved
+    assert {tuple(p) for p in state.loops.tolist()} == {(k, k) for k in range(0, 60, 5)}
+    # Without accepting the capped iterate the first solve fails: nothing changes.
+    outcomes = iter([SimpleNamespace(values=None, last=(truth, truth), initial_error=100.0, final_error=5.0,
+                                     iterations=15, seconds=0.0)])
+    task.config = NO_AUGMENT.replace(robust_accept_capped=False)
+    assert task.solve(start, loops, start.keep) is start
+
+
 def _hyp(loops, shift_m: float = 0.0, length: int = 60):
     """A stand-in hypothesis on the straight road: the reference shifted by ``shift_m`` along it."""
     mq = np.column_stack([np.arange(float(length)), np.zeros(length), np.zeros(length)])

@@ -138,15 +138,16 @@ class _Task:
         return np.flatnonzero(within)
 
     def solve(self, state: _State, loops: NDArray[np.int64], keep: NDArray[np.bool_]) -> _State:
-        """``state`` re-solved with ``loops`` (then gated); on a failed solve, ``state`` unchanged."""
+        """``state`` re-solved with ``loops`` (then gated); on a failed first solve, ``state``
+        unchanged; on a failed re-solve, the last solution with the loops it satisfies."""
         cfg, graph = self.config, self.graph
         initial = state.values if state.values is not None else graph.values_from_poses(
             state.merged_query, state.merged_reference)
-        for _ in range(GATE_ROUNDS + 1):
+        for round_ in range(GATE_ROUNDS + 1):
             outcome = graph.solve(loops, initial)
-            values = outcome.values
+            values, capped = outcome.values, False
             if values is None and cfg.robust_accept_capped and _improved(outcome):
-                values = outcome.last  # stopped by the cap, not failed: the gate judges its loops
+                values, capped = outcome.last, True  # stopped by the cap, not failed: gated below
             if values is None:
                 return state
             mq, mr = graph.poses_from_values(values)
@@ -156,6 +157,14 @@ class _Task:
                 break
             ok = gate(mq, mr, loops, keep, self.model.loop_sigma_xy_m, self.model.loop_sigma_theta_rad, self.bound)
             if ok.all():
+                break
+            # Until a re-solve succeeds (or none is left after an accepted iterate) the hypothesis
+            # holds only the loops this solution satisfies: a solve that fought its loops, false
+            # ones above all, must not score them.
+            gated = dataclasses.replace(state, loops=loops[ok], keep=keep[ok])
+            if capped or round_ < GATE_ROUNDS:
+                state = gated
+            if round_ == GATE_ROUNDS:
                 break
             loops, keep, initial = loops[ok], keep[ok], values
         return state
