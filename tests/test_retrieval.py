@@ -196,3 +196,29 @@ def test_brute_force_in_reference_blocks_equals_one_block(monkeypatch: pytest.Mo
     full = np.sqrt(((qry[:, None, :].astype(np.float64) - ref[None, :, :]) ** 2).sum(axis=2))
     expected = sorted((q, int(r)) for q in range(37) for r in np.argsort(full[q])[:4])
     assert sorted(map(tuple, blocked.pairs.tolist())) == expected
+
+
+@pytest.mark.parametrize("k, per_query", [(20, 10), (7, 10), (1, 1), (5, 5)])
+def test_selection_per_row_equals_the_general_selection(k: int, per_query: int) -> None:
+    from deformap.retrieval.select import nearest_per_query, nearest_per_row
+
+    rng = np.random.default_rng(k)
+    reference = rng.integers(0, 50, (300, k)).astype(np.int64)
+    distance = np.round(rng.random((300, k)) * 30) / 7  # coarse values: many ties across and within rows
+    query = np.repeat(np.arange(300, dtype=np.int64), k)
+    keep = nearest_per_query(query, reference.reshape(-1), distance.reshape(-1), per_query)
+    q, r, d = nearest_per_row(reference, distance, per_query)
+    np.testing.assert_array_equal(q, query[keep])
+    np.testing.assert_array_equal(r, reference.reshape(-1)[keep])
+    np.testing.assert_array_equal(d, distance.reshape(-1)[keep])
+
+
+def test_a_non_finite_query_is_named_even_when_the_sum_overflows() -> None:
+    from deformap.errors import RetrievalError
+    from deformap.retrieval.common import as_descriptors
+
+    big = np.full((4, 8), 3e38, dtype=np.float32)  # finite, but the float32 sum overflows
+    np.testing.assert_array_equal(as_descriptors(big, "q", "query"), big)
+    big[2, 5] = np.nan
+    with pytest.raises(RetrievalError, match="non-finite descriptor at image 2"):
+        as_descriptors(big, "q", "query")

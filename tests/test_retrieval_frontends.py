@@ -111,3 +111,25 @@ def test_the_index_cache_builds_once_per_reference_descriptors_and_config(name: 
     assert cache.builds == 3 and len(cache) == 2
     cache.index(reference.descriptors, config, "a")
     assert cache.builds == 4
+
+
+@pytest.mark.skipif(not HAVE_FAISS, reason="faiss not installed")
+def test_ann_keeps_the_exact_top_lists_on_a_generated_case() -> None:
+    from deformap.testing.retrieval_data import random_descriptors
+
+    rng = np.random.default_rng(5)
+    reference = random_descriptors(1_500, 256, rng)
+    query = reference[rng.permutation(1_500)[:300]] + 0.05 * rng.standard_normal((300, 256)).astype(np.float32)
+    exact = build_index(reference, Config(retrieval="exact")).search(query)
+    ann = build_index(reference, Config(retrieval="ann")).search(query)
+
+    def keys(pairs: np.ndarray) -> set[tuple[int, int]]:
+        return set(map(tuple, pairs.tolist()))
+
+    assert len(keys(ann.pairs) & keys(exact.pairs)) / len(keys(exact.pairs)) >= 0.95
+    assert ann.candidates_compared == 300 * Config().ann_candidates
+    # a pair both found has the same distance up to float32 accumulation
+    common = {p: d for p, d in zip(map(tuple, exact.pairs.tolist()), exact.distances)}
+    for p, d in zip(map(tuple, ann.pairs.tolist()), ann.distances):
+        if p in common:
+            assert d == pytest.approx(common[p], rel=1e-5)

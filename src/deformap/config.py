@@ -75,10 +75,12 @@ class Config:
     by their neighbours along both maps); docs/retrieval.md."""
     ann_index: str = "flat"
     """``ann``: the faiss index over the PCA features: "flat" (exhaustive), "hnsw" or "ivf"."""
-    ann_candidates: int = 25
-    """``ann``: nearest references per query image in PCA space, re-ranked by full-descriptor L2
-    (on the ``--seed 1`` whole sessions 20 kept 0.958 of the exact top-10 and 25 kept 0.980;
-    25 leaves a margin above 0.95, docs/retrieval.md)."""
+    ann_candidates: int = 21
+    """``ann``: nearest references per query image in PCA space, re-ranked by full-descriptor L2.
+    Each one costs about 1.6 ms of search per 2,600 query images (re-rank and faiss top-k). 21 is
+    the fewest that keep at least 0.96 of the exact top-10 on every one of the 12 ``--seed 1``
+    whole-session pairs (20: 0.955 on the worst, 0.960 mean; 21: 0.961, 0.966; 25: 0.977, 0.981;
+    docs/retrieval.md)."""
     pca_power_iterations: int = 2
     """``ann`` and ``multihash``: power iterations of their randomized PCA subspace (more: closer to
     the exact leading subspace, slower fit)."""

@@ -26,7 +26,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from deformap.config import Config
 from deformap.errors import InputError
-from deformap.retrieval.common import as_descriptors, assemble, check_pair, check_pca_inputs
+from deformap.retrieval.common import as_descriptors, assemble, assemble_rows, check_pair, check_pca_inputs
 from deformap.retrieval.pca import Pca, fit_subspace
 from deformap.retrieval.registry import register_front_end
 from deformap.retrieval.result import RetrievalResult
@@ -144,11 +144,14 @@ class AnnIndex:
         check_pair(query, self.descriptors, query_name, self.name)
         k = min(self.config.ann_candidates, self.size)
         _, found = self.faiss_index.search(augmented(self.pca, query, residual=False), k)
-        valid = found >= 0  # faiss pads with -1 where it found fewer than k
-        distance = rerank_l2(import_faiss(), query, self.descriptors, np.where(valid, found, 0))
-        qi = np.broadcast_to(np.arange(query.shape[0], dtype=np.int64)[:, None], found.shape)[valid]
-        ri, distance = found[valid].astype(np.int64), distance[valid]
-        result = assemble(qi, ri, distance, query.shape[0], self.config)
+        if found.min() >= 0:  # k candidates for every query (always so with "flat"): one sort per row
+            result = assemble_rows(found, rerank_l2(import_faiss(), query, self.descriptors, found), self.config)
+        else:
+            valid = found >= 0  # faiss pads with -1 where it found fewer than k
+            distance = rerank_l2(import_faiss(), query, self.descriptors, np.where(valid, found, 0))
+            qi = np.broadcast_to(np.arange(query.shape[0], dtype=np.int64)[:, None], found.shape)[valid]
+            ri, distance = found[valid].astype(np.int64), distance[valid]
+            result = assemble(qi, ri, distance, query.shape[0], self.config)
         return dataclasses.replace(result, front_end=self.front_end, seconds_fit=self.seconds_fit,
                                    seconds_search=time.perf_counter() - start)
 

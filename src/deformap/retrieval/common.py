@@ -13,7 +13,7 @@ from numpy.typing import ArrayLike, NDArray
 from deformap.config import Config
 from deformap.errors import RetrievalError
 from deformap.retrieval.result import RetrievalResult
-from deformap.retrieval.select import nearest_per_query
+from deformap.retrieval.select import nearest_per_query, nearest_per_row
 
 
 def as_descriptors(descriptors: ArrayLike, name: str, role: str) -> NDArray[np.float32]:
@@ -25,7 +25,12 @@ def as_descriptors(descriptors: ArrayLike, name: str, role: str) -> NDArray[np.f
         raise RetrievalError(f"{role} map '{name}' is empty (0 images): nothing to retrieve")
     if arr.shape[1] == 0:
         raise RetrievalError(f"{role} map '{name}': descriptor dimension is 0")
-    if not np.isfinite(arr).all():
+    # One sum decides for almost every input (a non-finite value makes the sum inf or nan); only
+    # when it is not finite (a non-finite value, or finite values overflowing the float32 sum) does
+    # the element-wise check run, to say where. 2 ms instead of 4 on 2,600 x 4,096.
+    with np.errstate(over="ignore", invalid="ignore"):
+        total = arr.sum()
+    if not np.isfinite(total) and not np.isfinite(arr).all():
         row = int(np.flatnonzero(~np.isfinite(arr).all(axis=1))[0])
         raise RetrievalError(f"{role} map '{name}': non-finite descriptor at image {row}")
     return arr
@@ -68,8 +73,26 @@ def assemble(query: NDArray[np.int64], reference: NDArray[np.int64], distance: N
     ``candidates_compared`` defaults to the number of scored pairs.
     """
     keep = nearest_per_query(query, reference, distance, config.per_query)
-    pairs = np.column_stack([query[keep], reference[keep]]).astype(np.int64).reshape(-1, 2)
-    distances = distance[keep].astype(np.float64)
+    return _result(query[keep], reference[keep], distance[keep], queries, config, buckets_probed, buckets_dropped,
+                   int(query.size if candidates_compared is None else candidates_compared))
+
+
+def assemble_rows(reference: NDArray[np.int64], distance: NDArray[np.float64], config: Config,
+                  candidates_compared: int | None = None) -> RetrievalResult:
+    """:func:`assemble` for a fixed number of candidates per query image: (Q, k) reference indices
+    and distances, row i for query image i (:func:`deformap.retrieval.select.nearest_per_row`;
+    the same result as :func:`assemble` on the flattened rows). ``candidates_compared`` defaults
+    to Q x k."""
+    query, ref, dist = nearest_per_row(reference, distance, config.per_query)
+    return _result(query, ref, dist, distance.shape[0], config, 0, 0,
+                   int(distance.size if candidates_compared is None else candidates_compared))
+
+
+def _result(query: NDArray[np.int64], reference: NDArray[np.int64], distance: NDArray[np.float64], queries: int,
+            config: Config, buckets_probed: int, buckets_dropped: int, candidates_compared: int) -> RetrievalResult:
+    """The result from C's pairs, already in the order of C."""
+    pairs = np.column_stack([query, reference]).astype(np.int64).reshape(-1, 2)
+    distances = distance.astype(np.float64)
     k = min(config.seeds, pairs.shape[0])
     return RetrievalResult(
         pairs=pairs,
@@ -79,6 +102,6 @@ def assemble(query: NDArray[np.int64], reference: NDArray[np.int64], distance: N
         queries=int(queries),
         queries_with_candidates=int(np.unique(pairs[:, 0]).size),
         buckets_probed=int(buckets_probed),
-        candidates_compared=int(query.size if candidates_compared is None else candidates_compared),
+        candidates_compared=candidates_compared,
         buckets_dropped=int(buckets_dropped),
     )

@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from deformap.config import Config
-from deformap.retrieval.common import as_descriptors, assemble, check_pair
+from deformap.retrieval.common import as_descriptors, assemble_rows, check_pair
 from deformap.retrieval.distances import ExhaustiveL2, pair_l2
 from deformap.retrieval.registry import register_front_end
 from deformap.retrieval.result import RetrievalResult
@@ -57,10 +57,11 @@ class ExactIndex:
         start = time.perf_counter()
         query = as_descriptors(query_descriptors, query_name, "query")
         check_pair(query, self.descriptors, query_name, self.name)
-        qi, ri = self.prepared.nearest(query, self.config.per_query)
+        qi, ri = self.prepared.nearest(query, self.config.per_query)  # the same number of candidates per query
         distance = pair_l2(query, self.descriptors, qi, ri)
-        result = assemble(qi, ri, distance, query.shape[0], self.config,
-                          candidates_compared=query.shape[0] * self.size)
+        shape = (query.shape[0], ri.size // query.shape[0])
+        result = assemble_rows(ri.reshape(shape), distance.reshape(shape), self.config,
+                               candidates_compared=query.shape[0] * self.size)
         return dataclasses.replace(result, front_end=self.front_end, seconds_fit=self.seconds_fit,
                                    seconds_search=time.perf_counter() - start)
 
