@@ -216,3 +216,37 @@ def test_large_reduced_system_takes_the_sparse_path(monkeypatch) -> None:
     mq, mr = graph.poses_from_values(outcome.values)
     tq, tr = _tight_gtsam(graph, constraints, graph.gtsam_values(start, reference.poses))
     assert np.abs(mq[:, :2] - tq[:, :2]).max() < 1e-3 and np.abs(mr[:, :2] - tr[:, :2]).max() < 1e-3
+
+
+def test_banded_solve_equals_the_sparse_lu(monkeypatch) -> None:
+    """The banded Cholesky of a large reduced system (after its reverse Cuthill-McKee ordering)
+    gives the general sparse LU's steps: the same iterations and optimum."""
+    import deformap.chainsolver as cs
+
+    query, reference, constraints = _task(21, 20)
+    monkeypatch.setattr(cs, "DENSE_MAX_UNKNOWNS", 30)
+    start = se2.compose(se2.rigid_alignment(query.poses[constraints[0, 0]], reference.poses[constraints[0, 1]]),
+                        query.poses)
+    graph = MergedPoseGraph(query, reference, Config())
+    initial = graph.values_from_poses(start, reference.poses)
+    plan = cs._Plan(constraints, graph.chain.query, graph.chain.reference, graph.chain.loop_info,
+                    graph.chain.loop_cov, graph.chain.loop_diagonal)
+    assert plan.dim > 30 and plan.band() is not None  # the band path is taken
+    banded = graph.chain.solve(constraints, initial)
+    monkeypatch.setattr(cs, "BAND_MAX_WIDTH", -1)  # every band too wide: the sparse LU
+    lu = graph.chain.solve(constraints, initial)
+    assert banded.kind == lu.kind == "ok" and banded.iterations == lu.iterations
+    assert abs(banded.final_error - lu.final_error) <= 1e-9 * max(1.0, lu.final_error)
+    assert np.abs(banded.values.query - lu.values.query).max() < 1e-9
+    assert np.abs(banded.values.reference - lu.values.reference).max() < 1e-9
+
+
+def test_symmetric_inverse_matches_numpy() -> None:
+    import deformap.chainsolver as cs
+
+    rng = np.random.default_rng(4)
+    a = rng.normal(size=(50, 3, 3))
+    m = a @ a.transpose(0, 2, 1) + 0.1 * np.eye(3)
+    assert np.allclose(cs._inverse_sym3(m), np.linalg.inv(m), rtol=1e-9, atol=1e-12)
+    m[3] = 0.0
+    assert cs._inverse_sym3(m) is None

@@ -36,7 +36,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg.lapack import dpotrf, dpotrs
+from scipy.linalg.lapack import dpbtrf, dpbtrs, dpotrf, dpotrs
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 from deformap import lie2, se2
 
@@ -181,21 +183,42 @@ class _Plan:
         self.segments = self.seg_a.size
         reduced = np.arange(self.blocks) - (np.arange(self.blocks) > self.gauge)  # block -> reduced block
         self.dim = 3 * (self.blocks - 1)
+        self.fa, self.fb, self.reduced = fa, fb, reduced
         k3 = np.arange(3)
-
-        def hess_entries(rows, cols):  # flat index into this plan's reduced Hessian; -1: the gauge
-            r_idx = 3 * reduced[rows][:, None, None] + k3[None, :, None]
-            c_idx = 3 * reduced[cols][:, None, None] + k3[None, None, :]
-            ok = ((rows != self.gauge) & (cols != self.gauge))[:, None, None] & np.ones((1, 3, 3), dtype=bool)
-            return np.where(ok, r_idx * self.dim + c_idx, -1).ravel()
 
         def grad_entries(blocks):
             ok = (blocks != self.gauge)[:, None] & np.ones((1, 3), dtype=bool)
             return np.where(ok, 3 * reduced[blocks][:, None] + k3[None, :], -1).ravel()
 
-        # The step's block contributions, in its order: J_aᵀWJ_a, J_bᵀWJ_b, J_aᵀWJ_b, J_bᵀWJ_a.
-        self.hess_groups = [hess_entries(fa, fa), hess_entries(fb, fb), hess_entries(fa, fb), hess_entries(fb, fa)]
         self.grad_groups = [grad_entries(fa), grad_entries(fb)]
+        coupled = (fa != self.gauge) & (fb != self.gauge) & (fa != fb)
+        self.couplings = (reduced[fa[coupled]], reduced[fb[coupled]])  # off-diagonal blocks of the system
+        self._hess_groups: list[NDArray[np.intp]] | None = None
+        self._band: tuple[_Band | None] | None = None
+
+    @property
+    def hess_groups(self) -> list[NDArray[np.intp]]:
+        """Where each entry of the step's block contributions lands in the reduced (gauge-free)
+        Hessian, flat (-1: the gauge), in the step's order: J_aᵀWJ_a, J_bᵀWJ_b, J_aᵀWJ_b,
+        J_bᵀWJ_a over the plan's factors (so the dense assembly is one bincount)."""
+        if self._hess_groups is None:
+            fa, fb, reduced, k3 = self.fa, self.fb, self.reduced, np.arange(3)
+
+            def hess_entries(rows, cols):
+                r_idx = 3 * reduced[rows][:, None, None] + k3[None, :, None]
+                c_idx = 3 * reduced[cols][:, None, None] + k3[None, None, :]
+                ok = ((rows != self.gauge) & (cols != self.gauge))[:, None, None] & np.ones((1, 3, 3), dtype=bool)
+                return np.where(ok, r_idx * self.dim + c_idx, -1).ravel()
+
+            self._hess_groups = [hess_entries(fa, fa), hess_entries(fb, fb), hess_entries(fa, fb), hess_entries(fb, fa)]
+        return self._hess_groups
+
+    def band(self) -> _Band | None:
+        """This plan's banded layout of its reduced system (computed once per plan: the pattern is
+        fixed during the solve); None when the band would be too wide."""
+        if self._band is None:
+            self._band = (_Band.of(self),)
+        return self._band[0]
 
 
 class _Batch:
@@ -257,6 +280,7 @@ class _Batch:
         self.seg_factor = cat([np.arange(p.segments) + o for p, o in zip(plans, fac_off)])
         self.loop_factor = cat([p.segments + np.arange(p.loops) + o for p, o in zip(plans, fac_off)])
         self.loop_info = plans[0].loop_info
+        self.loop_diagonal = bool(np.all(self.loop_info == np.diag(np.diag(self.loop_info))))
         dims = [p.dim for p in plans]
         # Small reduced systems (every problem of the paper's methods: 3·(2L - 1) unknowns for
         # L <= 11 constraints) are dense; large ones (methods that add hundreds of loops) sparse.
@@ -265,21 +289,37 @@ class _Batch:
         self.grad_off = np.cumsum([0] + dims)
         self.dims = dims
         spill_h, spill_g = int(self.hess_off[-1]), int(self.grad_off[-1])
-        self.hess_index = np.concatenate([np.where((p.hess_groups[g] >= 0) & (not sp), p.hess_groups[g] + o, spill_h)
-                                          for g in range(4) for p, o, sp in zip(plans, self.hess_off, self.sparse)])
-        self.sparse_entries: dict[int, tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]] = {}
-        if any(self.sparse):
-            problem = np.concatenate([np.full(p.hess_groups[g].size, k) for g in range(4) for k, p in enumerate(plans)])
-            local = np.concatenate([p.hess_groups[g] for g in range(4) for p in plans])
-            for k, sp in enumerate(self.sparse):
-                if sp:
-                    pos = np.flatnonzero((problem == k) & (local >= 0))
-                    self.sparse_entries[k] = (pos, local[pos] // dims[k], local[pos] % dims[k])
+        # Dense systems: one bincount of the contributions into their Hessians. Large ones are
+        # assembled into their band (or, failing that, a sparse matrix) per problem.
+        self.hess_index = None if all(self.sparse) else np.concatenate([
+            np.full(p.fa.size * 9, spill_h) if sp else np.where(p.hess_groups[g] >= 0, p.hess_groups[g] + o, spill_h)
+            for g in range(4) for p, o, sp in zip(plans, self.hess_off, self.sparse)])
+        self._sparse_entries: dict[int, tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]] = {}
+        self.bands: dict[int, tuple[_Band, NDArray[np.intp]] | None] = {}
+        for k, sp in enumerate(self.sparse):
+            if sp:
+                band = plans[k].band()
+                self.bands[k] = None if band is None else (band, band.positions(self.factors, int(fac_off[k])))
+        self._fac_off = fac_off
         self.grad_index = np.concatenate([np.where(p.grad_groups[g] >= 0, p.grad_groups[g] + o, spill_g)
                                           for g in range(2) for p, o in zip(plans, self.grad_off)])
         self.free_block = np.ones(self.blocks, dtype=bool)
         self.free_block[block_off[:-1] + np.array([p.gauge for p in plans], dtype=np.intp)] = False
         self.pose_off, self.step_off, self.loop_off = pose_off, step_off, loop_off
+
+    def sparse_entries(self, k: int) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]:
+        """Problem k's reduced system as (positions in the flat block contributions, rows, cols)."""
+        if k not in self._sparse_entries:
+            plan, nf, off = self.plans[k], self.factors, int(self._fac_off[k])
+            pos, local = [], []
+            for g in range(4):
+                entries = plan.hess_groups[g]
+                ok = np.flatnonzero(entries >= 0)
+                pos.append((g * nf + off) * 9 + ok)
+                local.append(entries[ok])
+            p, loc = np.concatenate(pos), np.concatenate(local)
+            self._sparse_entries[k] = (p, loc // plan.dim, loc % plan.dim)
+        return self._sparse_entries[k]
 
     def rows_of(self, k: int) -> NDArray[np.intp]:
         """Problem k's rows of the batch's residual array, in its plan's order (odometry, loops)."""
@@ -289,6 +329,91 @@ class _Batch:
 
 DENSE_MAX_UNKNOWNS = 150
 """Reduced systems up to this many unknowns are factorised dense (LAPACK), larger ones sparse."""
+BAND_MAX_WIDTH = 240
+"""Largest half-bandwidth (unknowns) of a large reduced system, after the reverse Cuthill-McKee
+ordering of its blocks, that is factorised as a band (LAPACK ``dpbtrf``: O(n·w²)); a wider one
+(loops that tie far-apart stretches of the chains together) goes to the general sparse LU."""
+
+
+@dataclass(frozen=True, eq=False)
+class _Band:
+    """Where a large reduced system's entries land in LAPACK's lower band storage after a
+    symmetric reordering of its blocks that keeps the band narrow (reverse Cuthill-McKee).
+
+    The reduced system of two chains tied by loops is a band once the endpoint blocks are ordered
+    along the overlap: each block couples to its chain neighbours and to the blocks its loops
+    reach, which lie close in that order. ``index[k]`` is the flat position in the (width + 1, dim)
+    band of the k-th entry of the system's lower triangle, which comes from entry ``entry[k]``
+    (0..8) of the block contribution ``(group[k], factor[k])`` of the step (group: J_aᵀWJ_a,
+    J_bᵀWJ_b, J_aᵀWJ_b, J_bᵀWJ_a); ``perm`` maps band rows to the system's unknowns.
+    """
+
+    dim: int
+    width: int
+    perm: NDArray[np.intp]
+    index: NDArray[np.intp]
+    group: NDArray[np.intp]
+    local: NDArray[np.intp]
+
+    @classmethod
+    def of(cls, plan: _Plan) -> _Band | None:
+        dim, nb = plan.dim, plan.dim // 3
+        ba, bb = plan.couplings
+        # The block pattern as CSR (both triangles), built directly: rows sorted by a stable sort.
+        rows, cols = np.concatenate([ba, bb]), np.concatenate([bb, ba])
+        order = np.argsort(rows, kind="stable")
+        indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=nb))]).astype(np.int32)
+        pattern = csr_matrix((np.ones(rows.size, dtype=np.int8), cols[order].astype(np.int32), indptr), shape=(nb, nb))
+        block_order = np.asarray(reverse_cuthill_mckee(pattern, symmetric_mode=True), dtype=np.intp)
+        where = np.empty(nb, dtype=np.intp)
+        where[block_order] = np.arange(nb)
+        pa, pb = where[ba], where[bb]
+        width = 3 * int(np.abs(pa - pb).max()) + 2 if ba.size else 2
+        if width > BAND_MAX_WIDTH:
+            return None
+        fa, fb, gauge, reduced = plan.fa, plan.fb, plan.gauge, plan.reduced
+        i3, j3 = np.arange(9) // 3, np.arange(9) % 3
+        # Diagonal blocks (groups J_aᵀWJ_a, J_bᵀWJ_b): their lower triangles.
+        tri = np.flatnonzero(i3 >= j3)
+        fa_ok, fb_ok = np.flatnonzero(fa != gauge), np.flatnonzero(fb != gauge)
+        diag_f = np.concatenate([fa_ok, fb_ok])
+        diag_g = np.concatenate([np.zeros(fa_ok.size, dtype=np.intp), np.ones(fb_ok.size, dtype=np.intp)])
+        diag_p = where[reduced[np.concatenate([fa[fa_ok], fb[fb_ok]])]]
+        # Off-diagonal blocks: of J_aᵀWJ_b (a, b) and J_bᵀWJ_a (b, a), the one below the diagonal.
+        off_f = np.flatnonzero((fa != gauge) & (fb != gauge))
+        qa, qb = where[reduced[fa[off_f]]], where[reduced[fb[off_f]]]
+        a_low = qa > qb
+        off_g = np.where(a_low, 2, 3)
+        hi, lo = np.where(a_low, qa, qb), np.where(a_low, qb, qa)
+        d_row = 3 * diag_p[:, None] + i3[tri][None, :]
+        d_col = 3 * diag_p[:, None] + j3[tri][None, :]
+        o_row = 3 * hi[:, None] + i3[None, :]
+        o_col = 3 * lo[:, None] + j3[None, :]
+        index = np.concatenate([((d_row - d_col) * dim + d_col).ravel(), ((o_row - o_col) * dim + o_col).ravel()])
+        group = np.concatenate([np.repeat(diag_g, tri.size), np.repeat(off_g, 9)])
+        local = np.concatenate([(9 * diag_f[:, None] + tri[None, :]).ravel(), (9 * off_f[:, None] + np.arange(9)[None, :]).ravel()])
+        return cls(dim, width, (3 * block_order[:, None] + np.arange(3)).ravel(), index, group, local)
+
+    def positions(self, factors: int, offset: int) -> NDArray[np.intp]:
+        """The entries' positions in a batch's flat block contributions (``factors`` binary
+        factors in all, this problem's from ``offset``)."""
+        return self.group * (9 * factors) + 9 * offset + self.local
+
+
+def _band_solve(mats: FloatArray, band: _Band, pos: NDArray[np.intp], rhs: FloatArray, out: FloatArray) -> bool:
+    """Solve one large reduced system by a banded Cholesky (its entries at ``pos`` of the flat
+    block contributions); False when it is not numerically positive definite or not finite (the
+    caller then takes the general sparse LU)."""
+    dim = band.dim
+    ab = np.bincount(band.index, weights=mats[pos], minlength=(band.width + 1) * dim).reshape(band.width + 1, dim)
+    chol, info = dpbtrf(ab, lower=1, overwrite_ab=1)
+    if info != 0:
+        return False
+    sol, info = dpbtrs(chol, rhs[band.perm], lower=1)
+    if info != 0 or not np.isfinite(sol).all():
+        return False
+    out[band.perm] = sol
+    return True
 
 
 def _sparse_solve(mats: FloatArray, entries: tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]],
@@ -307,6 +432,24 @@ def _sparse_solve(mats: FloatArray, entries: tuple[NDArray[np.intp], NDArray[np.
     except RuntimeError:  # an exactly singular factor
         return "indeterminate"
     return "ok" if np.isfinite(out[:dim]).all() else "indeterminate"
+
+
+def _inverse_sym3(m: FloatArray) -> FloatArray | None:
+    """Inverses of (n, 3, 3) symmetric matrices from their adjugates (one vectorised pass: far
+    cheaper than a batched LU on 3x3s); None when one is singular (a zero determinant)."""
+    a, b, c, d, e, f = m[:, 0, 0], m[:, 0, 1], m[:, 0, 2], m[:, 1, 1], m[:, 1, 2], m[:, 2, 2]
+    a00, a01, a02 = d * f - e * e, c * e - b * f, b * e - c * d
+    a11, a12, a22 = a * f - c * c, b * c - a * e, a * d - b * b
+    det = a * a00 + b * a01 + c * a02
+    if not np.all(det != 0.0):
+        return None
+    inv = 1.0 / det
+    out = np.empty_like(m)
+    out[:, 0, 0], out[:, 1, 1], out[:, 2, 2] = a00 * inv, a11 * inv, a22 * inv
+    out[:, 0, 1] = out[:, 1, 0] = a01 * inv
+    out[:, 0, 2] = out[:, 2, 0] = a02 * inv
+    out[:, 1, 2] = out[:, 2, 1] = a12 * inv
+    return out
 
 
 def _full(diag: FloatArray) -> FloatArray:
@@ -440,25 +583,35 @@ class ChainSolver:
         ad = lie2.adjoint(lie2.between(x[plan.pair_from], x[plan.pair_to]))
         seg_f, loop_f, nf = plan.seg_factor, plan.loop_factor, plan.factors
         phi = ad[seg_f]
-        try:
-            lam = np.linalg.inv(sigma)
-        except np.linalg.LinAlgError:
+        lam = _inverse_sym3(sigma)
+        if lam is None:
             return x, ["indeterminate"] * len(plan.plans)
         # Every binary factor as (J_a, J_b, information, residual): a segment's is (-Φ, I, Σ_eff⁻¹, s);
         # a loop's, e = Log(x_q⁻¹ x_r), is (-J_r(e)⁻¹ Ad(x_r⁻¹ x_q), J_r(e)⁻¹, W, e).
         j_inv = lie2.right_jacobian_inverse(e_l, (coefficients[0][ns:], coefficients[1][ns:], f_all[ns:], g_all[ns:]))
-        j_a, j_b, info = np.empty((nf, 3, 3)), np.empty((nf, 3, 3)), np.empty((nf, 3, 3))
-        res = np.empty((nf, 3))
-        j_a[seg_f], j_a[loop_f] = -phi, -j_inv @ ad[loop_f]
-        j_b[seg_f], j_b[loop_f] = np.eye(3), j_inv
-        info[seg_f], info[loop_f] = lam, plan.loop_info
-        res[seg_f], res[loop_f] = s_seg, e_l
-        ja_t_w, jb_t_w = j_a.transpose(0, 2, 1) @ info, j_b.transpose(0, 2, 1) @ info
-        h_ab = ja_t_w @ j_b
-        mats = np.concatenate([ja_t_w @ j_a, jb_t_w @ j_b, h_ab, h_ab.transpose(0, 2, 1)])
+        # Blocks JᵀWJ and gradients JᵀWr of each factor, from the factors' shapes (fewer 3x3
+        # products than forming J_a, J_b and W per factor): with a symmetric W and J_b W J_b = K,
+        #   segment (J_a = -Φ, J_b = I, W = Λ):        K = Λ,          KA = ΛΦ;
+        #   loop (J_a = -J Ad, J_b = J = J_r(e)⁻¹):    K = JᵀWJ,       KA = K Ad;
+        # then J_aᵀWJ_a = Aᵀ KA, J_bᵀWJ_b = K, J_aᵀWJ_b = -KAᵀ, J_bᵀWJ_a = -KA, J_bᵀWr = g,
+        # J_aᵀWr = -Aᵀ g (A = Φ or Ad, g = Λ s or JᵀW e).
+        loop_ad = ad[loop_f]
+        if plan.loop_diagonal:
+            w_j = np.diagonal(plan.loop_info)[None, :, None] * j_inv
+        else:
+            w_j = plan.loop_info @ j_inv
+        k_mat, a_mat = np.empty((nf, 3, 3)), np.empty((nf, 3, 3))
+        k_mat[seg_f], k_mat[loop_f] = lam, j_inv.transpose(0, 2, 1) @ w_j
+        a_mat[seg_f], a_mat[loop_f] = phi, loop_ad
+        ka = k_mat @ a_mat
+        g_b = np.empty((nf, 3))
+        g_b[seg_f] = np.einsum("nij,nj->ni", lam, s_seg)
+        g_b[loop_f] = np.einsum("nji,nj->ni", w_j, e_l)
+        mats = np.concatenate([a_mat.transpose(0, 2, 1) @ ka, k_mat, -ka.transpose(0, 2, 1), -ka])
         h_size, g_size = int(plan.hess_off[-1]), int(plan.grad_off[-1])
-        hess = np.bincount(plan.hess_index, weights=mats.ravel(), minlength=h_size + 1)[:h_size]
-        grads = np.concatenate([np.einsum("nij,nj->ni", ja_t_w, res), np.einsum("nij,nj->ni", jb_t_w, res)])
+        hess = (np.bincount(plan.hess_index, weights=mats.ravel(), minlength=h_size + 1)[:h_size]
+                if plan.hess_index is not None else np.zeros(0))
+        grads = np.concatenate([-np.einsum("nji,nj->ni", a_mat, g_b), g_b])
         rhs = -np.bincount(plan.grad_index, weights=grads.ravel(), minlength=g_size + 1)[:g_size]
         solution = np.zeros(g_size)
         status = []
@@ -466,7 +619,12 @@ class ChainSolver:
         for k, dim in enumerate(plan.dims):
             r = rhs[plan.grad_off[k] : plan.grad_off[k + 1]]
             if plan.sparse[k]:
-                status.append(_sparse_solve(flat_mats, plan.sparse_entries[k], dim, r, solution[plan.grad_off[k] :]))
+                band = plan.bands.get(k)
+                if not (band is not None and np.isfinite(r).all()
+                        and _band_solve(flat_mats, band[0], band[1], r, solution[plan.grad_off[k] : plan.grad_off[k + 1]])):
+                    status.append(_sparse_solve(flat_mats, plan.sparse_entries(k), dim, r, solution[plan.grad_off[k] :]))
+                else:
+                    status.append("ok")
                 continue
             h = hess[plan.hess_off[k] : plan.hess_off[k + 1]]
             if not (np.isfinite(h).all() and np.isfinite(r).all()):

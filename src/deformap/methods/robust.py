@@ -38,10 +38,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from deformap import scoring
+from deformap import scoring, se2
 from deformap.config import Config
 from deformap.consistency import chain_covariance, threshold
-from deformap.hypotheses import CHILD, SEED, CorrespondenceSet, Hypothesis, pair_codes, rigid_seed, score_merged
+from deformap.hypotheses import CHILD, SEED, CorrespondenceSet, Hypothesis, pair_codes, score_merged
 from deformap.maps import Map
 from deformap.methods.registry import register_method
 from deformap.methods.result import RankedHypotheses
@@ -73,6 +73,24 @@ def _frozen(a: NDArray, dtype: type) -> NDArray:
     arr = np.array(a, dtype=dtype, copy=True)
     arr.setflags(write=False)
     return arr
+
+
+@dataclass(frozen=True)
+class _Rigid:
+    """A seed's rigid alignment, as :func:`deformap.hypotheses.rigid_seed` computes it (the query
+    moved so pose q lands on pose r; the reference as it is), without the paper's score."""
+
+    merged_query: NDArray[np.float64]
+    merged_reference: NDArray[np.float64]
+    seed_pair: tuple[int, int]
+    seed_distance: float
+
+    @classmethod
+    def of(cls, query: Map, reference: Map, seed: tuple[int, int], seed_distance: float) -> _Rigid:
+        q, r = seed
+        transform = se2.rigid_alignment(query.poses[q], reference.poses[r])
+        return cls(se2.compose(transform, query.poses), np.array(reference.poses, dtype=np.float64), (q, r),
+                   float(seed_distance))
 
 
 @dataclass
@@ -120,7 +138,7 @@ class _Task:
         code = int(seed[0]) * len(self.reference) + int(seed[1])
         return int(np.flatnonzero(self.codes == code)[0])
 
-    def support(self, seed_index: int, rigid: Hypothesis) -> NDArray[np.int64]:
+    def support(self, seed_index: int, rigid: _Rigid) -> NDArray[np.int64]:
         """Indices into :attr:`pairs` of the seed's loops before solving."""
         if self.config.robust_consistency:
             return seed_support(self.query, self.reference, self.chains, self.pairs, seed_index, self.model,
@@ -149,7 +167,7 @@ class _Task:
             loops, keep, initial = loops[ok], keep[ok], outcome.values
         return state
 
-    def grow(self, seed_index: int, rigid: Hypothesis, support: NDArray[np.int64]) -> _State:
+    def grow(self, seed_index: int, rigid: _Rigid, support: NDArray[np.int64]) -> _State:
         """The hypothesis of one seed: support loops solved and gated, then guided augmentation."""
         seed_code = self.codes[seed_index]
         loops = self.pairs[support]
@@ -161,7 +179,10 @@ class _Task:
             guided = guided_pairs(state.merged_query, state.merged_reference, self.descriptors,
                                   self.config.robust_augment_radius_m, self.max_descriptor_distance,
                                   self.config.robust_augment_rank)
-            merged = np.unique(np.vstack([state.loops, guided]), axis=0)
+            # The union of both, sorted by (q, r): as np.unique(..., axis=0), through the pairs' codes.
+            size = len(self.reference)
+            codes = np.unique(np.concatenate([pair_codes(state.loops, size), pair_codes(guided, size)]))
+            merged = np.column_stack([codes // size, codes % size])
             if merged.shape[0] == state.loops.shape[0]:
                 break  # nothing new: the next rounds would repeat this one
             keep = pair_codes(merged, len(self.reference)) == seed_code
@@ -194,10 +215,9 @@ def robust(query: Map, reference: Map, retrieval: CorrespondenceSet, config: Con
     seen_supports: set[bytes] = set()
     seen_loops: set[bytes] = set()
     made: list[tuple[int, Hypothesis]] = []
-    for k, (seed, seed_distance) in enumerate(zip(task.seeds, task.seed_distances.tolist())):
+    for seed, seed_distance in zip(task.seeds, task.seed_distances.tolist()):
         seed_index = task.seed_index(seed)
-        rigid = rigid_seed(k, query, reference, (int(seed[0]), int(seed[1])), seed_distance,
-                           task.pairs[: task.c_size], config)
+        rigid = _Rigid.of(query, reference, (int(seed[0]), int(seed[1])), seed_distance)
         support = task.support(seed_index, rigid)
         key = np.sort(task.codes[support]).tobytes()
         if config.robust_distinct and key in seen_supports:
@@ -217,7 +237,7 @@ def robust(query: Map, reference: Map, retrieval: CorrespondenceSet, config: Con
                             solve_seconds=task.graph.solve_seconds, seconds=time.perf_counter() - started)
 
 
-def _hypothesis(index: int, rigid: Hypothesis, state: _State, task: _Task) -> Hypothesis:
+def _hypothesis(index: int, rigid: _Rigid, state: _State, task: _Task) -> Hypothesis:
     """The output record of one grown hypothesis (its score is the ranking score)."""
     c = task.pairs[: task.c_size]
     _, corr = score_merged(state.merged_query, state.merged_reference, c, task.config)

@@ -17,6 +17,8 @@ Poses are (N, 3) arrays (x m, y m, theta rad) in the reference frame; nothing he
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
@@ -80,12 +82,12 @@ def guided_pairs(merged_query: NDArray[np.float64], merged_reference: NDArray[np
     over the whole reference map (so an aliased look-alike that a false alignment happens to put
     nearby is not taken when the image matches other places better); sorted by q."""
     tree = cKDTree(merged_reference[:, :2])
-    neighbours = tree.query_ball_point(merged_query[:, :2], radius_m)
-    sizes = np.fromiter((len(n) for n in neighbours), dtype=np.int64, count=len(neighbours))
+    neighbours = tree.query_ball_point(merged_query[:, :2], radius_m, return_sorted=False)
+    sizes = np.fromiter(map(len, neighbours), dtype=np.int64, count=len(neighbours))
     if sizes.sum() == 0:
         return np.zeros((0, 2), dtype=np.int64)
     q = np.repeat(np.arange(len(neighbours)), sizes)
-    r = np.fromiter((j for n in neighbours for j in n), dtype=np.int64, count=int(sizes.sum()))
+    r = np.fromiter(itertools.chain.from_iterable(neighbours), dtype=np.int64, count=int(sizes.sum()))
     d = distances.grid[q, r]
     # Per query pose, its smallest distance: sort by (q, d) and take each q's first entry.
     order = np.lexsort((r, d, q))

@@ -77,8 +77,8 @@ class SupportTests:
         self.tests = PairTests(chains[0], chains[1], pairs, config)
         self.bound = threshold(config)
         n = pairs.shape[0]
-        self._known = np.zeros((n, n), dtype=bool) if n <= CACHE_MAX_PAIRS else None
-        self._ok = np.zeros((n, n), dtype=bool) if n <= CACHE_MAX_PAIRS else None
+        # Per unordered pair (i < j, upper triangle): 0 not tested yet, 1 consistent, 2 not.
+        self._state = np.zeros((n, n), dtype=np.int8) if n <= CACHE_MAX_PAIRS else None
 
     def with_seed(self, seed_index: int) -> NDArray[np.float64]:
         """(n,) squared cycle norm of the seed with every pair of C (the seed as (q1, r1))."""
@@ -88,24 +88,29 @@ class SupportTests:
     def matrix(self, near: NDArray[np.int64]) -> NDArray[np.bool_]:
         """(m, m) consistency matrix of the pairs ``near`` (sorted indices into C)."""
         m = near.size
-        rows, cols = np.triu_indices(m, k=1)
-        gi, gj = near[rows], near[cols]
-        if self._known is None or self._ok is None:
+        if self._state is None:
+            rows, cols = np.triu_indices(m, k=1)
+            gi, gj = near[rows], near[cols]
             ok = np.empty(rows.size, dtype=bool)
             for start in range(0, rows.size, BLOCK_PAIRS):
                 sl = slice(start, start + BLOCK_PAIRS)
                 ok[sl] = self.tests.mahalanobis_sq(gi[sl], gj[sl]) <= self.bound
+            upper = np.zeros((m, m), dtype=bool)
+            upper[rows[ok], cols[ok]] = True
         else:
-            todo = ~self._known[gi, gj]
-            ti, tj = gi[todo], gj[todo]
+            # ``near`` is sorted, so the upper triangle of its block holds the pairs i < j.
+            block = self._state[np.ix_(near, near)]
+            rows, cols = np.nonzero(np.triu(block == 0, k=1))
+            ti, tj = near[rows], near[cols]
             for start in range(0, ti.size, BLOCK_PAIRS):
-                a, b = ti[start : start + BLOCK_PAIRS], tj[start : start + BLOCK_PAIRS]
-                self._ok[a, b] = self.tests.mahalanobis_sq(a, b) <= self.bound
-                self._known[a, b] = True
-            ok = self._ok[gi, gj]
-        out = np.eye(m, dtype=bool)
-        out[rows[ok], cols[ok]] = True
-        out[cols[ok], rows[ok]] = True
+                sl = slice(start, start + BLOCK_PAIRS)
+                ok = self.tests.mahalanobis_sq(ti[sl], tj[sl]) <= self.bound
+                code = np.where(ok, 1, 2).astype(np.int8)
+                self._state[ti[sl], tj[sl]] = code
+                block[rows[sl], cols[sl]] = code
+            upper = np.triu(block == 1, k=1)
+        out = upper | upper.T
+        np.fill_diagonal(out, True)
         return out
 
 
