@@ -288,6 +288,7 @@ class _Batch:
         # Small reduced systems (every problem of the paper's methods: 3·(2L - 1) unknowns for
         # L <= 11 constraints) are dense; large ones (methods that add hundreds of loops) sparse.
         self.sparse = [d > DENSE_MAX_UNKNOWNS for d in dims]
+        self.any_sparse = any(self.sparse)
         self.hess_off = np.cumsum([0] + [0 if sp else d * d for d, sp in zip(dims, self.sparse)])
         self.grad_off = np.cumsum([0] + dims)
         self.dims = dims
@@ -455,6 +456,50 @@ def _inverse_sym3(m: FloatArray) -> FloatArray | None:
     return out
 
 
+def _blocks_general(plan: _Batch, phi: FloatArray, loop_ad: FloatArray, lam: FloatArray, j_inv: FloatArray,
+                    s_seg: FloatArray, e_l: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The step's block contributions ``[J_aᵀWJ_a, J_bᵀWJ_b, J_aᵀWJ_b, J_bᵀWJ_a]`` (4·F, 3, 3)
+    and gradients ``[J_aᵀWr, J_bᵀWr]`` (2·F, 3) of every binary factor, with each factor's
+    (J_a, J_b, W, r) formed explicitly: a segment's is (-Φ, I, Σ_eff⁻¹, s); a loop's, e =
+    Log(x_q⁻¹ x_r), is (-J_r(e)⁻¹ Ad(x_r⁻¹ x_q), J_r(e)⁻¹, W, e)."""
+    seg_f, loop_f, nf = plan.seg_factor, plan.loop_factor, plan.factors
+    j_a, j_b, info = np.empty((nf, 3, 3)), np.empty((nf, 3, 3)), np.empty((nf, 3, 3))
+    res = np.empty((nf, 3))
+    j_a[seg_f], j_a[loop_f] = -phi, -j_inv @ loop_ad
+    j_b[seg_f], j_b[loop_f] = np.eye(3), j_inv
+    info[seg_f], info[loop_f] = lam, plan.loop_info
+    res[seg_f], res[loop_f] = s_seg, e_l
+    ja_t_w, jb_t_w = j_a.transpose(0, 2, 1) @ info, j_b.transpose(0, 2, 1) @ info
+    h_ab = ja_t_w @ j_b
+    mats = np.concatenate([ja_t_w @ j_a, jb_t_w @ j_b, h_ab, h_ab.transpose(0, 2, 1)])
+    grads = np.concatenate([np.einsum("nij,nj->ni", ja_t_w, res), np.einsum("nij,nj->ni", jb_t_w, res)])
+    return mats, grads
+
+
+def _blocks_by_shape(plan: _Batch, phi: FloatArray, loop_ad: FloatArray, lam: FloatArray, j_inv: FloatArray,
+                     s_seg: FloatArray, e_l: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """:func:`_blocks_general`'s blocks and gradients (equal up to rounding) from the factors'
+    shapes, with fewer 3x3 products: with a symmetric W and ``K = J_bᵀWJ_b``,
+    a segment (J_a = -Φ, J_b = I, W = Λ) has K = Λ, KA = ΛΦ; a loop (J_a = -J Ad, J_b = J =
+    J_r(e)⁻¹) has K = JᵀWJ, KA = K Ad; then J_aᵀWJ_a = Aᵀ KA, J_aᵀWJ_b = -KAᵀ, J_bᵀWJ_a = -KA,
+    J_bᵀWr = g and J_aᵀWr = -Aᵀ g (A = Φ or Ad, g = Λ s or JᵀW e)."""
+    seg_f, loop_f, nf = plan.seg_factor, plan.loop_factor, plan.factors
+    if plan.loop_diagonal:
+        w_j = np.diagonal(plan.loop_info)[None, :, None] * j_inv
+    else:
+        w_j = plan.loop_info @ j_inv
+    k_mat, a_mat = np.empty((nf, 3, 3)), np.empty((nf, 3, 3))
+    k_mat[seg_f], k_mat[loop_f] = lam, j_inv.transpose(0, 2, 1) @ w_j
+    a_mat[seg_f], a_mat[loop_f] = phi, loop_ad
+    ka = k_mat @ a_mat
+    g_b = np.empty((nf, 3))
+    g_b[seg_f] = np.einsum("nij,nj->ni", lam, s_seg)
+    g_b[loop_f] = np.einsum("nji,nj->ni", w_j, e_l)
+    mats = np.concatenate([a_mat.transpose(0, 2, 1) @ ka, k_mat, -ka.transpose(0, 2, 1), -ka])
+    grads = np.concatenate([-np.einsum("nji,nj->ni", a_mat, g_b), g_b])
+    return mats, grads
+
+
 def _full(diag: FloatArray) -> FloatArray:
     out = np.zeros((diag.shape[0], 3, 3))
     out[:, [0, 1, 2], [0, 1, 2]] = diag
@@ -586,35 +631,23 @@ class ChainSolver:
         ad = lie2.adjoint(lie2.between(x[plan.pair_from], x[plan.pair_to]))
         seg_f, loop_f, nf = plan.seg_factor, plan.loop_factor, plan.factors
         phi = ad[seg_f]
-        lam = _inverse_sym3(sigma)
-        if lam is None:
-            return x, ["indeterminate"] * len(plan.plans)
-        # Every binary factor as (J_a, J_b, information, residual): a segment's is (-Φ, I, Σ_eff⁻¹, s);
-        # a loop's, e = Log(x_q⁻¹ x_r), is (-J_r(e)⁻¹ Ad(x_r⁻¹ x_q), J_r(e)⁻¹, W, e).
         j_inv = lie2.right_jacobian_inverse(e_l, (coefficients[0][ns:], coefficients[1][ns:], f_all[ns:], g_all[ns:]))
-        # Blocks JᵀWJ and gradients JᵀWr of each factor, from the factors' shapes (fewer 3x3
-        # products than forming J_a, J_b and W per factor): with a symmetric W and J_b W J_b = K,
-        #   segment (J_a = -Φ, J_b = I, W = Λ):        K = Λ,          KA = ΛΦ;
-        #   loop (J_a = -J Ad, J_b = J = J_r(e)⁻¹):    K = JᵀWJ,       KA = K Ad;
-        # then J_aᵀWJ_a = Aᵀ KA, J_bᵀWJ_b = K, J_aᵀWJ_b = -KAᵀ, J_bᵀWJ_a = -KA, J_bᵀWr = g,
-        # J_aᵀWr = -Aᵀ g (A = Φ or Ad, g = Λ s or JᵀW e).
-        loop_ad = ad[loop_f]
-        if plan.loop_diagonal:
-            w_j = np.diagonal(plan.loop_info)[None, :, None] * j_inv
+        if plan.any_sparse:
+            lam = _inverse_sym3(sigma)
+            if lam is None:
+                return x, ["indeterminate"] * len(plan.plans)
+            mats, grads = _blocks_by_shape(plan, phi, ad[loop_f], lam, j_inv, s_seg, e_l)
         else:
-            w_j = plan.loop_info @ j_inv
-        k_mat, a_mat = np.empty((nf, 3, 3)), np.empty((nf, 3, 3))
-        k_mat[seg_f], k_mat[loop_f] = lam, j_inv.transpose(0, 2, 1) @ w_j
-        a_mat[seg_f], a_mat[loop_f] = phi, loop_ad
-        ka = k_mat @ a_mat
-        g_b = np.empty((nf, 3))
-        g_b[seg_f] = np.einsum("nij,nj->ni", lam, s_seg)
-        g_b[loop_f] = np.einsum("nji,nj->ni", w_j, e_l)
-        mats = np.concatenate([a_mat.transpose(0, 2, 1) @ ka, k_mat, -ka.transpose(0, 2, 1), -ka])
+            # Batches of small systems only (the paper's methods) keep the general formulation,
+            # so their results stay bit-identical to the solver's earlier versions.
+            try:
+                lam = np.linalg.inv(sigma)
+            except np.linalg.LinAlgError:
+                return x, ["indeterminate"] * len(plan.plans)
+            mats, grads = _blocks_general(plan, phi, ad[loop_f], lam, j_inv, s_seg, e_l)
         h_size, g_size = int(plan.hess_off[-1]), int(plan.grad_off[-1])
         hess = (np.bincount(plan.hess_index, weights=mats.ravel(), minlength=h_size + 1)[:h_size]
                 if plan.hess_index is not None else np.zeros(0))
-        grads = np.concatenate([-np.einsum("nji,nj->ni", a_mat, g_b), g_b])
         rhs = -np.bincount(plan.grad_index, weights=grads.ravel(), minlength=g_size + 1)[:g_size]
         solution = np.zeros(g_size)
         status = []
