@@ -20,9 +20,11 @@ step in time linear in the poses and cubic only in the number of loop endpoints:
    with one 3-vector constraint; it leaves one effective factor on ``(δ_a, δ_b)``: residual
    ``δ_b - Ad(x_b⁻¹ x_a) δ_a + Σ G_k e_k`` with covariance ``Σ G_k Σ_k G_kᵀ``,
    ``G_k = Ad(x_b⁻¹ x_{k+1}) J_r(e_k)``. Every sum is a vectorised reduction over the steps.
-3. The endpoint increments come from one dense Cholesky of ``3·(endpoints - 1)`` unknowns (the
-   first reference endpoint is held fixed: the gauge), the segment interiors from the same
-   formula (a cumulative sum), and each pose is retracted by ``x ⊕ Exp(δ)`` as gtsam does.
+3. The endpoint increments come from one Cholesky of ``3·(endpoints - 1)`` unknowns (the
+   first reference endpoint is held fixed: the gauge): dense for small systems, banded for large
+   ones (their endpoint blocks ordered along the overlap by reverse Cuthill-McKee, so each couples
+   only to near neighbours; sparse LU when the band is too wide), the segment interiors from the
+   same formula (a cumulative sum), and each pose is retracted by ``x ⊕ Exp(δ)`` as gtsam does.
 
 Nothing is approximated: each step is the Gauss-Newton step of the full graph. The solver reports
 a numerical failure (a non-positive-definite reduced system, a non-finite value) instead of
