@@ -349,9 +349,10 @@ class _Band:
     The reduced system of two chains tied by loops is a band once the endpoint blocks are ordered
     along the overlap: each block couples to its chain neighbours and to the blocks its loops
     reach, which lie close in that order. ``index[k]`` is the flat position in the (width + 1, dim)
-    band of the k-th entry of the system's lower triangle, which comes from entry ``entry[k]``
-    (0..8) of the block contribution ``(group[k], factor[k])`` of the step (group: J_aᵀWJ_a,
-    J_bᵀWJ_b, J_aᵀWJ_b, J_bᵀWJ_a); ``perm`` maps band rows to the system's unknowns.
+    band of the k-th entry of the system's lower triangle, which comes from the step's block
+    contribution of group ``group[k]`` (J_aᵀWJ_a, J_bᵀWJ_b, J_aᵀWJ_b, J_bᵀWJ_a), entry
+    ``local[k] = 9 · factor + (0..8)`` of the plan's factors; ``perm`` maps band rows to the
+    system's unknowns.
     """
 
     dim: int
