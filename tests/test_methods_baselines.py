@@ -12,6 +12,7 @@ from deformap.methods import get_method, method_names
 from deformap.methods import gnc as gnc_module
 from deformap.methods.gnc import candidates_for_seed, covering_run, gnc
 from deformap.methods.pcm import pcm
+from deformap.methods.run_state import MethodRun
 from deformap.odometry import OdometryNoise
 from deformap.testing.correspondences import from_pairs
 from deformap.testing.maps import straight_road_map
@@ -105,8 +106,12 @@ def test_gnc_runs_once_per_basin(road_task, monkeypatch) -> None:
         assert h.constraints.tolist() == first.constraints.tolist()
         np.testing.assert_array_equal(h.merged_query, first.merged_query)
     assert once[0].constraints.tolist() == every[0].constraints.tolist()
-    # With no earlier run a seed has no basin.
-    assert covering_run(first, []) is None
+    # With no earlier run a seed has no basin; nor beyond gnc_max_candidates, where each seed's
+    # run sees its own candidates.
+    seed = next(s for s in MethodRun(query, reference, c, Config(seeds=3)).make_seeds() if s.seed_pair == (4, 4))
+    assert covering_run(seed, [first], c.pairs, Config()) is first
+    assert covering_run(seed, [], c.pairs, Config()) is None
+    assert covering_run(seed, [first], c.pairs, Config(gnc_max_candidates=c.pairs.shape[0] - 1)) is None
 
 
 def test_deterministic(road_task) -> None:

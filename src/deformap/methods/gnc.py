@@ -23,10 +23,12 @@ inliers (weight above 0.5), sorted by descriptor distance. Hypotheses are ranked
 then score, then seed order. ``origin`` is ``"gnc"``; ``seed_pair`` is the seed it started from.
 
 Once per basin (``config.gnc_skip_covered_seeds``, default on): seeds are taken in order, and a
-seed whose own pair is among the inliers of an earlier seed's run lies in that run's basin; it
-takes that run's answer (same constraints and merged map, its own index and seed pair) instead of
-a run of its own. On the synthetic benchmark's seed-1 build this skips about 90% of the runs with
-the same F@1 (docs/baselines.md).
+seed lies in an earlier run's basin when that run accepted the seed's own pair and every
+candidate the seed starts with weight 1 (those within D in its rigid alignment) as inliers: the
+seed would start GNC from a subset of that run's answer. It then takes that run's answer (same
+constraints and merged map, its own index and seed pair) instead of a run of its own. Only when
+C is within ``gnc_max_candidates``: beyond it each seed's run sees its own candidates, so no run
+stands for another. docs/baselines.md measures it against one run per seed.
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ from numpy.typing import NDArray
 
 from deformap import scoring
 from deformap.config import Config
-from deformap.hypotheses import CorrespondenceSet, Hypothesis
+from deformap.hypotheses import CorrespondenceSet, Hypothesis, pair_codes
 from deformap.maps import Map
 from deformap.methods.registry import register_method
 from deformap.methods.result import RankedHypotheses
@@ -70,12 +72,18 @@ def _gnc_params(config: Config, known_inliers: int) -> gtsam.GncGaussNewtonParam
     return params
 
 
-def covering_run(seed: Hypothesis, runs: list[Hypothesis]) -> Hypothesis | None:
-    """The first of ``runs`` (successful gnc hypotheses or failures) whose accepted inliers hold
-    ``seed``'s own pair, or None."""
-    q, r = seed.seed_pair
+def covering_run(seed: Hypothesis, runs: list[Hypothesis], pairs: NDArray[np.int64], config: Config) -> Hypothesis | None:
+    """The first of ``runs`` (gnc hypotheses, failed ones included) whose accepted inliers hold
+    ``seed``'s own pair and every pair of C within D (``config.match_radius_m``, metres) in the
+    seed's rigid alignment; None when there is none, or when C holds more than
+    ``config.gnc_max_candidates`` pairs (each seed then runs on candidates of its own)."""
+    if pairs.shape[0] > config.gnc_max_candidates:
+        return None
+    size = seed.merged_reference.shape[0]  # R: pair codes q * R + r
+    near = scoring.pair_distances(seed.merged_query, seed.merged_reference, pairs) <= config.match_radius_m
+    wanted = np.union1d(pair_codes(pairs[near], size), pair_codes(np.asarray([seed.seed_pair]), size))
     for h in runs:
-        if h.ok and bool(np.any((h.constraints[:, 0] == q) & (h.constraints[:, 1] == r))):
+        if h.ok and np.isin(wanted, pair_codes(h.constraints, size)).all():
             return h
     return None
 
@@ -119,7 +127,8 @@ def gnc(query: Map, reference: Map, retrieval: CorrespondenceSet, config: Config
     seeds = run.make_seeds()
     hypotheses: list[Hypothesis] = []
     for i, seed in enumerate(seeds):
-        basin = covering_run(seed, hypotheses) if config.gnc_skip_covered_seeds else None
+        basin = covering_run(seed, hypotheses, run.correspondences.pairs, config) if config.gnc_skip_covered_seeds \
+            else None
         hypotheses.append(run_gnc(run, seed, i) if basin is None else
                           dataclasses.replace(basin, index=i, seed_pair=seed.seed_pair,
                                               seed_distance=seed.seed_distance, solve_seconds=0.0))
