@@ -114,6 +114,14 @@ def score_merged(
     return score, corr
 
 
+def rigid_poses(query: Map, reference: Map, seed: tuple[int, int]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Both maps' poses (metres, radians) in the reference frame under the rigid alignment of the
+    seed pair (q, r): ``compose(T, query.poses)`` with ``T = rigid_alignment(query.poses[q],
+    reference.poses[r])``, and a copy of the reference's own estimate."""
+    transform = se2.rigid_alignment(query.poses[int(seed[0])], reference.poses[int(seed[1])])
+    return se2.compose(transform, query.poses), np.array(reference.poses, dtype=np.float64)
+
+
 def rigid_seed(
     index: int, query: Map, reference: Map, seed: tuple[int, int], seed_distance: float,
     pairs: NDArray[np.int64], config: Config,
@@ -124,9 +132,7 @@ def rigid_seed(
     ``compose(T, query.poses)`` and the merged reference is the reference's own estimate.
     """
     q, r = int(seed[0]), int(seed[1])
-    transform = se2.rigid_alignment(query.poses[q], reference.poses[r])
-    merged_query = se2.compose(transform, query.poses)
-    merged_reference = np.array(reference.poses, dtype=np.float64)
+    merged_query, merged_reference = rigid_poses(query, reference, (q, r))
     score, corr = score_merged(merged_query, merged_reference, pairs, config)
     return Hypothesis(
         index=index, constraints=_frozen([[q, r]], np.int64), merged_query=_frozen(merged_query, np.float64),

@@ -41,10 +41,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from deformap import scoring, se2
+from deformap import scoring
 from deformap.config import Config
 from deformap.consistency import chain_covariance, threshold
-from deformap.hypotheses import CHILD, SEED, CorrespondenceSet, Hypothesis, pair_codes, score_merged
+from deformap.hypotheses import CHILD, SEED, CorrespondenceSet, Hypothesis, pair_codes, rigid_poses, score_merged
 from deformap.maps import Map
 from deformap.methods.registry import register_method
 from deformap.methods.result import RankedHypotheses
@@ -52,7 +52,7 @@ from deformap.methods.robust_loops import DescriptorDistances, gate, guided_pair
 from deformap.methods.robust_rank import plausible
 from deformap.methods.robust_support import SupportTests, seed_support
 from deformap.methods.run_state import CheckedCorrespondences
-from deformap.posegraph import MergedPoseGraph
+from deformap.posegraph import MergedPoseGraph, SolveOutcome
 
 GATE_ROUNDS = 1
 """Most re-solves of the residual gate after one solve (each drops every loop over the bound).
@@ -80,8 +80,9 @@ def _frozen(a: NDArray, dtype: type) -> NDArray:
 
 @dataclass(frozen=True)
 class _Rigid:
-    """A seed's rigid alignment, as :func:`deformap.hypotheses.rigid_seed` computes it (the query
-    moved so pose q lands on pose r; the reference as it is), without the paper's score."""
+    """A seed's rigid alignment (:func:`deformap.hypotheses.rigid_poses`: the query moved so pose
+    q lands on pose r, the reference as it is), without the paper's score that
+    :func:`deformap.hypotheses.rigid_seed` adds."""
 
     merged_query: NDArray[np.float64]
     merged_reference: NDArray[np.float64]
@@ -90,10 +91,7 @@ class _Rigid:
 
     @classmethod
     def of(cls, query: Map, reference: Map, seed: tuple[int, int], seed_distance: float) -> _Rigid:
-        q, r = seed
-        transform = se2.rigid_alignment(query.poses[q], reference.poses[r])
-        return cls(se2.compose(transform, query.poses), np.array(reference.poses, dtype=np.float64), (q, r),
-                   float(seed_distance))
+        return cls(*rigid_poses(query, reference, seed), seed, float(seed_distance))
 
 
 @dataclass
@@ -219,11 +217,11 @@ class _Task:
                                          self.config.match_radius_m)
 
 
-def _improved(outcome: object) -> bool:
+def _improved(outcome: SolveOutcome) -> bool:
     """True for a solve stopped by the iteration cap whose last iterate has a finite error below
     the initial one (Gauss-Newton's steps reduced the error; it had not settled yet)."""
-    last, err0, err = getattr(outcome, "last", None), outcome.initial_error, outcome.final_error  # type: ignore[attr-defined]
-    return last is not None and np.isfinite(err) and err < err0
+    return (outcome.last is not None and bool(np.isfinite(outcome.final_error))
+            and outcome.final_error < outcome.initial_error)
 
 
 def robust_front_end(config: Config) -> str:
