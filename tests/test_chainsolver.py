@@ -231,7 +231,7 @@ def test_banded_solve_equals_the_sparse_lu(monkeypatch) -> None:
     initial = graph.values_from_poses(start, reference.poses)
     plan = cs._Plan(constraints, graph.chain.query, graph.chain.reference, graph.chain.loop_info,
                     graph.chain.loop_cov, graph.chain.loop_diagonal)
-    assert plan.dim > 30 and plan.band() is not None  # the band path is taken
+    assert plan.dim > 30 and plan.band is not None  # the band path is taken
     banded = graph.chain.solve(constraints, initial)
     monkeypatch.setattr(cs, "BAND_MAX_WIDTH", -1)  # every band too wide: the sparse LU
     lu = graph.chain.solve(constraints, initial)

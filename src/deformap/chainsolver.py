@@ -33,6 +33,7 @@ raising, so :class:`deformap.posegraph.MergedPoseGraph` can hand the solve to gt
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -198,32 +199,27 @@ class _Plan:
         self.grad_groups = [grad_entries(fa), grad_entries(fb)]
         coupled = (fa != self.gauge) & (fb != self.gauge) & (fa != fb)
         self.couplings = (reduced[fa[coupled]], reduced[fb[coupled]])  # off-diagonal blocks of the system
-        self._hess_groups: list[NDArray[np.intp]] | None = None
-        self._band: tuple[_Band | None] | None = None
 
-    @property
+    @functools.cached_property
     def hess_groups(self) -> list[NDArray[np.intp]]:
         """Where each entry of the step's block contributions lands in the reduced (gauge-free)
         Hessian, flat (-1: the gauge), in the step's order: J_aᵀWJ_a, J_bᵀWJ_b, J_aᵀWJ_b,
         J_bᵀWJ_a over the plan's factors (so the dense assembly is one bincount)."""
-        if self._hess_groups is None:
-            fa, fb, reduced, k3 = self.fa, self.fb, self.reduced, np.arange(3)
+        fa, fb, reduced, k3 = self.fa, self.fb, self.reduced, np.arange(3)
 
-            def hess_entries(rows, cols):
-                r_idx = 3 * reduced[rows][:, None, None] + k3[None, :, None]
-                c_idx = 3 * reduced[cols][:, None, None] + k3[None, None, :]
-                ok = ((rows != self.gauge) & (cols != self.gauge))[:, None, None] & np.ones((1, 3, 3), dtype=bool)
-                return np.where(ok, r_idx * self.dim + c_idx, -1).ravel()
+        def hess_entries(rows, cols):
+            r_idx = 3 * reduced[rows][:, None, None] + k3[None, :, None]
+            c_idx = 3 * reduced[cols][:, None, None] + k3[None, None, :]
+            ok = ((rows != self.gauge) & (cols != self.gauge))[:, None, None] & np.ones((1, 3, 3), dtype=bool)
+            return np.where(ok, r_idx * self.dim + c_idx, -1).ravel()
 
-            self._hess_groups = [hess_entries(fa, fa), hess_entries(fb, fb), hess_entries(fa, fb), hess_entries(fb, fa)]
-        return self._hess_groups
+        return [hess_entries(fa, fa), hess_entries(fb, fb), hess_entries(fa, fb), hess_entries(fb, fa)]
 
+    @functools.cached_property
     def band(self) -> _Band | None:
         """This plan's banded layout of its reduced system (computed once per plan: the pattern is
         fixed during the solve); None when the band would be too wide."""
-        if self._band is None:
-            self._band = (_Band.of(self),)
-        return self._band[0]
+        return _Band.of(self)
 
 
 class _Batch:
@@ -304,7 +300,7 @@ class _Batch:
         self.bands: dict[int, tuple[_Band, NDArray[np.intp]] | None] = {}
         for k, sp in enumerate(self.sparse):
             if sp:
-                band = plans[k].band()
+                band = plans[k].band
                 self.bands[k] = None if band is None else (band, band.positions(self.factors, int(fac_off[k])))
         self._fac_off = fac_off
         self.grad_index = np.concatenate([np.where(p.grad_groups[g] >= 0, p.grad_groups[g] + o, spill_g)
