@@ -141,9 +141,10 @@ class Config:
     ``maxIterations``): 1 makes each step one Gauss-Newton update warm-started from the last step
     (docs/baselines.md measures it against solving every step to convergence)."""
     gnc_skip_covered_seeds: bool = True
-    """gnc runs once per basin: a seed whose own pair an earlier seed's run accepted as an inlier
-    takes that run's answer instead of a run of its own (docs/baselines.md measures it against
-    one run per seed); False runs every seed."""
+    """gnc runs once per basin: a seed whose own pair and every candidate it starts with weight 1
+    an earlier seed's run accepted as inliers takes that run's answer instead of a run of its own
+    (never when C exceeds gnc_max_candidates; docs/baselines.md measures it against one run per
+    seed); False runs every seed."""
     # --- robust method (deformap.methods.robust; docs/robust.md gives the measurement behind each default) ---
     robust_consistency: bool = True
     """Loops of a robust hypothesis: a pairwise-consistent subset of C holding its seed (the PCM

@@ -63,6 +63,12 @@ def candidates_for_seed(seed: Hypothesis, pairs: NDArray[np.int64], cap: int) ->
     return np.sort(np.argsort(apart, kind="stable")[:cap])
 
 
+def trusted_at_start(seed: Hypothesis, pairs: NDArray[np.int64], config: Config) -> NDArray[np.bool_]:
+    """Which ``pairs`` a run from ``seed`` starts with weight 1: those within D
+    (``config.match_radius_m``, metres) in the seed's rigid alignment."""
+    return scoring.pair_distances(seed.merged_query, seed.merged_reference, pairs) <= config.match_radius_m
+
+
 def _gnc_params(config: Config, known_inliers: int) -> gtsam.GncGaussNewtonParams:
     base = gtsam.GaussNewtonParams()
     base.setMaxIterations(config.gnc_inner_iterations)
@@ -80,7 +86,7 @@ def covering_run(seed: Hypothesis, runs: list[Hypothesis], pairs: NDArray[np.int
     if pairs.shape[0] > config.gnc_max_candidates:
         return None
     size = seed.merged_reference.shape[0]  # R: pair codes q * R + r
-    near = scoring.pair_distances(seed.merged_query, seed.merged_reference, pairs) <= config.match_radius_m
+    near = trusted_at_start(seed, pairs, config)
     wanted = np.union1d(pair_codes(pairs[near], size), pair_codes(np.asarray([seed.seed_pair]), size))
     for h in runs:
         if h.ok and np.isin(wanted, pair_codes(h.constraints, size)).all():
@@ -98,7 +104,7 @@ def run_gnc(run: MethodRun, seed: Hypothesis, index: int) -> Hypothesis:
     factors = graph.graph_with(loops)
     known = factors.size() - loops.shape[0]  # the shared factors come first in graph_with
     initial = graph.gtsam_values(seed.merged_query, seed.merged_reference)  # GNC is gtsam's, whatever the solver
-    near = scoring.pair_distances(seed.merged_query, seed.merged_reference, loops) <= config.match_radius_m
+    near = trusted_at_start(seed, loops, config)
     weights = np.concatenate([np.ones(known), near.astype(np.float64)])
     values, failed, accepted = None, None, np.zeros(0, dtype=np.int64)
     try:
@@ -119,7 +125,7 @@ def run_gnc(run: MethodRun, seed: Hypothesis, index: int) -> Hypothesis:
                                   seconds=time.perf_counter() - started)
 
 
-@register_method("gnc", "graduated non-convexity (TLS, Yang et al. 2020) over C as loop candidates, one run per seed")
+@register_method("gnc", "graduated non-convexity (TLS, Yang et al. 2020) over C as loop candidates, one run per seed's basin")
 def gnc(query: Map, reference: Map, retrieval: CorrespondenceSet, config: Config | None = None) -> RankedHypotheses:
     """One GNC hypothesis per seed, ranked by inlier count, then score (module docstring)."""
     config = config or Config()
