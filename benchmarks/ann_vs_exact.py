@@ -7,11 +7,14 @@ of ``benchmarks/retrieval.py``'s scale section). Per case: both indexes are buil
 times and searched ``--repeats`` times, alternating exact and ann; reported are medians of the
 process CPU seconds (all threads) and of the wall seconds of fit and search, the median over the
 repeats of exact's search CPU seconds over ann's (paired: the two searches of one repeat ran back
-to back), and ann's recall of exact's pairs of C (its top-``per_query`` lists).
+to back), and ann's recall of exact's pairs of C (its top-``per_query`` lists). numpy's hugepage
+advice is off, as in the command line (``deformap.hugepages``; ``--hugepage-advice numpy`` keeps
+numpy's default, under which exact's search time jumps by up to 3x between identical calls).
 
 Usage (from the repository root):
     PYTHONPATH=src python benchmarks/ann_vs_exact.py [--world DIR | --seed 0] [--repeats 5]
         [--threads 1] [--pairs all|first] [--no-generated] [--out FILE] [--set FIELD=VALUE ...]
+        [--hugepage-advice off|numpy]
 
 ``--set`` overrides a config field of ``ann`` (e.g. ``--set ann_candidates=25``).
 """
@@ -33,6 +36,7 @@ from typing import Any  # noqa: E402
 import numpy as np  # noqa: E402
 
 from deformap.config import Config  # noqa: E402
+from deformap.hugepages import disable_hugepage_advice  # noqa: E402
 from deformap.retrieval import build_index  # noqa: E402
 
 from retrieval import generated, load_sessions, recall_of_exact, threads  # noqa: E402
@@ -81,7 +85,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--no-generated", action="store_true")
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="an ann config override")
     parser.add_argument("--out", type=Path, default=None, help="also write the numbers as JSON")
+    parser.add_argument("--hugepage-advice", choices=("off", "numpy"), default="off",
+                        help="off (as the command line runs, deformap.hugepages) or numpy's default")
     args = parser.parse_args(argv)
+    if args.hugepage_advice == "off":
+        disable_hugepage_advice()
     overrides = {k: json.loads(v) for k, v in (item.split("=", 1) for item in args.set)}
     ann_config = Config(retrieval="ann").replace(**overrides)
     cases: dict[str, Any] = {}
@@ -106,7 +114,8 @@ def main(argv: list[str] | None = None) -> None:
               f"{np.mean([c['exact']['total_cpu'] for c in sess]):.3f} s, ann {np.mean([c['ann']['total_cpu'] for c in sess]):.3f} s")
     if args.out is not None:
         args.out.write_text(json.dumps({"config": ann_config.to_dict(), "threads": args.threads,
-                                        "repeats": args.repeats, "cases": cases}, indent=1))
+                                        "repeats": args.repeats, "hugepage_advice": args.hugepage_advice,
+                                        "cases": cases}, indent=1))
 
 
 def _print(name: str, c: dict[str, Any]) -> None:

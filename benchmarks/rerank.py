@@ -28,6 +28,12 @@ comparison reports the speed-up per method, how many tasks have the same ranked 
 (every hypothesis, in rank order) and the mean F@1 of both. ``--compare-solvers`` re-solves every
 child graph of a multiple run with each optimizer x ordering x linear solver of gtsam (the
 measurement behind gtsam's settings).
+
+``--baseline-linear-solver NAME`` (with ``--baseline-src``) adds a third worker: the baseline's
+sources again, with gtsam's linear solver switched to NAME (e.g. ``SEQUENTIAL_CHOLESKY`` for the
+default ``MULTIFRONTAL_CHOLESKY``). The Gauss-Newton iterates are mathematically the same, only
+their roundoff differs, so how often the baseline agrees with itself this way is the most any
+other exact solver can be expected to agree with it (the "roundoff floor" of the comparison).
 """
 
 from __future__ import annotations
@@ -254,9 +260,26 @@ def run_one(name: str, query, reference, retrieval, config, methods, ratio_sampl
     return out
 
 
+LINEAR_SOLVER_ENV = "DEFORMAP_RERANK_LINEAR_SOLVER"
+
+
+def _switch_linear_solver(name: str) -> None:
+    """Make gtsam's linear solver ``name`` the default of every merged pose graph this worker builds
+    (the keyword default of ``MergedPoseGraph``; present in every checkout since the gtsam path)."""
+    from deformap.posegraph import MergedPoseGraph
+
+    defaults = MergedPoseGraph.__init__.__kwdefaults__
+    if not defaults or "linear_solver" not in defaults:
+        raise SystemExit("--baseline-linear-solver: this checkout's MergedPoseGraph has no linear_solver keyword")
+    defaults["linear_solver"] = name
+
+
 def worker_main() -> None:
     """Read one JSON job per line on stdin, answer one JSON result per line on stdout."""
     from deformap.retrieval import retrieve
+
+    if os.environ.get(LINEAR_SOLVER_ENV):
+        _switch_linear_solver(os.environ[LINEAR_SOLVER_ENV])
 
     for line in sys.stdin:
         job = json.loads(line)
@@ -284,9 +307,12 @@ def worker_main() -> None:
 
 
 class _Worker:
-    def __init__(self, src: Path) -> None:
+    def __init__(self, src: Path, linear_solver: str | None = None) -> None:
         env = {**os.environ, "PYTHONPATH": str(src), "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
                "MKL_NUM_THREADS": "1"}
+        env.pop(LINEAR_SOLVER_ENV, None)
+        if linear_solver:
+            env[LINEAR_SOLVER_ENV] = linear_solver
         self.proc = subprocess.Popen([sys.executable, __file__, "--worker"], stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, text=True, env=env)
 
@@ -370,8 +396,8 @@ def compare(baseline: list[dict], current: list[dict], methods) -> dict:
     return out
 
 
-def print_comparison(comparison: dict) -> None:
-    print("side by side (baseline vs this checkout, same tasks, interleaved)")
+def print_comparison(comparison: dict, title: str = "baseline vs this checkout") -> None:
+    print(f"side by side ({title}, same tasks, interleaved)")
     print(f"{'method':9s} {'scope':10s} {'tasks':>5s} {'base s':>7s} {'s/task':>7s} {'speedup':>7s} "
           f"{'same sets':>9s} {'same C':>6s} {'base F@1':>8s} {'F@1':>6s}")
     for m, scopes in comparison.items():
@@ -441,6 +467,9 @@ def main() -> None:
     ap.add_argument("--ratio-sample", type=int, default=10, help="solves per task and method re-solved by bare gtsam")
     ap.add_argument("--baseline-src", type=Path, default=None,
                     help="with --bench: the src folder of another deformap checkout, run side by side")
+    ap.add_argument("--baseline-linear-solver", default=None,
+                    help="with --baseline-src: also run the baseline with this gtsam linear solver "
+                         "(e.g. SEQUENTIAL_CHOLESKY), its roundoff floor")
     ap.add_argument("--compare-solvers", action="store_true")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--json", type=Path, default=None)
@@ -478,7 +507,9 @@ def run_bench(args, methods) -> dict:
     records = bench_task_records(args.bench, args.tasks)
     current = _Worker(here)
     baseline = _Worker(args.baseline_src.resolve()) if args.baseline_src else None
-    results: dict[str, list[dict]] = {"current": [], "baseline": []}
+    roundoff = (_Worker(args.baseline_src.resolve(), args.baseline_linear_solver)
+                if args.baseline_src and args.baseline_linear_solver else None)
+    results: dict[str, list[dict]] = {"current": [], "baseline": [], "baseline_roundoff": []}
     started = time.perf_counter()
     try:
         for i, task in enumerate(records):
@@ -486,6 +517,8 @@ def run_bench(args, methods) -> dict:
                    "methods": list(methods), "ratio_sample": args.ratio_sample}
             if baseline is not None:
                 results["baseline"].append(baseline.run(job))
+            if roundoff is not None:
+                results["baseline_roundoff"].append(roundoff.run(job))
             results["current"].append(current.run(job))
             line = " ".join(f"{m} {results['current'][-1]['methods'][m]['seconds']:.2f}s" for m in methods)
             if baseline is not None:
@@ -493,9 +526,9 @@ def run_bench(args, methods) -> dict:
                                                   for m in methods)
             print(f"[{i + 1}/{len(records)}] {task['id']}: {line}", flush=True)
     finally:
-        current.close()
-        if baseline is not None:
-            baseline.close()
+        for worker in (current, baseline, roundoff):
+            if worker is not None:
+                worker.close()
     out = {"bench": str(args.bench), "tasks": len(records), "methods": list(methods),
            "wall_seconds": time.perf_counter() - started, "config": manifest.get("config", {}),
            "summary": summarise(results["current"], methods)}
@@ -506,6 +539,13 @@ def run_bench(args, methods) -> dict:
         print_summary("per method (baseline)", out["baseline_summary"])
         out["comparison"] = compare(results["baseline"], results["current"], methods)
         print_comparison(out["comparison"])
+    if roundoff is not None:
+        out["baseline_linear_solver"] = args.baseline_linear_solver
+        out["roundoff_floor"] = compare(results["baseline"], results["baseline_roundoff"], methods)
+        print_comparison(out["roundoff_floor"], f"baseline vs baseline with {args.baseline_linear_solver}")
+        out["roundoff_vs_current"] = compare(results["baseline_roundoff"], results["current"], methods)
+        print_comparison(out["roundoff_vs_current"],
+                         f"baseline with {args.baseline_linear_solver} vs this checkout")
     out["results"] = results
     return out
 

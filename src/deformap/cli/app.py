@@ -55,6 +55,9 @@ _NO_ARGS_IS_HELP: tuple[type[BaseException], ...] = tuple(
 
 def main(argv: list[str] | None = None) -> None:
     """Run the CLI; bad input exits 2 with one line, internal errors exit 1."""
+    from deformap.hugepages import disable_hugepage_advice
+
+    disable_hugepage_advice()  # steadier retrieval times (deformap.hugepages)
     try:
         cli.main(args=argv, prog_name="deformap", standalone_mode=False)
     except click.exceptions.Exit as exc:
