@@ -42,7 +42,8 @@ def test_rerank_side_by_side_on_a_built_task(tmp_path) -> None:
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
     proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "rerank.py"), "--bench", str(tmp_path),
                            "--tasks", "0", "--methods", "naive,multiple", "--ratio-sample", "2",
-                           "--baseline-src", str(ROOT / "src"), "--json", str(out)],
+                           "--baseline-src", str(ROOT / "src"), "--baseline-linear-solver", "SEQUENTIAL_CHOLESKY",
+                           "--json", str(out)],
                           capture_output=True, text=True, env=env, timeout=300)
     assert proc.returncode == 0, proc.stderr
     result = json.loads(out.read_text())
@@ -54,3 +55,30 @@ def test_rerank_side_by_side_on_a_built_task(tmp_path) -> None:
     assert abs(sum(summary["share"].values()) - 1.0) < 1e-6 and summary["share"]["solve"] > 0
     assert result["summary"]["naive"]["solves_per_task"] == 0
     assert "side by side" in proc.stdout and "x gtsam" in proc.stdout
+    # the third worker: the baseline again with another gtsam linear solver (its roundoff floor)
+    assert result["baseline_linear_solver"] == "SEQUENTIAL_CHOLESKY"
+    floor = result["roundoff_floor"]["multiple"]["all"]
+    assert floor["tasks"] == 1 and floor["same_ranked_constraints"] == 1.0
+    assert result["roundoff_vs_current"]["multiple"]["all"]["tasks"] == 1
+    assert "baseline with SEQUENTIAL_CHOLESKY" in proc.stdout
+
+
+def test_linear_solver_switch_sets_the_merged_graphs_default() -> None:
+    """The roundoff-floor worker's switch changes the gtsam linear solver every new graph uses."""
+    import importlib.util
+
+    from deformap.config import Config
+    from deformap.posegraph import MergedPoseGraph
+    from deformap.testing.roads import road_pair
+
+    spec = importlib.util.spec_from_file_location("rerank_bench", ROOT / "benchmarks" / "rerank.py")
+    rerank = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(rerank)
+    rp = road_pair(60.0, shape="straight", seed=1)
+    before = dict(MergedPoseGraph.__init__.__kwdefaults__)
+    try:
+        rerank._switch_linear_solver("SEQUENTIAL_CHOLESKY")
+        assert MergedPoseGraph(rp.query, rp.reference, Config()).linear_solver == "SEQUENTIAL_CHOLESKY"
+    finally:
+        MergedPoseGraph.__init__.__kwdefaults__.update(before)
+    assert MergedPoseGraph(rp.query, rp.reference, Config()).linear_solver == before["linear_solver"]
