@@ -5,10 +5,10 @@ numpy asks the kernel for transparent huge pages (``madvise(MADV_HUGEPAGE)``) on
 fresh allocation with that advice may stall in direct memory compaction, for a time that depends
 on how fragmented the machine's memory is at that moment. Retrieval of whole sessions allocates
 tens of megabytes per search (a 2,600 x 2,600 distance matrix is 27 MB, the centred queries
-43 MB), so its time varied by up to 3x between identical calls. Measured on the 2-core benchmark
-machine (two calls each on four ordered pairs of whole synthetic sessions, one BLAS thread, CPU
-seconds; docs/retrieval.md, "Why exact's search time jumped"): ``exact`` search 0.59-1.78 s with
-the advice, 0.57-0.71 s without; ``sequence`` 1.05-2.31 s against 1.02-1.45 s.
+43 MB), so its time varied by up to 3x between identical calls. Measured on the idle 2-core
+benchmark machine (README, "Steady timings"): whole-session ``deformap match`` (robust, on the
+``sequence`` front-end) 5.7-6.7 s wall with the advice, 2.2-3.5 s of it in the kernel, 3.8 s
+without; ``exact`` search of whole sessions 0.57-1.39 s against 0.57-0.91 s.
 
 The command line therefore turns the advice off for its process and, through the
 ``NUMPY_MADVISE_HUGEPAGE`` environment variable that numpy reads at import, for the worker
