@@ -66,6 +66,19 @@ def test_window_means_by_hand() -> None:
     np.testing.assert_allclose(sequence_scores(values[1:], 2, 1, 1, neutral=-3.0)[0], scores[2])
 
 
+@pytest.mark.parametrize("band_bytes", [1, 8 * 37 * 5, 1 << 30])  # one row, 5 rows, all rows per band
+def test_bands_of_rows_give_the_same_scores_bit_for_bit(band_bytes: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The window sums are formed band by band (for the cache); every element gets the same float32
+    additions in the same order, so the scores equal the one-band result exactly."""
+    values = np.random.default_rng(5).standard_normal((23, 37)).astype(np.float32)
+    monkeypatch.setattr(sequence_module, "_SCORE_BAND_BYTES", 1 << 30)
+    whole = sequence_scores(values[:22], 2, 17, 3, neutral=0.25)
+    monkeypatch.setattr(sequence_module, "_SCORE_BAND_BYTES", band_bytes)
+    banded = sequence_scores(values[:22], 2, 17, 3, neutral=0.25)
+    assert banded.dtype == np.float32 and banded.shape == (17, 37)
+    assert np.array_equal(banded, whole)
+
+
 @pytest.mark.parametrize("normalise", [True, False])
 def test_blocks_of_query_rows_give_the_whole_matrix_result(normalise: bool, monkeypatch: pytest.MonkeyPatch) -> None:
     query, reference, _ = planted_maps(n_query=90, n_reference=200, dim=64, noise=0.3, seed=2)

@@ -47,6 +47,10 @@ from deformap.retrieval.result import RetrievalResult
 
 # Query rows per block bound the distance matrix held at once to about this many float32 values.
 _BLOCK_VALUES = 1 << 23
+# Bytes of the forward and backward window sums of one band of rows in sequence_scores: a band and
+# the rows it reads stay in a core's L2 cache through all 2 w + 1 offsets, instead of every offset
+# streaming the whole matrix (a 2,618 x 2,632 matrix: 0.55 s -> 0.15 s; docs/retrieval.md).
+_SCORE_BAND_BYTES = 1 << 20
 
 
 def normalise_rows(distance: NDArray[np.float32]) -> NDArray[np.float32]:
@@ -69,15 +73,19 @@ def sequence_scores(values: NDArray[np.float32], first_row: int, rows: int, wind
     padded = np.full((rows + 2 * window, n_ref + 2 * window), neutral, dtype=np.float32)
     start = window - top
     padded[start : start + values.shape[0], window : window + n_ref] = values
-    forward = np.zeros((rows, n_ref), dtype=np.float32)
-    backward = np.zeros((rows, n_ref), dtype=np.float32)
-    for k in range(-window, window + 1):  # 2w + 1 shifted slices: a loop over offsets, not poses
-        row = slice(window + k, window + k + rows)
-        forward += padded[row, window + k : window + k + n_ref]
-        backward += padded[row, window - k : window - k + n_ref]
-    np.minimum(forward, backward, out=forward)
-    forward /= 2 * window + 1
-    return forward
+    out = np.empty((rows, n_ref), dtype=np.float32)
+    band = max(1, _SCORE_BAND_BYTES // (8 * max(n_ref, 1)))
+    for first in range(0, rows, band):  # bands of rows: the same sums, in the same order, per element
+        last = min(first + band, rows)
+        forward = np.zeros((last - first, n_ref), dtype=np.float32)
+        backward = np.zeros((last - first, n_ref), dtype=np.float32)
+        for k in range(-window, window + 1):  # 2w + 1 shifted slices: a loop over offsets, not poses
+            row = slice(window + k + first, window + k + last)
+            forward += padded[row, window + k : window + k + n_ref]
+            backward += padded[row, window - k : window - k + n_ref]
+        np.minimum(forward, backward, out=out[first:last])
+        out[first:last] /= 2 * window + 1
+    return out
 
 
 def rank_matrix(distance: ArrayLike, config: Config) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
