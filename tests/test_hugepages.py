@@ -55,8 +55,9 @@ def test_the_command_line_disables_it(monkeypatch, restore_advice):
 
 def test_importing_the_library_changes_nothing():
     env = {k: v for k, v in os.environ.items() if k != hugepages.ENVIRONMENT_VARIABLE}
-    probe = ("import os; from numpy._core.multiarray import _set_madvise_hugepage as s; "
-             "print(os.environ.get('NUMPY_MADVISE_HUGEPAGE'), s(True))")
+    probe = ("\nimport os\ntry:\n    from numpy._core.multiarray import _set_madvise_hugepage as s\n"
+             "except ImportError:\n    from numpy.core.multiarray import _set_madvise_hugepage as s\n"
+             "print(os.environ.get('NUMPY_MADVISE_HUGEPAGE'), s(True))\n")
 
     def child(imports: str) -> list[str]:
         out = subprocess.run([sys.executable, "-c", imports + probe], capture_output=True, text=True, check=True,
