@@ -203,8 +203,7 @@ class _Task:
             merged = np.column_stack([codes // size, codes % size])
             if merged.shape[0] == state.loops.shape[0]:
                 break  # nothing new: the next rounds would repeat this one
-            keep = pair_codes(merged, len(self.reference)) == seed_code
-            state = self.solve(state, merged, keep)
+            state = self.solve(state, merged, codes == seed_code)
         return state
 
     def score(self, state: _State) -> int:
