@@ -10,6 +10,7 @@ from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 import pytest
 
 from deformap.config import Config
+from deformap import matching
 from deformap.experiment import runner
 from deformap.experiment.diagnostics import diagnostic_names, register_diagnostic, unregister_diagnostic
 from deformap.experiment.runner import InlineExecutor, TaskInput, judge_task, run_tasks
@@ -75,13 +76,13 @@ def exact_method() -> Iterator[str]:
 
 def test_retrieval_runs_once_per_distinct_front_end(exact_method: str, monkeypatch: pytest.MonkeyPatch) -> None:
     calls: list[str] = []
-    real = runner.retrieve_front_end
+    real = matching.run_retrieval
 
     def counting(front_end, *args):  # noqa: ANN001, ANN202
         calls.append(front_end)
         return real(front_end, *args)
 
-    monkeypatch.setattr(runner, "retrieve_front_end", counting)
+    monkeypatch.setattr(matching, "run_retrieval", counting)
     result = judge_task(_task(3, ("naive", "single", exact_method, "multiple")))
     assert calls == ["paper", "exact"]
     assert list(result["front_ends"]) == ["paper", "exact"]

@@ -14,7 +14,8 @@ from deformap.errors import ConfigError
 from deformap.hypotheses import pair_codes
 from deformap.methods import get_method, method_names
 from deformap.methods.robust import robust
-from deformap.methods.robust_loops import DescriptorDistances, gate, guided_pairs, loop_residuals_sq
+from deformap.loopmodel import LoopModel
+from deformap.methods.robust_loops import DescriptorDistances, gate, guided_pairs
 from deformap.methods.robust_rank import outweighed, plausible, violated
 from deformap.methods.robust_support import SupportTests, greedy_clique, seed_support, spectral_order
 from deformap.odometry import OdometryNoise
@@ -155,9 +156,10 @@ def test_residual_gate_by_hand():
     mr = np.array([[0.5, 0.0, 0.0], [10.0, 5.0, 0.0]])
     loops = np.array([[0, 0], [1, 1]])
     # Residuals: 0.5 m -> 0.25 whitened with sigma 1; 5 m -> 25.
-    assert loop_residuals_sq(mq, mr, loops, 1.0, 0.5) == pytest.approx([0.25, 25.0])
-    assert gate(mq, mr, loops, np.array([False, False]), 1.0, 0.5, 11.34).tolist() == [True, False]
-    assert gate(mq, mr, loops, np.array([False, True]), 1.0, 0.5, 11.34).tolist() == [True, True]
+    model = LoopModel(1.0, 0.5)
+    assert model.whitened_sq(mq, mr, loops) == pytest.approx([0.25, 25.0])
+    assert gate(mq, mr, loops, np.array([False, False]), model, 11.34).tolist() == [True, False]
+    assert gate(mq, mr, loops, np.array([False, True]), model, 11.34).tolist() == [True, True]
 
 
 def test_guided_pairs_by_hand():
@@ -277,8 +279,8 @@ def test_an_accepted_capped_iterate_holds_only_the_loops_it_satisfies():
     assert top.generation == 1
     assert (30, 37) not in _constraint_set(top)
     model = loop_model(config)
-    res = loop_residuals_sq(np.asarray(top.merged_query), np.asarray(top.merged_reference),
-                            np.asarray(top.constraints), model.loop_sigma_xy_m, model.loop_sigma_theta_rad)
+    res = model.loop_model().whitened_sq(np.asarray(top.merged_query), np.asarray(top.merged_reference),
+                                         np.asarray(top.constraints))
     assert (res <= threshold(model)).all()
 
 

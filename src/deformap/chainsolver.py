@@ -556,20 +556,6 @@ class ChainSolver:
 
     # -- errors ------------------------------------------------------------------------------
 
-    def _loop_residuals(self, xq: FloatArray, xr: FloatArray) -> tuple[FloatArray, FloatArray]:
-        relative = lie2.between(xq, xr)
-        return relative, lie2.log(relative)
-
-    def full_error(self, query: FloatArray, reference: FloatArray, constraints: NDArray[np.int64]) -> float:
-        """The gtsam graph's error (half the sum of squared whitened residuals of every factor)."""
-        err = self.query.error(query, 0, self.query.size - 1) + self.reference.error(reference, 0, self.reference.size - 1)
-        e = lie2.log(lie2.between(self.prior_pose, reference[:1]))[0]
-        err += 0.5 * float(e @ self.prior_info @ e)
-        if constraints.shape[0]:
-            _, e = self._loop_residuals(query[constraints[:, 0]], reference[constraints[:, 1]])
-            err += 0.5 * float(np.einsum("ni,ij,nj->", e, self.loop_info, e))
-        return err
-
     def _prefix(self, values: ChainValues) -> tuple[FloatArray, FloatArray]:
         if values.cost_prefix is None:
             prefix = tuple(np.concatenate([[0.0], np.cumsum(chain.step_costs(poses))])

@@ -12,6 +12,7 @@ from typing import Any
 from deformap.config_checks import check_field_types, tuple_fields
 from deformap.errors import ConfigError
 from deformap.kinds import Handover, Optimizer, Solver, names
+from deformap.loopmodel import LoopModel
 from deformap.odometry import OdometryNoise
 
 RETRIEVAL_FRONT_ENDS: tuple[str, ...] = ("paper", "exact", "ann", "multihash", "sequence")
@@ -379,6 +380,10 @@ class Config:
         alpha = self.robust_evidence_alpha
         if not (isinstance(alpha, (int, float)) and not isinstance(alpha, bool) and 0 <= alpha < 1):
             raise ConfigError(f"config field 'robust_evidence_alpha': must be a number in [0, 1), got {alpha!r}")
+
+    def loop_model(self) -> LoopModel:
+        """The loop model (:class:`deformap.loopmodel.LoopModel`) of these parameters."""
+        return LoopModel(self.loop_sigma_xy_m, self.loop_sigma_theta_rad)
 
     def odometry_noise(self) -> OdometryNoise:
         """The odometry noise model (docs/design.md, "Benchmark") these parameters describe."""

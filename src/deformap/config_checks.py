@@ -77,8 +77,9 @@ def _plural(expected: str) -> str:
             "a string": "strings", "true or false": "booleans"}.get(expected, expected)
 
 
-def check_field_types(config: Any) -> None:
-    """Raise :class:`ConfigError` naming the first field whose value does not fit its type."""
+def check_field_types(config: Any, prefix: str = "") -> None:
+    """Raise :class:`ConfigError` naming the first field whose value does not fit its type
+    (``prefix`` is the section's path, e.g. ``"robust."``, so the message names the whole key)."""
     import dataclasses
 
     hints = typing.get_type_hints(type(config))
@@ -89,7 +90,13 @@ def check_field_types(config: Any) -> None:
         value = getattr(config, f.name)
         expected = _matches(value, annotation)
         if expected is not None:
-            raise ConfigError(f"config field '{f.name}': must be {expected}, got {_describe(value)}")
+            raise ConfigError(f"config field '{prefix}{f.name}': must be {expected}, got {_describe(value)}")
+
+
+def check_range(ok: bool, field: str, expected: str, value: Any) -> None:
+    """Raise :class:`ConfigError` ``config field 'FIELD': must be EXPECTED, got VALUE`` unless ``ok``."""
+    if not ok:
+        raise ConfigError(f"config field '{field}': must be {expected}, got {value!r}")
 
 
 def tuple_fields(cls: Any) -> set[str]:

@@ -14,7 +14,7 @@ the identity), a tangent vector ``(x m, y m, theta rad)`` in the frame of the cy
 Noise model (first order, the one the merged pose graph uses, :mod:`deformap.posegraph`): odometry
 step ``i`` is ``between(x_i, x_{i+1}) = u_i ⊕ Exp(ε_i)``, ``ε_i ~ N(0, odometry_cov[i])`` in the
 frame of pose ``i+1``; a loop ``(q, r)`` is ``between(x_q, x_r) = Exp(l)``, ``l ~ N(0, L)``,
-``L = diag(σ_xy², σ_xy², σ_θ²)`` from ``config.loop_sigma_xy_m`` and ``config.loop_sigma_theta_rad``.
+``L = diag(σ_xy², σ_xy², σ_θ²)``, the config's loop model (:class:`deformap.loopmodel.LoopModel`).
 Moving every perturbation to the left of the chain with the SE(2) adjoint,
 ``T_ab = Exp(Σ_i Ad(P_a⁻¹ P_{i+1}) ε_i) ⊕ T̄_ab`` for a chain of map-frame poses ``P``, so its
 covariance in the frame of its start is ``Ad(P_a⁻¹) M_ab Ad(P_a⁻¹)ᵀ`` with
@@ -38,10 +38,10 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.stats import chi2
 
 from deformap import se2
 from deformap.config import Config
+from deformap.loopmodel import chi2_bound
 from deformap.maps import Map
 
 CYCLE_DOF = 3
@@ -99,12 +99,12 @@ def chain_covariance(m: Map) -> ChainCovariance:
 
 def loop_covariance(config: Config) -> NDArray[np.float64]:
     """(3, 3) covariance of one loop constraint (m², rad²), as in the merged pose graph."""
-    return np.diag([config.loop_sigma_xy_m**2, config.loop_sigma_xy_m**2, config.loop_sigma_theta_rad**2])
+    return config.loop_model().covariance()
 
 
 def threshold(config: Config) -> float:
     """The chi-square bound (3 dof) on the squared Mahalanobis norm at ``config.pcm_probability``."""
-    return float(chi2.ppf(config.pcm_probability, CYCLE_DOF))
+    return chi2_bound(config.pcm_probability, CYCLE_DOF)
 
 
 def _pairs(name: str, pairs: ArrayLike, query_size: int, reference_size: int) -> NDArray[np.int64]:

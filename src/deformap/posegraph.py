@@ -8,8 +8,9 @@ one in the reference map's frame. Factors:
 - a tight prior on the first reference pose at its reference-frame estimate, which fixes the
   gauge (the merged map is expressed in the reference frame);
 - one loop factor per constraint ``(q, r)``: ``BetweenFactorPose2(q, Q + r, identity)`` with the
-  loop covariance ``diag(loop_sigma_xy_m², loop_sigma_xy_m², loop_sigma_theta_rad²)``: the two
-  images are assumed taken from the same pose.
+  config's loop model (:class:`deformap.loopmodel.LoopModel`): the two images are assumed taken
+  from the same pose. :func:`loop_graph` is the one place that assembles loop factors, with or
+  without a robust kernel.
 
 The odometry factors and the prior are the same for every hypothesis of a task, so
 :class:`MergedPoseGraph` builds them once and each solve only appends its loop factors to a
@@ -36,6 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 from deformap.chainsolver import ChainSolver, ChainValues
 from deformap.config import Config
 from deformap.kinds import Optimizer, Solver
+from deformap.loopmodel import LoopModel
 from deformap.maps import Map
 
 PRIOR_SIGMA_XY_M = 1e-4
@@ -85,6 +87,27 @@ class SolveOutcome:
 
 def _diagonal_noise(sigma_xy_m: float, sigma_theta_rad: float) -> gtsam.noiseModel.Base:
     return gtsam.noiseModel.Diagonal.Sigmas(np.array([sigma_xy_m, sigma_xy_m, sigma_theta_rad]))
+
+
+def loop_noise(model: LoopModel) -> gtsam.noiseModel.Base:
+    """The gtsam noise model of one loop factor (:class:`~deformap.loopmodel.LoopModel`'s sigmas)."""
+    return gtsam.noiseModel.Diagonal.Sigmas(model.sigmas())
+
+
+def loop_graph(base: gtsam.NonlinearFactorGraph, keys_a: ArrayLike, keys_b: ArrayLike,
+               noise: gtsam.noiseModel.Base, cauchy_scale: float | None = None) -> gtsam.NonlinearFactorGraph:
+    """The one builder of loop graphs: ``base``'s factors (shared, not copied) followed by one
+    identity ``BetweenFactorPose2(keys_a[k], keys_b[k])`` per loop with ``noise``, wrapped in a
+    Cauchy robust kernel of ``cauchy_scale`` (whitened units) when given. Used by the merged
+    pose graph, the merge's acceptance test and its joint graph."""
+    graph = gtsam.NonlinearFactorGraph()
+    graph.push_back(base)
+    model = noise if cauchy_scale is None else gtsam.noiseModel.Robust.Create(
+        gtsam.noiseModel.mEstimator.Cauchy.Create(cauchy_scale), noise)
+    between, identity = gtsam.BetweenFactorPose2, gtsam.Pose2()
+    for a, b in zip(np.asarray(keys_a, dtype=np.int64).tolist(), np.asarray(keys_b, dtype=np.int64).tolist()):
+        graph.add(between(a, b, identity, model))
+    return graph
 
 
 def _odometry_noise_models(cov: NDArray[np.float64]) -> list[gtsam.noiseModel.Base]:
@@ -140,8 +163,8 @@ class MergedPoseGraph:
         # The chain solver is exact Gauss-Newton; Levenberg-Marquardt stays gtsam's.
         self.use_chain = config.solver == Solver.CHAIN and self.optimizer is Optimizer.GAUSS_NEWTON
         self.handover_on = frozenset(config.solver_handover)
-        self.loop_noise = _diagonal_noise(config.loop_sigma_xy_m, config.loop_sigma_theta_rad)
-        self.identity = gtsam.Pose2()
+        self.loop_model = config.loop_model()
+        self.loop_noise = loop_noise(self.loop_model)
         self._reference_origin = np.asarray(reference.poses[0], dtype=np.float64)
         self._reference_estimate = np.asarray(reference.poses, dtype=np.float64)
         self._reference_values: gtsam.Values | None = None
@@ -149,7 +172,7 @@ class MergedPoseGraph:
         self._base: gtsam.NonlinearFactorGraph | None = None
         self.chain = ChainSolver(
             query.odometry, query.odometry_cov, reference.odometry, reference.odometry_cov,
-            np.diag([config.loop_sigma_xy_m**2, config.loop_sigma_xy_m**2, config.loop_sigma_theta_rad**2]),
+            self.loop_model.covariance(),
             self._reference_origin, np.diag([PRIOR_SIGMA_XY_M**2, PRIOR_SIGMA_XY_M**2, PRIOR_SIGMA_THETA_RAD**2]),
             self.max_iterations, ABSOLUTE_ERROR_TOL, RELATIVE_ERROR_TOL, DIVERGENCE_TOL,
         ) if self.use_chain else None
@@ -217,14 +240,12 @@ class MergedPoseGraph:
 
     # -- solving -----------------------------------------------------------------------------
 
-    def graph_with(self, constraints: ArrayLike) -> gtsam.NonlinearFactorGraph:
-        """The merged graph: the shared factors plus one loop factor per constraint (q, r)."""
-        graph = gtsam.NonlinearFactorGraph()
-        graph.push_back(self.base)  # shares the factor objects: no copy of the odometry factors
-        between, offset = gtsam.BetweenFactorPose2, self.query_size
-        for q, r in np.asarray(constraints, dtype=np.int64).reshape(-1, 2).tolist():
-            graph.add(between(q, offset + r, self.identity, self.loop_noise))
-        return graph
+    def graph_with(self, constraints: ArrayLike, cauchy_scale: float | None = None) -> gtsam.NonlinearFactorGraph:
+        """The merged graph: the shared factors plus one loop factor per constraint (q, r), under
+        a Cauchy kernel of ``cauchy_scale`` (whitened units) when one is given
+        (:func:`loop_graph`)."""
+        c = np.asarray(constraints, dtype=np.int64).reshape(-1, 2)
+        return loop_graph(self.base, c[:, 0], self.query_size + c[:, 1], self.loop_noise, cauchy_scale)
 
     def solve(self, constraints: ArrayLike, initial: gtsam.Values | ChainValues) -> SolveOutcome:
         """Solve the merged graph of ``constraints`` from ``initial`` values.

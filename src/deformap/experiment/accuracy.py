@@ -36,7 +36,6 @@ from deformap.config import Config
 from deformap.evaluation import evaluate_hypothesis, ground_truth_correspondences
 from deformap.experiment.diagnostics import register_diagnostic
 from deformap.maps import Map
-from deformap.methods import get_method
 from deformap.methods.registry import configured_front_end
 from deformap.posegraph import MergedPoseGraph
 
@@ -171,7 +170,7 @@ def loss(judged: JudgedTask) -> dict[str, dict[str, float]]:
     oracles = oracle(judged)
     out = {}
     for name, qualities in judged.qualities.items():
-        retrieval = judged.retrievals[get_method(name).front_end(task.config)]
+        retrieval = judged.retrievals[judged.ranked[name].front_end]
         facts = correspondence_facts(task.query, task.reference, retrieval.pairs, retrieval.seeds, task.config)
         failed = facts["true_seeds"] == 0 or facts["true_pairs"] < MIN_TRUE_PAIRS
         f1 = qualities[0].f_measure if qualities else 0.0

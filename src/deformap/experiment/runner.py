@@ -1,10 +1,10 @@
 """The task runner: one function judges one task, and any ``concurrent.futures.Executor`` runs many.
 
 A task is a query map and a reference map, both with ground truth, plus the config and the
-methods to compare. :func:`judge_task` runs retrieval once per distinct front-end the methods
-need (:attr:`deformap.methods.MethodSpec.front_end`; each reference map's index is fitted once per
-process and reused by later tasks with the same reference descriptors, :data:`INDEX_CACHE`), each method on
-its front-end's correspondences, the evaluation at every X of ``config.top_x``, the seed precision, the per-task
+methods to compare. :func:`judge_task` runs each method through the one pipeline
+(:func:`deformap.matching.match`: retrieval once per distinct front-end the methods need, each
+reference map's index fitted once per process and reused by later tasks with the same reference
+descriptors, :data:`INDEX_CACHE`), the evaluation at every X of ``config.top_x``, the seed precision, the per-task
 diagnostics (:mod:`deformap.experiment.diagnostics`) and the timings, and returns one JSON-ready
 record. ``deformap demo`` and ``deformap bench --run`` both use it.
 
@@ -33,7 +33,8 @@ from deformap.config import Config
 from deformap.errors import InputError
 from deformap.evaluation import Quality, top_x_means
 from deformap.maps import Map
-from deformap.methods import RankedHypotheses, get_method
+from deformap.matching import match
+from deformap.methods import RankedHypotheses
 from deformap.methods.registry import configured_front_end
 from deformap.retrieval import RetrievalResult, ground_truth_precision
 from deformap.retrieval.cache import IndexCache
@@ -95,14 +96,6 @@ INDEX_CACHE = IndexCache(capacity=4)
 (the two scenarios of a session pair) and equal configs share one build per front-end."""
 
 
-def retrieve_front_end(front_end: str, query: Map, reference: Map, config: Config) -> RetrievalResult:
-    """Retrieval between two maps with the named front-end (one of :func:`deformap.retrieval.front_end_names`):
-    :func:`deformap.retrieval.retrieve`, with the reference map's index taken from :data:`INDEX_CACHE`
-    (fitted once per reference map and config in this process; the same result either way)."""
-    cfg = config.replace(retrieval=front_end)
-    return INDEX_CACHE.index(reference.descriptors, cfg, reference.name).search(query.descriptors, query.name)
-
-
 def seed_precision(query: Map, reference: Map, retrieval: RetrievalResult, config: Config) -> float | None:
     """Fraction of the seeds whose two poses are within D in ground truth (the retrieval's quality);
     0.0 without seeds, None without ground truth (:func:`deformap.retrieval.ground_truth_precision`)."""
@@ -151,26 +144,20 @@ def judge(task: TaskInput) -> JudgedTask:
     query, reference, config = task.query, task.reference, task.config
     if query.ground_truth is None or reference.ground_truth is None:
         raise InputError(f"task {task.id}: both maps need ground truth for evaluation")
-    specs = [get_method(name) for name in task.methods]
     retrievals: dict[str, RetrievalResult] = {}
     retrieval_seconds: dict[str, float] = {}
-    for spec in specs:
-        front_end = spec.front_end(config)
-        if front_end not in retrievals:
-            started = time.perf_counter()
-            retrievals[front_end] = retrieve_front_end(front_end, query, reference, config)
-            retrieval_seconds[front_end] = time.perf_counter() - started
     depth = max(config.top_x)
     ranked: dict[str, RankedHypotheses] = {}
     method_seconds: dict[str, float] = {}
     method_cpu_seconds: dict[str, float] = {}
     qualities: dict[str, list[Quality]] = {}
-    for spec in specs:
-        started, cpu_started = time.perf_counter(), time.process_time()
-        ranked[spec.name] = spec.function(query, reference, retrievals[spec.front_end(config)], config)
-        method_seconds[spec.name] = time.perf_counter() - started
-        method_cpu_seconds[spec.name] = time.process_time() - cpu_started
-        qualities[spec.name] = ranked_qualities(query, reference, ranked[spec.name][:depth], config)
+    for name in task.methods:
+        outcome = match(query, reference, name, config, cache=INDEX_CACHE, retrievals=retrievals)
+        retrieval_seconds.setdefault(outcome.front_end, outcome.retrieval_seconds)
+        ranked[name] = outcome.ranked
+        method_seconds[name] = outcome.method_seconds
+        method_cpu_seconds[name] = outcome.method_cpu_seconds
+        qualities[name] = ranked_qualities(query, reference, outcome.ranked[:depth], config)
     return JudgedTask(task, retrievals, retrieval_seconds, ranked, method_seconds, qualities, method_cpu_seconds)
 
 
@@ -183,7 +170,7 @@ def task_record(judged: JudgedTask) -> dict[str, Any]:
                   for name, r in judged.retrievals.items()}
     methods = {}
     for name, ranked in judged.ranked.items():
-        front_end = get_method(name).front_end(config)
+        front_end = ranked.front_end
         seconds = judged.method_seconds[name] + judged.retrieval_seconds[front_end]
         methods[name] = _method_entry(ranked, judged.qualities[name], seconds, front_end, config)
         if name in judged.method_cpu_seconds:

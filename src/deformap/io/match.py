@@ -63,6 +63,7 @@ def match_payload(
         raise InputError(f"keep-poses: must be non-negative, got {keep_poses}")
     payload: dict[str, Any] = {
         "method": result.method,
+        "front_end": result.front_end,
         "hypotheses": [hypothesis_record(h, i + 1, i < keep_poses) for i, h in enumerate(result)],
         "keep_poses": keep_poses,
         "solves": result.solves,

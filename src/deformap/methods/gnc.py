@@ -42,6 +42,7 @@ from numpy.typing import NDArray
 
 from deformap import scoring
 from deformap.config import Config
+from deformap.loopmodel import INLIER_WEIGHT
 from deformap.hypotheses import CorrespondenceSet, Hypothesis, pair_codes
 from deformap.maps import Map
 from deformap.methods.registry import register_method
@@ -50,8 +51,6 @@ from deformap.methods.run_state import MethodRun
 from deformap.methods.solved import hypothesis_from_values
 
 ORIGIN = "gnc"
-INLIER_WEIGHT = 0.5
-"""A candidate whose final GNC weight exceeds this is an accepted loop (TLS weights end at 0 or 1)."""
 
 
 def candidates_for_seed(seed: Hypothesis, pairs: NDArray[np.int64], cap: int) -> NDArray[np.int64]:

@@ -22,6 +22,8 @@ class RankedHypotheses(Sequence[Hypothesis]):
         seconds: the method's total wall time (building the shared graph, seeds, scoring).
         exhausted: hypotheses found, when due to make a child, to have no candidate constraint left
             (each counted once; a multiple run then passes them over).
+        front_end: the retrieval front-end whose C the method ran on (set by the pipeline,
+            :func:`deformap.matching.match`; None when the method was called directly).
     """
 
     method: str
@@ -30,6 +32,7 @@ class RankedHypotheses(Sequence[Hypothesis]):
     solve_seconds: float = 0.0
     seconds: float = 0.0
     exhausted: int = 0
+    front_end: str | None = None
 
     def __len__(self) -> int:
         return len(self.hypotheses)

@@ -114,6 +114,7 @@ class _Task:
     def __init__(self, query: Map, reference: Map, retrieval: CorrespondenceSet, config: Config) -> None:
         self.query, self.reference, self.config = query, reference, config
         self.model = loop_model(config)
+        self.loops = self.model.loop_model()
         c = CheckedCorrespondences(retrieval, query, reference, config)
         self.seeds, self.seed_distances = c.seeds, c.seed_distances
         # Seeds are normally the first pairs of C; one that is not gets appended so that every
@@ -171,7 +172,7 @@ class _Task:
                            state.seconds + outcome.seconds)
             if not cfg.robust_residual_gate:
                 break
-            ok = gate(mq, mr, loops, keep, self.model.loop_sigma_xy_m, self.model.loop_sigma_theta_rad, self.bound)
+            ok = gate(mq, mr, loops, keep, self.loops, self.bound)
             if ok.all():
                 break
             # Until a re-solve succeeds (or none is left after an accepted iterate) the hypothesis

@@ -1,7 +1,7 @@
 """Loops of a solved ``robust`` hypothesis: the residual gate and guided augmentation.
 
 - **Residual gate** (:func:`gate`): after a solve, a loop ``(q, r)`` whose whitened residual
-  ``‖Log(x_q⁻¹ x_r) / σ‖²`` (σ = the loop model's sigmas, x the solved merged poses) exceeds the
+  ``‖Log(x_q⁻¹ x_r) / σ‖²`` (:class:`deformap.loopmodel.LoopModel`, x the solved merged poses) exceeds the
   chi-square bound (3 dof, ``config.pcm_probability``) fights the odometry and the other loops: it
   is dropped and the graph solved again. The seed's own loop is never dropped (the hypothesis is
   defined by it).
@@ -24,24 +24,16 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from deformap import se2
+from deformap.loopmodel import LoopModel
 from deformap.maps import Map
 
 
-def loop_residuals_sq(merged_query: NDArray[np.float64], merged_reference: NDArray[np.float64],
-                      loops: NDArray[np.int64], sigma_xy_m: float, sigma_theta_rad: float) -> NDArray[np.float64]:
-    """(k,) squared whitened residual of each identity loop (q, r) at the given merged poses."""
-    if loops.shape[0] == 0:
-        return np.zeros(0)
-    err = se2.logmap(se2.between(merged_query[loops[:, 0]], merged_reference[loops[:, 1]]))
-    w = err / np.array([sigma_xy_m, sigma_xy_m, sigma_theta_rad])
-    return np.einsum("ij,ij->i", w, w)
-
-
 def gate(merged_query: NDArray[np.float64], merged_reference: NDArray[np.float64], loops: NDArray[np.int64],
-         keep: NDArray[np.bool_], sigma_xy_m: float, sigma_theta_rad: float, bound: float) -> NDArray[np.bool_]:
-    """Mask over ``loops``: True for loops within the chi-square ``bound`` or marked in ``keep``
-    (loops that are never dropped, i.e. the seed)."""
-    return (loop_residuals_sq(merged_query, merged_reference, loops, sigma_xy_m, sigma_theta_rad) <= bound) | keep
+         keep: NDArray[np.bool_], model: LoopModel, bound: float) -> NDArray[np.bool_]:
+    """Mask over ``loops``: True for loops whose squared whitened residual under ``model``
+    (:meth:`deformap.loopmodel.LoopModel.whitened_sq`) is within the chi-square ``bound``, or
+    marked in ``keep`` (loops that are never dropped, i.e. the seed)."""
+    return (model.whitened_sq(merged_query, merged_reference, loops) <= bound) | keep
 
 
 class DescriptorDistances:

@@ -37,7 +37,8 @@ from numpy.typing import NDArray
 from deformap import se2
 from deformap.config import Config
 from deformap.maps import Map
-from deformap.posegraph import PRIOR_SIGMA_THETA_RAD, PRIOR_SIGMA_XY_M, _odometry_noise_models
+from deformap.loopmodel import INLIER_WEIGHT
+from deformap.posegraph import PRIOR_SIGMA_THETA_RAD, PRIOR_SIGMA_XY_M, _odometry_noise_models, loop_graph, loop_noise
 
 GNC_MAX_ITERATIONS = 100
 """Cap on GNC's outer iterations (each runs one Levenberg-Marquardt solve)."""
@@ -49,8 +50,6 @@ FINAL_MAX_ITERATIONS = 500
 """Iteration cap of the final least-squares solve over the kept loops."""
 FINAL_ERROR_TOL = 1e-12
 """Relative and absolute error decrease at which the final solve stops."""
-INLIER_WEIGHT = 0.5
-"""A loop whose final GNC weight exceeds this is kept (TLS weights end at 0 or 1)."""
 
 
 @dataclass(frozen=True)
@@ -158,13 +157,10 @@ def solve_joint(maps: list[Map], links: list[Link], config: Config,
                              np.full(len(link.loops), index[link.reference]), link.loops[:, 1]])
             for link in links if len(link.loops)]
     loops = np.concatenate(rows).astype(np.int64) if rows else np.zeros((0, 4), dtype=np.int64)
-    loop_noise = gtsam.noiseModel.Diagonal.Sigmas(
-        np.array([config.loop_sigma_xy_m, config.loop_sigma_xy_m, config.loop_sigma_theta_rad]))
-    identity = gtsam.Pose2()
+    noise = loop_noise(config.loop_model())
     keys_a = np.array([offsets[names[s]] for s in loops[:, 0]], dtype=np.int64) + loops[:, 1] if len(loops) else loops[:, 1]
     keys_b = np.array([offsets[names[s]] for s in loops[:, 2]], dtype=np.int64) + loops[:, 3] if len(loops) else loops[:, 3]
-    for a, b in zip(keys_a.tolist(), keys_b.tolist()):
-        graph.add(between(a, b, identity, loop_noise))
+    base, graph = graph, loop_graph(graph, keys_a, keys_b, noise)
 
     values = gtsam.Values()
     for m in maps:
@@ -175,12 +171,7 @@ def solve_joint(maps: list[Map], links: list[Link], config: Config,
     inlier = np.zeros(len(loops), dtype=bool)
     iterations = 0
     if len(loops):
-        start = gtsam.NonlinearFactorGraph()
-        for k in range(known):
-            start.add(graph.at(k))
-        cauchy = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(CAUCHY_SCALE), loop_noise)
-        for a, b in zip(keys_a.tolist(), keys_b.tolist()):
-            start.add(between(a, b, identity, cauchy))
+        start = loop_graph(base, keys_a, keys_b, noise, cauchy_scale=CAUCHY_SCALE)
         values = gtsam.LevenbergMarquardtOptimizer(start, values, gtsam.LevenbergMarquardtParams()).optimize()
         inner = gtsam.LevenbergMarquardtParams()
         inner.setMaxIterations(GNC_INNER_ITERATIONS)
@@ -193,11 +184,7 @@ def solve_joint(maps: list[Map], links: list[Link], config: Config,
         gnc_values = gnc.optimize()
         weights = np.asarray(gnc.getWeights(), dtype=np.float64)
         inlier = weights[known:] > INLIER_WEIGHT
-        final = gtsam.NonlinearFactorGraph()
-        for k in range(known):
-            final.add(graph.at(k))
-        for k in np.flatnonzero(inlier).tolist():
-            final.add(graph.at(known + k))
+        final = loop_graph(base, keys_a[inlier], keys_b[inlier], noise)
         lm = gtsam.LevenbergMarquardtParams()
         lm.setMaxIterations(FINAL_MAX_ITERATIONS)
         # Tight tolerances: the tail of a session past its last loop bends softly, and a solve

@@ -31,13 +31,6 @@ EXACT_FRONT_END = "exact"
 """The retrieval front-end of the dense C (exhaustive L2 k-NN)."""
 
 
-def _retrieval(query: Map, reference: Map, config: Config, front_end: str) -> Any:
-    """C and the seeds between two sessions with the named retrieval front-end."""
-    from deformap.retrieval import retrieve
-
-    return retrieve(query, reference, config.replace(retrieval=front_end))
-
-
 REVISIT_BLOCK_ROWS = 256
 """Query rows per block of the revisit search's distance matrix (bounds its memory)."""
 
@@ -79,16 +72,11 @@ def revisit_retrieval(session: Map, config: Config) -> Any:
                            candidates_compared=n * n, buckets_dropped=0)
 
 
-def _run_method(name: str, query: Map, reference: Map, retrieval: Any, config: Config) -> Any:
-    from deformap.methods import run_method
-
-    return run_method(name, query, reference, retrieval, config)
-
-
-def _ground_truth_check(query: Map, reference: Map, loops: np.ndarray, radius_m: float, is_self: bool
-                        ) -> dict[str, Any] | None:
+def _ground_truth_check(query: Map, reference: Map, loops: np.ndarray, radius_m: float, is_self: bool,
+                        loop_travel_m: float) -> dict[str, Any] | None:
     """Evaluation only (never read by the test): true loops, and metres of the query's ground
-    truth within D of the reference's (excluding its own neighbourhood for a self pair)."""
+    truth within D (``radius_m``) of the reference's; for a self pair only poses more than
+    ``loop_travel_m`` apart in travel count (its revisits, not its own neighbourhood)."""
     if query.ground_truth is None or reference.ground_truth is None:
         return None
     from scipy.spatial import cKDTree
@@ -98,7 +86,7 @@ def _ground_truth_check(query: Map, reference: Map, loops: np.ndarray, radius_m:
     if is_self:
         travel = se2.travel_distance(query.ground_truth)
         near = tree.query_ball_point(query.ground_truth[:, :2], radius_m)
-        overlap = sum(1 for i, js in enumerate(near) if any(abs(travel[i] - travel[j]) > 100.0 for j in js))
+        overlap = sum(1 for i, js in enumerate(near) if any(abs(travel[i] - travel[j]) > loop_travel_m for j in js))
     else:
         d, _ = tree.query(query.ground_truth[:, :2])
         overlap = int((d <= radius_m).sum())
@@ -127,25 +115,27 @@ def best_hypothesis(ranked: Any, dense_pairs: np.ndarray, config: Config) -> tup
 def compute_pair(job: PairJob) -> dict[str, Any]:
     """The pair's result (JSON-ready); see :func:`run_pair_job`."""
     from deformap.io.map import read_map
-    from deformap.methods import get_method
+    from deformap.matching import match, run_retrieval
 
     started = time.perf_counter()
     config = Config.from_dict(job.config)
     query = read_map(job.query.path)
     reference = query if job.is_self else read_map(job.reference.path)
-    front_end = get_method(job.method).front_end(config)
     t0 = time.perf_counter()
     if job.is_self:
-        retrieval = dense = revisit_retrieval(query, config)
+        outcome = match(query, reference, job.method, config, retrieval=revisit_retrieval(query, config))
+        dense = outcome.retrieval
     else:
-        retrieval = _retrieval(query, reference, config, front_end)
         # The acceptance test and the loops read the dense C of exhaustive retrieval: the hash
         # table's C is sparse (a few hundred pairs for 2,600 images), too few loops for a joint map.
-        dense = retrieval if front_end == EXACT_FRONT_END else _retrieval(query, reference, config, EXACT_FRONT_END)
-    retrieval_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    ranked = _run_method(job.method, query, reference, retrieval, config)
-    method_s = time.perf_counter() - t0
+        retrievals: dict[str, Any] = {}
+        outcome = match(query, reference, job.method, config, retrievals=retrievals)
+        dense = retrievals.get(EXACT_FRONT_END)
+        if dense is None:
+            dense = run_retrieval(EXACT_FRONT_END, query, reference, config)
+    retrieval, ranked, front_end = outcome.retrieval, outcome.ranked, outcome.front_end
+    method_s = outcome.method_seconds
+    retrieval_s = time.perf_counter() - t0 - method_s
     best, best_rank = best_hypothesis(ranked, dense.pairs, config)
     t0 = time.perf_counter()
     verdict = verify(query, reference, None if best is None else best.merged_query,
@@ -177,7 +167,8 @@ def compute_pair(job: PairJob) -> dict[str, Any]:
         "seconds": round(time.perf_counter() - started, 3),
         "seconds_parts": {"retrieval": round(retrieval_s, 3), "method": round(method_s, 3),
                           "verify": round(verify_s, 3)},
-        "ground_truth": _ground_truth_check(query, reference, loops, config.match_radius_m, job.is_self),
+        "ground_truth": _ground_truth_check(query, reference, loops, config.match_radius_m, job.is_self,
+                                            config.loop_travel_m),
     }, dense, config)
 
 
@@ -194,14 +185,11 @@ def run_pair_job(job: PairJob) -> dict[str, Any]:
 
     Runs in a worker (process pool or Dask): everything it needs is in ``job``.
     """
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # pragma: no cover - threadpoolctl is a default dependency
+    from threadpoolctl import threadpool_limits
+
+    # One pair per core: BLAS threads inside a worker would fight the other workers.
+    with threadpool_limits(1):
         result = compute_pair(job)
-    else:
-        # One pair per core: BLAS threads inside a worker would fight the other workers.
-        with threadpool_limits(1):
-            result = compute_pair(job)
     write_json(job.out_file, result)
     return result
 

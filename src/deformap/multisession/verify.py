@@ -6,14 +6,15 @@ street: it then aligns a few look-alike places. The test (docs/merge.md) asks th
 1. **Score.** Its candidate loops, the pairs of C whose two poses lie within D
    (``match_radius_m``) in its merged map, number at least ``merge_min_loops``.
 2. **Consistency under the odometry.** The pair's merged pose graph (both sessions' odometry with
-   their covariances, the gauge prior, every candidate loop with a Cauchy robust kernel) is
-   solved from the hypothesis's merged poses. The hypothesis is then grown: the pairs of C
+   their covariances, the gauge prior, every candidate loop with a Cauchy robust kernel:
+   :func:`deformap.posegraph.loop_graph`) is solved from the hypothesis's merged poses. The hypothesis is then grown: the pairs of C
    within D of the solved map become the candidates and the graph is solved again, up to
    ``GROW_ROUNDS`` times or until the candidates stop growing, so the loops reach along the whole
    shared street and not only near the seed (a rigid seed is right only near itself: hundreds of
-   metres away the odometry has drifted by more than D). A loop is consistent when its
-   residual's squared Mahalanobis norm under the loop noise passes
-   ``chi2.ppf(merge_probability, 3)``; at least ``merge_min_loops`` must be.
+   metres away the odometry has drifted by more than D). A loop is consistent when the loop
+   model (:class:`deformap.loopmodel.LoopModel`) passes it: its residual ``Log(x_q⁻¹ x_r)``
+   whitened by the loop sigmas within ``chi2.ppf(merge_probability, 3)``, and its two poses
+   facing the same way within ``merge_max_heading_rad``; at least ``merge_min_loops`` must be.
 3. **Extent.** The consistent loops cover a stretch of at least ``merge_min_overlap_m`` of
    travel in each session: bins of D along the travel distance holding at least
    ``merge_bin_loops`` loops each, with gaps of at most ``merge_max_gap_m`` between them
@@ -35,7 +36,6 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 from numpy.typing import NDArray
-from scipy.stats import chi2
 
 from deformap import scoring, se2
 from deformap.config import Config
@@ -43,8 +43,6 @@ from deformap.maps import Map
 from deformap.posegraph import MergedPoseGraph
 from deformap.trajectory_error import align_se2
 
-LOOP_DOF = 3
-"""Degrees of freedom of an SE(2) loop residual."""
 CAUCHY_SCALE = 1.0
 """Scale of the Cauchy kernel on the candidate loops, in whitened units (one loop sigma)."""
 ROBUST_ITERATIONS = 50
@@ -78,26 +76,14 @@ class Verdict:
     transform: NDArray[np.float64]
 
 
-def loop_mahalanobis_sq(merged_query: NDArray[np.float64], merged_reference: NDArray[np.float64],
-                        loops: NDArray[np.int64], config: Config) -> NDArray[np.float64]:
-    """(k,) squared Mahalanobis norm of each loop's residual ``between(query pose, reference pose)``
-    (the loop measures the identity) under ``diag(σ_xy², σ_xy², σ_θ²)`` of the config."""
-    rel = se2.between(merged_query[loops[:, 0]], merged_reference[loops[:, 1]])
-    return ((rel[:, 0] ** 2 + rel[:, 1] ** 2) / config.loop_sigma_xy_m**2
-            + se2.wrap_angle(rel[:, 2]) ** 2 / config.loop_sigma_theta_rad**2)
-
-
 def loop_consistent(merged_query: NDArray[np.float64], merged_reference: NDArray[np.float64],
                     loops: NDArray[np.int64], config: Config) -> NDArray[np.bool_]:
-    """(k,) which loops are consistent with the solved poses: the squared Mahalanobis norm of the
-    residual passes ``chi2.ppf(merge_probability, 3)`` and the two poses' headings differ by less
-    than ``merge_max_heading_rad``."""
-    loops = np.asarray(loops, dtype=np.int64).reshape(-1, 2)
-    if loops.shape[0] == 0:
-        return np.zeros(0, dtype=bool)
-    rel = se2.between(merged_query[loops[:, 0]], merged_reference[loops[:, 1]])
-    return ((loop_mahalanobis_sq(merged_query, merged_reference, loops, config) < chi2.ppf(config.merge_probability, LOOP_DOF))
-            & (np.abs(se2.wrap_angle(rel[:, 2])) < config.merge_max_heading_rad))
+    """(k,) which loops are consistent with the solved poses under the config's loop model
+    (:meth:`deformap.loopmodel.LoopModel.consistent`): the squared whitened residual passes
+    ``chi2.ppf(merge_probability, 3)`` and the two poses' headings differ by less than
+    ``merge_max_heading_rad``."""
+    return config.loop_model().consistent(merged_query, merged_reference, loops, config.merge_probability,
+                                          config.merge_max_heading_rad)
 
 
 def supported_stretch_m(poses: NDArray[np.float64], indices: NDArray[np.int64], bin_m: float,
@@ -142,13 +128,7 @@ def robust_solve(graph_builder: MergedPoseGraph, merged_query: NDArray[np.float6
     Returns the (Q, 3) and (R, 3) solved poses (reference frame); the start poses if the solve
     fails numerically (then the chi-square test judges the hypothesis as it stands).
     """
-    graph = gtsam.NonlinearFactorGraph()
-    graph.push_back(graph_builder.base)
-    robust = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(CAUCHY_SCALE),
-                                            graph_builder.loop_noise)
-    offset, identity = graph_builder.query_size, gtsam.Pose2()
-    for q, r in loops.tolist():
-        graph.add(gtsam.BetweenFactorPose2(q, offset + r, identity, robust))
+    graph = graph_builder.graph_with(loops, cauchy_scale=CAUCHY_SCALE)
     initial = graph_builder.gtsam_values(np.asarray(merged_query, dtype=np.float64), np.asarray(merged_reference, dtype=np.float64))
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(ROBUST_ITERATIONS)

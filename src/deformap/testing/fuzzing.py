@@ -19,7 +19,6 @@ import io
 import json
 import zipfile
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -242,17 +241,3 @@ def random_fields(kind: str, valid: bytes, rng: np.random.Generator) -> bytes:
     if rng.random() < 0.05:
         payload = random_json_value(rng)
     return json.dumps(payload).encode()
-
-
-@dataclass
-class FuzzCount:
-    """What a fuzzing run tried and found, per reader."""
-
-    tried: int = 0
-    crashes: int = 0
-
-
-def fuzz_one(kind: str, data: bytes, path: Path) -> str | None:
-    """Write ``data`` to ``path`` and judge the reader of ``kind`` on it (see :func:`judge`)."""
-    path.write_bytes(data)
-    return judge(kind, path)
