@@ -91,9 +91,9 @@ def main(argv: list[str] | None = None) -> None:
     if args.hugepage_advice == "off":
         disable_hugepage_advice()
     overrides = {k: json.loads(v) for k, v in (item.split("=", 1) for item in args.set)}
-    ann_config = Config(retrieval="ann").replace(**overrides)
+    ann_config = Config().replace(retrieval="ann").replace(**overrides)
     cases: dict[str, Any] = {}
-    print(f"ann ({ann_config.ann_index}, pca_dim {ann_config.pca_dim}, {ann_config.ann_candidates} candidates) against "
+    print(f"ann ({ann_config.retrieval.ann.index}, pca_dim {ann_config.retrieval.pca_dim}, {ann_config.retrieval.ann.candidates} candidates) against "
           f"exact, {args.threads} thread(s), medians of {args.repeats} alternating repeats; CPU seconds, wall in brackets")
     with threads(args.threads):
         sessions = load_sessions(args.world, args.seed)

@@ -67,11 +67,11 @@ def probe_comparison(table: HashTable, reference_codes: np.ndarray, query_codes:
     ours_s = float("inf")
     for _ in range(repeats):
         start = time.perf_counter()
-        ours = table.probe(query_codes, config.hamming_radius, config.bucket_cap)
+        ours = table.probe(query_codes, config.retrieval.hamming_radius, config.retrieval.bucket_cap)
         ours_s = min(ours_s, time.perf_counter() - start)
     best = None
     for _ in range(repeats):
-        got = _faiss_probe(table, reference_codes, query_codes, config.hamming_radius, config.bucket_cap)
+        got = _faiss_probe(table, reference_codes, query_codes, config.retrieval.hamming_radius, config.retrieval.bucket_cap)
         if got is None:
             return {"ours_s": ours_s, "faiss_s": None, "same_candidates": None}
         best = got if best is None or got[0] < best[0] else best
@@ -101,7 +101,7 @@ def run(sessions: dict[str, Any], config: Config) -> dict[str, Any]:
     ref_codes, qry_codes = stress_codes()
     table = HashTable.build(ref_codes, 20)
     stress = {"references": int(ref_codes.size), "queries": int(qry_codes.size),
-              "oversized_buckets": table.oversized(config.bucket_cap),
+              "oversized_buckets": table.oversized(config.retrieval.bucket_cap),
               **probe_comparison(table, ref_codes, qry_codes, config.replace(code_bits=20))}
     return {"pairs": rows, "stress": stress}
 

@@ -49,7 +49,7 @@ def prepare(bench: Path, out: Path, name: str, sigma_xy: float, sigma_theta: flo
     manifest = json.loads((bench / "manifest.json").read_text())
     config = Config.from_dict(manifest["config"])
     config = config.replace(loop_sigma_xy_m=sigma_xy,
-                            loop_sigma_theta_rad=config.loop_sigma_theta_rad if sigma_theta is None else sigma_theta)
+                            loop_sigma_theta_rad=config.loops.sigma_theta_rad if sigma_theta is None else sigma_theta)
     manifest["config"] = config.to_dict()
     if scenario is not None:
         manifest["tasks"] = [t for t in manifest["tasks"] if t["scenario"] == scenario]

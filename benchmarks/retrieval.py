@@ -283,7 +283,7 @@ def _pca_share(reference: np.ndarray, config: Config, total: float, repeats: int
     best = float("inf")
     for _ in range(repeats):
         start = time.perf_counter()
-        fit_pca(reference, config.code_bits)
+        fit_pca(reference, config.retrieval.code_bits)
         best = min(best, time.perf_counter() - start)
     return best / total
 
@@ -358,7 +358,7 @@ def scale_section(front_ends: tuple[str, ...], config: Config, images: int, refe
                 entry[name]["recall_of_exact"] = recall_of_exact(results[name], results["exact"], references)
             if "paper" in front_ends:
                 entry["paper"]["pca_share"] = _pca_share(reference, config, entry["paper"]["seconds_total"], repeats)
-            flat = faiss_flat_exact(query, reference, config.per_query, repeats)
+            flat = faiss_flat_exact(query, reference, config.retrieval.per_query, repeats)
             if flat is not None:
                 entry["faiss-flat"] = flat
             out[f"threads_{n_threads}"] = entry

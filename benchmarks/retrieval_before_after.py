@@ -41,7 +41,7 @@ best = {}
 with threadpool_limits(threads):
     for _ in range(repeats):
         wall, cpu = time.perf_counter(), time.process_time()
-        index = build_index(reference, Config(retrieval=front_end))
+        index = build_index(reference, Config().replace(retrieval=front_end))
         fit = (time.perf_counter() - wall, time.process_time() - cpu)
         wall, cpu = time.perf_counter(), time.process_time()
         result = index.search(query)

@@ -52,7 +52,7 @@ def write_pass(out: Path, name: str, frames: tuple[int, int, int], poses: np.nda
     """Write the estimate, ground truth and descriptors of one pass."""
     start, stop, season = frames
     gt = poses[start:stop]
-    odo, _ = simulate_odometry(gt, Config().odometry_noise(), np.random.default_rng([seed, season]))
+    odo, _ = simulate_odometry(gt, Config().odometry, np.random.default_rng([seed, season]))
     estimate = se2.integrate(odo, start=gt[0])
     write_kitti(out / f"{name}_est.txt", estimate)
     write_kitti_times(out / f"{name}_est.times.txt", times[start:stop])

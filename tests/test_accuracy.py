@@ -50,7 +50,7 @@ def test_ceilings(roads) -> None:
 
 def test_judged_task_carries_the_diagnostics(roads) -> None:
     query, reference = roads
-    config = Config(seeds=3, keep=2, iterations=2, retrieval="exact")
+    config = Config().replace(seeds=3, keep=2, iterations=2, retrieval="exact")
     result = judge_task(TaskInput("road", query, reference, config, ("naive", "pcm")))
     d = result["diagnostics"]
     assert {"correspondences", "oracle", "ceiling_true_c", "ceiling_ground_truth", "loss"} <= set(d)

@@ -36,7 +36,7 @@ def test_rerank_side_by_side_on_a_built_task(tmp_path) -> None:
     write_map(tmp_path / "maps" / "q.npz", rp.query)
     write_map(tmp_path / "maps" / "r.npz", rp.reference)
     task = {"id": "t0", "query": "maps/q.npz", "reference": "maps/r.npz", "scenario": "uncertain"}
-    config = Config(retrieval="exact", iterations=3).to_dict()
+    config = Config().replace(retrieval="exact", iterations=3).to_dict()
     (tmp_path / "manifest.json").write_text(json.dumps({"tasks": [task], "config": config}))
     out = tmp_path / "side.json"
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}

@@ -126,7 +126,7 @@ def test_chain_iterates_like_gtsam() -> None:
     start = se2.compose(se2.rigid_alignment(query.poses[constraints[0, 0]], reference.poses[constraints[0, 1]]),
                         query.poses)
     chain = MergedPoseGraph(query, reference, Config())
-    ref = MergedPoseGraph(query, reference, Config(solver="gtsam"))
+    ref = MergedPoseGraph(query, reference, Config().replace(solver="gtsam"))
     a = chain.solve(constraints, chain.values_from_poses(start, reference.poses))
     b = ref.solve(constraints, ref.values_from_poses(start, reference.poses))
     assert (a.solver, b.solver) == ("chain", "gtsam")
@@ -178,7 +178,7 @@ def test_failure_hands_over_to_gtsam(monkeypatch) -> None:
 def test_iteration_cap_handover_is_selectable(handover) -> None:
     query, reference, constraints = _task(5, 3)
     far = se2.compose(np.array([30.0, -20.0, 1.0]), query.poses)
-    graph = MergedPoseGraph(query, reference, Config(solver_max_iterations=1, solver_handover=handover))
+    graph = MergedPoseGraph(query, reference, Config().replace(solver_max_iterations=1, solver_handover=handover))
     outcome = graph.solve(constraints, graph.values_from_poses(far, reference.poses))
     assert outcome.values is None
     assert "did not converge within 1 iterations" in outcome.failed
@@ -188,17 +188,17 @@ def test_iteration_cap_handover_is_selectable(handover) -> None:
 
 def test_gtsam_solver_selectable_and_config_checked() -> None:
     query, reference, _ = _task(5, 3)
-    graph = MergedPoseGraph(query, reference, Config(solver="gtsam"))
+    graph = MergedPoseGraph(query, reference, Config().replace(solver="gtsam"))
     assert not graph.use_chain
     assert isinstance(graph.values_from_poses(query.poses, reference.poses), gtsam.Values)
-    lm = MergedPoseGraph(query, reference, Config(solver_optimizer="levenberg-marquardt"))
+    lm = MergedPoseGraph(query, reference, Config().replace(solver_optimizer="levenberg-marquardt"))
     assert not lm.use_chain  # Levenberg-Marquardt stays gtsam's
     from deformap.errors import ConfigError
 
     with pytest.raises(ConfigError, match="'solver'"):
-        Config(solver="ceres")
+        Config().replace(solver="ceres")
     with pytest.raises(ConfigError, match="'solver_handover'"):
-        Config(solver_handover=("always",))
+        Config().replace(solver_handover=("always",))
     assert Config.from_dict(Config().to_dict()) == Config()
 
 

@@ -23,7 +23,7 @@ from deformap.testing.roads import road_pair
 from deformap.experiment.sources import data_root
 
 DATA = data_root() or Path("no-shared-data")
-SMALL = Config(seeds=3, keep=2, iterations=2)
+SMALL = Config().replace(seeds=3, keep=2, iterations=2)
 
 
 def _run(argv: list[str]) -> int:
@@ -73,7 +73,7 @@ def test_import_of_a_written_file_gives_its_poses(tmp_path: Path, fmt: str) -> N
     if fmt == "g2o":
         np.testing.assert_allclose(m.odometry_cov, np.tile(np.diag([1 / 4, 1 / 9, 1 / 16]), (29, 1, 1)))
     else:
-        np.testing.assert_allclose(m.odometry_cov, covariances(Config().odometry_noise().sigmas(m.odometry)))
+        np.testing.assert_allclose(m.odometry_cov, covariances(Config().odometry.sigmas(m.odometry)))
     assert m.image_names == tuple(f"{k:06d}.png" for k in range(30))
     report = json.loads((tmp_path / "r.json").read_text())
     assert report["format"] == fmt and report["poses"] == 30 and report["images"]["method"] == "order"

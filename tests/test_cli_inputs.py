@@ -19,7 +19,7 @@ from deformap.io.match import match_payload
 from deformap.testing.correspondences import brute_force
 from deformap.testing.roads import road_pair
 
-SMALL = Config(seeds=3, keep=2, iterations=2, pca_dim=16, code_bits=8)
+SMALL = Config().replace(seeds=3, keep=2, iterations=2, pca_dim=16, code_bits=8)
 
 
 @pytest.fixture(scope="module")

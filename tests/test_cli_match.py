@@ -18,7 +18,7 @@ from deformap.io.match import match_payload, read_match
 from deformap.testing.correspondences import brute_force, from_pairs
 from deformap.testing.roads import road_pair
 
-SMALL = Config(seeds=3, keep=2, iterations=2)
+SMALL = Config().replace(seeds=3, keep=2, iterations=2)
 
 
 @pytest.fixture(scope="module")
@@ -108,7 +108,7 @@ def test_match_command(files, tmp_path) -> None:
                  "--plot", str(png), "--keep-poses", "2", "--config", str(cfg)])
     assert code == 0
     payload = json.loads(out.read_text())
-    assert payload["method"] == "single" and len(payload["hypotheses"]) <= SMALL.seeds
+    assert payload["method"] == "single" and len(payload["hypotheses"]) <= SMALL.retrieval.seeds
     assert all(len(h["correspondences"]) == len(rp.query) for h in payload["hypotheses"])
     assert png.stat().st_size > 1000
     assert _run(["match", str(d / "q.npz"), str(d / "r.npz"), "--method", "best", "-o", str(out)]) == 2
@@ -127,13 +127,13 @@ def test_plot_without_ground_truth(files, tmp_path) -> None:
 def test_evaluate_counts_failed_hypotheses_as_zero(files, tmp_path) -> None:
     d, rp, _ = files
     res = methods.single(rp.query, rp.reference, brute_force(rp.query, rp.reference), SMALL.replace(solver_max_iterations=1))
-    assert res.failed == len(res) == SMALL.seeds
+    assert res.failed == len(res) == SMALL.retrieval.seeds
     write_json(tmp_path / "m.json", match_payload(res, SMALL))
     payload = json.loads((tmp_path / "m.json").read_text())
     assert all(h["score"] is None and h["failed"] and "merged_poses" not in h for h in payload["hypotheses"])
     assert _run(["evaluate", str(tmp_path / "m.json"), str(d / "q.npz"), str(d / "r.npz"),
                  "--json", str(tmp_path / "e.json")]) == 0
     out = json.loads((tmp_path / "e.json").read_text())
-    assert out["hypotheses_judged"] == SMALL.seeds
+    assert out["hypotheses_judged"] == SMALL.retrieval.seeds
     assert out["precision"]["1"] == 0.0 and out["recall"]["10"] == 0.0
     assert all(h["tp"] == 0 and h["fp"] == 0 and h["fn"] > 0 for h in out["per_hypothesis"])

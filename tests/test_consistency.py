@@ -36,7 +36,7 @@ def test_shifted_pair_fails_with_the_hand_computed_norm() -> None:
     # a pure -10 m along x. Along a straight road x decouples from (y, θ) (the adjoint of a pure
     # x-translation only mixes θ into y), so var(x) = 2 loops · 1 m² + (40 + 50) steps · σx².
     road = _road(100)
-    config = Config(loop_sigma_xy_m=1.0)  # the hand sum below takes 1 m loops
+    config = Config().replace(loop_sigma_xy_m=1.0)  # the hand sum below takes 1 m loops
     errors, cov = consistency.cycle_errors(road, road, [[10, 10]], [[50, 60]], config)
     np.testing.assert_allclose(errors[0], [-10.0, 0.0, 0.0], atol=1e-12)
     np.testing.assert_allclose(cov[0, 0, 0], 2.0 + 90 * SIGMA_X**2)
@@ -55,7 +55,7 @@ def test_lateral_variance_grows_with_heading_noise_along_the_chain() -> None:
     # seen n metres away (both loops sit at the cycle's far end): 2 (σ_xy,loop² + n² σθ,loop²).
     n, s_th = 20, 0.01
     road = _road(40, sigma_theta=s_th)
-    config = Config(loop_sigma_xy_m=1.0, loop_sigma_theta_rad=0.5)
+    config = Config().replace(loop_sigma_xy_m=1.0, loop_sigma_theta_rad=0.5)
     errors, cov = consistency.cycle_errors(road, road, [[0, 30]], [[n, 30]], config)
     np.testing.assert_allclose(errors[0], [n, 0.0, 0.0], atol=1e-12)
     expected = n * SIGMA_X**2 + s_th**2 * sum(k**2 for k in range(1, n + 1)) + 2 * (1.0 + n**2 * 0.5**2)
@@ -121,7 +121,7 @@ def _brute_force_cycle_covariance(query: Map, reference: Map, a: tuple[int, int]
 def test_covariance_matches_brute_force_jacobian_compounding(a: tuple[int, int], b: tuple[int, int]) -> None:
     rng = np.random.default_rng(3)
     query, reference = _curvy_map(rng, 10), _curvy_map(rng, 11)
-    config = Config(loop_sigma_xy_m=0.7, loop_sigma_theta_rad=0.2)
+    config = Config().replace(loop_sigma_xy_m=0.7, loop_sigma_theta_rad=0.2)
     want_error, want_cov = _brute_force_cycle_covariance(query, reference, a, b, config)
     errors, cov = consistency.cycle_errors(query, reference, [a], [b], config)
     np.testing.assert_allclose(errors[0], want_error, atol=1e-9)
@@ -134,7 +134,7 @@ def test_matrix_is_symmetric_and_agrees_with_the_pairwise_norm() -> None:
     rng = np.random.default_rng(5)
     query, reference = _curvy_map(rng, 30), _curvy_map(rng, 30)
     pairs = rng.integers(0, 30, (12, 2))
-    config = Config(loop_sigma_xy_m=3.0)
+    config = Config().replace(loop_sigma_xy_m=3.0)
     matrix = consistency.consistency_matrix(query, reference, pairs, config)
     assert matrix.shape == (12, 12)
     assert (matrix == matrix.T).all() and matrix.diagonal().all()
@@ -148,7 +148,7 @@ def test_block_boundaries_do_not_change_the_matrix(monkeypatch: pytest.MonkeyPat
     rng = np.random.default_rng(6)
     query, reference = _curvy_map(rng, 20), _curvy_map(rng, 20)
     pairs = rng.integers(0, 20, (15, 2))
-    config = Config(loop_sigma_xy_m=3.0)
+    config = Config().replace(loop_sigma_xy_m=3.0)
     whole = consistency.consistency_matrix(query, reference, pairs, config)
     monkeypatch.setattr(consistency, "BLOCK_PAIRS", 7)
     np.testing.assert_array_equal(consistency.consistency_matrix(query, reference, pairs, config), whole)
@@ -165,9 +165,9 @@ def test_chain_uses_the_odometry_not_the_pose_field() -> None:
 
 def test_threshold_and_bad_arguments() -> None:
     assert consistency.threshold(Config()) == pytest.approx(11.3449, abs=1e-4)
-    assert consistency.threshold(Config(pcm_probability=0.95)) == pytest.approx(7.8147, abs=1e-4)
+    assert consistency.threshold(Config().replace(pcm_probability=0.95)) == pytest.approx(7.8147, abs=1e-4)
     with pytest.raises(ConfigError, match="pcm_probability"):
-        Config(pcm_probability=1.0)
+        Config().replace(pcm_probability=1.0)
     road = _road(10)
     with pytest.raises(ValueError, match="out of range"):
         consistency.pairwise_mahalanobis_sq(road, road, [[0, 10]], [[1, 1]], Config())

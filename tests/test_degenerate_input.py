@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 
 from deformap.cli.app import main
-from deformap.config import Config
+from deformap.config import FLAT_KEYS, Config
 from deformap.errors import ConfigError
 from deformap.io.map import write_map as save_map
 from deformap.testing.roads import road_pair
 
-SMALL = Config(seeds=3, keep=2, iterations=2, pca_dim=16, code_bits=8)
+SMALL = Config().replace(seeds=3, keep=2, iterations=2, pca_dim=16, code_bits=8)
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +52,7 @@ def _last_line(err: str) -> str:
     ("top_x", 5, "list"),
     ("top_x", [1, "2"], "integers"),
     ("top_x", [1, False], "integers"),
-    ("brute_force_retrieval", 1, "true or false"),
+    ("brute_force_retrieval", 1, "removed"),
     ("loop_sigma_xy_m", "1.0", "number"),
     ("extra", [1], "object"),
     ("extra", {"w": float("inf")}, "JSON values"),
@@ -65,17 +65,17 @@ def test_config_values_are_checked_before_any_work(files, tmp_path, capsys, fiel
     code, err = _run(["match", d / "q.npz", d / "r.npz", "-o", out, "--config", cfg], capsys)
     line = _last_line(err)
     assert code == 2, err
-    assert str(cfg) in line and f"'{field}'" in line and words in line
+    assert str(cfg) in line and f"'{FLAT_KEYS.get(field, field)}'" in line and words in line
     assert not out.exists()
     assert "hypotheses" not in err  # the match never started
 
 
 def test_config_types_in_python() -> None:
-    with pytest.raises(ConfigError, match="'pca_dim'"):
-        Config(pca_dim=True)
+    with pytest.raises(ConfigError, match="'retrieval.pca_dim'"):
+        Config().replace(pca_dim=True)
     with pytest.raises(ConfigError, match="'match_radius_m'.*finite"):
-        Config(match_radius_m=float("inf"))
-    assert Config(match_radius_m=10).match_radius_m == 10  # an integer is a number
+        Config().replace(match_radius_m=float("inf"))
+    assert Config().replace(match_radius_m=10).match_radius_m == 10  # an integer is a number
     assert Config.from_dict({"top_x": [1, 3]}).top_x == (1, 3)
 
 

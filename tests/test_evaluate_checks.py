@@ -16,7 +16,7 @@ from deformap.fingerprint import map_content_hash, map_fingerprint
 from deformap.io.map import read_map as load_map, write_map as save_map
 from deformap.testing.roads import road_pair
 
-SMALL = Config(seeds=4, keep=3, iterations=2, pca_dim=16, code_bits=8)
+SMALL = Config().replace(seeds=4, keep=3, iterations=2, pca_dim=16, code_bits=8)
 
 
 def _run(argv: list[object], capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:

@@ -117,7 +117,7 @@ def test_bad_inputs(tmp_path: Path, fake_data: Path) -> None:
     with pytest.raises(InputError, match="pairs"):
         build_nordland(tmp_path, Config(), 0, 0, fake_data)
     with pytest.raises(InputError, match="nordland_frame_spacing_m"):
-        build_nordland(tmp_path, Config(extra={"nordland_frame_spacing_m": -1}), 0, 1, fake_data)
+        build_nordland(tmp_path, Config().replace(extra={"nordland_frame_spacing_m": -1}), 0, 1, fake_data)
 
 
 @pytest.mark.skipif(not (REAL / DATA_FILE).is_file(), reason="shared Nordland data not present")

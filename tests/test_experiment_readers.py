@@ -218,7 +218,7 @@ def test_benchmark_from_nclt_ground_truth_and_real_descriptors(tmp_path: Path) -
         names = write_long_nclt_session(data, date)
         odo, cov = exact_odometry(np.zeros((300, 3)))
         write_map(ddir / f"{date}.npz", Map.from_odometry(date, odo, cov, field, image_names=names))
-    manifest = build_benchmark(tmp_path / "bench", data="nclt", config=Config(pca_dim=16, code_bits=8),
+    manifest = build_benchmark(tmp_path / "bench", data="nclt", config=Config().replace(pca_dim=16, code_bits=8),
                                params=BuildParams(pairs=1), seed=0, data_dir=data, descriptor_dir=ddir)
     assert [s["name"] for s in manifest["sessions"]] == ["01", "03"]
     assert [s["descriptors"] for s in manifest["sessions"]] == ["real", "real"]

@@ -18,7 +18,7 @@ from deformap.experiment.summary import method_means
 from deformap.methods import method_names, naive, register_method, unregister_method
 from deformap.testing.roads import road_pair
 
-CONFIG = Config(pca_dim=16, code_bits=8, seeds=3, keep=2, iterations=2, top_x=(1, 3))
+CONFIG = Config().replace(pca_dim=16, code_bits=8, seeds=3, keep=2, iterations=2, top_x=(1, 3))
 
 
 def _task(seed: int, methods: tuple[str, ...] = ("naive", "single", "multiple")) -> TaskInput:

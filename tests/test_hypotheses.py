@@ -75,7 +75,7 @@ def test_false_constraint_scores_below_true_one() -> None:
 
 def test_failed_child_has_reason_and_no_poses() -> None:
     rp = _exact_road()
-    config = Config(solver_max_iterations=1)
+    config = Config().replace(solver_max_iterations=1)
     pairs = np.array([[0, 0], [30, 40]])
     seed = rigid_seed(0, rp.query, rp.reference, (0, 0), 0.0, pairs, config)
     graph = MergedPoseGraph(rp.query, rp.reference, config)

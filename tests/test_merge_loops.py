@@ -1,9 +1,7 @@
-"""The merge's loop selection: the heading gate of a consistent loop, joint-level gathering on a
-hand-made pair, and the joint solve from given start poses (docs/merge.md, "The loops")."""
+"""The merge's loop selection: the heading gate of a consistent loop, the joint solve from given
+start poses, and what merge.json records of the joint solve (docs/merge.md, "The loops")."""
 
 from __future__ import annotations
-
-import json
 
 import numpy as np
 import pytest
@@ -12,10 +10,9 @@ from deformap import se2
 from deformap.config import Config
 from deformap.maps import Map
 from deformap.multisession.joint import Link, solve_joint
-from deformap.multisession.regather import gather_pair
 from deformap.multisession.verify import loop_consistent
 
-CONFIG = Config(retrieval="exact")
+CONFIG = Config().replace(retrieval="exact")
 
 
 def _line_map(name: str, n: int, heading: float = 0.0) -> Map:
@@ -34,7 +31,7 @@ def test_heading_gate_by_hand():
     q = np.zeros((1, 3))
     r = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.1], [0.0, 0.0, 0.4], [0.0, 0.0, np.pi / 2]])
     loops = np.array([[0, 0], [0, 1], [0, 2], [0, 3]])
-    assert CONFIG.loop_sigma_xy_m == 5.0 and CONFIG.merge_max_heading_rad == 0.15
+    assert CONFIG.loops.sigma_xy_m == 5.0 and CONFIG.merge.max_heading_rad == 0.15
     np.testing.assert_array_equal(loop_consistent(q, r, loops, CONFIG), [True, True, False, False])
     # The chi-square part still decides on position: 20 m apart fails ((20 / 5)^2 = 16 > 11.34).
     far = np.array([[20.0, 0.0, 0.0]])
@@ -42,26 +39,6 @@ def test_heading_gate_by_hand():
     # A gate of pi lets every heading through.
     np.testing.assert_array_equal(loop_consistent(q, r, loops, CONFIG.replace(merge_max_heading_rad=np.pi)),
                                   [True, True, True, True])
-
-
-def test_gather_pair_keeps_a_shared_street_and_drops_a_crossing():
-    # Two drives along the same 300 m street (the reference 2 m to the side, same direction), and
-    # C = each query pose to the reference pose at the same x plus one 40 m off: in the joint map
-    # below (each at its true place) the 300 same-x pairs are within D and face the same way.
-    a, b = _line_map("a", 300), _line_map("b", 300)
-    b_poses = b.poses + [0.0, 2.0, 0.0]
-    i = np.arange(300)
-    c = np.concatenate([np.column_stack([i, i]), np.column_stack([i[:260], i[:260] + 40])])
-    g = gather_pair(a, b, a.poses, b_poses, c, CONFIG)
-    assert g.candidates == 300 and g.consistent == 300
-    assert g.overlap_m == (300.0, 300.0) and g.accepted
-    assert g.loops.shape[0] == min(300, CONFIG.merge_max_loops)
-    # A north-bound street crossing at x = 150: its C pairs within D face pi/2 away (gate) and the
-    # few within D cover no 100 m stretch (extent): nothing is given to the joint graph.
-    n = _line_map("n", 300, heading=np.pi / 2)
-    n_poses = n.poses + [150.0, -150.0, 0.0]
-    g = gather_pair(a, n, a.poses, n_poses, np.column_stack([i, i]), CONFIG)
-    assert g.consistent == 0 and not g.accepted and g.loops.shape == (0, 2)
 
 
 def test_solve_joint_from_given_start_poses_reaches_the_same_optimum():
@@ -78,23 +55,17 @@ def test_solve_joint_from_given_start_poses_reaches_the_same_optimum():
 
 
 @pytest.mark.slow
-def test_merge_with_joint_rounds_records_rounds_and_pair_loops(tmp_path):
+def test_merge_records_the_joint_solve_and_each_pairs_loops(tmp_path):
     from deformap.multisession.run import merge
     from deformap.testing.sessions import merge_test_config, write_small_world
 
     files = write_small_world(tmp_path / "world", sessions=3, seed=0)[1:]   # t1 and t2 share a street
-    config = merge_test_config().replace(merge_joint_rounds=1)
-    payload = merge(files, tmp_path / "m", config=config, workers=1, plots=False).payload
+    payload = merge(files, tmp_path / "m", config=merge_test_config(), workers=1, plots=False).payload
     rounds = payload["joint"]["rounds"]
-    assert 1 <= len(rounds) <= 2 and rounds[0]["loops"] > 0
-    assert payload["joint"]["loops"] == rounds[-1]["loops"]
+    assert len(rounds) == 1 and rounds[0]["loops"] == payload["joint"]["loops"] > 0
     by_pair = {(p["query"], p["reference"]): p for p in payload["pairs"]}
     for q, r in payload["accepted_pairs"]:
         assert by_pair[(q, r)]["joint_loops"] > 0          # an accepted pair keeps its loops
     assert sum(p["joint_loops"] for p in payload["pairs"]) == payload["joint"]["loops"]
-    pair_file = json.loads(next((tmp_path / "m" / "pairs").glob("*.json")).read_text())
-    assert "correspondences" in pair_file                   # gathering reads the dense C
-    # Without rounds the pair files do not carry C.
-    plain = merge(files, tmp_path / "m0", workers=1, plots=False, config=merge_test_config()).payload
-    assert len(plain["joint"]["rounds"]) == 1
-    assert "correspondences" not in json.loads(next((tmp_path / "m0" / "pairs").glob("*.json")).read_text())
+    # The merge's loop model is merge.loop_sigma_xy_m, whatever the config's loops say.
+    assert payload["config"]["loops"]["sigma_xy_m"] == payload["config"]["merge"]["loop_sigma_xy_m"]

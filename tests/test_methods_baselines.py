@@ -40,7 +40,7 @@ def _has(constraints: np.ndarray, pair: tuple[int, int]) -> bool:
 
 def test_gnc_rejects_the_far_off_loop(road_task) -> None:
     query, reference, c = road_task
-    res = gnc(query, reference, c, Config(seeds=3))
+    res = gnc(query, reference, c, Config().replace(seeds=3))
     assert len(res) == 3 and res.method == "gnc"
     top = res[0]
     assert top.ok and top.origin == "gnc"
@@ -70,7 +70,7 @@ def test_pcm_rejects_the_far_off_loop_and_ranks_cliques(road_task) -> None:
 
 def test_pcm_flags_greedy_cliques_when_the_work_cap_is_hit(road_task) -> None:
     query, reference, c = road_task
-    res = pcm(query, reference, c, Config(pcm_clique_budget=0))
+    res = pcm(query, reference, c, Config().replace(pcm_clique_budget=0))
     assert {h.origin for h in res} == {"greedy clique"}
     assert not _has(res[0].constraints, FAR_OFF)
 
@@ -83,7 +83,7 @@ def test_gnc_candidate_cap_keeps_the_pairs_closest_in_the_seed_alignment(road_ta
     assert chosen.size == 5 and np.all(np.diff(chosen) > 0)
     assert apart[chosen].max() <= np.delete(apart, chosen).min()
     assert candidates_for_seed(seed, c.pairs, 100).tolist() == list(range(c.pairs.shape[0]))
-    res = gnc(query, reference, c, Config(seeds=1, gnc_max_candidates=5))
+    res = gnc(query, reference, c, Config().replace(seeds=1, gnc_max_candidates=5))
     assert res[0].constraints.shape[0] <= 5
 
 
@@ -95,10 +95,10 @@ def test_gnc_runs_once_per_basin(road_task, monkeypatch) -> None:
     runs = []
     real = gnc_module.run_gnc
     monkeypatch.setattr(gnc_module, "run_gnc", lambda run, seed, i: runs.append(seed.seed_pair) or real(run, seed, i))
-    every = gnc(query, reference, c, Config(seeds=3, gnc_skip_covered_seeds=False))
+    every = gnc(query, reference, c, Config().replace(seeds=3, gnc_skip_covered_seeds=False))
     assert runs == [FAR_OFF, (4, 4), (12, 12)]
     runs.clear()
-    once = gnc(query, reference, c, Config(seeds=3))
+    once = gnc(query, reference, c, Config().replace(seeds=3))
     assert runs == [FAR_OFF]
     assert sorted(h.seed_pair for h in once) == sorted([FAR_OFF, (4, 4), (12, 12)])
     first = next(h for h in once if h.seed_pair == FAR_OFF)
@@ -108,16 +108,16 @@ def test_gnc_runs_once_per_basin(road_task, monkeypatch) -> None:
     assert once[0].constraints.tolist() == every[0].constraints.tolist()
     # With no earlier run a seed has no basin; nor beyond gnc_max_candidates, where each seed's
     # run sees its own candidates.
-    seed = next(s for s in MethodRun(query, reference, c, Config(seeds=3)).make_seeds() if s.seed_pair == (4, 4))
+    seed = next(s for s in MethodRun(query, reference, c, Config().replace(seeds=3)).make_seeds() if s.seed_pair == (4, 4))
     assert covering_run(seed, [first], c.pairs, Config()) is first
     assert covering_run(seed, [], c.pairs, Config()) is None
-    assert covering_run(seed, [first], c.pairs, Config(gnc_max_candidates=c.pairs.shape[0] - 1)) is None
+    assert covering_run(seed, [first], c.pairs, Config().replace(gnc_max_candidates=c.pairs.shape[0] - 1)) is None
 
 
 def test_deterministic(road_task) -> None:
     query, reference, c = road_task
     for fn in (pcm, gnc):
-        a, b = fn(query, reference, c, Config(seeds=2)), fn(query, reference, c, Config(seeds=2))
+        a, b = fn(query, reference, c, Config().replace(seeds=2)), fn(query, reference, c, Config().replace(seeds=2))
         assert [h.constraints.tolist() for h in a] == [h.constraints.tolist() for h in b]
         np.testing.assert_array_equal(a[0].merged_query, b[0].merged_query)
 

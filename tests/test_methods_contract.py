@@ -18,14 +18,14 @@ from deformap.methods import RankedHypotheses, method_names, run_method
 from deformap.testing.correspondences import brute_force, from_pairs
 from deformap.testing.roads import road_pair
 
-SMALL = Config(seeds=4, keep=3, iterations=3)
+SMALL = Config().replace(seeds=4, keep=3, iterations=3)
 """Small and quick: 4 seeds, 3 rounds of 3."""
 
 
 @pytest.fixture(scope="module")
 def task():
     rp = road_pair(120.0, shape="l", query_range=(0.1, 0.8), query_shift_m=0.3, descriptor_noise=0.25, seed=11)
-    return rp.query, rp.reference, brute_force(rp.query, rp.reference, seeds=SMALL.seeds)
+    return rp.query, rp.reference, brute_force(rp.query, rp.reference, seeds=SMALL.retrieval.seeds)
 
 
 _FIRST_RUNS: dict[str, RankedHypotheses] = {}

@@ -20,13 +20,13 @@ def task():
     return rp.query, rp.reference, brute_force(rp.query, rp.reference)
 
 
-SMALL = Config(seeds=4, keep=3, iterations=5)
+SMALL = Config().replace(seeds=4, keep=3, iterations=5)
 
 
 def test_multiple_makes_k_plus_kprime_m_and_follows_preemption(task) -> None:
     query, reference, c = task
     res = methods.multiple(query, reference, c, SMALL)
-    k, kp, m = SMALL.seeds, SMALL.keep, SMALL.iterations
+    k, kp, m = SMALL.retrieval.seeds, SMALL.paper.keep, SMALL.paper.iterations
     assert len(res) == k + kp * m == 19
     assert res.solves == kp * m
     by_index = {h.index: h for h in res}
@@ -47,7 +47,7 @@ def test_multiple_makes_k_plus_kprime_m_and_follows_preemption(task) -> None:
         added_by_parent.setdefault(h.parent, []).append(code)
         assert code not in set(pair_codes(parent.constraints, len(reference)).tolist())
         q, r = h.added
-        assert np.linalg.norm(parent.merged_query[q, :2] - parent.merged_reference[r, :2]) > SMALL.inconsistency_m
+        assert np.linalg.norm(parent.merged_query[q, :2] - parent.merged_reference[r, :2]) > SMALL.paper.inconsistency_m
         np.testing.assert_array_equal(h.constraints[:-1], parent.constraints)
     assert any(len(v) > 1 for v in added_by_parent.values())  # some parent was expanded twice
     for codes in added_by_parent.values():
@@ -67,8 +67,8 @@ def test_default_counts(task) -> None:
 def test_single_children_of_each_seed_ranked_by_score(task) -> None:
     query, reference, c = task
     res = methods.single(query, reference, c, SMALL)
-    assert len(res) == SMALL.seeds and res.solves == SMALL.seeds
-    assert sorted(h.parent for h in res) == list(range(SMALL.seeds))
+    assert len(res) == SMALL.retrieval.seeds and res.solves == SMALL.retrieval.seeds
+    assert sorted(h.parent for h in res) == list(range(SMALL.retrieval.seeds))
     assert all(h.origin == "child" and len(h.constraints) == 2 for h in res)
     scores = [h.score for h in res]
     assert scores == sorted(scores, reverse=True)
@@ -99,7 +99,7 @@ def test_methods_share_the_scoring_function(task, monkeypatch) -> None:
     for name in ("naive", "single", "multiple"):
         calls["n"] = 0
         res = methods.run_method(name, query, reference, c, SMALL)
-        made = SMALL.seeds + {"naive": 0, "single": SMALL.seeds, "multiple": SMALL.keep * SMALL.iterations}[name]
+        made = SMALL.retrieval.seeds + {"naive": 0, "single": SMALL.retrieval.seeds, "multiple": SMALL.paper.keep * SMALL.paper.iterations}[name]
         assert calls["n"] == made
         for h in res:
             assert h.score == original(h.merged_query, h.merged_reference, c.pairs, SMALL.match_radius_m)

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from deformap.config import Config
+from deformap.config import FLAT_KEYS, Config
 from deformap.errors import ConfigError
 from deformap.hypotheses import pair_codes
 from deformap.methods import get_method, method_names
@@ -22,7 +22,7 @@ from deformap.odometry import OdometryNoise
 from deformap.testing.correspondences import from_pairs
 from deformap.testing.maps import straight_road_map
 
-NO_AUGMENT = Config(robust_augment_rounds=0)
+NO_AUGMENT = Config().replace(robust_augment_rounds=0)
 
 
 def _road_pair(noise: OdometryNoise | None = None, length: int = 60):
@@ -43,7 +43,7 @@ def test_registered_after_the_paper_methods():
 
 def test_robust_runs_on_its_own_front_end_and_robust_configured_on_the_configured_one():
     config = Config()
-    assert config.robust_retrieval == "sequence" and config.retrieval == "paper"
+    assert config.robust.front_end == "sequence" and config.retrieval.front_end == "paper"
     assert get_method("robust").front_end(config) == "sequence"
     assert get_method("robust-configured").front_end(config) == "paper"
     assert get_method("robust").front_end(config.replace(robust_retrieval=None)) == "paper"
@@ -56,7 +56,7 @@ def test_match_retrieves_with_the_methods_front_end():
 
     pair = road_pair(120.0, descriptor_dim=64, seed=4)
     query, reference = pair.query, pair.reference
-    config = Config(seeds=3, pca_dim=16, code_bits=12)
+    config = Config().replace(seeds=3, pca_dim=16, code_bits=12)
     assert match(query, reference, "robust", config).retrieval.front_end == "sequence"
     outcome = match(query, reference, "robust-configured", config)
     assert outcome.retrieval.front_end == "paper" and outcome.ranked.method == "robust-configured"
@@ -131,7 +131,7 @@ def test_ranked_hypotheses_have_distinct_constraint_sets():
 def test_guided_augmentation_adds_loops_beyond_c():
     query, reference = _road_pair()
     c = from_pairs([[10, 10], [20, 20]], [1.0, 2.0], seeds=2)
-    ranked = robust(query, reference, c, Config(robust_augment_rounds=1))
+    ranked = robust(query, reference, c, Config().replace(robust_augment_rounds=1))
     held = _constraint_set(ranked[0])
     assert {(10, 10), (20, 20)} <= held
     # The road's descriptors are a function of position: the guided pairs are the true (i, i).
@@ -183,7 +183,7 @@ def test_shared_support_tests_give_the_per_seed_results():
     rng = np.random.default_rng(3)
     pairs = np.vstack([[[i, i] for i in range(0, 60, 3)], rng.integers(0, 60, size=(15, 2))]).astype(np.int64)
     chains = (chain_covariance(query), chain_covariance(reference))
-    config = Config(loop_sigma_xy_m=1.0)
+    config = Config().replace(loop_sigma_xy_m=1.0)
     tests = SupportTests(chains, pairs, config)
     for seed_index in range(0, pairs.shape[0], 4):
         fresh = seed_support(query, reference, chains, pairs, seed_index, config, 12)
@@ -221,7 +221,7 @@ def test_capped_neighbourhood_keeps_the_best_ranked_pairs_not_the_smallest_cycle
     pairs = np.array([[0, 0]] + true + alias, dtype=np.int64)
     rank = np.array([0.0] + [1.0] * len(true) + [2.0] * len(alias))
     chains = (chain_covariance(query), chain_covariance(reference))
-    config = Config(loop_sigma_xy_m=1.0)
+    config = Config().replace(loop_sigma_xy_m=1.0)
     # Uncapped, all 21 pairs pass the seed test; a cap of 11 must choose.
     everything = seed_support(query, reference, chains, pairs, 0, config, len(pairs), rank=rank)
     assert everything.size >= len(true)
@@ -279,7 +279,7 @@ def test_an_accepted_capped_iterate_holds_only_the_loops_it_satisfies():
     assert top.generation == 1
     assert (30, 37) not in _constraint_set(top)
     model = loop_model(config)
-    res = model.loop_model().whitened_sq(np.asarray(top.merged_query), np.asarray(top.merged_reference),
+    res = model.loops.whitened_sq(np.asarray(top.merged_query), np.asarray(top.merged_reference),
                                          np.asarray(top.constraints))
     assert (res <= threshold(model)).all()
 
@@ -357,14 +357,14 @@ def test_augmentation_bound_reads_l2_distances_not_order_scores():
     ("robust_augment_rounds", -1), ("robust_neighbourhood_cap", 0), ("robust_augment_quantile", 0.0),
     ("robust_augment_radius_m", 0.0), ("robust_loop_sigma_xy_m", -1.0), ("robust_score", "best"),
     ("robust_min_score_ratio", 1.5), ("robust_consistency", "yes"), ("robust_evidence_alpha", 1.0),
-    ("robust_evidence_alpha", -0.1), ("robust_retrieval", "hash"), ("robust_max_iterations", 0),
+    ("robust_evidence_alpha", -0.1), ("robust_max_iterations", 0),
     ("robust_neighbourhood_order", "distance"), ("robust_accept_capped", 1),
 ])
 def test_config_rejects_bad_robust_fields(field, value):
-    with pytest.raises(ConfigError, match=field):
-        Config(**{field: value})
+    with pytest.raises(ConfigError, match=FLAT_KEYS.get(field, field)):
+        Config().replace(**{field: value})
 
 
 def test_config_round_trip_with_robust_fields():
-    c = Config(robust_loop_sigma_xy_m=3.0, robust_score="support", robust_augment_rounds=2)
+    c = Config().replace(robust={"loop_sigma_xy_m": 3.0, "score": "support", "augment_rounds": 2})
     assert Config.from_dict(c.to_dict()) == c

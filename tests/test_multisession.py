@@ -48,7 +48,7 @@ def test_plan_every_ordered_pair_then_each_session_with_itself(tmp_path):
     moved = plan_pairs([Session(s.name, "/elsewhere", s.digest, 10) for s in sessions], "naive",
                        Config().to_dict(), tmp_path)
     assert [j.key for j in moved] == [j.key for j in jobs]
-    other_config = plan_pairs(sessions, "naive", Config(match_radius_m=5.0).to_dict(), tmp_path)
+    other_config = plan_pairs(sessions, "naive", Config().replace(match_radius_m=5.0).to_dict(), tmp_path)
     other_map = plan_pairs([Session("a", "/x", "changed", 10), *sessions[1:]], "naive", Config().to_dict(), tmp_path)
     assert other_config[0].key != jobs[0].key
     assert other_map[0].key != jobs[0].key and other_map[3].key == jobs[3].key  # b->c does not read a
@@ -74,7 +74,7 @@ def test_revisit_retrieval_never_pairs_neighbours(world_files):
     assert result.pairs.shape[0] > 0
     assert (np.abs(travel[result.pairs[:, 0]] - travel[result.pairs[:, 1]]) > CONFIG.loop_travel_m).all()
     assert np.all(np.diff(result.distances) >= 0)
-    np.testing.assert_array_equal(result.seeds, result.pairs[: CONFIG.seeds])
+    np.testing.assert_array_equal(result.seeds, result.pairs[: CONFIG.retrieval.seeds])
 
 
 def _pair(world_files, a: int, b: int, tmp_path: Path) -> dict:
@@ -87,7 +87,7 @@ def test_a_shared_street_is_accepted_and_a_look_alike_rejected(world_files, tmp_
     shared = _pair(world_files, 1, 2, tmp_path)   # t1 and t2 share 520 m of street (ground truth)
     assert shared["accepted"], shared["reason"]
     assert shared["ground_truth"]["overlap_m"] > 300
-    assert shared["consistent_loops"] >= CONFIG.merge_min_loops
+    assert shared["consistent_loops"] >= CONFIG.merge.min_loops
     # Under the merge's 1 m loop sigma at least 95% of the loops lie within D in ground truth
     # (under 5 m, whose chi-square bound admits every candidate within D, 469 of 500).
     assert shared["ground_truth"]["true_loops"] >= 0.95 * len(shared["loops"])

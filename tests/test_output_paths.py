@@ -23,7 +23,7 @@ from deformap.errors import OutputError
 from deformap.io.map import write_map as save_map
 from deformap.testing.roads import road_pair
 
-SMALL = Config(seeds=3, keep=2, iterations=2, pca_dim=16, code_bits=8)
+SMALL = Config().replace(seeds=3, keep=2, iterations=2, pca_dim=16, code_bits=8)
 
 
 @pytest.fixture(scope="module")

@@ -39,7 +39,7 @@ def _pull_bound(n_steps: int, epsilon: float, sigma_step: float, sigma_loop: flo
 
 def _solve_two_constraints(n_steps, epsilon, sigma_step, sigma_loop, optimizer="gauss-newton"):
     query, reference = _scaled_pair(n_steps, epsilon, sigma_step)
-    config = Config(loop_sigma_xy_m=sigma_loop, solver_optimizer=optimizer)
+    config = Config().replace(loop_sigma_xy_m=sigma_loop, solver_optimizer=optimizer)
     graph = MergedPoseGraph(query, reference, config)
     seed_query = se2.compose(se2.rigid_alignment(query.poses[0], reference.poses[0]), query.poses)
     initial = graph.values_from_poses(seed_query, reference.poses)
@@ -103,7 +103,7 @@ def test_iteration_cap_marks_failure() -> None:
     # Start the query 30 m and 1 rad away from where its constraints put it: one iteration is
     # not enough to settle.
     query, reference = _scaled_pair(50, 0.02, 0.05)
-    graph = MergedPoseGraph(query, reference, Config(solver_max_iterations=1))
+    graph = MergedPoseGraph(query, reference, Config().replace(solver_max_iterations=1))
     far = se2.compose(np.array([30.0, -20.0, 1.0]), query.poses)
     outcome = graph.solve([[0, 0], [50, 50]], graph.values_from_poses(far, reference.poses))
     assert outcome.values is None

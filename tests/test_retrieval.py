@@ -28,9 +28,9 @@ def test_planted_duplicate_found_iff_within_radius(planted: tuple) -> None:
     config = Config()
     index = build_index(reference.descriptors, config)
     distance = hamming(index.projection.encode(query.descriptors), index.codes[truth])
-    near, far = distance <= config.hamming_radius, distance > config.hamming_radius
+    near, far = distance <= config.retrieval.hamming_radius, distance > config.retrieval.hamming_radius
     assert near.sum() > 50 and far.sum() > 20  # both cases are exercised
-    assert index.table.sizes.max() <= config.bucket_cap  # no planted item is lost to the cap
+    assert index.table.sizes.max() <= config.retrieval.bucket_cap  # no planted item is lost to the cap
     result = retrieve(query, reference, config)
     found = {tuple(p) for p in result.pairs.tolist()}
     for i in range(len(query)):
@@ -41,7 +41,7 @@ def test_probing_visits_21_buckets_per_query(planted: tuple) -> None:
     query, reference, _ = planted
     result = retrieve(query, reference, Config())
     assert result.buckets_probed == 21 * len(query)
-    result = retrieve(query, reference, Config(hamming_radius=2))
+    result = retrieve(query, reference, Config().replace(hamming_radius=2))
     assert result.buckets_probed == (1 + 20 + 190) * len(query)
 
 
@@ -54,7 +54,7 @@ def test_cap_drops_a_bucket_of_near_identical_images() -> None:
     capped = retrieve_descriptors(query, reference, Config())
     assert capped.buckets_dropped == 1
     assert not np.isin(capped.pairs[:, 1], np.arange(150)).any()
-    uncapped = retrieve_descriptors(query, reference, Config(bucket_cap=1000))
+    uncapped = retrieve_descriptors(query, reference, Config().replace(bucket_cap=1000))
     assert uncapped.buckets_dropped == 0
     assert np.isin(uncapped.pairs[:, 1], np.arange(150)).all() and uncapped.pairs.shape[0] == 10
     assert uncapped.candidates_compared >= 150
@@ -62,7 +62,7 @@ def test_cap_drops_a_bucket_of_near_identical_images() -> None:
 
 def test_seeds_are_the_global_best_pairs_of_c(planted: tuple) -> None:
     query, reference, _ = planted
-    result = retrieve(query, reference, Config(hamming_radius=2, seeds=7))
+    result = retrieve(query, reference, Config().replace(hamming_radius=2, seeds=7))
     assert result.pairs.shape[0] > 7
     np.testing.assert_array_equal(result.seeds, result.pairs[:7])
     np.testing.assert_array_equal(result.seed_distances, result.distances[:7])
@@ -75,7 +75,7 @@ def test_seeds_are_the_global_best_pairs_of_c(planted: tuple) -> None:
 def test_exhaustive_probing_equals_brute_force() -> None:
     query, reference, _ = planted_maps(n_query=60, n_reference=250, dim=96, noise=0.3, seed=2)
     # 6-bit codes probed at radius 6 reach every bucket; a cap of R drops none: all are candidates.
-    config = Config(pca_dim=16, code_bits=6, hamming_radius=6, bucket_cap=250, per_query=5, seeds=12)
+    config = Config().replace(pca_dim=16, code_bits=6, hamming_radius=6, bucket_cap=250, per_query=5, seeds=12)
     hashed = retrieve(query, reference, config)
     exact = retrieve(query, reference, config, brute_force=True)
     assert hashed.candidates_compared == exact.candidates_compared == 60 * 250
@@ -88,7 +88,7 @@ def test_brute_force_is_the_exact_k_nearest_by_hand() -> None:
     rng = np.random.default_rng(9)
     ref = rng.standard_normal((40, 12)).astype(np.float32)
     qry = rng.standard_normal((7, 12)).astype(np.float32)
-    result = retrieve_descriptors(qry, ref, Config(per_query=3, seeds=4), brute_force=True)
+    result = retrieve_descriptors(qry, ref, Config().replace(per_query=3, seeds=4), brute_force=True)
     full = np.sqrt(((qry[:, None, :].astype(np.float64) - ref[None, :, :]) ** 2).sum(axis=2))
     expected = [(q, int(r)) for q in range(7) for r in np.argsort(full[q])[:3]]
     assert sorted(map(tuple, result.pairs.tolist())) == sorted(expected)
@@ -101,7 +101,7 @@ def test_brute_force_is_the_exact_k_nearest_by_hand() -> None:
 
 def test_empty_correspondences_are_well_formed(planted: tuple) -> None:
     query, reference, _ = planted
-    result = retrieve(query, reference, Config(bucket_cap=0))  # every non-empty bucket is over the cap
+    result = retrieve(query, reference, Config().replace(bucket_cap=0))  # every non-empty bucket is over the cap
     assert result.pairs.shape == (0, 2) and result.pairs.dtype == np.int64
     assert result.distances.shape == (0,) and result.seeds.shape == (0, 2) and result.seed_distances.shape == (0,)
     assert result.queries == 200 and result.queries_with_candidates == 0 and result.candidates_compared == 0
@@ -151,9 +151,9 @@ def test_too_few_reference_images_or_dimensions_for_the_pca(planted: tuple) -> N
         retrieve(query, small, Config())
     assert retrieve(query, small, Config(), brute_force=True).pairs.shape == (2000, 2)  # no PCA needed
     with pytest.raises(RetrievalError, match=r"192-d descriptors, fewer than pca_dim=256"):
-        retrieve(query, reference, Config(pca_dim=256))
+        retrieve(query, reference, Config().replace(pca_dim=256))
     with pytest.raises(RetrievalError, match=r"code_bits=40 exceeds pca_dim=32"):
-        retrieve(query, reference, Config(pca_dim=32, code_bits=40))
+        retrieve(query, reference, Config().replace(pca_dim=32, code_bits=40))
     assert issubclass(RetrievalError, InputError)  # the CLI exits 2
 
 
@@ -186,7 +186,7 @@ def test_brute_force_in_reference_blocks_equals_one_block(monkeypatch: pytest.Mo
     rng = np.random.default_rng(4)
     ref = rng.standard_normal((101, 24)).astype(np.float32)
     qry = rng.standard_normal((37, 24)).astype(np.float32)
-    config = Config(per_query=4, seeds=6)
+    config = Config().replace(per_query=4, seeds=6)
     whole = retrieve_descriptors(qry, ref, config, brute_force=True)
     monkeypatch.setattr(distances, "_REFERENCE_BLOCK", 9)  # 12 blocks, the last of 2 columns
     monkeypatch.setattr(distances, "_CHUNK_BYTES", 4 * 9 * 5)  # 5 query rows per block

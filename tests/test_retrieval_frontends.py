@@ -37,7 +37,7 @@ def test_registry_and_config_list_the_same_front_ends() -> None:
 @pytest.mark.parametrize("name", FRONT_ENDS)
 def test_every_front_end_returns_the_same_pairs_on_identical_inputs(name: str, planted: tuple) -> None:
     query, reference, _ = planted
-    config = Config(retrieval=name)
+    config = Config().replace(retrieval=name)
     first = retrieve(query, reference, config)
     second = retrieve(query.replace(), reference.replace(), config)  # fresh objects, same values
     index = build_index(reference.descriptors.copy(), config, reference.name)
@@ -66,7 +66,7 @@ def test_the_index_is_built_once_per_reference_map(name: str, planted: tuple,
         return spec.build(descriptors, config, ref_name)
 
     monkeypatch.setitem(registry_module._REGISTRY, name, spec.__class__(spec.name, spec.description, counting))
-    config = Config(retrieval=name)
+    config = Config().replace(retrieval=name)
     index = build_index(reference.descriptors, config, reference.name)
     fit_seconds = index.seconds_fit
     results = [index.search(query.descriptors[part], query.name) for part in (slice(0, 30), slice(30, 60))]
@@ -89,7 +89,7 @@ def test_ann_without_faiss_names_the_extra(planted: tuple, monkeypatch: pytest.M
     monkeypatch.setattr(builtins, "__import__", no_faiss)
     _, reference, _ = planted
     with pytest.raises(InputError, match=r"front-end 'ann' needs faiss.*'ann' extra"):
-        build_index(reference.descriptors, Config(retrieval="ann"), reference.name)
+        build_index(reference.descriptors, Config().replace(retrieval="ann"), reference.name)
 
 
 @pytest.mark.parametrize("name", FRONT_ENDS)
@@ -98,7 +98,7 @@ def test_the_index_cache_builds_once_per_reference_descriptors_and_config(name: 
 
     query, reference, _ = planted
     cache = IndexCache(capacity=2)
-    config = Config(retrieval=name)
+    config = Config().replace(retrieval=name)
     first = cache.index(reference.descriptors, config, "a")
     again = cache.index(reference.descriptors.copy(), config, "b")  # equal values, another map's name
     assert (cache.builds, cache.hits) == (1, 1) and again.name == "b" and first.name == "a"
@@ -120,14 +120,14 @@ def test_ann_keeps_the_exact_top_lists_on_a_generated_case() -> None:
     rng = np.random.default_rng(5)
     reference = random_descriptors(1_500, 256, rng)
     query = reference[rng.permutation(1_500)[:300]] + 0.05 * rng.standard_normal((300, 256)).astype(np.float32)
-    exact = build_index(reference, Config(retrieval="exact")).search(query)
-    ann = build_index(reference, Config(retrieval="ann")).search(query)
+    exact = build_index(reference, Config().replace(retrieval="exact")).search(query)
+    ann = build_index(reference, Config().replace(retrieval="ann")).search(query)
 
     def keys(pairs: np.ndarray) -> set[tuple[int, int]]:
         return set(map(tuple, pairs.tolist()))
 
     assert len(keys(ann.pairs) & keys(exact.pairs)) / len(keys(exact.pairs)) >= 0.95
-    assert ann.candidates_compared == 300 * Config().ann_candidates
+    assert ann.candidates_compared == 300 * Config().retrieval.ann.candidates
     # a pair both found has the same distance up to float32 accumulation
     common = {p: d for p, d in zip(map(tuple, exact.pairs.tolist()), exact.distances)}
     for p, d in zip(map(tuple, ann.pairs.tolist()), ann.distances):

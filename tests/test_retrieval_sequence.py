@@ -37,7 +37,7 @@ def _hand_made(seed: int = 4) -> tuple[np.ndarray, dict[int, int], list[tuple[in
 @pytest.mark.parametrize("window", [3, 5, 20])
 def test_the_diagonal_of_true_pairs_ranks_before_the_aliases(normalise: bool, window: int) -> None:
     d, truth, aliases = _hand_made()
-    config = Config(retrieval="sequence", sequence_window=window, sequence_normalise=normalise, per_query=3)
+    config = Config().replace(retrieval="sequence", sequence_window=window, sequence_normalise=normalise, per_query=3)
     qi, ri, score = rank_matrix(d, config)
     result = assemble(qi, ri, score, 80, config)
     # Exact L2 would rank every alias first (0.2 < 0.5); the window ranks the true runs first.
@@ -82,7 +82,7 @@ def test_bands_of_rows_give_the_same_scores_bit_for_bit(band_bytes: int, monkeyp
 @pytest.mark.parametrize("normalise", [True, False])
 def test_blocks_of_query_rows_give_the_whole_matrix_result(normalise: bool, monkeypatch: pytest.MonkeyPatch) -> None:
     query, reference, _ = planted_maps(n_query=90, n_reference=200, dim=64, noise=0.3, seed=2)
-    config = Config(retrieval="sequence", sequence_window=4, sequence_normalise=normalise)
+    config = Config().replace(retrieval="sequence", sequence_window=4, sequence_normalise=normalise)
     whole = build_index(reference.descriptors, config).search(query.descriptors)
     monkeypatch.setattr(sequence_module, "_BLOCK_VALUES", 200 * 20)  # 12 rows per block, 8 blocks
     blocked = build_index(reference.descriptors, config).search(query.descriptors)
@@ -92,7 +92,7 @@ def test_blocks_of_query_rows_give_the_whole_matrix_result(normalise: bool, monk
 
 def test_search_scores_the_descriptor_distance_matrix() -> None:
     query, reference, _ = planted_maps(n_query=50, n_reference=120, dim=48, noise=0.2, seed=8)
-    config = Config(retrieval="sequence", sequence_window=3)
+    config = Config().replace(retrieval="sequence", sequence_window=3)
     result = build_index(reference.descriptors, config).search(query.descriptors)
     q = query.descriptors.astype(np.float64)
     r = reference.descriptors.astype(np.float64)

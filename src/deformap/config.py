@@ -1,6 +1,18 @@
-"""The one parameter object of the matching pipeline, with the paper's defaults (docs/design.md, "Parameters").
+"""The parameters of the matching pipeline, with the paper's defaults (docs/design.md, "Parameters").
 
-Every JSON output records ``Config.to_dict()`` so a result can be reproduced exactly.
+:class:`Config` is composed of small frozen sections, one per part that reads them: retrieval and
+its front-ends (:class:`RetrievalConfig`), the paper's methods (:class:`PaperConfig`), the loop
+model (:class:`deformap.loopmodel.LoopModel`), the solver (:class:`SolverConfig`), each further
+method (:class:`PcmConfig`, :class:`GncConfig`, :class:`RobustConfig`) and the merge
+(:class:`MergeConfig`); the odometry noise model is :class:`deformap.odometry.OdometryNoise`.
+Every JSON output records ``Config.to_dict()`` (sections as nested objects) so a result can be
+reproduced exactly.
+
+Config files written by earlier versions hold flat keys (``"robust_solver": "gtsam"``,
+``"loop_sigma_xy_m": 5.0``); :data:`FLAT_KEYS` is the one table that says where each of them
+lives now, and :meth:`Config.from_dict` and :meth:`Config.replace` read them through it. A key
+whose knob was removed fails with one line saying so (:data:`REMOVED_KEYS`), unless it holds the
+value the knob had by default (then it changed nothing and is dropped).
 """
 
 from __future__ import annotations
@@ -9,25 +21,134 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
-from deformap.config_checks import check_field_types, tuple_fields
+from deformap.config_checks import check_field_types, check_range, tuple_fields
 from deformap.errors import ConfigError
 from deformap.kinds import Handover, Optimizer, Solver, names
 from deformap.loopmodel import LoopModel
 from deformap.odometry import OdometryNoise
 
 RETRIEVAL_FRONT_ENDS: tuple[str, ...] = ("paper", "exact", "ann", "multihash", "sequence")
-"""Names of the retrieval front-ends (``Config.retrieval``). Each has one module in
-``deformap.retrieval`` registered under that name (docs/retrieval.md); a test checks that the
-registry and this list agree. Kept here because the config layer must not import retrieval."""
+"""Names of the built-in retrieval front-ends. The registry (:mod:`deformap.retrieval.registry`)
+is the list that counts: a front-end registered later is valid too (the config layer cannot
+import retrieval, so :class:`RetrievalConfig` checks names when retrieval runs, and a test checks
+that the registry holds these)."""
+
+
+def _positive_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 1
+
+
+def _non_negative_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
+
+
+def _positive(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and value > 0
+
+
+def _non_negative(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and value >= 0
+
+
+def _probability(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and 0.0 < value < 1.0
+
+
+class _Section:
+    """What every section shares: ``replace`` (validated again) and its key prefix in messages."""
+
+    PREFIX = ""
+
+    def replace(self, **changes: Any) -> Any:
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)  # type: ignore[type-var]
+
+    def _check(self) -> None:
+        check_field_types(self, self.PREFIX)
+
+
+# --- retrieval and its front-ends (deformap.retrieval; docs/retrieval.md) -------------------------
 
 
 @dataclass(frozen=True)
-class Config:
-    """Parameters of retrieval, re-ranking and evaluation.
+class AnnConfig(_Section):
+    """The ``ann`` front-end (faiss nearest neighbours over the PCA features)."""
 
-    Distances are in metres, angles in radians. Defaults are the paper's values.
-    """
+    PREFIX = "retrieval.ann."
+    index: str = "flat"
+    """The faiss index over the PCA features: "flat" (exhaustive), "hnsw" or "ivf"."""
+    candidates: int = 21
+    """Nearest references per query image in PCA space, re-ranked by full-descriptor L2: the
+    fewest that keep at least 0.96 of the exact top-10 on every ``--seed 1`` whole-session pair
+    (docs/retrieval.md has the measurement)."""
+    hnsw_m: int = 32
+    """With "hnsw": graph links per node."""
+    hnsw_ef_construction: int = 80
+    """With "hnsw": candidate list length while building the graph."""
+    hnsw_ef_search: int = 96
+    """With "hnsw": candidate list length while searching (at least ``candidates``)."""
+    ivf_lists: int = 64
+    """With "ivf": k-means cells (capped at one per 39 reference images)."""
+    ivf_probe: int = 8
+    """With "ivf": cells visited per query image."""
 
+    def __post_init__(self) -> None:
+        self._check()
+        check_range(self.index in ("flat", "hnsw", "ivf"), self.PREFIX + "index", "'flat', 'hnsw' or 'ivf'", self.index)
+        for name in ("candidates", "hnsw_m", "hnsw_ef_construction", "hnsw_ef_search", "ivf_lists", "ivf_probe"):
+            check_range(_positive_int(getattr(self, name)), self.PREFIX + name, "a positive integer", getattr(self, name))
+
+
+@dataclass(frozen=True)
+class MultihashConfig(_Section):
+    """The ``multihash`` front-end (several hash tables of independent bits)."""
+
+    PREFIX = "retrieval.multihash."
+    tables: int = 8
+    """Hash tables; table 0 holds the paper's codes, the others codes of random rotations of the
+    PCA features (each ``code_bits`` bits)."""
+    radius: int = 2
+    """Hamming radius probed in every table."""
+    seed: int = 0
+    """Seed of the random rotations (recorded, so the tables can be rebuilt)."""
+
+    def __post_init__(self) -> None:
+        self._check()
+        check_range(_positive_int(self.tables), self.PREFIX + "tables", "a positive integer", self.tables)
+        for name in ("radius", "seed"):
+            check_range(_non_negative_int(getattr(self, name)), self.PREFIX + name, "a non-negative integer",
+                        getattr(self, name))
+
+
+@dataclass(frozen=True)
+class SequenceConfig(_Section):
+    """The ``sequence`` front-end (pairs scored by their neighbours along both maps)."""
+
+    PREFIX = "retrieval.sequence."
+    window: int = 20
+    """Neighbours on each side of a pair (poses along both maps) whose descriptor distances are
+    averaged: a window of 2 * window + 1 poses (about that many metres at the default pose
+    spacing; chosen on the ``--seed 1`` synthetic benchmark, docs/retrieval.md)."""
+    normalise: bool = True
+    """Contrast-normalise the distance matrix before averaging, each query image's row and then
+    each reference image's column (SeqSLAM's contrast enhancement), so that images that look like
+    every place do not dominate."""
+
+    def __post_init__(self) -> None:
+        self._check()
+        check_range(_non_negative_int(self.window), self.PREFIX + "window", "a non-negative integer", self.window)
+
+
+@dataclass(frozen=True)
+class RetrievalConfig(_Section):
+    """Retrieval (docs/design.md, "Retrieval"): the front-end, the paper's hash-table parameters
+    and each further front-end's own section."""
+
+    PREFIX = "retrieval."
+    front_end: str = "paper"
+    """Retrieval front-end: "paper" (the paper's 20-bit hash table, the default), "exact"
+    (brute-force L2 k-NN), "ann", "multihash" or "sequence" (docs/retrieval.md), or any
+    front-end registered later."""
     pca_dim: int = 128
     """PCA dimensions, fitted on the reference descriptors."""
     code_bits: int = 20
@@ -40,399 +161,442 @@ class Config:
     """N_r: candidates (nearest by full-descriptor L2) kept per query image."""
     seeds: int = 10
     """K: initial hypotheses, the pairs of C with the smallest L2 distance."""
+    pca_power_iterations: int = 2
+    """``ann`` and ``multihash``: power iterations of their randomized PCA subspace (more: closer
+    to the exact leading subspace, slower fit)."""
+    ann: AnnConfig = field(default_factory=AnnConfig)
+    multihash: MultihashConfig = field(default_factory=MultihashConfig)
+    sequence: SequenceConfig = field(default_factory=SequenceConfig)
+
+    def __post_init__(self) -> None:
+        self._check()
+        check_range(isinstance(self.front_end, str) and bool(self.front_end), "retrieval.front_end",
+                    "the name of a retrieval front-end", self.front_end)
+        for name in ("pca_dim", "code_bits", "per_query", "seeds"):
+            check_range(_positive_int(getattr(self, name)), self.PREFIX + name, "a positive integer", getattr(self, name))
+        for name in ("hamming_radius", "bucket_cap", "pca_power_iterations"):
+            check_range(_non_negative_int(getattr(self, name)), self.PREFIX + name, "a non-negative integer",
+                        getattr(self, name))
+        check_range(self.code_bits <= 62, "retrieval.code_bits", "at most 62 (bits supported)", self.code_bits)
+        check_range(self.hamming_radius <= self.code_bits, "retrieval.hamming_radius",
+                    f"at most code_bits={self.code_bits}", self.hamming_radius)
+        check_range(self.multihash.radius <= self.code_bits, "retrieval.multihash.radius",
+                    f"at most code_bits={self.code_bits}", self.multihash.radius)
+
+
+# --- the paper's methods, the solver, the loop model ---------------------------------------------
+
+
+@dataclass(frozen=True)
+class PaperConfig(_Section):
+    """The paper's preemptive re-ranking (``single`` and ``multiple``; docs/design.md, "Re-ranking")."""
+
+    PREFIX = "paper."
     keep: int = 10
     """K': hypotheses expanded per preemption iteration."""
     iterations: int = 10
     """M: preemption iterations."""
     inconsistency_m: float = 1.0
-    """T_p: a new constraint's poses must be farther apart than this in the parent's merged map."""
-    match_radius_m: float = 10.0
-    """D: correspondence and consistency threshold."""
-    odometry_translation_noise: float = 0.01
-    """Standard deviation of the translation noise as a fraction of the distance travelled."""
-    odometry_rotation_noise_per_m: float = 0.01
-    """Standard deviation of the heading noise per metre travelled (rad/m)."""
-    odometry_rotation_noise_fraction: float = 0.01
-    """Standard deviation of the heading noise as a fraction of the angle turned."""
-    pose_spacing_m: float = 1.0
-    """Down-sampling: about one pose per this many metres travelled."""
-    loop_travel_m: float = 100.0
-    """Two poses this far apart in travel distance that see the same place make a large loop."""
-    top_x: tuple[int, ...] = (1, 2, 5, 10)
-    """Evaluation depths: means over the top-X ranked hypotheses."""
-    loop_sigma_xy_m: float = 5.0
-    """Standard deviation (metres) of a loop constraint's translation (relative pose = identity).
-    5 m, chosen by the loop-model study on the seed-1 synthetic build (docs/baselines.md): two
-    views of one place are metres apart, and a tighter loop bends both maps onto them."""
-    loop_sigma_theta_rad: float = 0.5
-    """Standard deviation (radians) of a loop constraint's rotation."""
-    solver_max_iterations: int = 100
-    """Iteration cap of the nonlinear least-squares solver."""
-    # --- retrieval front-ends (docs/retrieval.md) ---
-    retrieval: str = "paper"
-    """Retrieval front-end: "paper" (the paper's 20-bit hash table, the default), "exact"
-    (brute-force L2 k-NN over all reference images), "ann" (faiss nearest neighbours over the PCA
-    features), "multihash" (several hash tables of independent bits) or "sequence" (pairs scored
-    by their neighbours along both maps); docs/retrieval.md."""
-    ann_index: str = "flat"
-    """``ann``: the faiss index over the PCA features: "flat" (exhaustive), "hnsw" or "ivf"."""
-    ann_candidates: int = 21
-    """``ann``: nearest references per query image in PCA space, re-ranked by full-descriptor L2.
-    Each one costs about 1.6 ms of search per 2,600 query images (re-rank and faiss top-k). 21 is
-    the fewest that keep at least 0.96 of the exact top-10 on every one of the 12 ``--seed 1``
-    whole-session pairs (20: 0.955 on the worst, 0.960 mean; 21: 0.961, 0.966; 25: 0.977, 0.981;
-    docs/retrieval.md)."""
-    pca_power_iterations: int = 2
-    """``ann`` and ``multihash``: power iterations of their randomized PCA subspace (more: closer to
-    the exact leading subspace, slower fit)."""
-    ann_hnsw_m: int = 32
-    """``ann`` with "hnsw": graph links per node."""
-    ann_hnsw_ef_construction: int = 80
-    """``ann`` with "hnsw": candidate list length while building the graph."""
-    ann_hnsw_ef_search: int = 96
-    """``ann`` with "hnsw": candidate list length while searching (at least ``ann_candidates``)."""
-    ann_ivf_lists: int = 64
-    """``ann`` with "ivf": k-means cells (capped at one per 39 reference images)."""
-    ann_ivf_probe: int = 8
-    """``ann`` with "ivf": cells visited per query image."""
-    multihash_tables: int = 8
-    """``multihash``: hash tables; table 0 holds the paper's codes, the others codes of random
-    rotations of the PCA features (each ``code_bits`` bits)."""
-    multihash_radius: int = 2
-    """``multihash``: Hamming radius probed in every table."""
-    multihash_seed: int = 0
-    """``multihash``: seed of the random rotations (recorded, so the tables can be rebuilt)."""
-    sequence_window: int = 20
-    """``sequence``: neighbours on each side of a pair (poses along both maps) whose descriptor
-    distances are averaged: a window of 2 * sequence_window + 1 poses (about that many metres at
-    the default pose spacing; chosen on the ``--seed 1`` synthetic benchmark, docs/retrieval.md)."""
-    sequence_normalise: bool = True
-    """``sequence``: contrast-normalise the distance matrix before averaging, each query image's row
-    and then each reference image's column (SeqSLAM's contrast enhancement), so that images that
-    look like every place do not dominate."""
-    solver_optimizer: str = "gauss-newton"
-    """Optimizer of the merged pose graph: "gauss-newton" or "levenberg-marquardt" (docs/rerank.md
-    gives the measurement behind the default)."""
-    # --- solver ---
-    solver: str = "chain"
-    """Solver of the merged pose graph's Gauss-Newton: "chain" (our exact solver exploiting the two
-    odometry chains, docs/rerank.md; it hands a solve it cannot finish over to gtsam) or "gtsam"
-    (gtsam's own Gauss-Newton, the reference). Levenberg-Marquardt always runs in gtsam."""
-    solver_handover: tuple[str, ...] = ()
-    """Chain-solver outcomes, besides numerical failures (always handed over), that are solved
-    again by gtsam from the same initial values: any of "diverged" and "max-iterations" (the
-    iteration cap). None by default: the chain solver iterates as gtsam does, and on the
-    benchmark every solve it failed gtsam failed too (docs/rerank.md)."""
-    # --- PCM and GNC baselines (anchors): deformap.consistency, deformap.methods.pcm / gnc ---
-    pcm_probability: float = 0.99
+    """T_p (metres): a new constraint's poses must be farther apart than this in the parent's merged map."""
+
+    def __post_init__(self) -> None:
+        self._check()
+        for name in ("keep", "iterations"):
+            check_range(_non_negative_int(getattr(self, name)), self.PREFIX + name, "a non-negative integer",
+                        getattr(self, name))
+        check_range(_positive(self.inconsistency_m), "paper.inconsistency_m", "a positive number", self.inconsistency_m)
+
+
+@dataclass(frozen=True)
+class SolverConfig(_Section):
+    """The merged pose graph's nonlinear least-squares solver (deformap.posegraph; docs/rerank.md)."""
+
+    PREFIX = "solver."
+    kind: str = "chain"
+    """"chain" (our exact Gauss-Newton exploiting the two odometry chains; it hands a solve it
+    cannot finish over to gtsam) or "gtsam" (gtsam's own Gauss-Newton, the reference).
+    Levenberg-Marquardt always runs in gtsam."""
+    optimizer: str = "gauss-newton"
+    """"gauss-newton" or "levenberg-marquardt" (docs/rerank.md gives the measurement behind the default)."""
+    max_iterations: int = 100
+    """Iteration cap of one solve."""
+    handover: tuple[str, ...] = ()
+    """Chain-solver outcomes, besides numerical failures (always handed over), solved again by
+    gtsam from the same initial values: any of "diverged" and "max-iterations". None by default:
+    on the benchmark every solve the chain solver failed gtsam failed too (docs/rerank.md)."""
+
+    def __post_init__(self) -> None:
+        self._check()
+        check_range(self.kind in names(Solver), "solver.kind", "'chain' or 'gtsam'", self.kind)
+        check_range(self.optimizer in names(Optimizer), "solver.optimizer", "'gauss-newton' or 'levenberg-marquardt'",
+                    self.optimizer)
+        check_range(_positive_int(self.max_iterations), "solver.max_iterations", "a positive integer", self.max_iterations)
+        check_range(isinstance(self.handover, tuple) and all(h in names(Handover) for h in self.handover),
+                    "solver.handover", "a list of 'diverged' and 'max-iterations'", self.handover)
+
+
+# --- further methods (deformap.methods) ------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class PcmConfig(_Section):
+    """The ``pcm`` baseline (deformap.consistency, deformap.methods.pcm) and the chi-square
+    probability of the pairwise-consistency test that ``gnc`` and ``robust`` share."""
+
+    PREFIX = "pcm."
+    probability: float = 0.99
     """Probability (0 < p < 1) of the chi-square bound (3 dof) below which two correspondences'
     cycle error (squared Mahalanobis norm, dimensionless) counts as pairwise consistent; GNC's
-    inlier bound on a loop's whitened residual is the same quantile."""
-    pcm_cliques: int = 10
+    inlier bound on a loop's whitened residual and robust's residual gate use the same quantile."""
+    cliques: int = 10
     """Hypotheses of pcm: the maximum clique, then the maximum clique of the pairs left, and so on."""
-    pcm_clique_budget: int = 5_000
+    clique_budget: int = 5_000
     """Work cap of pcm's exact maximum-clique searches on one task: maximal cliques they may
     enumerate together (a count, not seconds, so results do not depend on the machine's load);
     after that pcm takes greedy cliques and flags them."""
-    gnc_max_candidates: int = 500
+
+    def __post_init__(self) -> None:
+        self._check()
+        check_range(_probability(self.probability), "pcm.probability", "a number in (0, 1)", self.probability)
+        check_range(_positive_int(self.cliques), "pcm.cliques", "a positive integer", self.cliques)
+        check_range(_non_negative_int(self.clique_budget), "pcm.clique_budget", "a non-negative integer",
+                    self.clique_budget)
+
+
+@dataclass(frozen=True)
+class GncConfig(_Section):
+    """The ``gnc`` baseline (deformap.methods.gnc; docs/baselines.md)."""
+
+    PREFIX = "gnc."
+    max_candidates: int = 500
     """Loop candidates of one gnc run: all of C up to this many pairs, else this many pairs of C
     closest together in the seed's rigid alignment (keeps dense C tractable)."""
-    gnc_inner_iterations: int = 1
-    """Gauss-Newton iterations per graduated step of gnc (gtsam's base optimizer's
-    ``maxIterations``): 1 makes each step one Gauss-Newton update warm-started from the last step
-    (docs/baselines.md measures it against solving every step to convergence)."""
-    gnc_skip_covered_seeds: bool = True
-    """gnc runs once per basin: a seed whose own pair and every candidate it starts with weight 1
-    an earlier seed's run accepted as inliers takes that run's answer instead of a run of its own
-    (never when C exceeds gnc_max_candidates; docs/baselines.md measures it against one run per
-    seed); False runs every seed."""
-    # --- robust method (deformap.methods.robust; docs/robust.md gives the measurement behind each default) ---
-    robust_consistency: bool = True
-    """Loops of a robust hypothesis: a pairwise-consistent subset of C holding its seed (the PCM
-    cycle test of deformap.consistency); false: every pair of C within D in the seed's rigid
-    alignment (the paper's notion of consistency)."""
-    robust_neighbourhood_cap: int = 300
-    """Most pairs of C (chosen by robust_neighbourhood_order among those consistent with the
-    seed) whose mutual consistency is tested per seed: bounds the cost on a dense C to this many
-    squared tests."""
-    robust_neighbourhood_order: str = "score"
+    inner_iterations: int = 1
+    """Gauss-Newton iterations per graduated step (gtsam's base optimizer's ``maxIterations``):
+    1 makes each step one update warm-started from the last (docs/baselines.md measures it)."""
+    skip_covered_seeds: bool = True
+    """Run once per basin: a seed whose own pair and every candidate it starts with weight 1 an
+    earlier seed's run accepted takes that run's answer (never when C exceeds max_candidates;
+    docs/baselines.md measures it against one run per seed); False runs every seed."""
+
+    def __post_init__(self) -> None:
+        self._check()
+        for name in ("max_candidates", "inner_iterations"):
+            check_range(_positive_int(getattr(self, name)), self.PREFIX + name, "a positive integer", getattr(self, name))
+
+
+@dataclass(frozen=True)
+class RobustConfig(_Section):
+    """The ``robust`` method (deformap.methods.robust; docs/robust.md gives the measurement behind
+    each default, all chosen on the seed-1 builds)."""
+
+    PREFIX = "robust."
+    consistency: bool = True
+    """Loops of a hypothesis: a pairwise-consistent subset of C holding its seed (the PCM cycle
+    test); false: every pair of C within D in the seed's rigid alignment (the paper's notion)."""
+    neighbourhood_cap: int = 300
+    """Most pairs of C consistent with the seed whose mutual consistency is tested per seed:
+    bounds the cost on a dense C to this many squared tests."""
+    neighbourhood_order: str = "score"
     """Which consistent pairs fill a capped neighbourhood: "score" (the best by retrieval
-    distance, lowest first) or "cycle" (the smallest cycle error with the seed). Far from the seed
-    noisy odometry passes many aliased pairs, and the smallest cycle errors are those whose offset
-    happens to cancel the drift: on the seed-1 Nordland build "cycle" kept a third of the true
-    pairs (docs/robust.md, "Neighbourhood order and capped solves")."""
-    robust_residual_gate: bool = True
+    distance) or "cycle" (the smallest cycle error with the seed; kept for
+    ``benchmarks/robust_ablation.py``: on the seed-1 Nordland build it kept a third of the true
+    pairs, docs/robust.md)."""
+    residual_gate: bool = True
     """After each solve drop the loops whose whitened residual exceeds the chi-square bound
-    (3 dof, pcm_probability) and solve again; the seed's loop is always kept."""
-    robust_augment_rounds: int = 1
-    """Rounds of guided augmentation (0: off): loops beyond C between poses that the aligned
-    hypothesis puts within robust_augment_radius_m of each other and whose descriptors are close."""
-    robust_augment_radius_m: float = 10.0
+    (3 dof, ``pcm.probability``) and solve again; the seed's loop is always kept."""
+    augment_rounds: int = 1
+    """Rounds of guided augmentation (0: off): loops beyond C between poses the aligned hypothesis
+    puts within ``augment_radius_m`` of each other and whose descriptors are close."""
+    augment_radius_m: float = 10.0
     """Search radius (metres, in the merged map) of guided augmentation."""
-    robust_augment_quantile: float = 1.0
-    """A guided pair's descriptor L2 distance must be at most this quantile (0 < q <= 1) of C's
-    distances (1: the largest distance retrieval accepted)."""
-    robust_augment_rank: int = 0
-    """A guided pair (q, r) needs r among q's this many nearest reference images by descriptor L2
-    over the whole reference map (0: no such test)."""
-    robust_loop_sigma_xy_m: float | None = 1.0
-    """Loop position sigma (metres) of the robust method's test and solves; None: loop_sigma_xy_m.
-    1 m: the value the robust method was tuned with on the seed-1 builds (docs/robust.md)."""
-    robust_loop_sigma_theta_rad: float | None = None
-    """Loop heading sigma (radians) of the robust method; None: loop_sigma_theta_rad."""
-    robust_retrieval: str | None = "sequence"
-    """Retrieval front-end of the robust method (one of RETRIEVAL_FRONT_ENDS; None: the configured
-    ``retrieval``, as the paper's methods). "sequence": the best by F@1 for robust on the seed-1
-    synthetic and Nordland builds (docs/robust.md); ``robust-configured`` runs it on ``retrieval``."""
-    robust_solver: str = "chain"
-    """Solver of the robust method's graphs ("gtsam" or "chain", as ``solver``). The chain solver
-    (sparse since this round) gave the same F as gtsam on the seed-1 synthetic and Nordland
-    builds in about 0.6 of the time (docs/robust.md)."""
-    robust_max_iterations: int | None = 15
-    """Gauss-Newton iterations of one robust solve before it stops (then judged by
-    robust_accept_capped); None: solver_max_iterations. A solve that needs more fights
-    false loops: on the seed-1 Nordland build 15 gave F@1 .915 / .888 at half the time of 100
-    (.846 / .888); docs/robust.md."""
-    robust_accept_capped: bool = True
-    """A robust solve stopped by robust_max_iterations keeps its last iterate when that lowered
-    the graph error (the residual gate then judges its loops, the next solve starts from it);
-    false: it counts as failed and the hypothesis keeps its previous solution. Gauss-Newton from
-    a seed's rigid alignment under drifting odometry can need more than the cap, or settle without
-    meeting the relative tolerance on a stiff (precise) map: failing there left true hypotheses
-    rigid (docs/robust.md, "Neighbourhood order and capped solves")."""
-    robust_score: str = "loops"
-    """Ranking of robust hypotheses: "loops" (loops held after the gate), "support" (pairs of C
-    among them) or "paper" (pairs of C within D in the merged map)."""
-    robust_distinct: bool = True
+    loop_sigma_xy_m: float = 1.0
+    """Loop position sigma (metres) of the robust method's test and solves, where the matching's
+    loop model has 5 m: 1 m is the value the method was tuned with on the seed-1 builds
+    (docs/robust.md); its heading sigma is the loop model's."""
+    front_end: str | None = "sequence"
+    """Retrieval front-end of the method (None: the configured ``retrieval.front_end``, as the
+    paper's methods). "sequence": the best by F@1 on the seed-1 synthetic and Nordland builds
+    (docs/robust.md); ``robust-configured`` runs the method on ``retrieval.front_end``."""
+    solver: str = "chain"
+    """Solver of the method's graphs ("gtsam" or "chain", as ``solver.kind``): the chain solver gave
+    the same F as gtsam on the seed-1 synthetic and Nordland builds in about 0.6 of the time."""
+    max_iterations: int = 15
+    """Gauss-Newton iterations of one solve before it stops (then judged by ``accept_capped``):
+    on the seed-1 Nordland build 15 gave F@1 .915 / .888 at half the time of 100 (.846 / .888)."""
+    accept_capped: bool = True
+    """A solve stopped by ``max_iterations`` keeps its last iterate when that lowered the graph
+    error (the residual gate then judges its loops); false: it counts as failed and the
+    hypothesis keeps its previous solution (docs/robust.md, "Neighbourhood order and capped solves")."""
+    score: str = "loops"
+    """Ranking: "loops" (loops held after the gate), "support" (pairs of C among them) or "paper"
+    (pairs of C within D in the merged map); the last two for ``benchmarks/robust_ablation.py``."""
+    distinct: bool = True
     """Rank each constraint set once (a second seed that reaches the same set adds nothing)."""
-    robust_min_score_ratio: float = 0.5
+    min_score_ratio: float = 0.5
     """Drop hypotheses scoring below this fraction (0 <= f <= 1) of the best one's score."""
-    robust_evidence_alpha: float = 0.05
+    evidence_alpha: float = 0.05
     """Drop a hypothesis that a better-ranked kept one outweighs on the loops where the two
-    disagree (one-sided sign test at this level, 0 <= alpha < 1; 0: off;
-    deformap.methods.robust_rank)."""
-    # --- multi-session merge (deformap merge, docs/merge.md) ---
-    merge_min_loops: int = 30
-    """A pair of sessions is accepted only with at least this many loops that pass the chi-square
-    test after a robust solve of the pair's merged graph (consistent under both odometries)."""
-    merge_min_overlap_m: float = 100.0
+    disagree (one-sided sign test at this level, 0 <= alpha < 1; 0: off)."""
+
+    def __post_init__(self) -> None:
+        self._check()
+        check_range(_positive_int(self.neighbourhood_cap), "robust.neighbourhood_cap", "an integer >= 1",
+                    self.neighbourhood_cap)
+        check_range(_non_negative_int(self.augment_rounds), "robust.augment_rounds", "an integer >= 0",
+                    self.augment_rounds)
+        check_range(_positive(self.augment_radius_m), "robust.augment_radius_m", "a positive number",
+                    self.augment_radius_m)
+        check_range(_positive(self.loop_sigma_xy_m), "robust.loop_sigma_xy_m", "a positive number", self.loop_sigma_xy_m)
+        check_range(_positive_int(self.max_iterations), "robust.max_iterations", "an integer >= 1", self.max_iterations)
+        check_range(self.front_end is None or bool(self.front_end), "robust.front_end",
+                    "null or the name of a retrieval front-end", self.front_end)
+        check_range(self.solver in ("gtsam", "chain"), "robust.solver", "'gtsam' or 'chain'", self.solver)
+        check_range(self.neighbourhood_order in ("score", "cycle"), "robust.neighbourhood_order", "'score' or 'cycle'",
+                    self.neighbourhood_order)
+        check_range(self.score in ("loops", "support", "paper"), "robust.score", "'loops', 'support' or 'paper'",
+                    self.score)
+        check_range(_non_negative(self.min_score_ratio) and self.min_score_ratio <= 1, "robust.min_score_ratio",
+                    "a number in [0, 1]", self.min_score_ratio)
+        check_range(_non_negative(self.evidence_alpha) and self.evidence_alpha < 1, "robust.evidence_alpha",
+                    "a number in [0, 1)", self.evidence_alpha)
+
+
+# --- the multi-session merge (deformap.multisession; docs/merge.md) -----------------------------------
+
+
+@dataclass(frozen=True)
+class MergeConfig(_Section):
+    """``deformap merge``: the acceptance test of a pair and the joint graph."""
+
+    PREFIX = "merge."
+    loop_sigma_xy_m: float = 1.0
+    """Loop position sigma (metres) of everything the merge solves and tests (its pairs' methods,
+    the acceptance test, the joint graph). Chosen on the seed-1 worlds (docs/merge.md): on 16
+    sessions 5 m accepted 3 of the 142 pairs that share no street (mean ATE 173 m after the
+    merge), 1 m none (48 m)."""
+    min_loops: int = 30
+    """A pair is accepted only with at least this many loops that pass the chi-square test after
+    a robust solve of the pair's merged graph (consistent under both odometries)."""
+    min_overlap_m: float = 100.0
     """... and only if those loops cover a stretch of at least this many metres of travel in each
-    session (bins of ``match_radius_m`` holding at least ``merge_bin_loops`` loops each, gaps of at
-    most ``merge_max_gap_m``): a look-alike place matches over a few tens of metres at most."""
-    merge_bin_loops: int = 3
+    session (bins of ``match_radius_m`` holding at least ``bin_loops`` loops each, gaps of at most
+    ``max_gap_m``): a look-alike place matches over a few tens of metres at most."""
+    bin_loops: int = 3
     """Consistent loops a travel bin of ``match_radius_m`` needs to count towards the stretch."""
-    merge_max_gap_m: float = 20.0
+    max_gap_m: float = 20.0
     """Longest run of travel (m) without supported bins that a stretch may bridge."""
-    merge_probability: float = 0.99
+    probability: float = 0.99
     """Chi-square probability (3 dof) of a loop's residual test, in the pair and the joint graph."""
-    merge_max_heading_rad: float = 0.15
+    max_heading_rad: float = 0.15
     """A loop counts as consistent only if its two poses face the same way within this (radians)
-    in the solved map, in the pair's test and in the joint gathering. A correspondence is a view
-    of the same scene, and the loop says "same pose"; two poses within D at a corner or a crossing
-    face different ways, pass the chi-square test under the loose loop heading sigma, and as an
-    identity loop turn the soft odometry heading (docs/merge.md, "The loops")."""
-    merge_joint_rounds: int = 0
-    """Rounds of joint-level loop gathering after the first joint solve (0: none). Each round reads
-    every pair's dense C again in the joint map and solves again (docs/merge.md, "Joint-level
-    gathering"); measured on the seed-1 world it made the map worse, so it is off by default."""
-    merge_hypotheses: int = 10
+    in the solved map: two poses within D at a corner face different ways, pass the chi-square
+    test under the loose loop heading sigma, and as an identity loop turn the soft odometry
+    heading (docs/merge.md, "The loops")."""
+    hypotheses: int = 10
     """The pair's best hypothesis is, among the method's top this many, the one whose merged map
     has the most pairs of the dense (exact) C within D: the paper's score on all of C."""
-    merge_max_loops: int = 500
+    max_loops: int = 500
     """At most this many loops per accepted pair go into the joint graph (evenly spread over the
     query's travel), so the joint solve stays small."""
+
+    def __post_init__(self) -> None:
+        self._check()
+        for name in ("min_loops", "bin_loops", "max_loops", "hypotheses"):
+            check_range(_positive_int(getattr(self, name)), self.PREFIX + name, "a positive integer", getattr(self, name))
+        for name in ("loop_sigma_xy_m", "min_overlap_m", "max_heading_rad"):
+            check_range(_positive(getattr(self, name)), self.PREFIX + name, "a positive number", getattr(self, name))
+        check_range(_non_negative(self.max_gap_m), "merge.max_gap_m", "a non-negative number", self.max_gap_m)
+        check_range(isinstance(self.probability, float) and _probability(self.probability), "merge.probability",
+                    "a number in (0, 1)", self.probability)
+
+
+SECTIONS: dict[str, type] = {
+    "retrieval": RetrievalConfig, "paper": PaperConfig, "odometry": OdometryNoise, "loops": LoopModel,
+    "solver": SolverConfig, "pcm": PcmConfig, "gnc": GncConfig, "robust": RobustConfig, "merge": MergeConfig,
+}
+"""Config's sections by field name; the nested ones of retrieval by theirs (:data:`_SUBSECTIONS`)."""
+_SUBSECTIONS: dict[type, dict[str, type]] = {
+    RetrievalConfig: {"ann": AnnConfig, "multihash": MultihashConfig, "sequence": SequenceConfig},
+}
+
+
+@dataclass(frozen=True)
+class Config:
+    """Parameters of retrieval, re-ranking, the merge and evaluation (module docstring).
+
+    Distances are in metres, angles in radians. Defaults are the paper's values.
+    """
+
+    retrieval: RetrievalConfig = field(default_factory=RetrievalConfig)
+    """Retrieval and its front-ends."""
+    paper: PaperConfig = field(default_factory=PaperConfig)
+    """The paper's preemptive re-ranking (K', M, T_p)."""
+    match_radius_m: float = 10.0
+    """D: correspondence and consistency threshold (metres)."""
+    pose_spacing_m: float = 1.0
+    """Down-sampling: about one pose per this many metres travelled."""
+    loop_travel_m: float = 100.0
+    """Two poses this far apart in travel distance (metres) that see the same place make a large loop."""
+    top_x: tuple[int, ...] = (1, 2, 5, 10)
+    """Evaluation depths: means over the top-X ranked hypotheses."""
+    odometry: OdometryNoise = field(default_factory=OdometryNoise)
+    """The odometry noise model (fractions of distance and turn, rad/m; docs/design.md, "Benchmark")."""
+    loops: LoopModel = field(default_factory=LoopModel)
+    """The loop model of the matching: position sigma 5 m, chosen by the loop-model study on the
+    seed-1 synthetic build (docs/baselines.md: two views of one place are metres apart, and a
+    tighter loop bends both maps onto them), heading sigma 0.5 rad."""
+    solver: SolverConfig = field(default_factory=SolverConfig)
+    """The merged pose graph's solver."""
+    pcm: PcmConfig = field(default_factory=PcmConfig)
+    gnc: GncConfig = field(default_factory=GncConfig)
+    robust: RobustConfig = field(default_factory=RobustConfig)
+    merge: MergeConfig = field(default_factory=MergeConfig)
     extra: dict[str, Any] = field(default_factory=dict)
-    """Free-form parameters of optional components, recorded with the rest."""
+    """Free-form parameters of optional components (a data source's), recorded with the rest."""
 
     def __post_init__(self) -> None:
         # Types first (integers that are not booleans, finite numbers, lists where lists are
-        # meant), so the range checks below never see a value of the wrong kind.
+        # meant), so the range checks never see a value of the wrong kind; sections check theirs.
         check_field_types(self)
-        positive_ints = ("pca_dim", "code_bits", "per_query", "seeds", "solver_max_iterations", "merge_min_loops",
-                         "merge_bin_loops", "merge_max_loops", "merge_hypotheses")
-        for name in positive_ints:
+        for name, kind in SECTIONS.items():
             value = getattr(self, name)
-            if not isinstance(value, int) or value < 1:
-                raise ConfigError(f"config field '{name}': must be a positive integer, got {value!r}")
-        for name in ("hamming_radius", "bucket_cap", "keep", "iterations", "merge_joint_rounds"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or value < 0:
-                raise ConfigError(f"config field '{name}': must be a non-negative integer, got {value!r}")
-        if self.code_bits > 62:
-            raise ConfigError(f"config field 'code_bits': at most 62 bits are supported, got {self.code_bits}")
-        if self.hamming_radius > self.code_bits:
-            raise ConfigError(
-                f"config field 'hamming_radius': must not exceed code_bits={self.code_bits}, got {self.hamming_radius}"
-            )
-        for name in (
-            "inconsistency_m",
-            "match_radius_m",
-            "pose_spacing_m",
-            "loop_travel_m",
-            "loop_sigma_xy_m",
-            "loop_sigma_theta_rad",
-            "merge_min_overlap_m",
-            "merge_max_heading_rad",
-        ):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and value > 0):
-                raise ConfigError(f"config field '{name}': must be a positive number, got {value!r}")
-        for name in (
-            "odometry_translation_noise",
-            "odometry_rotation_noise_per_m",
-            "odometry_rotation_noise_fraction",
-        ):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and value >= 0):
-                raise ConfigError(f"config field '{name}': must be a non-negative number, got {value!r}")
-        for name in ("ann_candidates", "ann_hnsw_m", "ann_hnsw_ef_construction", "ann_hnsw_ef_search",
-                     "ann_ivf_lists", "ann_ivf_probe", "multihash_tables"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise ConfigError(f"config field '{name}': must be a positive integer, got {value!r}")
-        for name in ("pca_power_iterations", "multihash_radius", "multihash_seed", "sequence_window"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 0:
-                raise ConfigError(f"config field '{name}': must be a non-negative integer, got {value!r}")
-        if self.ann_index not in ("flat", "hnsw", "ivf"):
-            raise ConfigError(f"config field 'ann_index': must be 'flat', 'hnsw' or 'ivf', got {self.ann_index!r}")
-        if self.multihash_radius > self.code_bits:
-            raise ConfigError(f"config field 'multihash_radius': must not exceed code_bits={self.code_bits}, "
-                              f"got {self.multihash_radius}")
-        if not isinstance(self.sequence_normalise, bool):
-            raise ConfigError(f"config field 'sequence_normalise': must be true or false, got {self.sequence_normalise!r}")
-        if self.retrieval not in RETRIEVAL_FRONT_ENDS:
-            raise ConfigError(
-                f"config field 'retrieval': must be one of {', '.join(RETRIEVAL_FRONT_ENDS)}, got {self.retrieval!r}"
-            )
-        if self.solver_optimizer not in names(Optimizer):
-            raise ConfigError(
-                "config field 'solver_optimizer': must be 'gauss-newton' or 'levenberg-marquardt', "
-                f"got {self.solver_optimizer!r}"
-            )
-        if self.solver not in names(Solver):
-            raise ConfigError(f"config field 'solver': must be 'chain' or 'gtsam', got {self.solver!r}")
-        if not isinstance(self.solver_handover, tuple) or any(
-            h not in names(Handover) for h in self.solver_handover
-        ):
-            raise ConfigError(
-                "config field 'solver_handover': must be a list of 'diverged' and 'max-iterations', "
-                f"got {self.solver_handover!r}"
-            )
-        if not (isinstance(self.pcm_probability, (int, float)) and 0.0 < self.pcm_probability < 1.0):
-            raise ConfigError(f"config field 'pcm_probability': must be a number in (0, 1), got {self.pcm_probability!r}")
-        if not isinstance(self.pcm_cliques, int) or isinstance(self.pcm_cliques, bool) or self.pcm_cliques < 1:
-            raise ConfigError(f"config field 'pcm_cliques': must be a positive integer, got {self.pcm_cliques!r}")
-        if not isinstance(self.pcm_clique_budget, int) or isinstance(self.pcm_clique_budget, bool) \
-                or self.pcm_clique_budget < 0:
-            raise ConfigError(
-                f"config field 'pcm_clique_budget': must be a non-negative integer, got {self.pcm_clique_budget!r}")
-        for name in ("gnc_max_candidates", "gnc_inner_iterations"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise ConfigError(f"config field '{name}': must be a positive integer, got {value!r}")
-        if not isinstance(self.gnc_skip_covered_seeds, bool):
-            raise ConfigError(
-                f"config field 'gnc_skip_covered_seeds': must be true or false, got {self.gnc_skip_covered_seeds!r}")
-        self._validate_robust()
-        if not (isinstance(self.merge_max_gap_m, (int, float)) and self.merge_max_gap_m >= 0):
-            raise ConfigError(f"config field 'merge_max_gap_m': must be a non-negative number, got {self.merge_max_gap_m!r}")
-        if not (isinstance(self.merge_probability, float) and 0.0 < self.merge_probability < 1.0):
-            raise ConfigError(f"config field 'merge_probability': must be a number in (0, 1), got {self.merge_probability!r}")
-        if not self.top_x or any((not isinstance(x, int)) or x < 1 for x in self.top_x):
-            raise ConfigError(f"config field 'top_x': must be positive integers, got {self.top_x!r}")
+            if not isinstance(value, kind):
+                raise ConfigError(f"config field '{name}': must be an object of {kind.__name__} fields, "
+                                  f"got {value!r}")
+        for kind, fields_ in ((OdometryNoise, ("translation_noise", "rotation_noise_per_m", "rotation_noise_fraction")),
+                              (LoopModel, ("sigma_xy_m", "sigma_theta_rad"))):
+            section = "odometry" if kind is OdometryNoise else "loops"
+            check_field_types(getattr(self, section), section + ".")
+            for name in fields_:
+                value = getattr(getattr(self, section), name)
+                ok = _non_negative(value) if kind is OdometryNoise else _positive(value)
+                check_range(ok, f"{section}.{name}", "a non-negative number" if kind is OdometryNoise
+                            else "a positive number", value)
+        for name in ("match_radius_m", "pose_spacing_m", "loop_travel_m"):
+            check_range(_positive(getattr(self, name)), name, "a positive number", getattr(self, name))
+        check_range(bool(self.top_x) and all(_positive_int(x) for x in self.top_x), "top_x", "positive integers",
+                    self.top_x)
 
-    def _validate_robust(self) -> None:
-        for name in ("robust_consistency", "robust_residual_gate", "robust_distinct", "robust_accept_capped"):
-            if not isinstance(getattr(self, name), bool):
-                raise ConfigError(f"config field '{name}': must be true or false, got {getattr(self, name)!r}")
-        for name, low in (("robust_neighbourhood_cap", 1), ("robust_augment_rounds", 0), ("robust_augment_rank", 0)):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < low:
-                raise ConfigError(f"config field '{name}': must be an integer >= {low}, got {value!r}")
-        if not (isinstance(self.robust_augment_radius_m, (int, float)) and self.robust_augment_radius_m > 0):
-            raise ConfigError(f"config field 'robust_augment_radius_m': must be a positive number, "
-                              f"got {self.robust_augment_radius_m!r}")
-        if not (isinstance(self.robust_augment_quantile, (int, float)) and 0 < self.robust_augment_quantile <= 1):
-            raise ConfigError(f"config field 'robust_augment_quantile': must be a number in (0, 1], "
-                              f"got {self.robust_augment_quantile!r}")
-        for name in ("robust_loop_sigma_xy_m", "robust_loop_sigma_theta_rad"):
-            value = getattr(self, name)
-            if value is not None and not (isinstance(value, (int, float)) and value > 0):
-                raise ConfigError(f"config field '{name}': must be a positive number or null, got {value!r}")
-        it = self.robust_max_iterations
-        if it is not None and (not isinstance(it, int) or isinstance(it, bool) or it < 1):
-            raise ConfigError(f"config field 'robust_max_iterations': must be an integer >= 1 or null, got {it!r}")
-        if self.robust_retrieval is not None and self.robust_retrieval not in RETRIEVAL_FRONT_ENDS:
-            raise ConfigError(f"config field 'robust_retrieval': must be null or one of "
-                              f"{', '.join(RETRIEVAL_FRONT_ENDS)}, got {self.robust_retrieval!r}")
-        if self.robust_solver not in ("gtsam", "chain"):
-            raise ConfigError(f"config field 'robust_solver': must be 'gtsam' or 'chain', got {self.robust_solver!r}")
-        if self.robust_neighbourhood_order not in ("score", "cycle"):
-            raise ConfigError(f"config field 'robust_neighbourhood_order': must be 'score' or 'cycle', "
-                              f"got {self.robust_neighbourhood_order!r}")
-        if self.robust_score not in ("loops", "support", "paper"):
-            raise ConfigError(f"config field 'robust_score': must be 'loops', 'support' or 'paper', "
-                              f"got {self.robust_score!r}")
-        if not (isinstance(self.robust_min_score_ratio, (int, float)) and 0 <= self.robust_min_score_ratio <= 1):
-            raise ConfigError(f"config field 'robust_min_score_ratio': must be a number in [0, 1], "
-                              f"got {self.robust_min_score_ratio!r}")
-        alpha = self.robust_evidence_alpha
-        if not (isinstance(alpha, (int, float)) and not isinstance(alpha, bool) and 0 <= alpha < 1):
-            raise ConfigError(f"config field 'robust_evidence_alpha': must be a number in [0, 1), got {alpha!r}")
+    def robust_loop_model(self) -> LoopModel:
+        """The robust method's loop model: the matching's with ``robust.loop_sigma_xy_m``."""
+        return dataclasses.replace(self.loops, sigma_xy_m=float(self.robust.loop_sigma_xy_m))
 
-    def loop_model(self) -> LoopModel:
-        """The loop model (:class:`deformap.loopmodel.LoopModel`) of these parameters."""
-        return LoopModel(self.loop_sigma_xy_m, self.loop_sigma_theta_rad)
-
-    def odometry_noise(self) -> OdometryNoise:
-        """The odometry noise model (docs/design.md, "Benchmark") these parameters describe."""
-        return OdometryNoise(
-            translation_noise=self.odometry_translation_noise,
-            rotation_noise_per_m=self.odometry_rotation_noise_per_m,
-            rotation_noise_fraction=self.odometry_rotation_noise_fraction,
-        )
+    def merge_loop_model(self) -> LoopModel:
+        """The merge's loop model: the matching's with ``merge.loop_sigma_xy_m``."""
+        return dataclasses.replace(self.loops, sigma_xy_m=float(self.merge.loop_sigma_xy_m))
 
     def to_dict(self) -> dict[str, Any]:
-        """All parameters as a JSON-ready dict."""
+        """All parameters as a JSON-ready dict (sections as nested objects, tuples as lists)."""
         out = dataclasses.asdict(self)
         out["top_x"] = list(self.top_x)
-        out["solver_handover"] = list(self.solver_handover)
+        out["solver"]["handover"] = list(self.solver.handover)
         return out
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> Config:
-        """Build a config from :meth:`to_dict` output; unknown keys raise :class:`ConfigError`."""
+        """Build a config from :meth:`to_dict` output, or from the flat keys of earlier versions
+        (:data:`FLAT_KEYS`); unknown keys raise :class:`ConfigError`."""
         if not isinstance(values, dict):  # a result file's 'config' may hold anything
             raise ConfigError(f"config: expected an object of parameters, got {type(values).__name__}")
-        values = _legacy_retrieval(dict(values))
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(values) - known)
-        if unknown:
-            raise ConfigError(f"config: unknown field(s) {', '.join(unknown)}")
-        values = dict(values)
-        for name in tuple_fields(cls):  # JSON lists -> tuples; anything else is left to the type check
-            if isinstance(values.get(name), list):
-                values[name] = tuple(values[name])
-        return cls(**values)
+        return Config().replace(**values)
 
     def replace(self, **changes: Any) -> Config:
-        """A copy with some fields changed (validated again)."""
-        return dataclasses.replace(self, **changes)
+        """A copy with some fields changed (validated again).
+
+        A section may be given whole (``retrieval=RetrievalConfig(...)``) or as an object of some
+        of its fields (``robust={"solver": "gtsam"}``); a flat key of earlier versions
+        (``robust_solver="gtsam"``, ``retrieval="exact"``) is read through :data:`FLAT_KEYS`.
+        """
+        nested: dict[str, Any] = {}
+        for key, value in changes.items():
+            for path, v in _to_paths(key, value):
+                nested[path] = v
+        return _apply(self, nested)
 
 
-def _legacy_retrieval(values: dict[str, Any]) -> dict[str, Any]:
-    """Read the boolean ``brute_force_retrieval`` of older config files and benchmark manifests as
-    ``retrieval``: true -> "exact", false -> the default (it was replaced by ``retrieval``)."""
-    if "brute_force_retrieval" not in values:
-        return values
-    legacy = values.pop("brute_force_retrieval")
-    if not isinstance(legacy, bool):
-        raise ConfigError(f"config field 'brute_force_retrieval': must be true or false, got {legacy!r} "
-                          "(it was replaced by 'retrieval': write {\"retrieval\": \"exact\"})")
-    if legacy:
-        if values.get("retrieval", "exact") != "exact":
-            raise ConfigError(f"config: 'brute_force_retrieval': true contradicts 'retrieval': "
-                              f"{values['retrieval']!r} (drop the old field)")
-        values["retrieval"] = "exact"
-    return values
+# --- flat keys of earlier versions ----------------------------------------------------------------
+
+FLAT_KEYS: dict[str, str] = {
+    **{k: f"retrieval.{k}" for k in ("pca_dim", "code_bits", "hamming_radius", "bucket_cap", "per_query", "seeds",
+                                      "pca_power_iterations")},
+    "retrieval": "retrieval.front_end",
+    **{f"ann_{k}": f"retrieval.ann.{k}" for k in ("index", "candidates", "hnsw_m", "hnsw_ef_construction",
+                                                   "hnsw_ef_search", "ivf_lists", "ivf_probe")},
+    **{f"multihash_{k}": f"retrieval.multihash.{k}" for k in ("tables", "radius", "seed")},
+    **{f"sequence_{k}": f"retrieval.sequence.{k}" for k in ("window", "normalise")},
+    **{k: f"paper.{k}" for k in ("keep", "iterations", "inconsistency_m")},
+    **{f"odometry_{k}": f"odometry.{k}" for k in ("translation_noise", "rotation_noise_per_m",
+                                                  "rotation_noise_fraction")},
+    "loop_sigma_xy_m": "loops.sigma_xy_m", "loop_sigma_theta_rad": "loops.sigma_theta_rad",
+    "solver": "solver.kind", "solver_optimizer": "solver.optimizer", "solver_max_iterations": "solver.max_iterations",
+    "solver_handover": "solver.handover",
+    **{f"pcm_{k}": f"pcm.{k}" for k in ("probability", "cliques", "clique_budget")},
+    **{f"gnc_{k}": f"gnc.{k}" for k in ("max_candidates", "inner_iterations", "skip_covered_seeds")},
+    **{f"robust_{k}": f"robust.{k}" for k in ("consistency", "neighbourhood_cap", "neighbourhood_order",
+                                              "residual_gate", "augment_rounds", "augment_radius_m",
+                                              "loop_sigma_xy_m", "solver", "max_iterations", "accept_capped",
+                                              "score", "distinct", "min_score_ratio", "evidence_alpha")},
+    "robust_retrieval": "robust.front_end",
+    **{f"merge_{k}": f"merge.{k}" for k in ("min_loops", "min_overlap_m", "bin_loops", "max_gap_m", "probability",
+                                            "max_heading_rad", "hypotheses", "max_loops")},
+}
+"""Flat key of a config file written by an earlier version -> where it lives now (dotted path)."""
+
+REMOVED_KEYS: dict[str, tuple[Any, str]] = {
+    "robust_augment_rank": (0, "the guided pairs' rank test was never on"),
+    "robust_augment_quantile": (1.0, "the guided pairs' bound is the largest distance of C"),
+    "robust_loop_sigma_theta_rad": (None, "the robust method's heading sigma is loops.sigma_theta_rad"),
+    "merge_joint_rounds": (0, "joint-level loop gathering made the merged map worse (docs/merge.md)"),
+    "brute_force_retrieval": (False, "write {\"retrieval\": {\"front_end\": \"exact\"}}"),
+}
+"""Keys of knobs that were removed: the value each had by default (a file holding it is read,
+the key dropped) and why, for the one-line error on any other value."""
+
+
+def _to_paths(key: str, value: Any) -> list[tuple[str, Any]]:
+    """(dotted path, value) pairs of one ``replace`` / ``from_dict`` item."""
+    if key in REMOVED_KEYS:
+        default, why = REMOVED_KEYS[key]
+        if value == default and type(value) is type(default):
+            return []
+        raise ConfigError(f"config field '{key}': removed ({why}), got {value!r}")
+    if key in SECTIONS and isinstance(value, dict):
+        return [(f"{key}.{k}", v) for k, v in value.items()]
+    if key in SECTIONS and isinstance(value, SECTIONS[key]):
+        return [(key, value)]
+    if key in FLAT_KEYS:
+        return [(FLAT_KEYS[key], value)]
+    if key in {f.name for f in dataclasses.fields(Config)}:
+        return [(key, value)]
+    raise ConfigError(f"config: unknown field {key}")
+
+
+def _apply(section: Any, changes: dict[str, Any], prefix: str = "") -> Any:
+    """``section`` with the dotted ``changes`` applied, nested sections rebuilt (and validated)."""
+    fields_ = {f.name for f in dataclasses.fields(section)}
+    subsections = SECTIONS if isinstance(section, Config) else _SUBSECTIONS.get(type(section), {})
+    direct: dict[str, Any] = {}
+    deeper: dict[str, dict[str, Any]] = {}
+    for path, value in changes.items():
+        head, _, rest = path.partition(".")
+        if head not in fields_:
+            raise ConfigError(f"config: unknown field {prefix}{path}")
+        if rest:
+            deeper.setdefault(head, {})[rest] = value
+        elif head in subsections and isinstance(value, dict):
+            deeper.setdefault(head, {}).update(value)
+        else:
+            direct[head] = value
+    for head, sub in deeper.items():
+        base = direct.pop(head, getattr(section, head))
+        if not dataclasses.is_dataclass(base):
+            raise ConfigError(f"config field '{prefix}{head}': not a section, got {sub!r}")
+        direct[head] = _apply(base, sub, f"{prefix}{head}.")
+    for name in tuple_fields(type(section)):  # JSON lists -> tuples; anything else is left to the type check
+        if isinstance(direct.get(name), list):
+            direct[name] = tuple(direct[name])
+    try:
+        return dataclasses.replace(section, **direct)
+    except TypeError as exc:  # a section's field given a value of another shape
+        raise ConfigError(f"config: {prefix or 'top level'}: {exc}") from None

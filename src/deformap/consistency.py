@@ -9,7 +9,7 @@ pose is the identity. If both claims hold, the cycle
 composes to the identity. Its error is ``e = Log(T_q1q2 ⊕ T_r2r1)`` (the loops' measured value is
 the identity), a tangent vector ``(x m, y m, theta rad)`` in the frame of the cycle's start pose
 ``q1``, and the pair is consistent when the squared Mahalanobis norm ``eᵀ Σ⁻¹ e`` is below
-``chi2.ppf(config.pcm_probability, 3)``.
+``chi2.ppf(config.pcm.probability, 3)``.
 
 Noise model (first order, the one the merged pose graph uses, :mod:`deformap.posegraph`): odometry
 step ``i`` is ``between(x_i, x_{i+1}) = u_i ⊕ Exp(ε_i)``, ``ε_i ~ N(0, odometry_cov[i])`` in the
@@ -99,12 +99,12 @@ def chain_covariance(m: Map) -> ChainCovariance:
 
 def loop_covariance(config: Config) -> NDArray[np.float64]:
     """(3, 3) covariance of one loop constraint (m², rad²), as in the merged pose graph."""
-    return config.loop_model().covariance()
+    return config.loops.covariance()
 
 
 def threshold(config: Config) -> float:
-    """The chi-square bound (3 dof) on the squared Mahalanobis norm at ``config.pcm_probability``."""
-    return chi2_bound(config.pcm_probability, CYCLE_DOF)
+    """The chi-square bound (3 dof) on the squared Mahalanobis norm at ``config.pcm.probability``."""
+    return chi2_bound(config.pcm.probability, CYCLE_DOF)
 
 
 def _pairs(name: str, pairs: ArrayLike, query_size: int, reference_size: int) -> NDArray[np.int64]:

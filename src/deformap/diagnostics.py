@@ -36,7 +36,7 @@ def check_informative_descriptors(m: Map, label: str) -> None:
 def retrieval_warnings(retrieval: Any, config: Config) -> list[str]:
     """One-line reasons for an empty or crippled retrieval result (``[]`` when nothing is wrong)."""
     return count_warnings(int(len(retrieval.pairs)), int(getattr(retrieval, "buckets_probed", 0) or 0),
-                          int(getattr(retrieval, "buckets_dropped", 0) or 0), config.bucket_cap)
+                          int(getattr(retrieval, "buckets_dropped", 0) or 0), config.retrieval.bucket_cap)
 
 
 def count_warnings(pairs: int, probed: int, dropped: int, bucket_cap: int) -> list[str]:

@@ -63,7 +63,7 @@ def odometry_edges(m: Map, offset: int = 0) -> g2o.G2oEdges:
 def loop_edges(constraints: np.ndarray, query_size: int, config: Config) -> g2o.G2oEdges:
     """One identity edge ``q -> Q+r`` per constraint with the information of the config's loop model."""
     c = np.asarray(constraints, dtype=np.int64).reshape(-1, 2)
-    info = config.loop_model().information()
+    info = config.loops.information()
     return g2o.G2oEdges.from_arrays(c[:, 0], c[:, 1] + query_size, np.zeros((c.shape[0], 3)),
                                     np.tile(info, (c.shape[0], 1, 1)))
 

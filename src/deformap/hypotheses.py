@@ -158,13 +158,13 @@ def next_constraint(
     """Index into C of the next constraint for ``hypothesis`` (docs/design.md, "Next constraint"), or None.
 
     Candidates: the pairs of C not among the hypothesis's constraints whose two poses are farther
-    apart than ``T_p`` (``config.inconsistency_m``) in its merged map, and not yet tried from it
+    apart than ``T_p`` (``config.paper.inconsistency_m``) in its merged map, and not yet tried from it
     (``tried``, a (n,) mask over C). The winner has the smallest descriptor L2 distance; equal
     distances go to the earlier pair of C.
     """
     if hypothesis.merged_query is None or pairs.shape[0] == 0:
         return None
-    apart = scoring.pair_distances(hypothesis.merged_query, hypothesis.merged_reference, pairs) > config.inconsistency_m
+    apart = scoring.pair_distances(hypothesis.merged_query, hypothesis.merged_reference, pairs) > config.paper.inconsistency_m
     candidates = apart & ~tried
     candidates &= ~np.isin(pair_codes(pairs, reference_size), pair_codes(hypothesis.constraints, reference_size))
     idx = np.flatnonzero(candidates)

@@ -323,7 +323,7 @@ def import_map(request: ImportRequest, config: Config, describe: Describe | None
         covariance_source = "g2o information matrices" + (" (compounded)" if np.any(np.diff(keep) > 1) else "")
     else:
         odometry = se2.relative_motions(poses)
-        odometry_cov = covariances(config.odometry_noise().sigmas(odometry))
+        odometry_cov = covariances(config.odometry.sigmas(odometry))
         covariance_source = "config noise model"
 
     descriptors, descriptor_record = _descriptors(request, images, picks, describe)

@@ -158,12 +158,12 @@ class MergedPoseGraph:
         self.linear_solver = linear_solver
         self.query_size = len(query)
         self.reference_size = len(reference)
-        self.optimizer = Optimizer(config.solver_optimizer)
-        self.max_iterations = config.solver_max_iterations
+        self.optimizer = Optimizer(config.solver.optimizer)
+        self.max_iterations = config.solver.max_iterations
         # The chain solver is exact Gauss-Newton; Levenberg-Marquardt stays gtsam's.
-        self.use_chain = config.solver == Solver.CHAIN and self.optimizer is Optimizer.GAUSS_NEWTON
-        self.handover_on = frozenset(config.solver_handover)
-        self.loop_model = config.loop_model()
+        self.use_chain = config.solver.kind == Solver.CHAIN and self.optimizer is Optimizer.GAUSS_NEWTON
+        self.handover_on = frozenset(config.solver.handover)
+        self.loop_model = config.loops
         self.loop_noise = loop_noise(self.loop_model)
         self._reference_origin = np.asarray(reference.poses[0], dtype=np.float64)
         self._reference_estimate = np.asarray(reference.poses, dtype=np.float64)

@@ -91,7 +91,14 @@ def load_config(config_file: Path | None) -> Config:
     if "config" in values and isinstance(values["config"], dict):  # accept a result file's record
         values = values["config"]
     try:
-        return Config.from_dict(values)
+        config = Config.from_dict(values)
+        # Front-end names are checked against the registry (the config layer cannot import it).
+        from deformap.retrieval import get_front_end
+
+        for name in (config.retrieval.front_end, config.robust.front_end):
+            if name is not None:
+                get_front_end(name)
+        return config
     except (TypeError, ConfigError) as exc:  # say which file holds the bad field
         raise ConfigError(f"{config_file}: {exc}") from None
 

@@ -9,11 +9,11 @@ import click
 
 from deformap.cli.common import (check_distinct_paths, check_output_file, config_option, console, load_config,
                                  load_map_pair, print_warnings)
-from deformap.config import RETRIEVAL_FRONT_ENDS
+from deformap.retrieval import front_end_names
 
 
 def retrieval_report(query: Any, reference: Any, config: Any) -> dict[str, Any]:
-    """Run retrieval with ``config.retrieval`` and build the JSON payload: the keys docs/retrieval.md lists,
+    """Run retrieval with ``config.retrieval.front_end`` and build the JSON payload: the keys docs/retrieval.md lists,
     all of C (``pairs``, ``distances``), ``seconds_fit`` / ``seconds_search``, names and config."""
     import time
 
@@ -31,7 +31,7 @@ def retrieval_report(query: Any, reference: Any, config: Any) -> dict[str, Any]:
     payload.update({
         "query": query.name,
         "reference": reference.name,
-        "method": config.retrieval,
+        "method": config.retrieval.front_end,
         "seconds": seconds,
         "config": config.to_dict(),
         "seed": None,  # retrieval draws no random numbers from a generator it does not record
@@ -49,7 +49,7 @@ def register(group: click.Group) -> None:
     @group.command("retrieve")
     @click.argument("query_file", metavar="QUERY", type=click.Path(dir_okay=False, path_type=Path))
     @click.argument("reference_file", metavar="REF", type=click.Path(dir_okay=False, path_type=Path))
-    @click.option("--retrieval", "front_end", type=click.Choice(RETRIEVAL_FRONT_ENDS), default=None,
+    @click.option("--retrieval", "front_end", type=click.Choice(front_end_names()), default=None,
                   help="Front-end (overrides the config's 'retrieval'; docs/retrieval.md).")
     @click.option("--brute-force", is_flag=True, help="Same as --retrieval exact: exact L2 k-NN over all reference images.")
     @click.option("--json", "json_file", type=click.Path(dir_okay=False, path_type=Path), default=None,
@@ -89,7 +89,7 @@ def register(group: click.Group) -> None:
                       f"{_fraction(payload['correspondence_precision'])}")
         console.print(f"  seeds within {config.match_radius_m:g} m in ground truth: {_fraction(payload['seed_precision'])}")
         print_warnings(count_warnings(payload["correspondences"], payload["buckets_probed"],
-                                      payload["buckets_dropped"], config.bucket_cap))
+                                      payload["buckets_dropped"], config.retrieval.bucket_cap))
         if json_file is not None:
             write_json(json_file, payload)
             console.print(f"  wrote {json_file}")

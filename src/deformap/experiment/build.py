@@ -124,7 +124,7 @@ def plan_pairs(
         segs = loopless_segments(s.ground_truth, covis, config.loop_travel_m, params.stride_m,
                                  params.min_length_m, params.max_length_m, run=s.run)
         # retrieval fits its PCA on the reference images, so a map needs at least pca_dim poses
-        segments[s.name] = segs[segs[:, 1] - segs[:, 0] >= config.pca_dim]
+        segments[s.name] = segs[segs[:, 1] - segs[:, 0] >= config.retrieval.pca_dim]
     by_name = {s.name: s for s in sessions}
     if same_session:
         combos = [(s.name, s.name) for s in sessions]
@@ -194,7 +194,7 @@ def write_pair_maps(
     content hashes (:func:`deformap.fingerprint.map_content_hash`), both keyed by role."""
     from deformap.io.map import write_map
 
-    noise = config.odometry_noise()
+    noise = config.odometry
     qs, rs = sessions[planned.query_session], sessions[planned.reference_session]
     q_gt = qs.ground_truth[planned.query_range[0]:planned.query_range[1]]
     r_gt = rs.ground_truth[planned.reference_range[0]:planned.reference_range[1]]

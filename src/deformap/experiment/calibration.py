@@ -209,8 +209,8 @@ def benchmark_task_report(sessions: list[Any], config: Any = None, params: Any =
         seeds = retrieve_descriptors(qd, rd, config.replace(retrieval="paper")).seeds
         hash_p.append(float((np.linalg.norm(qxy[seeds[:, 0]] - rxy[seeds[:, 1]], axis=1) < radius).mean())
                       if len(seeds) else 0.0)
-        idx, dist = nearest_references(qd, rd, config.per_query)
-        stats = _statistics(qxy, rxy, idx, dist, config.seeds, radius)
+        idx, dist = nearest_references(qd, rd, config.retrieval.per_query)
+        stats = _statistics(qxy, rxy, idx, dist, config.retrieval.seeds, radius)
         brute_p.append(stats.seed_precision)
         if stats.recall_at_1 is not None:
             recall.append(stats.recall_at_1)

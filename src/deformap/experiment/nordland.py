@@ -163,7 +163,7 @@ def build_nordland(out_dir: Path, config: Config, seed: int, pairs: int, data_di
     rng = np.random.default_rng(seed)
     truth = track_geometry(data.summer.shape[0], float(spacing), rng)
     plans = plan_windows(pairs, rng)
-    noise = config.odometry_noise()
+    noise = config.odometry
     maps_dir = Path(out_dir) / "maps"
     geometry = {
         "frame_spacing_m": float(spacing),

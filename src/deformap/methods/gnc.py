@@ -1,10 +1,10 @@
 """``gnc``: graduated non-convexity with a truncated least-squares loss (Yang, Antonante, Tzoumas,
 Carlone, RA-L 2020; gtsam's ``GncGaussNewtonOptimizer``) on deformap's merged pose graph.
 
-For each of the K seeds (``config.seeds``):
+For each of the K seeds (``config.retrieval.seeds``):
 
 1. Loop candidates: the pairs of C, each a loop factor with the merged graph's loop model
-   (:mod:`deformap.posegraph`). When C holds more than ``config.gnc_max_candidates`` pairs, only
+   (:mod:`deformap.posegraph`). When C holds more than ``config.gnc.max_candidates`` pairs, only
    the ``gnc_max_candidates`` pairs whose two poses lie closest together in the seed's rigid
    alignment take part (a documented restriction: GNC over all of a dense C, 2,600-3,100 pairs on
    Nordland with exact retrieval, took about 200 s per solve in a prototype).
@@ -13,16 +13,16 @@ For each of the K seeds (``config.seeds``):
    candidates within D (``config.match_radius_m``) in that alignment, 0 for the others, so each
    seed's run starts in its own basin (with all weights 1 the first, non-robust solve would pull
    every seed to the same compromise).
-4. TLS with gtsam's schedule (mu step 1.4), each graduated step ``config.gnc_inner_iterations``
+4. TLS with gtsam's schedule (mu step 1.4), each graduated step ``config.gnc.inner_iterations``
    Gauss-Newton iterations (default 1) warm-started from the last step's solution; a loop is an inlier when its cost (half its squared whitened
-   residual) is below half the chi-square quantile at ``config.pcm_probability`` (3 dof), the
+   residual) is below half the chi-square quantile at ``config.pcm.probability`` (3 dof), the
    bound of the PCM test.
 
 Each run gives one hypothesis: its merged map is GNC's solution, its ``constraints`` the accepted
 inliers (weight above 0.5), sorted by descriptor distance. Hypotheses are ranked by inlier count,
 then score, then seed order. ``origin`` is ``"gnc"``; ``seed_pair`` is the seed it started from.
 
-Once per basin (``config.gnc_skip_covered_seeds``, default on): seeds are taken in order, and a
+Once per basin (``config.gnc.skip_covered_seeds``, default on): seeds are taken in order, and a
 seed lies in an earlier run's basin when that run accepted the seed's own pair and every
 candidate the seed starts with weight 1 (those within D in its rigid alignment) as inliers: the
 seed would start GNC from a subset of that run's answer. It then takes that run's answer (same
@@ -70,7 +70,7 @@ def trusted_at_start(seed: Hypothesis, pairs: NDArray[np.int64], config: Config)
 
 def _gnc_params(config: Config, known_inliers: int) -> gtsam.GncGaussNewtonParams:
     base = gtsam.GaussNewtonParams()
-    base.setMaxIterations(config.gnc_inner_iterations)
+    base.setMaxIterations(config.gnc.inner_iterations)
     params = gtsam.GncGaussNewtonParams(base)
     params.setLossType(gtsam.GncLossType.TLS)
     params.setKnownInliers(list(range(known_inliers)))
@@ -81,8 +81,8 @@ def covering_run(seed: Hypothesis, runs: list[Hypothesis], pairs: NDArray[np.int
     """The first of ``runs`` (gnc hypotheses, failed ones included) whose accepted inliers hold
     ``seed``'s own pair and every pair of C within D (``config.match_radius_m``, metres) in the
     seed's rigid alignment; None when there is none, or when C holds more than
-    ``config.gnc_max_candidates`` pairs (each seed then runs on candidates of its own)."""
-    if pairs.shape[0] > config.gnc_max_candidates:
+    ``config.gnc.max_candidates`` pairs (each seed then runs on candidates of its own)."""
+    if pairs.shape[0] > config.gnc.max_candidates:
         return None
     size = seed.merged_reference.shape[0]  # R: pair codes q * R + r
     near = trusted_at_start(seed, pairs, config)
@@ -98,7 +98,7 @@ def run_gnc(run: MethodRun, seed: Hypothesis, index: int) -> Hypothesis:
     started = time.perf_counter()
     config, graph = run.config, run.graph
     pairs = run.correspondences.pairs
-    chosen = candidates_for_seed(seed, pairs, config.gnc_max_candidates)
+    chosen = candidates_for_seed(seed, pairs, config.gnc.max_candidates)
     loops = pairs[chosen]
     factors = graph.graph_with(loops)
     known = factors.size() - loops.shape[0]  # the shared factors come first in graph_with
@@ -108,7 +108,7 @@ def run_gnc(run: MethodRun, seed: Hypothesis, index: int) -> Hypothesis:
     values, failed, accepted = None, None, np.zeros(0, dtype=np.int64)
     try:
         optimizer = gtsam.GncGaussNewtonOptimizer(factors, initial, _gnc_params(config, known))
-        optimizer.setInlierCostThresholdsAtProbability(config.pcm_probability)
+        optimizer.setInlierCostThresholdsAtProbability(config.pcm.probability)
         optimizer.setWeights(weights)
         values = optimizer.optimize()
         final = np.asarray(optimizer.getWeights(), dtype=np.float64)[known:]
@@ -132,7 +132,7 @@ def gnc(query: Map, reference: Map, retrieval: CorrespondenceSet, config: Config
     seeds = run.make_seeds()
     hypotheses: list[Hypothesis] = []
     for i, seed in enumerate(seeds):
-        basin = covering_run(seed, hypotheses, run.correspondences.pairs, config) if config.gnc_skip_covered_seeds \
+        basin = covering_run(seed, hypotheses, run.correspondences.pairs, config) if config.gnc.skip_covered_seeds \
             else None
         hypotheses.append(run_gnc(run, seed, i) if basin is None else
                           dataclasses.replace(basin, index=i, seed_pair=seed.seed_pair,

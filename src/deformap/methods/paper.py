@@ -59,11 +59,11 @@ def multiple(query: Map, reference: Map, retrieval: CorrespondenceSet,
     config = config or Config()
     run = MethodRun(query, reference, retrieval, config)
     run.make_seeds()
-    for _ in range(config.iterations):
+    for _ in range(config.paper.iterations):
         parents: list[tuple[Hypothesis, int]] = []
         # The pool is ranked once per round, before any child of the round exists.
         for h in rank_by_score(run.hypotheses):
-            if len(parents) == config.keep or not h.ok:
+            if len(parents) == config.paper.keep or not h.ok:
                 break  # failed hypotheses rank last: none after this can be a parent
             constraint = run.candidate(h)
             if constraint is None:

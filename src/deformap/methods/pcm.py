@@ -3,14 +3,14 @@ Vasudevan, ICRA 2018) on deformap's tasks.
 
 1. The consistency graph of the correspondences C: one vertex per pair of C, an edge where two
    pairs pass the pairwise test of :mod:`deformap.consistency` (SE(2) cycle through both maps'
-   odometry and both loops, chi-square 3 dof at ``config.pcm_probability``).
+   odometry and both loops, chi-square 3 dof at ``config.pcm.probability``).
 2. Its maximum clique (:mod:`deformap.methods.cliques`: exact, networkx, within
-   ``config.pcm_clique_budget`` enumerated maximal cliques per task; a greedy clique, flagged,
+   ``config.pcm.clique_budget`` enumerated maximal cliques per task; a greedy clique, flagged,
    once the cap is hit).
 3. The merged pose graph solved with the clique's pairs as loops, from the rigid alignment of the
    clique's most similar pair (smallest descriptor distance).
 
-Ranked output: up to ``config.pcm_cliques`` hypotheses from vertex-disjoint cliques, found by
+Ranked output: up to ``config.pcm.cliques`` hypotheses from vertex-disjoint cliques, found by
 peeling: the maximum clique, then the maximum clique of C without its pairs, and so on; ranked by
 clique size, then score (pairs of C within D in the merged map), then the order found. Each
 hypothesis's ``constraints`` are its clique's pairs (sorted by descriptor distance), its
@@ -45,7 +45,7 @@ def pcm(query: Map, reference: Map, retrieval: CorrespondenceSet, config: Config
     run = MethodRun(query, reference, retrieval, config)
     pairs, distances = run.correspondences.pairs, run.correspondences.distances
     adjacency = consistency_matrix(query, reference, pairs, config)
-    cliques = peeled_cliques(adjacency, distances, config.pcm_cliques, config.pcm_clique_budget)
+    cliques = peeled_cliques(adjacency, distances, config.pcm.cliques, config.pcm.clique_budget)
     hypotheses: list[Hypothesis] = []
     sizes: list[int] = []
     for clique in cliques:

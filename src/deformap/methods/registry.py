@@ -39,7 +39,7 @@ FrontEnd = Callable[[Config], str]
 
 def configured_front_end(config: Config) -> str:
     """The retrieval front-end the config asks for (the default of every method)."""
-    return config.retrieval
+    return config.retrieval.front_end
 
 
 @dataclass(frozen=True)

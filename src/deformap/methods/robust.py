@@ -60,16 +60,10 @@ GATE_ROUNDS = 1
 
 
 def loop_model(config: Config) -> Config:
-    """The config the robust method tests and solves with: its own solver, and its own loop
-    sigmas where set."""
-    changes: dict[str, object] = {"solver": config.robust_solver}
-    if config.robust_loop_sigma_xy_m is not None:
-        changes["loop_sigma_xy_m"] = float(config.robust_loop_sigma_xy_m)
-    if config.robust_loop_sigma_theta_rad is not None:
-        changes["loop_sigma_theta_rad"] = float(config.robust_loop_sigma_theta_rad)
-    if config.robust_max_iterations is not None:
-        changes["solver_max_iterations"] = int(config.robust_max_iterations)
-    return config.replace(**changes)
+    """The config the robust method tests and solves with: its own solver, iteration cap and
+    loop model (:meth:`deformap.config.Config.robust_loop_model`)."""
+    solver = config.solver.replace(kind=config.robust.solver, max_iterations=int(config.robust.max_iterations))
+    return config.replace(solver=solver, loops=config.robust_loop_model())
 
 
 def _frozen(a: NDArray, dtype: type) -> NDArray:
@@ -114,7 +108,7 @@ class _Task:
     def __init__(self, query: Map, reference: Map, retrieval: CorrespondenceSet, config: Config) -> None:
         self.query, self.reference, self.config = query, reference, config
         self.model = loop_model(config)
-        self.loops = self.model.loop_model()
+        self.loops = self.model.loops
         c = CheckedCorrespondences(retrieval, query, reference, config)
         self.seeds, self.seed_distances = c.seeds, c.seed_distances
         # Seeds are normally the first pairs of C; one that is not gets appended so that every
@@ -129,7 +123,7 @@ class _Task:
         self.rank = np.concatenate([np.asarray(c.distances, dtype=np.float64),
                                     np.full(int(missing.sum()), -np.inf)])
         self.chains = (chain_covariance(query), chain_covariance(reference))
-        self.tests = SupportTests(self.chains, self.pairs, self.model) if config.robust_consistency else None
+        self.tests = SupportTests(self.chains, self.pairs, self.model) if config.robust.consistency else None
         self.bound = threshold(self.model)
         self.graph = MergedPoseGraph(query, reference, self.model)
         self.descriptors = DescriptorDistances(query, reference)
@@ -137,8 +131,7 @@ class _Task:
         # scores of a front-end such as ``sequence`` (window means, contrast-normalised).
         l2 = getattr(retrieval, "l2_distances", None)
         l2 = c.distances if l2 is None else np.asarray(l2, dtype=np.float64).reshape(-1)
-        self.max_descriptor_distance = (float(np.quantile(l2, config.robust_augment_quantile))
-                                        if l2.size else 0.0)
+        self.max_descriptor_distance = float(l2.max()) if l2.size else 0.0
 
     def seed_index(self, seed: NDArray[np.int64]) -> int:
         code = int(seed[0]) * len(self.reference) + int(seed[1])
@@ -146,10 +139,10 @@ class _Task:
 
     def support(self, seed_index: int, rigid: _Rigid) -> NDArray[np.int64]:
         """Indices into :attr:`pairs` of the seed's loops before solving."""
-        if self.config.robust_consistency:
-            rank = self.rank if self.config.robust_neighbourhood_order == "score" else None
+        if self.config.robust.consistency:
+            rank = self.rank if self.config.robust.neighbourhood_order == "score" else None
             return seed_support(self.query, self.reference, self.chains, self.pairs, seed_index, self.model,
-                                self.config.robust_neighbourhood_cap, self.tests, rank)
+                                self.config.robust.neighbourhood_cap, self.tests, rank)
         within = scoring.consistent(rigid.merged_query, rigid.merged_reference, self.pairs, self.config.match_radius_m)
         within[seed_index] = True
         return np.flatnonzero(within)
@@ -163,14 +156,14 @@ class _Task:
         for round_ in range(GATE_ROUNDS + 1):
             outcome = graph.solve(loops, initial)
             values, capped = outcome.values, False
-            if values is None and cfg.robust_accept_capped and _improved(outcome):
+            if values is None and cfg.robust.accept_capped and _improved(outcome):
                 values, capped = outcome.last, True  # stopped by the cap, not failed: gated below
             if values is None:
                 return state
             mq, mr = graph.poses_from_values(values)
             state = _State(loops, keep, mq, mr, values, True, state.iterations + outcome.iterations,
                            state.seconds + outcome.seconds)
-            if not cfg.robust_residual_gate:
+            if not cfg.robust.residual_gate:
                 break
             ok = gate(mq, mr, loops, keep, self.loops, self.bound)
             if ok.all():
@@ -194,10 +187,9 @@ class _Task:
                        merged_reference=np.asarray(rigid.merged_reference), values=None)
         if loops.shape[0] > 1:  # a lone seed's rigid alignment is already its graph's optimum
             state = self.solve(state, loops, state.keep)
-        for _ in range(self.config.robust_augment_rounds):
+        for _ in range(self.config.robust.augment_rounds):
             guided = guided_pairs(state.merged_query, state.merged_reference, self.descriptors,
-                                  self.config.robust_augment_radius_m, self.max_descriptor_distance,
-                                  self.config.robust_augment_rank)
+                                  self.config.robust.augment_radius_m, self.max_descriptor_distance)
             # The union of both, sorted by (q, r): as np.unique(..., axis=0), through the pairs' codes.
             size = len(self.reference)
             codes = np.unique(np.concatenate([pair_codes(state.loops, size), pair_codes(guided, size)]))
@@ -208,7 +200,7 @@ class _Task:
         return state
 
     def score(self, state: _State) -> int:
-        how = self.config.robust_score
+        how = self.config.robust.score
         if how == "loops":
             return int(state.loops.shape[0])
         if how == "support":
@@ -226,7 +218,7 @@ def _improved(outcome: SolveOutcome) -> bool:
 
 def robust_front_end(config: Config) -> str:
     """The retrieval front-end ``robust`` runs on: ``robust_retrieval``, else the configured one."""
-    return config.robust_retrieval if config.robust_retrieval is not None else config.retrieval
+    return config.robust.front_end if config.robust.front_end is not None else config.retrieval.front_end
 
 
 @register_method("robust", "consistent loops per seed (PCM test), residual gate and guided augmentation; "
@@ -245,19 +237,19 @@ def robust(query: Map, reference: Map, retrieval: CorrespondenceSet, config: Con
         rigid = _Rigid.of(query, reference, (int(seed[0]), int(seed[1])), seed_distance)
         support = task.support(seed_index, rigid)
         key = np.sort(task.codes[support]).tobytes()
-        if config.robust_distinct and key in seen_supports:
+        if config.robust.distinct and key in seen_supports:
             continue  # a second seed of one consistent set: the same hypothesis again
         seen_supports.add(key)
         state = task.grow(seed_index, rigid, support)
         loops_key = np.sort(pair_codes(state.loops, len(reference))).tobytes()
-        if config.robust_distinct and loops_key in seen_loops:
+        if config.robust.distinct and loops_key in seen_loops:
             continue
         seen_loops.add(loops_key)
         made.append((task.score(state), _hypothesis(len(made), rigid, state, task)))
     best = max((s for s, _ in made), default=0)
-    kept = [(s, h) for s, h in made if s >= config.robust_min_score_ratio * best]
+    kept = [(s, h) for s, h in made if s >= config.robust.min_score_ratio * best]
     ranked = [h for _, h in sorted(kept, key=lambda sh: (-sh[0], sh[1].index))]
-    ranked = [ranked[i] for i in plausible(ranked, config.robust_evidence_alpha, config.match_radius_m)]
+    ranked = [ranked[i] for i in plausible(ranked, config.robust.evidence_alpha, config.match_radius_m)]
     return RankedHypotheses(method="robust", hypotheses=tuple(ranked), solves=task.graph.solves,
                             solve_seconds=task.graph.solve_seconds, seconds=time.perf_counter() - started)
 

@@ -2,7 +2,7 @@
 
 - **Residual gate** (:func:`gate`): after a solve, a loop ``(q, r)`` whose whitened residual
   ``‖Log(x_q⁻¹ x_r) / σ‖²`` (:class:`deformap.loopmodel.LoopModel`, x the solved merged poses) exceeds the
-  chi-square bound (3 dof, ``config.pcm_probability``) fights the odometry and the other loops: it
+  chi-square bound (3 dof, ``config.pcm.probability``) fights the odometry and the other loops: it
   is dropped and the graph solved again. The seed's own loop is never dropped (the hypothesis is
   defined by it).
 - **Guided augmentation** (:func:`guided_pairs`): once a hypothesis has aligned the two maps,
@@ -44,7 +44,6 @@ class DescriptorDistances:
         self._q = np.asarray(query.descriptors, dtype=np.float32)
         self._r = np.asarray(reference.descriptors, dtype=np.float32)
         self._grid: NDArray[np.float32] | None = None
-        self._kth: dict[int, NDArray[np.float32]] = {}
 
     @property
     def grid(self) -> NDArray[np.float32]:
@@ -56,23 +55,12 @@ class DescriptorDistances:
             self._grid = np.sqrt(np.maximum(sq, 0.0))
         return self._grid
 
-    def kth_smallest(self, k: int) -> NDArray[np.float32]:
-        """(Q,) each query image's k-th smallest distance to the reference images (k >= 1)."""
-        if k not in self._kth:
-            grid = self.grid
-            k_eff = min(k, grid.shape[1])
-            self._kth[k] = np.partition(grid, k_eff - 1, axis=1)[:, k_eff - 1]
-        return self._kth[k]
-
 
 def guided_pairs(merged_query: NDArray[np.float64], merged_reference: NDArray[np.float64],
-                 distances: DescriptorDistances, radius_m: float, max_distance: float,
-                 rank: int = 0) -> NDArray[np.int64]:
-    """(k, 2) pairs (q, r): for each query pose, the reference pose within ``radius_m`` of it in the
-    merged map with the smallest descriptor distance, kept if that distance is at most
-    ``max_distance`` and, when ``rank`` > 0, r is among q's ``rank`` nearest reference images
-    over the whole reference map (so an aliased look-alike that a false alignment happens to put
-    nearby is not taken when the image matches other places better); sorted by q."""
+                 distances: DescriptorDistances, radius_m: float, max_distance: float) -> NDArray[np.int64]:
+    """(k, 2) pairs (q, r): for each query pose, the reference pose within ``radius_m`` (metres)
+    of it in the merged map with the smallest descriptor distance, kept if that distance is at
+    most ``max_distance`` (descriptor units); sorted by q."""
     tree = cKDTree(merged_reference[:, :2])
     neighbours = tree.query_ball_point(merged_query[:, :2], radius_m, return_sorted=False)
     sizes = np.fromiter(map(len, neighbours), dtype=np.int64, count=len(neighbours))
@@ -87,6 +75,4 @@ def guided_pairs(merged_query: NDArray[np.float64], merged_reference: NDArray[np
     first = np.ones(q.size, dtype=bool)
     first[1:] = q[1:] != q[:-1]
     ok = first & (d <= max_distance)
-    if rank > 0:
-        ok &= d <= distances.kth_smallest(rank)[q]
     return np.column_stack([q[ok], r[ok]]).astype(np.int64)

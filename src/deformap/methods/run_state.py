@@ -32,20 +32,20 @@ from deformap.posegraph import MergedPoseGraph
 
 
 class CheckedCorrespondences:
-    """The image correspondences C and the first ``config.seeds`` seeds, checked against the maps.
+    """The image correspondences C and the first ``config.retrieval.seeds`` seeds, checked against the maps.
 
     Attributes:
         pairs: (n, 2) int64 (query index, reference index), sorted by ``distances``.
         distances: (n,) descriptor L2 distances, ascending.
-        seeds: (k, 2) int64, k <= ``config.seeds``.
+        seeds: (k, 2) int64, k <= ``config.retrieval.seeds``.
         seed_distances: (k,) their descriptor distances.
     """
 
     def __init__(self, retrieval: CorrespondenceSet, query: Map, reference: Map, config: Config) -> None:
         pairs = np.asarray(retrieval.pairs, dtype=np.int64).reshape(-1, 2)
         distances = np.asarray(retrieval.distances, dtype=np.float64).reshape(-1)
-        seeds = np.asarray(retrieval.seeds, dtype=np.int64).reshape(-1, 2)[: config.seeds]
-        seed_distances = np.asarray(retrieval.seed_distances, dtype=np.float64).reshape(-1)[: config.seeds]
+        seeds = np.asarray(retrieval.seeds, dtype=np.int64).reshape(-1, 2)[: config.retrieval.seeds]
+        seed_distances = np.asarray(retrieval.seed_distances, dtype=np.float64).reshape(-1)[: config.retrieval.seeds]
         if distances.shape[0] != pairs.shape[0]:
             raise InputError(f"retrieval: {pairs.shape[0]} pairs but {distances.shape[0]} distances")
         if seed_distances.shape[0] != seeds.shape[0]:

@@ -65,7 +65,7 @@ def write_merged_g2o(path: str | Path, maps: list[Map], poses: dict[str, NDArray
     loops = np.asarray(loops, dtype=np.int64).reshape(-1, 4)
     starts = np.array([offsets[n] for n in names], dtype=np.int64)
     odo_i = np.concatenate([offsets[m.name] + np.arange(len(m) - 1) for m in maps])
-    loop_cov = config.loop_model().covariance()
+    loop_cov = config.loops.covariance()
     edges = G2oEdges.from_arrays(
         i=np.concatenate([odo_i, starts[loops[:, 0]] + loops[:, 1]]),
         j=np.concatenate([odo_i + 1, starts[loops[:, 2]] + loops[:, 3]]),

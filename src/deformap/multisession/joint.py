@@ -157,7 +157,7 @@ def solve_joint(maps: list[Map], links: list[Link], config: Config,
                              np.full(len(link.loops), index[link.reference]), link.loops[:, 1]])
             for link in links if len(link.loops)]
     loops = np.concatenate(rows).astype(np.int64) if rows else np.zeros((0, 4), dtype=np.int64)
-    noise = loop_noise(config.loop_model())
+    noise = loop_noise(config.loops)
     keys_a = np.array([offsets[names[s]] for s in loops[:, 0]], dtype=np.int64) + loops[:, 1] if len(loops) else loops[:, 1]
     keys_b = np.array([offsets[names[s]] for s in loops[:, 2]], dtype=np.int64) + loops[:, 3] if len(loops) else loops[:, 3]
     base, graph = graph, loop_graph(graph, keys_a, keys_b, noise)
@@ -180,7 +180,7 @@ def solve_joint(maps: list[Map], links: list[Link], config: Config,
         params.setKnownInliers(list(range(known)))
         params.setMaxIterations(GNC_MAX_ITERATIONS)
         gnc = gtsam.GncLMOptimizer(graph, values, params)
-        gnc.setInlierCostThresholdsAtProbability(config.merge_probability)
+        gnc.setInlierCostThresholdsAtProbability(config.merge.probability)
         gnc_values = gnc.optimize()
         weights = np.asarray(gnc.getWeights(), dtype=np.float64)
         inlier = weights[known:] > INLIER_WEIGHT

@@ -44,7 +44,7 @@ def revisit_retrieval(session: Map, config: Config) -> Any:
 
     travel = se2.travel_distance(session.poses)
     desc = session.descriptors
-    n, k = len(session), config.per_query
+    n, k = len(session), config.retrieval.per_query
     mean = desc.mean(axis=0, dtype=np.float64)
     centred = desc.astype(np.float64) - mean
     sq = np.einsum("ij,ij->i", centred, centred)
@@ -66,7 +66,7 @@ def revisit_retrieval(session: Map, config: Config) -> Any:
     order = np.lexsort((ri, qi, dist))
     pairs = np.column_stack([qi[order], ri[order]]).astype(np.int64).reshape(-1, 2)
     distances = dist[order]
-    s = min(config.seeds, pairs.shape[0])
+    s = min(config.retrieval.seeds, pairs.shape[0])
     return RetrievalResult(pairs=pairs, distances=distances, seeds=pairs[:s].copy(), seed_distances=distances[:s].copy(),
                            queries=n, queries_with_candidates=int(np.unique(qi).size), buckets_probed=0,
                            candidates_compared=n * n, buckets_dropped=0)
@@ -103,7 +103,7 @@ def best_hypothesis(ranked: Any, dense_pairs: np.ndarray, config: Config) -> tup
     is what tells a shared street from it (docs/merge.md).
     """
     best, best_rank, best_score = None, None, -1
-    for rank, h in enumerate(list(ranked)[: config.merge_hypotheses]):
+    for rank, h in enumerate(list(ranked)[: config.merge.hypotheses]):
         if h.merged_query is None or h.merged_reference is None:
             continue
         score = scoring.consistency_score(h.merged_query, h.merged_reference, dense_pairs, config.match_radius_m)
@@ -145,7 +145,7 @@ def compute_pair(job: PairJob) -> dict[str, Any]:
     if job.is_self and loops.shape[0]:
         # (i, j) and (j, i) are the same loop of one session: keep each once, i < j.
         loops = np.unique(np.sort(loops, axis=1), axis=0)
-    return _with_correspondences({
+    return {
         "format": RESULT_FORMAT,
         "key": job.key,
         "query": job.query.name,
@@ -169,15 +169,7 @@ def compute_pair(job: PairJob) -> dict[str, Any]:
                           "verify": round(verify_s, 3)},
         "ground_truth": _ground_truth_check(query, reference, loops, config.match_radius_m, job.is_self,
                                             config.loop_travel_m),
-    }, dense, config)
-
-
-def _with_correspondences(result: dict[str, Any], dense: Any, config: Config) -> dict[str, Any]:
-    """The dense C in the result where joint-level gathering will read it (``merge_joint_rounds``
-    > 0; about 15 bytes per pair in the file, so only then)."""
-    if config.merge_joint_rounds > 0:
-        result["correspondences"] = np.asarray(dense.pairs, dtype=np.int64).reshape(-1, 2).tolist()
-    return result
+    }
 
 
 def run_pair_job(job: PairJob) -> dict[str, Any]:

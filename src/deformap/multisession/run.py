@@ -20,7 +20,6 @@ map after one SE(2) fit of all sessions of its component together), the ``method
 
 from __future__ import annotations
 
-import dataclasses
 import re
 import time
 from collections.abc import Callable, Sequence
@@ -39,7 +38,6 @@ from deformap.multisession.align import ate_m, merged_ate_m
 from deformap.multisession.export import write_merged_g2o, write_merged_npz, write_trajectories
 from deformap.multisession.joint import JointSolution, Link, solve_joint
 from deformap.multisession.pairjob import read_pair_file, run_pair_job
-from deformap.multisession.regather import MIN_GAIN, gather_links
 from deformap.multisession.plan import PairJob, Session, file_digest, plan_pairs
 
 SAFE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
@@ -80,17 +78,12 @@ def load_sessions(paths: Sequence[str | Path]) -> tuple[list[Map], list[Session]
     return maps, sessions
 
 
-MERGE_LOOP_SIGMA_XY_M = 1.0
-"""Loop position sigma (metres) of the merge's acceptance test and joint graph. Chosen on the
-seed-1 worlds (docs/merge.md): on 16 sessions 5 m accepted 3 of the 142 pairs that share no
-street (mean ATE 173 m after the merge), 1 m none (48 m); the matching default is 5 m."""
-
-
 def default_config() -> Config:
-    """The merge's defaults: the project's parameters with 1 m loops (:data:`MERGE_LOOP_SIGMA_XY_M`)
-    and exact retrieval. The acceptance test judges every pair on the exact C anyway, so the
-    method's own retrieval being exact costs one retrieval per pair instead of two."""
-    return Config(retrieval="exact", loop_sigma_xy_m=MERGE_LOOP_SIGMA_XY_M)
+    """The merge's defaults: the project's parameters with exact retrieval. The acceptance test
+    judges every pair on the exact C anyway, so the method's own retrieval being exact costs one
+    retrieval per pair instead of two. (The merge's loop sigma is ``merge.loop_sigma_xy_m``,
+    applied by :func:`merge` whatever the config.)"""
+    return Config().replace(retrieval="exact")
 
 
 def default_method() -> str:
@@ -141,28 +134,14 @@ def _links(results: list[dict[str, Any]]) -> list[Link]:
             for r in results if r["accepted"]]
 
 
-def _gather_rounds(maps: list[Map], results: list[dict[str, Any]], joint: JointSolution, config: Config
-                   ) -> tuple[JointSolution, list[dict[str, Any]], dict[tuple[str, str], int]]:
-    """Joint-level gathering (:mod:`~deformap.multisession.regather`), ``merge_joint_rounds``
-    rounds at most; stops when the loops grow by less than 5%. Returns the last solution, one
-    record per round (loops, inliers, pairs giving loops, seconds) and each pair's loops in the
-    final graph."""
+def _joint_record(results: list[dict[str, Any]], joint: JointSolution
+                  ) -> tuple[list[dict[str, Any]], dict[tuple[str, str], int]]:
+    """The joint solve's record (loops, inliers, pairs giving loops, seconds; a list of one, as
+    ``merge.json`` has always held it) and each pair's loops in the joint graph."""
     links = _links(results)
     rounds = [{"loops": int(len(joint.loops)), "inliers": int(joint.inlier.sum()),
                "pairs": len(links), "seconds": round(joint.seconds, 3)}]
-    seconds = joint.seconds
-    for _ in range(config.merge_joint_rounds):
-        grown, _gathered = gather_links(maps, results, joint.poses, joint.components, config)
-        total = sum(len(link.loops) for link in grown)
-        if total < MIN_GAIN * len(joint.loops):
-            break
-        joint = solve_joint(maps, grown, config, initial=joint.poses)
-        links = grown
-        seconds += joint.seconds
-        rounds.append({"loops": int(len(joint.loops)), "inliers": int(joint.inlier.sum()),
-                       "pairs": len(grown), "seconds": round(joint.seconds, 3)})
-    joint = dataclasses.replace(joint, seconds=seconds)
-    return joint, rounds, {(link.query, link.reference): int(len(link.loops)) for link in links}
+    return rounds, {(link.query, link.reference): int(len(link.loops)) for link in links}
 
 
 def _ate(maps: list[Map], joint: JointSolution) -> dict[str, dict[str, float]] | None:
@@ -194,7 +173,10 @@ def merge(map_paths: Sequence[str | Path], out_dir: str | Path, method: str | No
         on_start: called with (pairs to compute, pairs kept); on_done with each computed pair's result.
     """
     started = time.perf_counter()
+    # Everything the merge solves and tests (the pairs' methods, the acceptance test, the joint
+    # graph) takes the merge's loop model: the one named field merge.loop_sigma_xy_m.
     config = config or default_config()
+    config = config.replace(loops=config.merge_loop_model())
     method = method or default_method()
     _check_method(method)
     out = Path(out_dir)
@@ -217,7 +199,7 @@ def merge(map_paths: Sequence[str | Path], out_dir: str | Path, method: str | No
     results = [kept.get(job.label) or computed[job.label] for job in jobs]
 
     joint = solve_joint(maps, _links(results), config)
-    joint, rounds, joint_loops = _gather_rounds(maps, results, joint, config)
+    rounds, joint_loops = _joint_record(results, joint)
     write_merged_npz(out / "merged.npz", maps, joint.poses)
     write_trajectories(out / "trajectories", maps, joint.poses)
     write_merged_g2o(out / "merged.g2o", maps, joint.poses, joint.offsets, joint.loops[joint.inlier], config)

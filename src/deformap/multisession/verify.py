@@ -82,8 +82,8 @@ def loop_consistent(merged_query: NDArray[np.float64], merged_reference: NDArray
     (:meth:`deformap.loopmodel.LoopModel.consistent`): the squared whitened residual passes
     ``chi2.ppf(merge_probability, 3)`` and the two poses' headings differ by less than
     ``merge_max_heading_rad``."""
-    return config.loop_model().consistent(merged_query, merged_reference, loops, config.merge_probability,
-                                          config.merge_max_heading_rad)
+    return config.loops.consistent(merged_query, merged_reference, loops, config.merge.probability,
+                                          config.merge.max_heading_rad)
 
 
 def supported_stretch_m(poses: NDArray[np.float64], indices: NDArray[np.int64], bin_m: float,
@@ -152,8 +152,8 @@ def verify(query: Map, reference: Map, merged_query: NDArray[np.float64] | None,
     pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
     candidates = pairs[scoring.consistent(merged_query, merged_reference, pairs, config.match_radius_m)]
     n_candidates = int(candidates.shape[0])
-    if n_candidates < config.merge_min_loops:
-        return Verdict(False, f"score: {n_candidates} candidate loops < merge_min_loops {config.merge_min_loops}",
+    if n_candidates < config.merge.min_loops:
+        return Verdict(False, f"score: {n_candidates} candidate loops < merge_min_loops {config.merge.min_loops}",
                        n_candidates, none, 0, (0.0, 0.0), identity)
     graph_builder = MergedPoseGraph(query, reference, config)
     mq, mr = merged_query, merged_reference
@@ -166,18 +166,18 @@ def verify(query: Map, reference: Map, merged_query: NDArray[np.float64] | None,
     n_candidates = int(candidates.shape[0])
     consistent = candidates[loop_consistent(mq, mr, candidates, config)]
     n_consistent = int(consistent.shape[0])
-    stretch = dict(bin_m=config.match_radius_m, min_per_bin=config.merge_bin_loops, max_gap_m=config.merge_max_gap_m)
+    stretch = dict(bin_m=config.match_radius_m, min_per_bin=config.merge.bin_loops, max_gap_m=config.merge.max_gap_m)
     cover = (supported_stretch_m(query.poses, consistent[:, 0], **stretch),
              supported_stretch_m(reference.poses, consistent[:, 1], **stretch))
     transform = align_se2(query.poses[consistent[:, 0]], mq[consistent[:, 0]]) if n_consistent >= 2 else identity
-    loops = spread_evenly(consistent, config.merge_max_loops)
-    if n_consistent < config.merge_min_loops:
+    loops = spread_evenly(consistent, config.merge.max_loops)
+    if n_consistent < config.merge.min_loops:
         reason = (f"consistency: {n_consistent} of {n_candidates} candidate loops pass the chi-square test "
-                  f"< merge_min_loops {config.merge_min_loops}")
+                  f"< merge_min_loops {config.merge.min_loops}")
         return Verdict(False, reason, n_candidates, loops, n_consistent, cover, transform)
-    if min(cover) < config.merge_min_overlap_m:
+    if min(cover) < config.merge.min_overlap_m:
         reason = (f"extent: consistent loops cover unbroken stretches of {cover[0]:.0f} m / {cover[1]:.0f} m "
-                  f"of travel < merge_min_overlap_m {config.merge_min_overlap_m:g}")
+                  f"of travel < merge_min_overlap_m {config.merge.min_overlap_m:g}")
         return Verdict(False, reason, n_candidates, loops, n_consistent, cover, transform)
     reason = (f"accepted: {n_consistent} of {n_candidates} candidate loops consistent, along unbroken "
               f"stretches of {cover[0]:.0f} m / {cover[1]:.0f} m of travel")

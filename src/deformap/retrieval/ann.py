@@ -87,18 +87,18 @@ def rerank_l2(faiss: Any, query: NDArray[np.float32], reference: NDArray[np.floa
 
 def _faiss_index(faiss: Any, features: NDArray[np.float32], config: Config) -> Any:
     dim = features.shape[1]
-    if config.ann_index == "flat":
+    if config.retrieval.ann.index == "flat":
         index = faiss.IndexFlatL2(dim)
-    elif config.ann_index == "hnsw":
-        index = faiss.IndexHNSWFlat(dim, config.ann_hnsw_m)
-        index.hnsw.efConstruction = config.ann_hnsw_ef_construction
-        index.hnsw.efSearch = config.ann_hnsw_ef_search
+    elif config.retrieval.ann.index == "hnsw":
+        index = faiss.IndexHNSWFlat(dim, config.retrieval.ann.hnsw_m)
+        index.hnsw.efConstruction = config.retrieval.ann.hnsw_ef_construction
+        index.hnsw.efSearch = config.retrieval.ann.hnsw_ef_search
     else:  # "ivf" (the config validates the name)
-        lists = max(1, min(config.ann_ivf_lists, features.shape[0] // 39))  # faiss wants >= 39 points per cell
+        lists = max(1, min(config.retrieval.ann.ivf_lists, features.shape[0] // 39))  # faiss wants >= 39 points per cell
         index = faiss.IndexIVFFlat(faiss.IndexFlatL2(dim), dim, lists)
         index.cp.seed = 0  # deterministic k-means
         index.train(features)
-        index.nprobe = min(config.ann_ivf_probe, lists)
+        index.nprobe = min(config.retrieval.ann.ivf_probe, lists)
     index.add(features)
     return index
 
@@ -142,7 +142,7 @@ class AnnIndex:
         start = time.perf_counter()
         query = as_descriptors(query_descriptors, query_name, "query")
         check_pair(query, self.descriptors, query_name, self.name)
-        k = min(self.config.ann_candidates, self.size)
+        k = min(self.config.retrieval.ann.candidates, self.size)
         _, found = self.faiss_index.search(augmented(self.pca, query, residual=False), k)
         if found.min() >= 0:  # k candidates for every query (always so with "flat"): one sort per row
             result = assemble_rows(found, rerank_l2(import_faiss(), query, self.descriptors, found), self.config)
@@ -164,7 +164,7 @@ def build_ann_index(reference_descriptors: ArrayLike, config: Config, name: str 
     start = time.perf_counter()
     ref = as_descriptors(reference_descriptors, name, "reference")
     check_pca_inputs(ref, name, config)
-    pca = fit_subspace(ref, config.pca_dim, power_iterations=config.pca_power_iterations)
+    pca = fit_subspace(ref, config.retrieval.pca_dim, power_iterations=config.retrieval.pca_power_iterations)
     index = _faiss_index(faiss, augmented(pca, ref, residual=True), config)
     return AnnIndex(name=name, config=config, descriptors=ref, pca=pca, faiss_index=index,
                     seconds_fit=time.perf_counter() - start)

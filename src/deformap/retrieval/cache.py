@@ -58,10 +58,10 @@ class IndexCache:
 
     def index(self, reference_descriptors: ArrayLike, config: Config, name: str = "reference",
               front_end: str | None = None) -> FittedIndex:
-        """The index of ``front_end`` (default ``config.retrieval``) on these reference descriptors:
+        """The index of ``front_end`` (default ``config.retrieval.front_end``) on these reference descriptors:
         fitted now, or the one fitted earlier for equal descriptors and config (its
         ``seconds_fit`` is that build's; ``name`` is this map's)."""
-        fe = config.retrieval if front_end is None else front_end
+        fe = config.retrieval.front_end if front_end is None else front_end
         spec = get_front_end(fe)  # ConfigError for an unknown name, before any hashing
         key = (fe, json.dumps(config.to_dict(), sort_keys=True, default=str), descriptor_digest(reference_descriptors))
         with self._lock:

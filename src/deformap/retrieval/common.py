@@ -49,19 +49,19 @@ def check_pair(query: NDArray[np.float32], reference: NDArray[np.float32], query
 def check_pca_inputs(reference: NDArray[np.float32], reference_name: str, config: Config) -> None:
     """A PCA of ``pca_dim`` directions needs that many reference images and dimensions."""
     n, d = reference.shape
-    if n < config.pca_dim:
+    if n < config.retrieval.pca_dim:
         raise RetrievalError(
-            f"reference map '{reference_name}' has {n} images, fewer than pca_dim={config.pca_dim} "
+            f"reference map '{reference_name}' has {n} images, fewer than pca_dim={config.retrieval.pca_dim} "
             f"(the PCA is fitted on the reference images; lower pca_dim or use retrieval 'exact')"
         )
-    if d < config.pca_dim:
+    if d < config.retrieval.pca_dim:
         raise RetrievalError(
-            f"reference map '{reference_name}' has {d}-d descriptors, fewer than pca_dim={config.pca_dim} "
+            f"reference map '{reference_name}' has {d}-d descriptors, fewer than pca_dim={config.retrieval.pca_dim} "
             f"(lower pca_dim to at most {d})"
         )
-    if config.code_bits > config.pca_dim:
+    if config.retrieval.code_bits > config.retrieval.pca_dim:
         raise RetrievalError(
-            f"code_bits={config.code_bits} exceeds pca_dim={config.pca_dim}: each bit is one PCA coordinate"
+            f"code_bits={config.retrieval.code_bits} exceeds pca_dim={config.retrieval.pca_dim}: each bit is one PCA coordinate"
         )
 
 
@@ -72,7 +72,7 @@ def assemble(query: NDArray[np.int64], reference: NDArray[np.int64], distance: N
 
     ``candidates_compared`` defaults to the number of scored pairs.
     """
-    keep = nearest_per_query(query, reference, distance, config.per_query)
+    keep = nearest_per_query(query, reference, distance, config.retrieval.per_query)
     return _result(query[keep], reference[keep], distance[keep], queries, config, buckets_probed, buckets_dropped,
                    int(query.size if candidates_compared is None else candidates_compared))
 
@@ -83,7 +83,7 @@ def assemble_rows(reference: NDArray[np.int64], distance: NDArray[np.float64], c
     and distances, row i for query image i (:func:`deformap.retrieval.select.nearest_per_row`;
     the same result as :func:`assemble` on the flattened rows). ``candidates_compared`` defaults
     to Q x k."""
-    query, ref, dist = nearest_per_row(reference, distance, config.per_query)
+    query, ref, dist = nearest_per_row(reference, distance, config.retrieval.per_query)
     return _result(query, ref, dist, distance.shape[0], config, 0, 0,
                    int(distance.size if candidates_compared is None else candidates_compared))
 
@@ -93,7 +93,7 @@ def _result(query: NDArray[np.int64], reference: NDArray[np.int64], distance: ND
     """The result from C's pairs, already in the order of C."""
     pairs = np.column_stack([query, reference]).astype(np.int64).reshape(-1, 2)
     distances = distance.astype(np.float64)
-    k = min(config.seeds, pairs.shape[0])
+    k = min(config.retrieval.seeds, pairs.shape[0])
     return RetrievalResult(
         pairs=pairs,
         distances=distances,

@@ -57,7 +57,7 @@ class ExactIndex:
         start = time.perf_counter()
         query = as_descriptors(query_descriptors, query_name, "query")
         check_pair(query, self.descriptors, query_name, self.name)
-        qi, ri = self.prepared.nearest(query, self.config.per_query)  # the same number of candidates per query
+        qi, ri = self.prepared.nearest(query, self.config.retrieval.per_query)  # the same number of candidates per query
         distance = pair_l2(query, self.descriptors, qi, ri)
         shape = (query.shape[0], ri.size // query.shape[0])
         result = assemble_rows(ri.reshape(shape), distance.reshape(shape), self.config,

@@ -21,18 +21,18 @@ __all__ = ["ReferenceIndex", "brute_force_search", "build_index", "retrieve", "r
 
 
 def _front_end(config: Config, brute_force: bool | None) -> str:
-    return "exact" if brute_force else config.retrieval
+    return "exact" if brute_force else config.retrieval.front_end
 
 
 def build_index(reference_descriptors: ArrayLike, config: Config, name: str = "reference",
                 front_end: str | None = None) -> FittedIndex:
-    """Fit the index of ``front_end`` (default ``config.retrieval``) on (R, D) reference descriptors.
+    """Fit the index of ``front_end`` (default ``config.retrieval.front_end``) on (R, D) reference descriptors.
 
     Build it once per reference map and call ``.search(query_descriptors, query_name)`` for each
     query map. Raises :class:`RetrievalError` for inputs the front-end cannot index (e.g. fewer
     reference images than ``pca_dim`` for the PCA-based ones) and ConfigError for an unknown name.
     """
-    spec = get_front_end(config.retrieval if front_end is None else front_end)
+    spec = get_front_end(config.retrieval.front_end if front_end is None else front_end)
     return spec.build(reference_descriptors, config, name)
 
 
@@ -63,7 +63,7 @@ def retrieve(query: Map, reference: Map, config: Config, brute_force: bool | Non
         config: ``retrieval`` names the front-end; ``pca_dim``, ``code_bits``, ``hamming_radius``,
             ``bucket_cap``, ``per_query``, ``seeds`` and the front-end's own fields.
         brute_force: True forces the ``exact`` front-end; None or False (the default) takes
-            ``config.retrieval``.
+            ``config.retrieval.front_end``.
 
     Raises:
         RetrievalError: descriptor dimensions differ, a map is empty, or the front-end cannot

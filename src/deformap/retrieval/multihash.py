@@ -90,7 +90,7 @@ class MultiHashIndex:
 
     def codes(self, projected: NDArray[np.float32]) -> NDArray[np.int64]:
         """(T, N) int64 codes of (N, pca_dim) PCA features."""
-        weights = np.left_shift(np.int64(1), np.arange(self.config.code_bits, dtype=np.int64))
+        weights = np.left_shift(np.int64(1), np.arange(self.config.retrieval.code_bits, dtype=np.int64))
         bits = table_features(projected, self.directions) > self.thresholds[:, None, :]
         return bits.astype(np.int64) @ weights
 
@@ -103,7 +103,7 @@ class MultiHashIndex:
         codes = self.codes(self.pca.transform(query))
         keys, probed, dropped = [], 0, 0
         for table, table_codes in zip(self.tables, codes):  # a few tables, each probed in one batch
-            found = table.probe(table_codes, cfg.multihash_radius, cfg.bucket_cap)
+            found = table.probe(table_codes, cfg.retrieval.multihash.radius, cfg.retrieval.bucket_cap)
             keys.append(found.query * self.size + found.reference)
             probed += found.buckets_probed
             dropped += found.buckets_dropped
@@ -122,13 +122,13 @@ def build_multihash_index(reference_descriptors: ArrayLike, config: Config, name
     start = time.perf_counter()
     ref = as_descriptors(reference_descriptors, name, "reference")
     check_pca_inputs(ref, name, config)
-    pca = fit_subspace(ref, config.pca_dim, power_iterations=config.pca_power_iterations)
+    pca = fit_subspace(ref, config.retrieval.pca_dim, power_iterations=config.retrieval.pca_power_iterations)
     projected = pca.transform(ref)
-    directions = table_directions(config.pca_dim, config.code_bits, config.multihash_tables, config.multihash_seed)
+    directions = table_directions(config.retrieval.pca_dim, config.retrieval.code_bits, config.retrieval.multihash.tables, config.retrieval.multihash.seed)
     directions.setflags(write=False)
     thresholds = np.stack([median_split(f) for f in table_features(projected, directions)])
     thresholds.setflags(write=False)
     index = MultiHashIndex(name=name, config=config, descriptors=ref, pca=pca, directions=directions,
                            thresholds=thresholds, tables=())
-    tables = tuple(HashTable.build(c, config.code_bits) for c in index.codes(projected))
+    tables = tuple(HashTable.build(c, config.retrieval.code_bits) for c in index.codes(projected))
     return dataclasses.replace(index, tables=tables, seconds_fit=time.perf_counter() - start)

@@ -70,7 +70,7 @@ class ReferenceIndex:
         query = as_descriptors(query_descriptors, query_name, "query")
         check_pair(query, self.descriptors, query_name, self.name)
         cfg = self.config
-        candidates = self.table.probe(self.projection.encode(query), cfg.hamming_radius, cfg.bucket_cap)
+        candidates = self.table.probe(self.projection.encode(query), cfg.retrieval.hamming_radius, cfg.retrieval.bucket_cap)
         distance = pair_l2(query, self.descriptors, candidates.query, candidates.reference)
         result = assemble(candidates.query, candidates.reference, distance, query.shape[0], cfg,
                           candidates.buckets_probed, candidates.buckets_dropped)
@@ -80,9 +80,9 @@ class ReferenceIndex:
 
 def fit_codes(reference: NDArray[np.float32], config: Config) -> tuple[BinaryProjection, NDArray[np.int64]]:
     """The paper's ``code_bits``-bit projection fitted on (R, D) reference descriptors, and their codes."""
-    pca = fit_pca(reference, config.code_bits)
+    pca = fit_pca(reference, config.retrieval.code_bits)
     projected = pca.transform(reference)
-    projection = fit_binary_projection(pca, projected, config.code_bits)
+    projection = fit_binary_projection(pca, projected, config.retrieval.code_bits)
     codes = projection.encode_projected(projected)
     codes.setflags(write=False)
     return projection, codes
@@ -100,6 +100,6 @@ def build_paper_index(reference_descriptors: ArrayLike, config: Config, name: st
     ref = as_descriptors(reference_descriptors, name, "reference")
     check_pca_inputs(ref, name, config)
     projection, codes = fit_codes(ref, config)
-    table = HashTable.build(codes, config.code_bits)
+    table = HashTable.build(codes, config.retrieval.code_bits)
     return ReferenceIndex(name=name, config=config, descriptors=ref, projection=projection, codes=codes,
                           table=table, seconds_fit=time.perf_counter() - start)

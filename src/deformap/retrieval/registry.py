@@ -75,7 +75,7 @@ def get_front_end(name: str) -> FrontEndSpec:
         return _REGISTRY[name]
     except KeyError:
         raise ConfigError(
-            f"config field 'retrieval': unknown front-end {name!r}; choose one of {', '.join(_REGISTRY)}"
+            f"config field 'retrieval.front_end': unknown front-end {name!r}; choose one of {', '.join(_REGISTRY)}"
         ) from None
 
 

@@ -19,7 +19,7 @@ class RetrievalResult:
         distances: (n,) float64 distance of each pair: the L2 distance between the full descriptors,
             except for the ``sequence`` front-end, whose distance is the mean L2 over the best
             matching window of neighbours (docs/retrieval.md).
-        seeds: (k, 2) int64, the k = min(config.seeds, n) pairs of C with the smallest L2, best first.
+        seeds: (k, 2) int64, the k = min(config.retrieval.seeds, n) pairs of C with the smallest L2, best first.
         seed_distances: (k,) float64 their L2 distances.
         queries: number of query images.
         queries_with_candidates: query images with at least one pair in C.

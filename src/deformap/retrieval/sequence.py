@@ -96,13 +96,13 @@ def rank_matrix(distance: ArrayLike, config: Config) -> tuple[NDArray[np.int64],
     reference, score) arrays for :func:`deformap.retrieval.common.assemble`."""
     values = np.ascontiguousarray(distance, dtype=np.float32)
     n_q, n_r = values.shape
-    if config.sequence_normalise:
+    if config.retrieval.sequence.normalise:
         values = normalise_rows(values)
         mean, spread = column_statistics(values, values, normalise_rows, n_q)
         values = (values - mean) / spread
-    neutral = 0.0 if config.sequence_normalise else float(values.mean(dtype=np.float64))
-    scores = sequence_scores(values, 0, n_q, config.sequence_window, neutral)
-    keep = min(n_r, 2 * config.per_query)
+    neutral = 0.0 if config.retrieval.sequence.normalise else float(values.mean(dtype=np.float64))
+    scores = sequence_scores(values, 0, n_q, config.retrieval.sequence.window, neutral)
+    keep = min(n_r, 2 * config.retrieval.per_query)
     top = _top_per_row(scores, keep)
     qi = np.repeat(np.arange(n_q, dtype=np.int64), keep)
     return qi, top.reshape(-1), np.take_along_axis(scores, top, axis=1).reshape(-1).astype(np.float64)
@@ -153,27 +153,27 @@ class SequenceIndex:
         sq = np.einsum("ij,ij->i", centred_query, centred_query)[:, None] + self.squared_norms[None, :]
         sq -= 2.0 * (centred_query @ self.centred.T)
         distance = np.sqrt(np.maximum(sq, 0.0, out=sq), out=sq)
-        return normalise_rows(distance) if self.config.sequence_normalise else distance
+        return normalise_rows(distance) if self.config.retrieval.sequence.normalise else distance
 
     def search(self, query_descriptors: ArrayLike, query_name: str = "query") -> RetrievalResult:
         """Sequence-scored pairs of (Q, D) query descriptors (rows in travel order)."""
         start = time.perf_counter()
         query = as_descriptors(query_descriptors, query_name, "query")
         check_pair(query, self.descriptors, query_name, self.name)
-        n_q, n_r, w = query.shape[0], self.size, self.config.sequence_window
-        keep = min(n_r, 2 * self.config.per_query)
+        n_q, n_r, w = query.shape[0], self.size, self.config.retrieval.sequence.window
+        keep = min(n_r, 2 * self.config.retrieval.per_query)
         block = max(1, _BLOCK_VALUES // n_r - 2 * w)
         centred = query - self.mean
         whole = self._distances(centred) if n_q <= block else None  # one block: compute once
         columns = column_statistics(whole, centred, self._distances, block)
-        neutral = 0.0 if self.config.sequence_normalise else float(columns[0].mean(dtype=np.float64))
+        neutral = 0.0 if self.config.retrieval.sequence.normalise else float(columns[0].mean(dtype=np.float64))
         picked = np.empty((n_q, keep), dtype=np.int64)
         picked_scores = np.empty((n_q, keep), dtype=np.float32)
         for first in range(0, n_q, block):  # blocks of query rows bound the matrix's memory
             rows = min(block, n_q - first)
             lo, hi = max(first - w, 0), min(first + rows + w, n_q)
             values = whole[lo:hi] if whole is not None else self._distances(centred[lo:hi])
-            if self.config.sequence_normalise:
+            if self.config.retrieval.sequence.normalise:
                 values = (values - columns[0]) / columns[1]
             scores = sequence_scores(values, first, rows, w, neutral)
             top = _top_per_row(scores, keep)

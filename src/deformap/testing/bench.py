@@ -13,7 +13,7 @@ from numpy.typing import ArrayLike, NDArray
 from deformap import se2
 from deformap.config import Config
 
-CIRCUIT_CONFIG = Config(pca_dim=16, code_bits=8, seeds=3, keep=2, iterations=2, pcm_cliques=3, pcm_clique_budget=500,
+CIRCUIT_CONFIG = Config().replace(pca_dim=16, code_bits=8, seeds=3, keep=2, iterations=2, pcm_cliques=3, pcm_clique_budget=500,
                         gnc_max_candidates=200)
 """A small, fast config for benchmark tests on circuits: few PCA dimensions, seeds and rounds."""
 

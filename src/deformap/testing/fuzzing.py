@@ -83,12 +83,12 @@ def valid_examples(folder: Path) -> dict[str, bytes]:
     folder.mkdir(parents=True, exist_ok=True)
     rp = road_pair(40.0, shape="l", query_range=(0.2, 0.9), descriptor_noise=0.2, seed=3, descriptor_dim=8)
     write_map(folder / "map.npz", rp.query)
-    config = Config(seeds=2, keep=1, iterations=1)
+    config = Config().replace(seeds=2, keep=1, iterations=1)
     ranked = methods.get_method("multiple").function(rp.query, rp.reference, brute_force(rp.query, rp.reference), config)
     write_json(folder / "match.json", match_payload(ranked, config, keep_poses=2))
     names = tuple(f"img{i:03d}.png" for i in range(len(rp.query)))
     write_descriptors(folder / "descriptors.npz", DescriptorSet(rp.query.descriptors, names, {"kind": "test"}))
-    (folder / "config.json").write_text(json.dumps(Config(seeds=3, match_radius_m=8.0).to_dict()))
+    (folder / "config.json").write_text(json.dumps(Config().replace(seeds=3, match_radius_m=8.0).to_dict()))
     return {kind: (folder / f"{kind}{'.json' if kind in ('match', 'config') else '.npz'}").read_bytes()
             for kind in KINDS}
 
