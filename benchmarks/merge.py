@@ -86,7 +86,7 @@ def ground_truth_loops(a, b, loop_travel_m: float) -> np.ndarray:
     (its revisits: the nearest pose of a session to its own pose is that pose)."""
     from scipy.spatial import cKDTree
 
-    from deformap import se2
+    from deformap.geometry import se2
 
     picks = np.arange(0, len(a), CEILING_STEP)
     ta, tb = se2.travel_distance(a.ground_truth), se2.travel_distance(b.ground_truth)
@@ -109,7 +109,7 @@ def ceiling_ate(maps: list[Path], config=None) -> dict[str, float]:
     What the joint graph with the identity loop model can reach on this world when matching is
     perfect: the parts of a session that no same-direction pass of any session (itself included)
     comes near are corrected by nothing."""
-    from deformap import se2
+    from deformap.geometry import se2
     from deformap.config import Config
     from deformap.io.map import read_map
     from deformap.multisession.align import merged_ate_m

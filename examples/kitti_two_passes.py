@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from deformap import se2
+from deformap.geometry import se2
 from deformap.config import Config
 from deformap.experiment.build import simulated_appearance
 from deformap.io.descriptors import DescriptorSet, write_descriptors

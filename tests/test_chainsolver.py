@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from deformap import lie2, se2
+from deformap.geometry import lie2, se2
 from deformap.chainsolver import ChainSolver, ChainValues
 from deformap.config import Config
 from deformap.maps import Map
@@ -195,16 +195,16 @@ def test_gtsam_solver_selectable_and_config_checked() -> None:
     assert not lm.use_chain  # Levenberg-Marquardt stays gtsam's
     from deformap.errors import ConfigError
 
-    with pytest.raises(ConfigError, match="'solver'"):
+    with pytest.raises(ConfigError, match="'solver.kind'"):
         Config().replace(solver="ceres")
-    with pytest.raises(ConfigError, match="'solver_handover'"):
+    with pytest.raises(ConfigError, match="'solver.handover'"):
         Config().replace(solver_handover=("always",))
     assert Config.from_dict(Config().to_dict()) == Config()
 
 
 def test_large_reduced_system_takes_the_sparse_path(monkeypatch) -> None:
     """Many loops (a method that adds hundreds) solve through the sparse path to gtsam's optimum."""
-    import deformap.chainsolver as cs
+    import deformap.chainsolver.reduced as cs
 
     query, reference, constraints = _task(21, 20)
     monkeypatch.setattr(cs, "DENSE_MAX_UNKNOWNS", 30)  # 20 loops: 3·(2·20 - 1) = 117 unknowns
@@ -221,7 +221,7 @@ def test_large_reduced_system_takes_the_sparse_path(monkeypatch) -> None:
 def test_banded_solve_equals_the_sparse_lu(monkeypatch) -> None:
     """The banded Cholesky of a large reduced system (after its reverse Cuthill-McKee ordering)
     gives the general sparse LU's steps: the same iterations and optimum."""
-    import deformap.chainsolver as cs
+    import deformap.chainsolver.reduced as cs
 
     query, reference, constraints = _task(21, 20)
     monkeypatch.setattr(cs, "DENSE_MAX_UNKNOWNS", 30)
@@ -229,7 +229,7 @@ def test_banded_solve_equals_the_sparse_lu(monkeypatch) -> None:
                         query.poses)
     graph = MergedPoseGraph(query, reference, Config())
     initial = graph.values_from_poses(start, reference.poses)
-    plan = cs._Plan(constraints, graph.chain.query, graph.chain.reference, graph.chain.loop_info,
+    plan = cs.Plan(constraints, graph.chain.query, graph.chain.reference, graph.chain.loop_info,
                     graph.chain.loop_cov, graph.chain.loop_diagonal)
     assert plan.dim > 30 and plan.band is not None  # the band path is taken
     banded = graph.chain.solve(constraints, initial)
@@ -242,11 +242,11 @@ def test_banded_solve_equals_the_sparse_lu(monkeypatch) -> None:
 
 
 def test_symmetric_inverse_matches_numpy() -> None:
-    import deformap.chainsolver as cs
+    import deformap.chainsolver.reduced as cs
 
     rng = np.random.default_rng(4)
     a = rng.normal(size=(50, 3, 3))
     m = a @ a.transpose(0, 2, 1) + 0.1 * np.eye(3)
-    assert np.allclose(cs._inverse_sym3(m), np.linalg.inv(m), rtol=1e-9, atol=1e-12)
+    assert np.allclose(cs.inverse_sym3(m), np.linalg.inv(m), rtol=1e-9, atol=1e-12)
     m[3] = 0.0
-    assert cs._inverse_sym3(m) is None
+    assert cs.inverse_sym3(m) is None

@@ -8,10 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from deformap import methods, se2
+from deformap import methods
+from deformap.geometry import se2
 from deformap.cli.app import main
 from deformap.config import Config
-from deformap.importer import compound_odometry
+from deformap.io.importer import compound_odometry
 from deformap.io import csv as csv_format
 from deformap.io import g2o, kitti, tum
 from deformap.io.descriptors import DescriptorSet, write_descriptors

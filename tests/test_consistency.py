@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from deformap import consistency, se2
+from deformap import consistency
+from deformap.geometry import se2
 from deformap.config import Config
 from deformap.errors import ConfigError
 from deformap.maps import Map
@@ -166,7 +167,7 @@ def test_chain_uses_the_odometry_not_the_pose_field() -> None:
 def test_threshold_and_bad_arguments() -> None:
     assert consistency.threshold(Config()) == pytest.approx(11.3449, abs=1e-4)
     assert consistency.threshold(Config().replace(pcm_probability=0.95)) == pytest.approx(7.8147, abs=1e-4)
-    with pytest.raises(ConfigError, match="pcm_probability"):
+    with pytest.raises(ConfigError, match="pcm.probability"):
         Config().replace(pcm_probability=1.0)
     road = _road(10)
     with pytest.raises(ValueError, match="out of range"):

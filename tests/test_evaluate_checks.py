@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 
-from deformap import se2
+from deformap.geometry import se2
 from deformap.cli.app import main
 from deformap.config import Config
 from deformap.fingerprint import map_content_hash, map_fingerprint

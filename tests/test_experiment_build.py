@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from deformap import se2
+from deformap.geometry import se2
 from deformap.experiment import build as build_mod
 from deformap.experiment.build import BuildParams, build_benchmark, build_tasks, plan_pairs
 from deformap.experiment.sessions import Session

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from deformap import se2
+from deformap.geometry import se2
 from deformap.experiment.nordland import (
     DATA_FILE,
     END_FRAME,

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from deformap import scoring, se2
+from deformap import scoring
+from deformap.geometry import se2
 from deformap.config import Config
 from deformap.hypotheses import child, next_constraint, rigid_seed
 from deformap.posegraph import MergedPoseGraph

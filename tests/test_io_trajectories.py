@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from deformap import se2
+from deformap.geometry import se2
 from deformap.errors import InputError, TrajectoryFileError
 from deformap.io import csv as csv_format
 from deformap.io import g2o, kitti, tum

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from deformap import se2
+from deformap.geometry import se2
 from deformap.errors import MapValidationError
 from deformap.maps import Map
 from deformap.odometry import OdometryNoise

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from deformap import se2
+from deformap.geometry import se2
 from deformap.config import Config
 from deformap.maps import Map
 from deformap.multisession.joint import Link, solve_joint

@@ -15,9 +15,9 @@ from deformap.hypotheses import pair_codes
 from deformap.methods import get_method, method_names
 from deformap.methods.robust import robust
 from deformap.loopmodel import LoopModel
-from deformap.methods.robust_loops import DescriptorDistances, gate, guided_pairs
-from deformap.methods.robust_rank import outweighed, plausible, violated
-from deformap.methods.robust_support import SupportTests, greedy_clique, seed_support, spectral_order
+from deformap.methods.robust.loops import DescriptorDistances, gate, guided_pairs
+from deformap.methods.robust.rank import outweighed, plausible, violated
+from deformap.methods.robust.support import SupportTests, greedy_clique, seed_support, spectral_order
 from deformap.odometry import OdometryNoise
 from deformap.testing.correspondences import from_pairs
 from deformap.testing.maps import straight_road_map
@@ -288,7 +288,7 @@ def test_a_failed_re_solve_leaves_only_the_loops_the_last_solution_satisfies():
     # A stand-in graph: the first solve stops at the cap with an improved iterate in which the
     # true loops (k, k) close and (30, 37) is 7 m open; the re-solve after the gate fails. The
     # hypothesis keeps that iterate, without (30, 37).
-    from deformap.methods.robust import _State, _Task
+    from deformap.methods.robust.method import _State, _Task
 
     query, reference = _stretched_road_pair()
     loops = np.array([[k, k] for k in range(0, 60, 5)] + [[30, 37]], dtype=np.int64)

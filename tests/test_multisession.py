@@ -13,7 +13,7 @@ import gtsam
 import numpy as np
 import pytest
 
-from deformap import se2
+from deformap.geometry import se2
 from deformap.cli.app import main
 from deformap.config import Config
 from deformap.io.map import read_map as load_map

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from deformap import se2
+from deformap.geometry import se2
 from deformap.config import Config
 from deformap.posegraph import MergedPoseGraph
 from deformap.testing.roads import road_poses, scaled_copy

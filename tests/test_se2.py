@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from deformap import se2
+from deformap.geometry import se2
 
 coord = st.floats(-1e3, 1e3, allow_nan=False, allow_infinity=False)
 angle = st.floats(-10.0, 10.0, allow_nan=False, allow_infinity=False)

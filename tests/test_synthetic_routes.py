@@ -7,7 +7,7 @@ import pytest
 from scipy.spatial import cKDTree
 
 from deformap.errors import ConfigError
-from deformap.se2 import wrap_angle
+from deformap.geometry.se2 import wrap_angle
 from deformap.synthetic.roads import Road, RoadNetwork, RoadParams, build_roads, resample_polyline
 from deformap.synthetic.routes import RouteParams, build_routes, shared_streets, trace
 

@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from deformap import se2
+from deformap.geometry import se2
 from deformap.cli.app import main
 from deformap.errors import ConfigError
 from deformap.io.map import read_map

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from deformap import se2
+from deformap.geometry import se2
 from deformap.trajectory_error import align_se2, merged_map_error, single_map_error
 
 

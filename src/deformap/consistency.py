@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from deformap import se2
+from deformap.geometry import se2
 from deformap.config import Config
 from deformap.loopmodel import chi2_bound
 from deformap.maps import Map

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from deformap import se2
+from deformap.geometry import se2
 from deformap.config import Config
 from deformap.experiment.runner import InlineExecutor, TaskInput, run_tasks
 from deformap.experiment.summary import method_means

@@ -16,7 +16,8 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from deformap import scoring, se2
+from deformap import scoring
+from deformap.geometry import se2
 from deformap.config import Config
 from deformap.kinds import Origin
 from deformap.maps import Map

@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.stats import chi2
 
-from deformap import se2
+from deformap.geometry import se2
 
 LOOP_DOF = 3
 """Degrees of freedom of an SE(2) loop residual."""

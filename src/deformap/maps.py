@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from deformap import se2
+from deformap.geometry import se2
 from deformap.errors import MapValidationError
 
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from deformap import se2
+from deformap.geometry import se2
 
 MIN_SIGMA_XY_M = 1e-3
 MIN_SIGMA_THETA_RAD = 1e-4

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from deformap import se2
+from deformap.geometry import se2
 
 FloatArray = NDArray[np.float64]
 ALIGNMENT = ("one SE(2) least-squares alignment (Horn/Umeyama, no scale) of the positions of the whole merged "

@@ -33,7 +33,7 @@ def register(group: click.Group) -> None:
         information from the match's config unless --config is given), readable by any g2o tool.
         """
         from deformap.errors import InputError
-        from deformap.exporter import export_hypothesis, pick_hypothesis
+        from deformap.io.exporter import export_hypothesis, pick_hypothesis
         from deformap.fingerprint import check_recorded_map
         from deformap.io.match import read_match
         from deformap.io.poses import parse_plane

@@ -75,7 +75,7 @@ def register(group: click.Group) -> None:
         """
         from deformap.atomic import write_json
         from deformap.errors import InputError
-        from deformap.importer import ImageList, ImportRequest, import_map
+        from deformap.io.importer import ImageList, ImportRequest, import_map
         from deformap.io.descriptors import read_descriptors
         from deformap.io.map import write_map
         from deformap.io.poses import parse_plane

@@ -30,7 +30,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from deformap import scoring, se2
+from deformap import scoring
+from deformap.geometry import se2
 from deformap.assessment import ranked_qualities
 from deformap.config import Config
 from deformap.evaluation import evaluate_hypothesis, ground_truth_correspondences
@@ -40,7 +41,7 @@ from deformap.methods.registry import configured_front_end
 from deformap.posegraph import MergedPoseGraph
 
 if TYPE_CHECKING:
-    from deformap.experiment.runner import JudgedTask
+    from deformap.experiment.judged import JudgedTask
 
 MIN_TRUE_PAIRS = 5
 """Fewer true pairs of C than this: retrieval left too little to match on."""

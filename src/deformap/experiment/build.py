@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from deformap import se2
+from deformap.geometry import se2
 from deformap.atomic import write_json
 from deformap.experiment.sessions import Session, downsample_session
 from deformap.experiment.tasks import (

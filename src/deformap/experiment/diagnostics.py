@@ -1,6 +1,6 @@
 """Per-task diagnostics: extra facts about one judged task, computed by the task runner.
 
-A diagnostic is a function of the live :class:`~deformap.experiment.runner.JudgedTask` (its maps,
+A diagnostic is a function of the live :class:`~deformap.experiment.judged.JudgedTask` (its maps,
 each front-end's retrieval, each method's ranked hypotheses and their qualities) returning a
 JSON-ready value; it is registered once and its value lands in every task result under
 ``diagnostics[name]``::
@@ -18,7 +18,7 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from deformap.experiment.runner import JudgedTask
+    from deformap.experiment.judged import JudgedTask
 
 TaskDiagnostic = Callable[["JudgedTask"], Any]
 
@@ -62,6 +62,3 @@ def correspondence_precision(judged: JudgedTask) -> dict[str, float | None]:
                                          task.config.match_radius_m)
             for name, r in judged.retrievals.items()}
 
-
-# The diagnostics of where accuracy is lost (oracle, ceilings, loss attribution) register themselves.
-from deformap.experiment import accuracy  # noqa: E402,F401

@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.ndimage import median_filter
 
-from deformap import se2
+from deformap.geometry import se2
 from deformap.errors import InputError
 from deformap.io.nclt_gps import GpsLog
 

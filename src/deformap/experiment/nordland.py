@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from deformap import se2
+from deformap.geometry import se2
 from deformap.config import Config
 from deformap.errors import InputError
 from deformap.kinds import Scenario

@@ -200,7 +200,7 @@ def write_report(bench_dir: str | Path, figures: bool = True) -> dict[str, Any]:
 def _ground_truth_view(bench: Path, result: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A task's ground truth as the gallery draws it: both maps' ground-truth poses seen from the
     reference's first pose (the frame the hypotheses are in) and the ground-truth correspondences."""
-    from deformap import se2
+    from deformap.geometry import se2
     from deformap.evaluation import ground_truth_correspondences
     from deformap.io.map import read_map
 

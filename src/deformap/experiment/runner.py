@@ -19,11 +19,9 @@ are named in the input and looked up in the worker's registry: a method register
 from __future__ import annotations
 
 import os
-import time
 from collections import Counter
-from collections.abc import Callable, Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -36,59 +34,15 @@ from deformap.maps import Map
 from deformap.matching import match
 from deformap.methods import RankedHypotheses
 from deformap.methods.registry import configured_front_end
+from deformap.experiment import accuracy  # noqa: F401  (registers the diagnostics of where accuracy is lost)
+from deformap.experiment.diagnostics import compute_diagnostics
+from deformap.experiment.judged import JudgedTask, TaskInput
 from deformap.retrieval import RetrievalResult, ground_truth_precision
 from deformap.retrieval.cache import IndexCache
 from deformap.threads import threads_per_worker
 
 GALLERY_DECIMALS = 2
 """Merged poses of a method's top hypothesis are kept to the centimetre (they are drawn, not reused)."""
-
-
-@dataclass(frozen=True)
-class TaskInput:
-    """Everything one task needs, self-contained and picklable.
-
-    Attributes:
-        id: the task's id (its result file is named after it).
-        query, reference: the two maps; both need ground truth.
-        config: the parameters (``top_x``, ``match_radius_m``, retrieval and method settings).
-        methods: names of registered methods, in the order their results are listed.
-        record: the task's description, echoed as the result's ``task`` (JSON-ready).
-        seed: the seed the task was built with (recorded, not used).
-    """
-
-    id: str
-    query: Map
-    reference: Map
-    config: Config
-    methods: tuple[str, ...]
-    record: Mapping[str, Any] = field(default_factory=dict)
-    seed: int | None = None
-
-
-@dataclass(frozen=True)
-class JudgedTask:
-    """A task's live outcome, before it is written as JSON: what diagnostics read.
-
-    Attributes:
-        input: the task.
-        retrievals: retrieval result per front-end name, in the order they were run.
-        retrieval_seconds: seconds per front-end (its search, plus its index fit unless a task
-            before reused the reference map's index).
-        ranked: each method's ranked hypotheses.
-        method_seconds: each method's seconds (its retrieval not included).
-        qualities: each method's top ``max(config.top_x)`` hypotheses judged against ground truth.
-        method_cpu_seconds: each method's process CPU seconds (one core; retrieval not included),
-            which a loaded machine inflates far less than wall time.
-    """
-
-    input: TaskInput
-    retrievals: dict[str, RetrievalResult]
-    retrieval_seconds: dict[str, float]
-    ranked: dict[str, RankedHypotheses]
-    method_seconds: dict[str, float]
-    qualities: dict[str, list[Quality]]
-    method_cpu_seconds: dict[str, float] = field(default_factory=dict)
 
 
 INDEX_CACHE = IndexCache(capacity=4)
@@ -163,8 +117,6 @@ def judge(task: TaskInput) -> JudgedTask:
 
 def task_record(judged: JudgedTask) -> dict[str, Any]:
     """A judged task as its JSON-ready result (see :func:`judge_task`)."""
-    from deformap.experiment.diagnostics import compute_diagnostics
-
     task, config = judged.input, judged.input.config
     front_ends = {name: _retrieval_summary(task.query, task.reference, r, judged.retrieval_seconds[name], config)
                   for name, r in judged.retrievals.items()}

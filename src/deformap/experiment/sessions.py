@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from deformap import se2
+from deformap.geometry import se2
 from deformap.experiment.tasks import downsample_by_distance
 from deformap.errors import InputError
 from deformap.io.nclt import PlanarTrack

@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-from deformap import se2
+from deformap.geometry import se2
 
 IntArray = NDArray[np.int64]
 FloatArray = NDArray[np.float64]

@@ -14,7 +14,7 @@ import re
 
 import numpy as np
 
-from deformap import se2
+from deformap.geometry import se2
 from deformap.errors import TrajectoryFileError
 from deformap.io import csv as csv_format
 from deformap.io import g2o, kitti, tum

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from deformap import se2
+from deformap.geometry import se2
 from deformap.trajectory_error import align_se2, single_map_error
 
 

@@ -34,7 +34,7 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
-from deformap import se2
+from deformap.geometry import se2
 from deformap.config import Config
 from deformap.maps import Map
 from deformap.loopmodel import INLIER_WEIGHT

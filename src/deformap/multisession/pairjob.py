@@ -17,7 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from deformap import scoring, se2
+from deformap import scoring
+from deformap.geometry import se2
 from deformap.atomic import write_json
 from deformap.config import Config
 from deformap.maps import Map

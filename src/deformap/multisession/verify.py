@@ -37,7 +37,8 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
-from deformap import scoring, se2
+from deformap import scoring
+from deformap.geometry import se2
 from deformap.config import Config
 from deformap.maps import Map
 from deformap.posegraph import MergedPoseGraph

@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from deformap.errors import ConfigError
-from deformap.se2 import wrap_angle
+from deformap.geometry.se2 import wrap_angle
 from deformap.synthetic.roads import RoadNetwork, resample_polyline
 
 SESSIONS = ("01", "03", "08", "11")

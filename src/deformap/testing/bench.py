@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from deformap import se2
+from deformap.geometry import se2
 from deformap.config import Config
 
 CIRCUIT_CONFIG = Config().replace(pca_dim=16, code_bits=8, seeds=3, keep=2, iterations=2, pcm_cliques=3, pcm_clique_budget=500,

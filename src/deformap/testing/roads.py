@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from deformap import se2
+from deformap.geometry import se2
 from deformap.maps import Map
 from deformap.odometry import OdometryNoise, exact_odometry, simulate_odometry
 

@@ -5,7 +5,7 @@ SLAM using further correspondences as loops) and replaces what makes the paper's
 rank false hypotheses first: its constraint choice (the nearest unexplained pair, true or false)
 and its score (pairs of C within D, which bending onto a false loop raises). For each seed:
 
-1. **Support** (``robust_consistency``, :mod:`deformap.methods.robust_support`): the pairs of C
+1. **Support** (``robust_consistency``, :mod:`deformap.methods.robust.support`): the pairs of C
    pairwise consistent with the seed and with each other under both maps' odometry (the PCM cycle
    test, :mod:`deformap.consistency`), a large clique found by a spectral relaxation restricted
    to the seed's neighbourhood (``robust_neighbourhood_cap`` pairs, the best by retrieval
@@ -14,7 +14,7 @@ and its score (pairs of C within D, which bending onto a false loop raises). For
 2. **Solve** the merged pose graph from the seed's rigid alignment with those loops (a solve
    stopped by ``robust_max_iterations`` keeps its last iterate if that lowered the error:
    ``robust_accept_capped``), then the
-   **residual gate** (``robust_residual_gate``, :mod:`deformap.methods.robust_loops`): loops the
+   **residual gate** (``robust_residual_gate``, :mod:`deformap.methods.robust.loops`): loops the
    solution cannot satisfy within the chi-square bound are dropped and the graph solved again.
 3. **Guided augmentation** (``robust_augment_rounds``): pairs of poses that the aligned
    hypothesis puts near each other and whose descriptors are close (beyond C) are added as loops,
@@ -24,7 +24,7 @@ and its score (pairs of C within D, which bending onto a false loop raises). For
    once (``robust_distinct``), and those far below the best are dropped
    (``robust_min_score_ratio``); a hypothesis that a better one outweighs on the loops where
    the two disagree is not a plausible alternative and is dropped (``robust_evidence_alpha``,
-   :mod:`deformap.methods.robust_rank`).
+   :mod:`deformap.methods.robust.rank`).
 
 The loop model of the test and the solves can be set apart from the paper's
 (``robust_loop_sigma_xy_m``, ``robust_loop_sigma_theta_rad``). Every ingredient is a config field
@@ -48,9 +48,9 @@ from deformap.hypotheses import CHILD, SEED, CorrespondenceSet, Hypothesis, pair
 from deformap.maps import Map
 from deformap.methods.registry import register_method
 from deformap.methods.result import RankedHypotheses
-from deformap.methods.robust_loops import DescriptorDistances, gate, guided_pairs
-from deformap.methods.robust_rank import plausible
-from deformap.methods.robust_support import SupportTests, seed_support
+from deformap.methods.robust.loops import DescriptorDistances, gate, guided_pairs
+from deformap.methods.robust.rank import plausible
+from deformap.methods.robust.support import SupportTests, seed_support
 from deformap.methods.run_state import CheckedCorrespondences
 from deformap.posegraph import MergedPoseGraph, SolveOutcome
 

@@ -23,7 +23,6 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-from deformap import se2
 from deformap.loopmodel import LoopModel
 from deformap.maps import Map
 
