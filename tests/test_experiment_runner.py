@@ -13,7 +13,8 @@ from deformap.config import Config
 from deformap import matching
 from deformap.experiment import runner
 from deformap.experiment.diagnostics import diagnostic_names, register_diagnostic, unregister_diagnostic
-from deformap.experiment.runner import InlineExecutor, TaskInput, judge_task, run_tasks
+from deformap.experiment.runner import TaskInput, judge_task, run_tasks
+from deformap.scheduling import InlineExecutor
 from deformap.experiment.summary import method_means
 from deformap.methods import method_names, naive, register_method, unregister_method
 from deformap.testing.roads import road_pair

@@ -22,7 +22,8 @@ import numpy as np
 
 from deformap.geometry import se2
 from deformap.config import Config
-from deformap.experiment.runner import InlineExecutor, TaskInput, run_tasks
+from deformap.experiment.runner import TaskInput, run_tasks
+from deformap.scheduling import InlineExecutor
 from deformap.experiment.summary import method_means
 from deformap.maps import Map
 from deformap.methods import method_names

@@ -1,8 +1,12 @@
-"""Executors for independent jobs: a local process pool or a Dask cluster, behind one function.
+"""The one executor factory for independent jobs (the benchmark's tasks, the merge's pairs): this
+process, a local process pool or a Dask cluster, and the life of the pool's workers.
 
-``open_executor(scheduler, workers)`` yields a :class:`concurrent.futures.Executor`:
+``open_executor(scheduler, workers, jobs)`` yields a :class:`concurrent.futures.Executor`
+(:func:`process_executor` makes the first two for a caller that owns the pool's lifetime):
 
-- ``"processes"``: a :class:`~concurrent.futures.ProcessPoolExecutor` of ``workers`` processes;
+- ``"processes"``: :class:`InlineExecutor` (this process, in order) for one worker or one job,
+  else a :class:`~concurrent.futures.ProcessPoolExecutor` of ``min(workers, jobs)`` processes,
+  each with its share of the BLAS threads (:func:`init_worker`);
 - ``"local"``: a ``dask.distributed.LocalCluster`` of ``workers`` single-threaded worker
   processes on this machine, and its client's executor (``Client.get_executor()``);
 - anything else is the address of a running Dask scheduler (``tcp://host:8786``), whose workers
@@ -11,20 +15,115 @@
 Dask is the optional ``dask`` extra. Without it ``"local"`` falls back to the process pool and
 says so through ``on_note``; an address without Dask is bad input. Jobs must be picklable
 functions of picklable arguments that write their own results (the callers' jobs do).
+
+Life of the pool's worker processes:
+
+- Ctrl-C is the parent's to handle: a worker ignores SIGINT, so an interrupt never starts the
+  worker's next queued task or races the parent's shutdown (the parent cancels the queue and
+  stops the running workers itself, :func:`stop_workers`).
+- A worker exits when its parent dies (SIGKILL of the main process included): a daemon thread
+  watches the parent pid and ends the process when it changes (the orphan is re-parented).
+- An exception raised in a worker reaches the parent as itself: deformap errors pickle with
+  their class and message (:class:`deformap.errors.DeformapError`); any other exception that
+  cannot be pickled is replaced by a ``RuntimeError`` naming its class and message
+  (:func:`call_reporting_errors`), never a ``BrokenProcessPool`` naming nothing.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import pickle
+import signal
+import threading
+import time
 from collections.abc import Callable, Iterator
-from concurrent.futures import Executor, ProcessPoolExecutor
+from concurrent.futures import Executor, Future, ProcessPoolExecutor
+from typing import Any
 
 from deformap.errors import InputError
 from deformap.threads import threads_per_worker, worker_initializer
 
 PROCESSES = "processes"
 LOCAL = "local"
+
+PARENT_POLL_S = 0.5
+"""Seconds between two checks of the parent pid in a worker."""
+
+
+def _watch_parent(parent: int) -> None:
+    while True:
+        time.sleep(PARENT_POLL_S)
+        if os.getppid() != parent:
+            os._exit(1)  # the parent is gone: nobody will read this worker's results
+
+
+def init_worker(threads: int, parent: int) -> None:
+    """Process-pool initializer: BLAS threads (``deformap.threads``), SIGINT ignored, parent watch."""
+    worker_initializer(threads)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if os.getppid() != parent:  # the parent died before this worker started
+        os._exit(1)
+    threading.Thread(target=_watch_parent, args=(parent,), name="deformap-parent-watch", daemon=True).start()
+
+
+def call_reporting_errors(fn: Callable[[Any], Any], arg: Any) -> Any:
+    """``fn(arg)``; an exception that would not survive pickling is re-raised as a picklable
+    ``RuntimeError`` with the original class name and message."""
+    try:
+        return fn(arg)
+    except Exception as exc:
+        try:
+            pickle.loads(pickle.dumps(exc))
+        except Exception:
+            message = f"{type(exc).__name__}: {exc}"
+        else:
+            raise
+    # Raised outside the handler so that it carries no __context__: once dask.distributed is
+    # imported, tblib's pickling support pickles an exception's context too, and the
+    # unpicklable original would break the worker's reply again.
+    raise RuntimeError(message)
+
+
+def stop_workers(executor: Executor) -> None:
+    """Cancel every queued task and stop the running ones (a process pool's workers are
+    terminated; another executor only has its queue cancelled). Finished results are the caller's."""
+    processes = dict(getattr(executor, "_processes", None) or {}) if isinstance(executor, ProcessPoolExecutor) else {}
+    executor.shutdown(wait=False, cancel_futures=True)
+    for process in processes.values():
+        if process.is_alive():
+            process.terminate()
+    for process in processes.values():
+        process.join(timeout=5)
+
+
+class InlineExecutor(Executor):
+    """An executor that runs each call in this process, at submission (one job, in order)."""
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future[Any]:
+        future: Future[Any] = Future()
+        try:
+            future.set_result(fn(*args, **kwargs))
+        except BaseException as exc:  # handed to the caller through the future, as a pool would
+            future.set_exception(exc)
+        return future
+
+
+def process_executor(workers: int | None, jobs: int | None = None) -> Executor:
+    """A process pool of ``workers`` processes (default: the machine's cores), at most one per
+    job, each with its share of the BLAS threads and the worker life above (:func:`init_worker`);
+    an :class:`InlineExecutor` for one worker or one job. The caller owns its lifetime."""
+    workers = workers or os.cpu_count() or 1
+    if workers < 1:
+        raise InputError(f"--workers / --jobs: must be at least 1, got {workers}")
+    if jobs is not None:
+        workers = min(workers, jobs)
+    if workers <= 1:
+        return InlineExecutor()
+    # Each worker's BLAS pool gets its share of the cores (1 thread each on a 2-core machine under
+    # 2 workers): otherwise every worker starts one thread per core and they oversubscribe.
+    return ProcessPoolExecutor(max_workers=workers, initializer=init_worker,
+                               initargs=(threads_per_worker(workers), os.getpid()))
 
 
 def dask_available() -> bool:
@@ -48,13 +147,15 @@ def check_scheduler(scheduler: str) -> str:
 
 @contextlib.contextmanager
 def open_executor(scheduler: str = PROCESSES, workers: int | None = None,
-                  on_note: Callable[[str], None] | None = None) -> Iterator[Executor]:
-    """An executor for ``scheduler`` (module docstring), shut down on exit.
+                  on_note: Callable[[str], None] | None = None, jobs: int | None = None) -> Iterator[Executor]:
+    """An executor for ``scheduler`` (module docstring), shut down on exit (a process pool's
+    queue cancelled and its workers stopped when the block ends by Ctrl-C).
 
     Args:
         workers: worker processes for ``processes`` and ``local`` (default: the machine's cores);
             ignored for an address (the cluster has its own workers).
         on_note: called with a one-line message about a fallback.
+        jobs: how many jobs will be submitted, when known (``processes`` starts no more workers).
     """
     scheduler = check_scheduler(scheduler)
     workers = workers or os.cpu_count() or 1
@@ -68,10 +169,14 @@ def open_executor(scheduler: str = PROCESSES, workers: int | None = None,
             on_note("dask is not installed (pip install \"deformap[dask]\"): --scheduler local falls back to the process pool")
         scheduler = PROCESSES
     if scheduler == PROCESSES:
-        # Each worker's BLAS pool gets its share of the cores, as in the benchmark's default pool.
-        with ProcessPoolExecutor(max_workers=workers, initializer=worker_initializer,
-                                 initargs=(threads_per_worker(workers),)) as pool:
+        pool = process_executor(workers, jobs)
+        try:
             yield pool
+        except KeyboardInterrupt:
+            stop_workers(pool)
+            raise
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
         return
     from distributed import Client, LocalCluster
 

@@ -156,13 +156,10 @@ def _run(bench_dir: Path, jobs: int | None, resume: bool, scheduler: str = "proc
             return run_benchmark(bench_dir, jobs=jobs, resume=resume, on_start=on_start, methods=methods,
                                  on_done=lambda _id: progress.advance(state["bar"]), executor=executor)
 
-        if scheduler == "processes":
-            summary = run()  # the runner's own pool (or this process for --jobs 1)
-        else:
-            from deformap.scheduling import open_executor
+        from deformap.scheduling import open_executor
 
-            with open_executor(scheduler, jobs, on_note=progress.console.print) as executor:
-                summary = run(executor)
+        with open_executor(scheduler, jobs, on_note=progress.console.print) as executor:
+            summary = run(executor)
     payload = write_report(bench_dir)
     console.print(f"computed {len(summary.computed)} task(s), kept {len(summary.skipped)}; "
                   f"wrote {bench_dir / 'report.md'} and {bench_dir / 'results.json'}")

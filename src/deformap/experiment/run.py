@@ -26,8 +26,8 @@ from deformap.atomic import write_json
 from deformap.config import Config
 from deformap.errors import InputError
 from deformap.experiment.build import load_manifest
-from deformap.experiment.runner import InlineExecutor, TaskInput, default_executor, run_tasks
-from deformap.experiment.workers import stop_workers
+from deformap.experiment.runner import TaskInput, run_tasks
+from deformap.scheduling import InlineExecutor, process_executor, stop_workers
 
 TASKS_DIR = "tasks"
 
@@ -133,7 +133,7 @@ def run_benchmark(
         on_done: called with each task id as it completes.
         methods: names of registered methods (default: all, in registration order).
         executor: any ``concurrent.futures.Executor`` to run the tasks on (its lifetime is the
-            caller's); default: :func:`~deformap.experiment.runner.default_executor`.
+            caller's); default: :func:`deformap.scheduling.process_executor`.
     """
     from deformap.methods import get_method, method_names
 
@@ -164,7 +164,7 @@ def run_benchmark(
             yield task_input(bench, task, config, seed, missing)
 
     own = executor is None
-    pool = default_executor(jobs, len(todo)) if executor is None else executor
+    pool = process_executor(jobs, len(todo)) if executor is None else executor
     # One task ahead per worker keeps the workers busy; in this process, each result is written
     # before the next task starts.
     in_flight = 1 if isinstance(pool, InlineExecutor) else 2 * (jobs or os.cpu_count() or 1)

@@ -11,17 +11,16 @@ record. ``deformap demo`` and ``deformap bench --run`` both use it.
 :func:`run_tasks` feeds :class:`TaskInput` records to an executor and yields each task's record as
 it completes. The inputs are self-contained (the maps themselves, not file names) and picklable,
 so a process pool (the default for more than one job), a thread pool, a distributed engine's
-``Executor`` or :class:`InlineExecutor` (this process, in order) can run them unchanged. Methods
+``Executor`` or :class:`~deformap.scheduling.InlineExecutor` (this process, in order) can run them unchanged. Methods
 are named in the input and looked up in the worker's registry: a method registered at run time
 (outside ``deformap.methods``) reaches worker processes only when they are forked.
 """
 
 from __future__ import annotations
 
-import os
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, wait
 from typing import Any
 
 import numpy as np
@@ -39,7 +38,6 @@ from deformap.experiment.diagnostics import compute_diagnostics
 from deformap.experiment.judged import JudgedTask, TaskInput
 from deformap.retrieval import RetrievalResult, ground_truth_precision
 from deformap.retrieval.cache import IndexCache
-from deformap.threads import threads_per_worker
 
 GALLERY_DECIMALS = 2
 """Merged poses of a method's top hypothesis are kept to the centimetre (they are drawn, not reused)."""
@@ -155,36 +153,6 @@ def judge_task(task: TaskInput) -> dict[str, Any]:
     return task_record(judge(task))
 
 
-class InlineExecutor(Executor):
-    """An executor that runs each call in this process, at submission (one job, in order)."""
-
-    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future[Any]:
-        future: Future[Any] = Future()
-        try:
-            future.set_result(fn(*args, **kwargs))
-        except BaseException as exc:  # handed to the caller through the future, as a pool would
-            future.set_exception(exc)
-        return future
-
-
-def default_executor(jobs: int | None, tasks: int) -> Executor:
-    """A process pool of ``jobs`` workers (default: the machine's cores, at most one per task), or
-    an :class:`InlineExecutor` for one job or one task."""
-    jobs = jobs or os.cpu_count() or 1
-    if jobs < 1:
-        raise InputError(f"--jobs must be at least 1, got {jobs}")
-    if jobs == 1 or tasks <= 1:
-        return InlineExecutor()
-    workers = min(jobs, tasks)
-    # Each worker's BLAS pool gets its share of the cores (1 thread each on a 2-core machine under
-    # --jobs 2): otherwise every worker starts one thread per core and they oversubscribe.
-    from deformap.experiment.workers import init_worker
-
-    # init_worker: perf's BLAS limit, plus SIGINT left to the parent and exit when the parent dies.
-    return ProcessPoolExecutor(max_workers=workers, initializer=init_worker,
-                               initargs=(threads_per_worker(workers), os.getpid()))
-
-
 def run_tasks(tasks: Iterable[TaskInput], executor: Executor, in_flight: int = 4,
               judge_fn: Callable[[TaskInput], dict[str, Any]] = judge_task) -> Iterator[dict[str, Any]]:
     """Judge every task on ``executor``; yields each result as it completes (not in input order).
@@ -197,7 +165,7 @@ def run_tasks(tasks: Iterable[TaskInput], executor: Executor, in_flight: int = 4
         raise ValueError(f"in_flight must be at least 1, got {in_flight}")
     from functools import partial
 
-    from deformap.experiment.workers import call_reporting_errors
+    from deformap.scheduling import call_reporting_errors
 
     source = iter(tasks)
     pending: set[Future[dict[str, Any]]] = set()

@@ -105,13 +105,7 @@ def _run_jobs(todo: list[PairJob], scheduler: str, workers: int | None, on_note:
     results: list[dict[str, Any]] = []
     if not todo:
         return results
-    if scheduler == "processes" and (workers or 0) == 1:
-        for job in todo:  # in this process: no pool to start, easiest to debug
-            results.append(run_pair_job(job))
-            if on_done is not None:
-                on_done(results[-1])
-        return results
-    with open_executor(scheduler, workers, on_note) as executor:
+    with open_executor(scheduler, workers, on_note, jobs=len(todo)) as executor:
         pending = {executor.submit(run_pair_job, job) for job in todo}
         try:
             while pending:
