@@ -14,7 +14,7 @@ from deformap.errors import InputError, TrajectoryFileError
 from deformap.io import csv as csv_format
 from deformap.io import g2o, kitti, tum
 from deformap.io.poses import Plane, quaternion_rotations
-from deformap.io.trajectory import g2o_trajectory, guess_format, read_trajectory
+from deformap.io.trajectory import TRAJECTORY_FORMATS, format_names, g2o_trajectory, guess_format, read_trajectory
 
 
 def planar_poses(n: int, seed: int) -> np.ndarray:
@@ -162,3 +162,21 @@ def test_read_kitti_with_times_file(tmp_path: Path) -> None:
     kitti.write_kitti_times(tmp_path / "t2.txt", [0.0, 0.1])
     with pytest.raises(TrajectoryFileError, match="t2.txt: field 'time': 2 times for the 3 poses"):
         kitti.read_kitti(tmp_path / "p.txt", times_path=tmp_path / "t2.txt")
+
+
+@pytest.mark.parametrize("fmt", sorted(TRAJECTORY_FORMATS))
+def test_every_format_of_the_table_writes_what_it_reads(tmp_path: Path, fmt: str) -> None:
+    """The format table's writer and reader of each registered format round-trip a map's poses
+    (the file takes the table's extension; g2o's vertices are the poses)."""
+    from deformap.testing.roads import road_pair
+
+    m = road_pair(60.0).query
+    spec = TRAJECTORY_FORMATS[fmt]
+    path = tmp_path / f"poses.{spec.extension}"
+    written = spec.write(path, m.poses, m, None)
+    assert written[0] == path and path.is_file()
+    times = path.with_suffix(".times.txt") if path.with_suffix(".times.txt").is_file() else None
+    back = read_trajectory(path, fmt, None, times)
+    np.testing.assert_allclose(back.poses[:, :2], m.poses[:, :2], atol=1e-5)
+    assert angle_error(back.poses[:, 2], m.poses[:, 2]) < 1e-5
+    assert format_names() == tuple(TRAJECTORY_FORMATS)

@@ -7,6 +7,7 @@ from pathlib import Path
 import click
 
 from deformap.cli.common import check_output_folder, config_option, console, match_config, load_map_pair
+from deformap.io.trajectory import TRAJECTORY_FORMATS, format_names
 
 
 def register(group: click.Group) -> None:
@@ -20,7 +21,7 @@ def register(group: click.Group) -> None:
                   help="Which hypothesis (1 = the best).")
     @click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), required=True,
                   help="Folder to write query.<ext>, reference.<ext> (and merged.g2o) into.")
-    @click.option("--format", "fmt", type=click.Choice(["tum", "kitti", "g2o", "csv"]), default="tum",
+    @click.option("--format", "fmt", type=click.Choice(format_names()), default="tum",
                   show_default=True, help="Trajectory format of the files written.")
     @click.option("--plane", default=None, help="Ground plane to write 3-D poses in (default: TUM xy, KITTI xz).")
     @click.option("--forward", default=None, help="Body axis that points along the heading (default: TUM x, KITTI z).")
@@ -37,13 +38,12 @@ def register(group: click.Group) -> None:
         from deformap.fingerprint import check_recorded_map
         from deformap.io.match import read_match
         from deformap.io.poses import parse_plane
-        from deformap.io.trajectory import DEFAULT_PLANES
 
         check_output_folder(out_dir, "--out")
         chosen = None
-        if fmt in DEFAULT_PLANES:
+        if TRAJECTORY_FORMATS[fmt].plane is not None:
             try:
-                chosen = parse_plane(plane, forward, DEFAULT_PLANES[fmt])
+                chosen = parse_plane(plane, forward, TRAJECTORY_FORMATS[fmt].plane)
             except ValueError as exc:
                 raise InputError(f"--plane/--forward: {exc}") from None
         elif plane is not None or forward is not None:

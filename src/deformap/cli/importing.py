@@ -7,9 +7,9 @@ from pathlib import Path
 import click
 
 from deformap.cli.common import check_distinct_paths, check_output_file, config_option, console, load_config
+from deformap.io.trajectory import format_names
 
 CACHE_DIRNAME = ".deformap-cache"
-FORMATS = ("tum", "kitti", "g2o", "csv")
 
 
 def register(group: click.Group) -> None:
@@ -19,7 +19,7 @@ def register(group: click.Group) -> None:
     @click.argument("poses_file", metavar="POSES", type=click.Path(dir_okay=False, path_type=Path))
     @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True,
                   help="Map file to write (.npz).")
-    @click.option("--format", "fmt", type=click.Choice(FORMATS), default=None,
+    @click.option("--format", "fmt", type=click.Choice(format_names()), default=None,
                   help="Format of POSES (default: guessed from its first line).")
     @click.option("--times", "times_file", type=click.Path(dir_okay=False, path_type=Path), default=None,
                   help="KITTI only: the times file (one time in seconds per pose line).")
@@ -44,7 +44,7 @@ def register(group: click.Group) -> None:
     @click.option("--ground-truth", "gt_file", type=click.Path(dir_okay=False, path_type=Path), default=None,
                   help="Ground-truth trajectory (any of the formats; in its own format's plane unless "
                        "--plane/--forward are given), for evaluation.")
-    @click.option("--ground-truth-format", type=click.Choice(FORMATS), default=None,
+    @click.option("--ground-truth-format", type=click.Choice(format_names()), default=None,
                   help="Format of --ground-truth (default: guessed).")
     @click.option("--model", type=click.Path(dir_okay=False, path_type=Path), default=None,
                   help="CNN weights for the descriptors (.pth or .onnx; default: the weight-free descriptor).")
@@ -79,7 +79,7 @@ def register(group: click.Group) -> None:
         from deformap.io.descriptors import read_descriptors
         from deformap.io.map import write_map
         from deformap.io.poses import parse_plane
-        from deformap.io.trajectory import DEFAULT_PLANES, guess_format
+        from deformap.io.trajectory import TRAJECTORY_FORMATS, guess_format
 
         check_output_file(output, "--output")
         check_output_file(json_file, "--json")
@@ -94,11 +94,11 @@ def register(group: click.Group) -> None:
             raise InputError(f"--times {times_file}: only KITTI pose files take a times file (POSES is {actual})")
         chosen_plane = None  # None: each file in its own format's plane (TUM xy, KITTI xz)
         if plane is not None or forward is not None:
-            if actual not in DEFAULT_PLANES:
+            if TRAJECTORY_FORMATS[actual].plane is None:
                 raise InputError(f"--plane/--forward: {poses_file} is {actual}, planar already; the options apply "
                                  "to TUM and KITTI poses")
             try:
-                chosen_plane = parse_plane(plane, forward, DEFAULT_PLANES[actual])
+                chosen_plane = parse_plane(plane, forward, TRAJECTORY_FORMATS[actual].plane)
             except ValueError as exc:
                 raise InputError(f"--plane/--forward: {exc}") from None
         images = None

@@ -21,14 +21,11 @@ import numpy as np
 
 from deformap.config import Config
 from deformap.errors import InputError
-from deformap.io import csv as csv_format
-from deformap.io import g2o, kitti, tum
+from deformap.io import g2o
 from deformap.io.match import MatchFile, StoredHypothesis
 from deformap.io.poses import Plane
-from deformap.io.trajectory import EXTENSIONS
+from deformap.io.trajectory import TRAJECTORY_FORMATS, format_names, get_format, odometry_edges
 from deformap.maps import Map
-
-EXPORT_FORMATS = ("tum", "kitti", "g2o", "csv")
 
 
 def pick_hypothesis(match: MatchFile, rank: int, path: str, query: Map, reference: Map) -> StoredHypothesis:
@@ -53,13 +50,6 @@ def pick_hypothesis(match: MatchFile, rank: int, path: str, query: Map, referenc
     return h
 
 
-def odometry_edges(m: Map, offset: int = 0) -> g2o.G2oEdges:
-    """The map's odometry as g2o edges ``offset+i -> offset+i+1`` (information = inverse covariance)."""
-    n = len(m) - 1
-    i = np.arange(n, dtype=np.int64) + offset
-    return g2o.G2oEdges.from_arrays(i, i + 1, m.odometry, g2o.information_from_covariance(m.odometry_cov))
-
-
 def loop_edges(constraints: np.ndarray, query_size: int, config: Config) -> g2o.G2oEdges:
     """One identity edge ``q -> Q+r`` per constraint with the information of the config's loop model."""
     c = np.asarray(constraints, dtype=np.int64).reshape(-1, 2)
@@ -69,26 +59,17 @@ def loop_edges(constraints: np.ndarray, query_size: int, config: Config) -> g2o.
 
 
 def write_trajectory(path: Path, fmt: str, poses: np.ndarray, m: Map, plane: Plane | None) -> list[Path]:
-    """Write one map's (merged) poses in ``fmt``; returns the files written."""
-    if fmt == "tum":
-        return [tum.write_tum(path, poses, m.timestamps, plane or tum.DEFAULT_PLANE)]
-    if fmt == "kitti":
-        out = [kitti.write_kitti(path, poses, plane or kitti.DEFAULT_PLANE)]
-        if m.timestamps is not None:
-            out.append(kitti.write_kitti_times(path.with_suffix(".times.txt"), m.timestamps))
-        return out
-    if fmt == "csv":
-        return [csv_format.write_csv(path, poses, m.timestamps)]
-    return [g2o.write_g2o(path, poses, odometry_edges(m))]
+    """Write one map's (merged) poses in ``fmt`` (its writer in the format table); the files written."""
+    return get_format(fmt, path).write(path, poses, m, plane)
 
 
 def export_hypothesis(out_dir: Path, fmt: str, h: StoredHypothesis, query: Map, reference: Map, config: Config,
                       plane: Plane | None = None) -> list[Path]:
     """Write the merged query and reference trajectories of ``h`` (and for g2o the merged graph)."""
-    if fmt not in EXPORT_FORMATS:
-        raise InputError(f"--format {fmt}: choose one of {', '.join(EXPORT_FORMATS)}")
+    if fmt not in TRAJECTORY_FORMATS:
+        raise InputError(f"--format {fmt}: choose one of {', '.join(format_names())}")
     assert h.merged_query is not None and h.merged_reference is not None
-    ext = EXTENSIONS[fmt]
+    ext = TRAJECTORY_FORMATS[fmt].extension
     written = write_trajectory(out_dir / f"query.{ext}", fmt, h.merged_query, query, plane)
     written += write_trajectory(out_dir / f"reference.{ext}", fmt, h.merged_reference, reference, plane)
     if fmt == "g2o":

@@ -1,5 +1,11 @@
-"""One entry point to the trajectory formats: guess a file's format from its content, read any of
-them into a planar :class:`~deformap.io.poses.Trajectory`.
+"""The one table of trajectory formats, and the entry points that read it.
+
+:data:`TRAJECTORY_FORMATS` holds one :class:`TrajectoryFormat` per format (its reader, writer,
+file extension and default ground plane), registered with :func:`register_format`: the importer
+(:func:`read_trajectory`), the exporter (:mod:`deformap.io.exporter`), the merge's trajectory
+files (:mod:`deformap.multisession.export`), the ``--format`` choices of ``deformap import`` and
+``deformap export`` and the tests all read it. A new format is one module that calls
+:func:`register_format` (and is imported by ``deformap.io``).
 
 Guessing looks at the first data line (blank and ``#`` lines skipped): a line starting with an
 upper-case tag (``VERTEX_SE2``, ``EDGE_SE2``, ...) is g2o; a line with commas is CSV (its header);
@@ -11,21 +17,69 @@ from __future__ import annotations
 
 import os
 import re
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
+from numpy.typing import NDArray
 
 from deformap.geometry import se2
 from deformap.errors import TrajectoryFileError
 from deformap.io import csv as csv_format
 from deformap.io import g2o, kitti, tum
 from deformap.io.poses import Plane, Trajectory, data_lines
+from deformap.maps import Map
 
-FORMATS = ("tum", "kitti", "g2o", "csv")
-"""The trajectory formats deformap reads and writes."""
-EXTENSIONS = {"tum": "tum", "kitti": "txt", "g2o": "g2o", "csv": "csv"}
-"""File ending written for each format."""
-DEFAULT_PLANES = {"tum": tum.DEFAULT_PLANE, "kitti": kitti.DEFAULT_PLANE}
-"""The ground plane of each 3-D format (the planar formats need none)."""
+Reader = Callable[[str, "Plane | None", "str | None"], Trajectory]
+"""``(path, plane or None for the format's default, KITTI-style times path or None) -> Trajectory``."""
+Writer = Callable[[Path, NDArray[np.float64], Map, "Plane | None"], list[Path]]
+"""``(path, (N, 3) planar poses (x m, y m, θ rad), the map they belong to (timestamps, odometry),
+plane or None) -> the files written``."""
+
+
+@dataclass(frozen=True)
+class TrajectoryFormat:
+    """One trajectory format.
+
+    Attributes:
+        name: what ``--format`` takes.
+        extension: the file ending written (without the dot).
+        plane: the default ground plane of a 3-D format; None for a planar one.
+        read: its :data:`Reader`; write: its :data:`Writer`.
+    """
+
+    name: str
+    extension: str
+    plane: Plane | None
+    read: Reader
+    write: Writer
+
+
+TRAJECTORY_FORMATS: dict[str, TrajectoryFormat] = {}
+"""The registered formats by name, in registration order."""
+
+
+def register_format(name: str, extension: str, plane: Plane | None, read: Reader, write: Writer) -> TrajectoryFormat:
+    """Add a format to :data:`TRAJECTORY_FORMATS` (ValueError for a name already taken)."""
+    if name in TRAJECTORY_FORMATS:
+        raise ValueError(f"trajectory format {name!r} is already registered")
+    TRAJECTORY_FORMATS[name] = TrajectoryFormat(name, extension, plane, read, write)
+    return TRAJECTORY_FORMATS[name]
+
+
+def format_names() -> tuple[str, ...]:
+    """Names of the registered formats (the ``--format`` choices)."""
+    return tuple(TRAJECTORY_FORMATS)
+
+
+def get_format(name: str, path: str | os.PathLike[str] | None = None) -> TrajectoryFormat:
+    """The format registered as ``name``; a :class:`TrajectoryFileError` naming ``path`` if none."""
+    try:
+        return TRAJECTORY_FORMATS[name]
+    except KeyError:
+        raise TrajectoryFileError(str(path or "<format>"), 0, "<format>",
+                                  f"unknown format {name!r}; choose one of {', '.join(TRAJECTORY_FORMATS)}") from None
 _TAG = re.compile(r"^[A-Z][A-Z0-9_:]*$")
 
 
@@ -111,20 +165,37 @@ def sequential_odometry(graph: g2o.G2oGraph, first_id: int, count: int) -> tuple
 
 def read_trajectory(path: str | os.PathLike[str], format: str | None = None, plane: Plane | None = None,
                     times_path: str | os.PathLike[str] | None = None) -> Trajectory:
-    """Read a trajectory file of any of :data:`FORMATS` (guessed when ``format`` is None).
+    """Read a trajectory file of any registered format (guessed when ``format`` is None).
 
     Args:
         plane: the ground plane of TUM and KITTI poses (default: the format's own, see
             :mod:`deformap.io.poses`); ignored by the planar formats.
         times_path: KITTI only: the times file (one number per pose line).
     """
-    fmt = format or guess_format(path)
-    if fmt not in FORMATS:
-        raise TrajectoryFileError(str(path), 0, "<format>", f"unknown format {fmt!r}; choose one of {', '.join(FORMATS)}")
-    if fmt == "tum":
-        return tum.read_tum(path, plane or tum.DEFAULT_PLANE)
-    if fmt == "kitti":
-        return kitti.read_kitti(path, plane or kitti.DEFAULT_PLANE, times_path)
-    if fmt == "csv":
-        return csv_format.read_csv(path)
-    return g2o_trajectory(g2o.read_g2o(path))
+    spec = get_format(format or guess_format(path), path)
+    return spec.read(path, plane, times_path)
+
+
+def odometry_edges(m: Map, offset: int = 0) -> g2o.G2oEdges:
+    """The map's odometry as g2o edges ``offset+i -> offset+i+1`` (information = inverse covariance)."""
+    n = len(m) - 1
+    i = np.arange(n, dtype=np.int64) + offset
+    return g2o.G2oEdges.from_arrays(i, i + 1, m.odometry, g2o.information_from_covariance(m.odometry_cov))
+
+
+def _write_kitti(path: Path, poses: NDArray[np.float64], m: Map, plane: Plane | None) -> list[Path]:
+    out = [kitti.write_kitti(path, poses, plane or kitti.DEFAULT_PLANE)]
+    if m.timestamps is not None:
+        out.append(kitti.write_kitti_times(path.with_suffix(".times.txt"), m.timestamps))
+    return out
+
+
+register_format("tum", "tum", tum.DEFAULT_PLANE,
+                lambda path, plane, _times: tum.read_tum(path, plane or tum.DEFAULT_PLANE),
+                lambda path, poses, m, plane: [tum.write_tum(path, poses, m.timestamps, plane or tum.DEFAULT_PLANE)])
+register_format("kitti", "txt", kitti.DEFAULT_PLANE,
+                lambda path, plane, times: kitti.read_kitti(path, plane or kitti.DEFAULT_PLANE, times), _write_kitti)
+register_format("g2o", "g2o", None, lambda path, _plane, _times: g2o_trajectory(g2o.read_g2o(path)),
+                lambda path, poses, m, _plane: [g2o.write_g2o(path, poses, odometry_edges(m))])
+register_format("csv", "csv", None, lambda path, _plane, _times: csv_format.read_csv(path),
+                lambda path, poses, m, _plane: [csv_format.write_csv(path, poses, m.timestamps)])

@@ -6,7 +6,7 @@
   ``timestamps`` (N,) seconds (NaN where a map has none).
 - ``trajectories/<name>.tum`` and ``trajectories/<name>.kitti`` (+ ``<name>.times.txt`` where
   the map has timestamps): each session's merged poses in the io package's default ground plane
-  (:mod:`deformap.io.tum`, :mod:`deformap.io.kitti`).
+  (the format table's writers, :data:`deformap.io.trajectory.TRAJECTORY_FORMATS`).
 - ``merged.g2o`` (:mod:`deformap.io.g2o`): one vertex per pose (id = the session's offset + pose
   index, the joint graph's key), one edge per odometry step (information = inverse odometry
   covariance) and one per loop the joint solve kept (the loop noise's information). It holds no
@@ -25,8 +25,7 @@ from numpy.typing import NDArray
 from deformap.config import Config
 from deformap.io.archive import write_npz
 from deformap.io.g2o import G2oEdges, information_from_covariance, write_g2o
-from deformap.io.kitti import write_kitti, write_kitti_times
-from deformap.io.tum import write_tum
+from deformap.io.trajectory import TRAJECTORY_FORMATS
 from deformap.maps import Map
 
 
@@ -48,10 +47,9 @@ def write_trajectories(folder: str | Path, maps: list[Map], poses: dict[str, NDA
     out = []
     for m in maps:
         base = Path(folder) / m.name
-        out.append(write_tum(base.with_suffix(".tum"), poses[m.name], m.timestamps))
-        out.append(write_kitti(base.with_suffix(".kitti"), poses[m.name]))
-        if m.timestamps is not None:
-            out.append(write_kitti_times(Path(folder) / f"{m.name}.times.txt", m.timestamps))
+        # The format table's writers; the KITTI file takes ".kitti" so the two do not collide by name.
+        out += TRAJECTORY_FORMATS["tum"].write(base.with_suffix(".tum"), poses[m.name], m, None)
+        out += TRAJECTORY_FORMATS["kitti"].write(base.with_suffix(".kitti"), poses[m.name], m, None)
     return out
 
 
