@@ -12,7 +12,7 @@ import deformap
 
 PACKAGE = Path(deformap.__file__).resolve().parent
 
-CORE = {"kinds", "loopmodel", "config_checks", "diagnostics", "fingerprint", "geometry", "maps", "config", "errors", "atomic", "odometry", "threads", "hugepages", "scoring", "evaluation",
+CORE = {"kinds", "loopmodel", "plugins", "config_checks", "diagnostics", "fingerprint", "geometry", "maps", "config", "errors", "atomic", "odometry", "threads", "hugepages", "scoring", "evaluation",
         "retrieval", "hypotheses", "posegraph", "chainsolver", "consistency", "methods", "assessment", "matching",
         "trajectory_error"}
 """The computational core: geometry, maps, retrieval, hypotheses, pose graph, methods, scoring, evaluation."""

@@ -13,6 +13,7 @@ any bad input and raise an :class:`~deformap.errors.InputError`.
   shared projection and parsing in :mod:`~deformap.io.poses`, format guessing in
   :mod:`~deformap.io.trajectory`.
 
-A new format is one new module here with its reader and writer (and its test,
-``tests/test_io_<format>.py``); nothing else needs to change to read it.
+A new trajectory format is one new module here with its reader and writer that calls
+:func:`deformap.io.trajectory.register_format`: the format table imports every module of this
+package, so ``deformap import`` and ``deformap export`` offer it and nothing else changes.
 """

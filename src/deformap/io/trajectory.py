@@ -30,6 +30,7 @@ from deformap.io import csv as csv_format
 from deformap.io import g2o, kitti, tum
 from deformap.io.poses import Plane, Trajectory, data_lines
 from deformap.maps import Map
+from deformap.plugins import import_package_modules
 
 Reader = Callable[[str, "Plane | None", "str | None"], Trajectory]
 """``(path, plane or None for the format's default, KITTI-style times path or None) -> Trajectory``."""
@@ -80,6 +81,7 @@ def get_format(name: str, path: str | os.PathLike[str] | None = None) -> Traject
     except KeyError:
         raise TrajectoryFileError(str(path or "<format>"), 0, "<format>",
                                   f"unknown format {name!r}; choose one of {', '.join(TRAJECTORY_FORMATS)}") from None
+_IO_PATH = [str(Path(__file__).resolve().parent)]
 _TAG = re.compile(r"^[A-Z][A-Z0-9_:]*$")
 
 
@@ -199,3 +201,7 @@ register_format("g2o", "g2o", None, lambda path, _plane, _times: g2o_trajectory(
                 lambda path, poses, m, _plane: [g2o.write_g2o(path, poses, odometry_edges(m))])
 register_format("csv", "csv", None, lambda path, _plane, _times: csv_format.read_csv(path),
                 lambda path, poses, m, _plane: [csv_format.write_csv(path, poses, m.timestamps)])
+
+
+# A contributor's format is one module of deformap.io calling register_format: import them all.
+import_package_modules("deformap.io", _IO_PATH)

@@ -8,7 +8,8 @@ L2), and the approximate and sequence-aware ones registered below, one module ea
 Sits on the map type and the config; used by hypotheses, re-ranking, benchmark and CLI.
 """
 
-# One import line per front-end module: importing it registers the front-end (.registry).
+# The built-in front-ends, in the order they are listed; importing a module registers its
+# front-end (.registry), and a further module of this package is imported at the end.
 from deformap.retrieval import ann as _ann  # noqa: F401
 from deformap.retrieval import exact as _exact  # noqa: F401
 from deformap.retrieval import multihash as _multihash  # noqa: F401
@@ -24,6 +25,9 @@ from deformap.retrieval.index import (
 from deformap.retrieval.quality import ground_truth_precision
 from deformap.retrieval.registry import front_end_names, get_front_end
 from deformap.retrieval.result import RetrievalResult
+from deformap.plugins import import_package_modules
+
+import_package_modules(__name__, __path__)  # a contributor's front-end module registers itself
 
 __all__ = [
     "ReferenceIndex",
