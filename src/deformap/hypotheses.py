@@ -49,7 +49,8 @@ class CorrespondenceSet(Protocol):
     def seed_distances(self) -> NDArray[np.float64]: ...
 
 
-def _frozen(a: ArrayLike, dtype: type) -> NDArray:
+def frozen_array(a: ArrayLike, dtype: type) -> NDArray:
+    """A read-only copy of ``a`` as ``dtype`` (a hypothesis's arrays never change after it is made)."""
     arr = np.array(a, dtype=dtype, copy=True)
     arr.setflags(write=False)
     return arr
@@ -136,8 +137,8 @@ def rigid_seed(
     merged_query, merged_reference = rigid_poses(query, reference, (q, r))
     score, corr = score_merged(merged_query, merged_reference, pairs, config)
     return Hypothesis(
-        index=index, constraints=_frozen([[q, r]], np.int64), merged_query=_frozen(merged_query, np.float64),
-        merged_reference=_frozen(merged_reference, np.float64), correspondences=_frozen(corr, np.int64),
+        index=index, constraints=frozen_array([[q, r]], np.int64), merged_query=frozen_array(merged_query, np.float64),
+        merged_reference=frozen_array(merged_reference, np.float64), correspondences=frozen_array(corr, np.int64),
         score=score, seed_pair=(q, r), seed_distance=float(seed_distance),
     )
 
@@ -198,17 +199,17 @@ def child_from_outcome(
     """The child hypothesis of a finished solve of ``constraints`` (see :func:`child`)."""
     q, r = int(constraint[0]), int(constraint[1])
     common = dict(
-        index=index, constraints=_frozen(constraints, np.int64), seed_pair=parent.seed_pair,
+        index=index, constraints=frozen_array(constraints, np.int64), seed_pair=parent.seed_pair,
         seed_distance=parent.seed_distance, parent=parent.index, added=(q, r), origin=Origin.CHILD,
         generation=parent.generation + 1, solve_iterations=outcome.iterations, solve_seconds=outcome.seconds,
     )
     if outcome.values is None:
         none = np.full(graph.query_size, scoring.NO_MATCH, dtype=np.int64)
-        return Hypothesis(merged_query=None, merged_reference=None, correspondences=_frozen(none, np.int64),
+        return Hypothesis(merged_query=None, merged_reference=None, correspondences=frozen_array(none, np.int64),
                           score=None, failed=outcome.failed, **common)  # type: ignore[arg-type]
     merged_query, merged_reference = graph.poses_from_values(outcome.values)
     score, corr = score_merged(merged_query, merged_reference, pairs, config)
     return Hypothesis(
-        merged_query=_frozen(merged_query, np.float64), merged_reference=_frozen(merged_reference, np.float64),
-        correspondences=_frozen(corr, np.int64), score=score, values=outcome.values, **common,  # type: ignore[arg-type]
+        merged_query=frozen_array(merged_query, np.float64), merged_reference=frozen_array(merged_reference, np.float64),
+        correspondences=frozen_array(corr, np.int64), score=score, values=outcome.values, **common,  # type: ignore[arg-type]
     )

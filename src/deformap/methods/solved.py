@@ -11,14 +11,8 @@ from numpy.typing import NDArray
 
 from deformap import scoring
 from deformap.config import Config
-from deformap.hypotheses import Hypothesis, score_merged
+from deformap.hypotheses import Hypothesis, frozen_array, score_merged
 from deformap.posegraph import MergedPoseGraph
-
-
-def _frozen(a: NDArray, dtype: type) -> NDArray:
-    arr = np.array(a, dtype=dtype, copy=True)
-    arr.setflags(write=False)
-    return arr
 
 
 def hypothesis_from_values(index: int, graph: MergedPoseGraph, constraints: NDArray[np.int64], start: Hypothesis,
@@ -26,18 +20,18 @@ def hypothesis_from_values(index: int, graph: MergedPoseGraph, constraints: NDAr
                            pairs: NDArray[np.int64], iterations: int = 0, seconds: float = 0.0) -> Hypothesis:
     """A hypothesis with ``constraints`` as its loops and ``values`` as its merged map (None with
     ``failed`` set for a failed solve), descending from the rigid alignment ``start``."""
-    common = dict(index=index, constraints=_frozen(np.asarray(constraints).reshape(-1, 2), np.int64),
+    common = dict(index=index, constraints=frozen_array(np.asarray(constraints).reshape(-1, 2), np.int64),
                   seed_pair=start.seed_pair, seed_distance=start.seed_distance, origin=origin,
                   generation=1, solve_iterations=iterations, solve_seconds=seconds)
     if values is None:
         none = np.full(graph.query_size, scoring.NO_MATCH, dtype=np.int64)
-        return Hypothesis(merged_query=None, merged_reference=None, correspondences=_frozen(none, np.int64),
+        return Hypothesis(merged_query=None, merged_reference=None, correspondences=frozen_array(none, np.int64),
                           score=None, failed=failed or "no solution", **common)  # type: ignore[arg-type]
     merged_query, merged_reference = graph.poses_from_values(values)
     score, corr = score_merged(merged_query, merged_reference, pairs, config)
-    return Hypothesis(merged_query=_frozen(merged_query, np.float64),
-                      merged_reference=_frozen(merged_reference, np.float64),
-                      correspondences=_frozen(corr, np.int64), score=score, values=values,
+    return Hypothesis(merged_query=frozen_array(merged_query, np.float64),
+                      merged_reference=frozen_array(merged_reference, np.float64),
+                      correspondences=frozen_array(corr, np.int64), score=score, values=values,
                       **common)  # type: ignore[arg-type]
 
 

@@ -44,7 +44,8 @@ from numpy.typing import NDArray
 from deformap import scoring
 from deformap.config import Config
 from deformap.consistency import chain_covariance, threshold
-from deformap.hypotheses import CHILD, SEED, CorrespondenceSet, Hypothesis, pair_codes, rigid_poses, score_merged
+from deformap.hypotheses import (CHILD, SEED, CorrespondenceSet, Hypothesis, frozen_array, pair_codes, rigid_poses,
+                                 score_merged)
 from deformap.maps import Map
 from deformap.methods.registry import register_method
 from deformap.methods.result import RankedHypotheses
@@ -55,8 +56,8 @@ from deformap.methods.run_state import CheckedCorrespondences
 from deformap.posegraph import MergedPoseGraph, SolveOutcome
 
 GATE_ROUNDS = 1
-"""Most re-solves of the residual gate after one solve (each drops every loop over the bound).
-3 gave the same F on the seed-1 Nordland build (exact retrieval) at more solves (docs/robust.md)."""
+"""Most re-solves of the residual gate after one solve (each drops every loop over the bound);
+docs/robust.md has the measurement behind it."""
 
 
 def loop_model(config: Config) -> Config:
@@ -64,12 +65,6 @@ def loop_model(config: Config) -> Config:
     loop model (:meth:`deformap.config.Config.robust_loop_model`)."""
     solver = config.solver.replace(kind=config.robust.solver, max_iterations=int(config.robust.max_iterations))
     return config.replace(solver=solver, loops=config.robust_loop_model())
-
-
-def _frozen(a: NDArray, dtype: type) -> NDArray:
-    arr = np.array(a, dtype=dtype, copy=True)
-    arr.setflags(write=False)
-    return arr
 
 
 @dataclass(frozen=True)
@@ -259,8 +254,8 @@ def _hypothesis(index: int, rigid: _Rigid, state: _State, task: _Task) -> Hypoth
     c = task.pairs[: task.c_size]
     _, corr = score_merged(state.merged_query, state.merged_reference, c, task.config)
     return Hypothesis(
-        index=index, constraints=_frozen(state.loops, np.int64), merged_query=_frozen(state.merged_query, np.float64),
-        merged_reference=_frozen(state.merged_reference, np.float64), correspondences=_frozen(corr, np.int64),
+        index=index, constraints=frozen_array(state.loops, np.int64), merged_query=frozen_array(state.merged_query, np.float64),
+        merged_reference=frozen_array(state.merged_reference, np.float64), correspondences=frozen_array(corr, np.int64),
         score=task.score(state), seed_pair=rigid.seed_pair, seed_distance=rigid.seed_distance,
         origin=CHILD if state.solved else SEED, generation=1 if state.solved else 0,
         solve_iterations=state.iterations, solve_seconds=state.seconds,

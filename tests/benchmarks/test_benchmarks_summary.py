@@ -7,7 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "summary_table.py"
+SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "summary_table.py"
 
 
 def _entry(f1: float, f10: float, cpu: float | None = None) -> dict:

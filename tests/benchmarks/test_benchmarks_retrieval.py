@@ -11,7 +11,7 @@ from pathlib import Path
 from deformap.io.map import write_map as save_map
 from deformap.testing.retrieval_data import planted_maps
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def test_benchmark_script_on_two_maps(tmp_path: Path) -> None:
