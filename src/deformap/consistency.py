@@ -115,6 +115,18 @@ def _pairs(name: str, pairs: ArrayLike, query_size: int, reference_size: int) ->
     return p
 
 
+def _chains_and_pairs(query: Map | ChainCovariance, reference: Map | ChainCovariance, a_pairs: ArrayLike,
+                      b_pairs: ArrayLike) -> tuple[ChainCovariance, ChainCovariance, NDArray[np.int64], NDArray[np.int64]]:
+    """Both maps' chain covariances and the two (m, 2) pair arrays, checked to match."""
+    qc = query if isinstance(query, ChainCovariance) else chain_covariance(query)
+    rc = reference if isinstance(reference, ChainCovariance) else chain_covariance(reference)
+    a = _pairs("a_pairs", a_pairs, len(qc), len(rc))
+    b = _pairs("b_pairs", b_pairs, len(qc), len(rc))
+    if a.shape != b.shape:
+        raise ValueError(f"a_pairs and b_pairs: shapes differ, {a.shape} and {b.shape}")
+    return qc, rc, a, b
+
+
 def cycle_errors(
     query: Map | ChainCovariance,
     reference: Map | ChainCovariance,
@@ -134,12 +146,7 @@ def cycle_errors(
         ``(errors, covariances)``: (m, 3) ``Log(T_q1q2 ⊕ T_r2r1)`` (x m, y m, theta rad, in the
         frame of query pose ``q1``) and (m, 3, 3) their covariances in the same frame.
     """
-    qc = query if isinstance(query, ChainCovariance) else chain_covariance(query)
-    rc = reference if isinstance(reference, ChainCovariance) else chain_covariance(reference)
-    a = _pairs("a_pairs", a_pairs, len(qc), len(rc))
-    b = _pairs("b_pairs", b_pairs, len(qc), len(rc))
-    if a.shape != b.shape:
-        raise ValueError(f"a_pairs and b_pairs: shapes differ, {a.shape} and {b.shape}")
+    qc, rc, a, b = _chains_and_pairs(query, reference, a_pairs, b_pairs)
     t_a, cov_a = qc.relative(a[:, 0], b[:, 0])  # q1 -> q2, frame of q1
     t_b, cov_b = rc.relative(b[:, 1], a[:, 1])  # r2 -> r1, frame of r2 (= q2 through the loop)
     cycle = se2.compose(t_a, t_b)
@@ -235,12 +242,7 @@ def pairwise_mahalanobis_sq(
     """(m,) squared Mahalanobis norm (dimensionless) of each pair's cycle error ``Log(T_q1q2 ⊕ T_r2r1)``
     under its covariance (see the module docstring; arguments as :func:`cycle_errors`, which
     computes the same quantities matrix by matrix)."""
-    qc = query if isinstance(query, ChainCovariance) else chain_covariance(query)
-    rc = reference if isinstance(reference, ChainCovariance) else chain_covariance(reference)
-    a = _pairs("a_pairs", a_pairs, len(qc), len(rc))
-    b = _pairs("b_pairs", b_pairs, len(qc), len(rc))
-    if a.shape != b.shape:
-        raise ValueError(f"a_pairs and b_pairs: shapes differ, {a.shape} and {b.shape}")
+    qc, rc, a, b = _chains_and_pairs(query, reference, a_pairs, b_pairs)
     per = _PerCorrespondence.gather(qc, rc, np.vstack([a, b]), loop_covariance(config))
     k = np.arange(a.shape[0])
     return _mahalanobis_sq_indexed(per, k, k + a.shape[0])

@@ -72,20 +72,14 @@ def match_config(stored: Any, match_file: Path, config_file: Path | None) -> Con
 
 def load_config(config_file: Path | None) -> Config:
     """The config from ``--config FILE`` or the defaults."""
-    import json
-
     from deformap.errors import ConfigError
 
     if config_file is None:
         return Config()
-    try:
-        values = json.loads(config_file.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"{config_file}: no such config file") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{config_file}: not valid JSON ({exc})") from None
-    except (OSError, RecursionError) as exc:  # a folder, unreadable, or nested too deep to parse
-        raise ConfigError(f"{config_file}: cannot be read as a config ({type(exc).__name__}: {exc})") from None
+    from deformap.io.jsonfile import read_json
+
+    values = read_json(config_file, ConfigError, "no such config file", "not valid JSON ({exc})",
+                       "cannot be read as a config")
     if not isinstance(values, dict):
         raise ConfigError(f"{config_file}: expected a JSON object of parameters")
     if "config" in values and isinstance(values["config"], dict):  # accept a result file's record

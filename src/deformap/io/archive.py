@@ -1,4 +1,5 @@
-"""The byte-deterministic, atomic ``.npz`` writer shared by the archive formats (map, descriptors).
+"""The byte-deterministic, atomic ``.npz`` writer shared by the archive formats (map, descriptors),
+and the checks both readers make before opening one.
 
 ``np.savez`` stamps each member with the current time, so the same content written twice gives
 different bytes; here every member carries a fixed time stamp and fixed permissions, so the same
@@ -12,6 +13,7 @@ import io
 import os
 import zipfile
 from pathlib import Path
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -40,3 +42,15 @@ def write_npz(path: str | os.PathLike[str], arrays: dict[str, Any], compress: bo
                 archive.writestr(info, buffer.getvalue(), compress_type=method,
                                  compresslevel=1 if compress else None)
     return target
+
+
+def check_archive_path(path: str, error: Callable[[str, str, str], Exception], what: str) -> None:
+    """Raise ``error(path, "<file>", reason)`` unless ``path`` is an existing zip archive: the
+    readers of the ``what`` (e.g. "map") format call it first, since ``np.load`` reads any
+    ``.npy`` or pickle too and then fails with misleading words."""
+    if not os.path.exists(path):
+        raise error(path, "<file>", "no such file")
+    if os.path.isdir(path):
+        raise error(path, "<file>", f"is a folder, expected a {what} file (.npz)")
+    if not zipfile.is_zipfile(path):
+        raise error(path, "<file>", f"not a readable {what} archive (.npz): not a zip file, or cut short")

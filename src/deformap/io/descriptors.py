@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import os
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from deformap.errors import DescriptorFileError
-from deformap.io.archive import write_npz
+from deformap.io.archive import check_archive_path, write_npz
 
 FORMAT_NAME = "deformap-descriptors"
 FORMAT_VERSION = 1
@@ -65,12 +64,7 @@ def read_descriptors(path: str | os.PathLike[str]) -> DescriptorSet:
         DescriptorFileError: missing or corrupt file, or a missing/invalid field (named in the message).
     """
     p = str(path)
-    if not os.path.exists(p):
-        raise DescriptorFileError(p, "<file>", "no such file")
-    if os.path.isdir(p):
-        raise DescriptorFileError(p, "<file>", "is a folder, expected a descriptor file (.npz)")
-    if not zipfile.is_zipfile(p):
-        raise DescriptorFileError(p, "<file>", "not a readable descriptor archive (.npz): not a zip file, or cut short")
+    check_archive_path(p, DescriptorFileError, "descriptor")
     try:
         with np.load(p, allow_pickle=False) as archive:
             for key in ("format", "version", "descriptors", "image_names", "extractor", "skipped"):

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from deformap.errors import MapFileError, MapValidationError
-from deformap.io.archive import write_npz
+from deformap.io.archive import check_archive_path, write_npz
 from deformap.maps import Map
 
 FORMAT_NAME = "deformap-map"
@@ -63,13 +63,7 @@ def read_map(path: str | os.PathLike[str]) -> Map:
             the message names the file and the field.
     """
     p = str(path)
-    if not os.path.exists(p):
-        raise MapFileError(p, "<file>", "no such file")
-    if os.path.isdir(p):
-        raise MapFileError(p, "<file>", "is a folder, expected a map file (.npz)")
-    # np.load reads any .npy or pickle too and then fails with misleading words: check the zip first.
-    if not zipfile.is_zipfile(p):
-        raise MapFileError(p, "<file>", "not a readable map archive (.npz): not a zip file, or cut short")
+    check_archive_path(p, MapFileError, "map")
     try:
         with np.load(p, allow_pickle=False) as archive:
             keys = set(archive.files)

@@ -10,7 +10,6 @@ reason. ``seed`` is null: matching draws no random numbers.
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,6 +21,7 @@ from deformap.atomic import write_json
 from deformap.config import Config
 from deformap.errors import InputError
 from deformap.hypotheses import Hypothesis
+from deformap.io.jsonfile import read_json
 from deformap.methods import RankedHypotheses
 
 DEFAULT_KEEP_POSES = 10
@@ -116,14 +116,8 @@ class MatchFile:
 def read_match(path: str | Path) -> MatchFile:
     """Read a match output; anything else raises :class:`InputError` naming the file and field."""
     path = Path(path)
-    try:
-        payload = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such file") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: not a match output (not JSON: {exc})") from None
-    except (OSError, RecursionError) as exc:  # a folder, unreadable, or nested too deep to parse
-        raise InputError(f"{path}: cannot be read as a match output ({type(exc).__name__}: {exc})") from None
+    payload = read_json(path, InputError, "no such file", "not a match output (not JSON: {exc})",
+                        "cannot be read as a match output")
     if not isinstance(payload, dict) or "method" not in payload or not isinstance(payload.get("hypotheses"), list):
         raise InputError(f"{path}: not a match output (needs the keys 'method' and 'hypotheses')")
     if not isinstance(payload["method"], str):
