@@ -204,6 +204,7 @@ def test_gtsam_solver_selectable_and_config_checked() -> None:
 
 def test_large_reduced_system_takes_the_sparse_path(monkeypatch) -> None:
     """Many loops (a method that adds hundreds) solve through the sparse path to gtsam's optimum."""
+    import deformap.chainsolver.banded as bd
     import deformap.chainsolver.reduced as cs
 
     query, reference, constraints = _task(21, 20)
@@ -221,6 +222,7 @@ def test_large_reduced_system_takes_the_sparse_path(monkeypatch) -> None:
 def test_banded_solve_equals_the_sparse_lu(monkeypatch) -> None:
     """The banded Cholesky of a large reduced system (after its reverse Cuthill-McKee ordering)
     gives the general sparse LU's steps: the same iterations and optimum."""
+    import deformap.chainsolver.banded as bd
     import deformap.chainsolver.reduced as cs
 
     query, reference, constraints = _task(21, 20)
@@ -233,7 +235,7 @@ def test_banded_solve_equals_the_sparse_lu(monkeypatch) -> None:
                     graph.chain.loop_cov, graph.chain.loop_diagonal)
     assert plan.dim > 30 and plan.band is not None  # the band path is taken
     banded = graph.chain.solve(constraints, initial)
-    monkeypatch.setattr(cs, "BAND_MAX_WIDTH", -1)  # every band too wide: the sparse LU
+    monkeypatch.setattr(bd, "BAND_MAX_WIDTH", -1)  # every band too wide: the sparse LU
     lu = graph.chain.solve(constraints, initial)
     assert banded.kind == lu.kind == "ok" and banded.iterations == lu.iterations
     assert abs(banded.final_error - lu.final_error) <= 1e-9 * max(1.0, lu.final_error)

@@ -45,7 +45,7 @@ def test_match_file_round_trip(files) -> None:
     stored = read_match(d / "m.json")
     payload = json.loads((d / "m.json").read_text())
     assert stored.method == "multiple" and len(stored.hypotheses) == len(res) == 7
-    assert payload["seed"] is None and payload["config"]["keep"] == 2
+    assert payload["seed"] is None and payload["config"]["paper"]["keep"] == 2
     assert [h["rank"] for h in payload["hypotheses"]] == list(range(1, 8))
     assert sum("merged_poses" in h for h in payload["hypotheses"]) == 4
     for h, s in zip(res, stored.hypotheses):

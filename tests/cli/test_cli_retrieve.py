@@ -63,7 +63,7 @@ def test_brute_force_and_no_ground_truth(map_files: tuple, tmp_path: Path) -> No
     payload = json.loads(out.read_text())
     assert payload["correspondence_precision"] is None and payload["seed_precision"] is None
     assert payload["candidates_compared"] == 30 * 300 and payload["correspondences"] == 300
-    assert payload["method"] == "exact" and payload["config"]["retrieval"] == "exact"
+    assert payload["method"] == "exact" and payload["config"]["retrieval"]["front_end"] == "exact"
     again = tmp_path / "exact.json"
     assert _run(["retrieve", str(query_nogt), str(reference), "--retrieval", "exact", "--json", str(again)]) == 0
     assert json.loads(again.read_text())["pairs"] == payload["pairs"]
