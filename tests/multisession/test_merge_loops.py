@@ -67,5 +67,3 @@ def test_merge_records_the_joint_solve_and_each_pairs_loops(tmp_path):
     for q, r in payload["accepted_pairs"]:
         assert by_pair[(q, r)]["joint_loops"] > 0          # an accepted pair keeps its loops
     assert sum(p["joint_loops"] for p in payload["pairs"]) == payload["joint"]["loops"]
-    # The merge's loop model is merge.loop_sigma_xy_m, whatever the config's loops say.
-    assert payload["config"]["loops"]["sigma_xy_m"] == payload["config"]["merge"]["loop_sigma_xy_m"]

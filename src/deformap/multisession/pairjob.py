@@ -119,7 +119,9 @@ def compute_pair(job: PairJob) -> dict[str, Any]:
     from deformap.matching import match, run_retrieval
 
     started = time.perf_counter()
+    # The pair's method and acceptance test take the merge's loop model (merge.loop_sigma_xy_m).
     config = Config.from_dict(job.config)
+    config = config.replace(loops=config.merge_loop_model())
     query = read_map(job.query.path)
     reference = query if job.is_self else read_map(job.reference.path)
     t0 = time.perf_counter()

@@ -167,10 +167,7 @@ def merge(map_paths: Sequence[str | Path], out_dir: str | Path, method: str | No
         on_start: called with (pairs to compute, pairs kept); on_done with each computed pair's result.
     """
     started = time.perf_counter()
-    # Everything the merge solves and tests (the pairs' methods, the acceptance test, the joint
-    # graph) takes the merge's loop model: the one named field merge.loop_sigma_xy_m.
     config = config or default_config()
-    config = config.replace(loops=config.merge_loop_model())
     method = method or default_method()
     _check_method(method)
     out = Path(out_dir)
@@ -192,11 +189,15 @@ def merge(map_paths: Sequence[str | Path], out_dir: str | Path, method: str | No
     summary.computed = [job.label for job in todo]
     results = [kept.get(job.label) or computed[job.label] for job in jobs]
 
-    joint = solve_joint(maps, _links(results), config)
+    # Everything the merge solves and tests (the pairs' methods and acceptance test, in the pair
+    # job; the joint graph and its g2o file, here) takes the merge's loop model, the one named
+    # field merge.loop_sigma_xy_m; the pair keys and merge.json record the config as given.
+    merge_config = config.replace(loops=config.merge_loop_model())
+    joint = solve_joint(maps, _links(results), merge_config)
     rounds, joint_loops = _joint_record(results, joint)
     write_merged_npz(out / "merged.npz", maps, joint.poses)
     write_trajectories(out / "trajectories", maps, joint.poses)
-    write_merged_g2o(out / "merged.g2o", maps, joint.poses, joint.offsets, joint.loops[joint.inlier], config)
+    write_merged_g2o(out / "merged.g2o", maps, joint.poses, joint.offsets, joint.loops[joint.inlier], merge_config)
     component_of = {n: k for k, comp in enumerate(joint.components) for n in comp}
     payload: dict[str, Any] = {
         "sessions": [{"name": s.name, "file": s.path, "poses": s.poses, "component": component_of[s.name]}
