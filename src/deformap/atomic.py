@@ -41,6 +41,12 @@ def resolve_output(path: str | os.PathLike[str]) -> tuple[Path, str]:
     file or new name; symlinks followed to their final target) or ``"direct"`` (a character device
     or FIFO). Raises :class:`OutputError` for a folder or another special file."""
     given = Path(path)
+    try:  # a link to a stream is opened through the link: /dev/stdout -> /proc/self/fd/1 -> "pipe:[N]",
+        # whose final target has no name in the file system
+        if stat.S_ISCHR(os.stat(given).st_mode) or stat.S_ISFIFO(os.stat(given).st_mode):
+            return given, "direct"
+    except OSError:
+        pass  # a new name, a dangling link or an unreadable path: decided below
     target = Path(os.path.realpath(given)) if given.is_symlink() else given
     try:
         st = os.stat(target)

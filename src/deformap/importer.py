@@ -219,7 +219,7 @@ def match_images_by_time(trajectory: Trajectory, images: ImageList, times: Float
     if chosen.size == 0:
         raise InputError(f"{images.origin}: field 'images': no image is within {tolerance_s} s of a pose of "
                          f"{trajectory.path} (nearest: {float(dt.min()):.6g} s; check --image-time-scale or "
-                         "--image-tolerance, or use --match-images order)")
+                         "--tolerance, or use --match-images order)")
     used = dt[chosen]
     report = {
         "method": "time", "images": len(images.names), "matched": int(chosen.size),
@@ -238,7 +238,7 @@ def match_ground_truth(trajectory: Trajectory, truth: Trajectory, tolerance_s: f
             k = int(far[0])
             raise TrajectoryFileError(trajectory.path, int(trajectory.lines[k]), "timestamp",
                                       f"no ground-truth pose of {truth.path} within {tolerance_s} s of "
-                                      f"{trajectory.timestamps[k]!r} (nearest {float(dt[k]):.6g} s away)")
+                                      f"{float(trajectory.timestamps[k])!r} (nearest {float(dt[k]):.6g} s away)")
         return truth.poses[idx]
     if len(truth) != len(trajectory):
         raise InputError(f"{truth.path}: field 'poses': {len(truth)} ground-truth poses for the {len(trajectory)} "

@@ -102,7 +102,7 @@ class Map:
             if bad.any():
                 i = int(np.flatnonzero(bad)[0]) + 1
                 raise MapValidationError(
-                    "timestamps", f"not strictly increasing at index {i} ({ts[i - 1]!r} then {ts[i]!r})"
+                    "timestamps", f"not strictly increasing at index {i} ({float(ts[i - 1])!r} then {float(ts[i])!r})"
                 )
             object.__setattr__(self, "timestamps", ts)
         if self.image_names is not None:

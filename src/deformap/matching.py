@@ -8,6 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from deformap import progress
 from deformap.config import Config
 from deformap.maps import Map
 from deformap.methods import RankedHypotheses, get_method, run_method
@@ -30,6 +31,8 @@ def match(query: Map, reference: Map, method: str = "robust", config: Config | N
     config = config or Config()
     front_end = get_method(method).front_end(config)
     retrieval = retrieve(query, reference, config.replace(retrieval=front_end), brute_force=brute_force)
+    progress.advance("retrieval", len(retrieval.pairs))
+    progress.advance("seeds", len(retrieval.seeds))
     return MatchOutcome(retrieval=retrieval, ranked=run_method(method, query, reference, retrieval, config))
 
 

@@ -33,6 +33,7 @@ import gtsam
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from deformap import progress
 from deformap.chainsolver import ChainSolver, ChainValues
 from deformap.config import Config
 from deformap.kinds import Optimizer, Solver
@@ -255,6 +256,7 @@ class MergedPoseGraph:
             outcome = self._gtsam_solve(cons, self._as_gtsam(initial), start)
         self.solves += 1
         self.solve_seconds += outcome.seconds
+        progress.advance("solves")
         return outcome
 
     def solve_many(self, jobs: list[tuple[ArrayLike, gtsam.Values | ChainValues]]) -> list[SolveOutcome]:
@@ -287,6 +289,7 @@ class MergedPoseGraph:
         for o in outcomes:
             self.solves += 1
             self.solve_seconds += o.seconds  # type: ignore[union-attr]
+        progress.advance("solves", len(outcomes))
         return outcomes  # type: ignore[return-value]
 
     def _as_gtsam(self, values: gtsam.Values | ChainValues) -> gtsam.Values:

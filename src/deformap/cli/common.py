@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -170,20 +170,33 @@ def check_plot_file(path: Path | None, option: str = "--plot") -> None:
     check_output_file(path, option)
 
 
-def _same_file(a: Path, b: Path) -> bool:
+def _file_key(path: Path) -> tuple[int, int] | str:
+    """What identifies the file a path names: device and inode when it exists, else where it would land."""
     import os
 
     try:
-        return os.path.samefile(a, b)
-    except OSError:  # one of them does not exist yet: compare where they would land
-        return os.path.realpath(a) == os.path.realpath(b)
+        st = os.stat(path)
+    except OSError:  # does not exist yet
+        return os.path.realpath(path)
+    return (st.st_dev, st.st_ino)
 
 
-def check_distinct_paths(inputs: dict[str, Path | None], outputs: dict[str, Path | None]) -> None:
+def image_source_inputs(sources: Sequence[str | Path]) -> list[Path]:
+    """Every file an image argument (folders, list files, image files) makes a command read: the
+    list files themselves and every image they or the folders name, for :func:`check_distinct_paths`."""
+    from deformap.features.images import list_images
+
+    named = [Path(s) for s in sources if Path(s).is_file()]
+    return named + [ref.path for ref in list_images(sources)]
+
+
+def check_distinct_paths(inputs: Mapping[str, Path | Sequence[Path] | None],
+                         outputs: dict[str, Path | None]) -> None:
     """Before any work: no output may be one of the command's inputs (it would be overwritten
     with the result) or another output. ``inputs`` and ``outputs`` map a label (the argument or
-    option, e.g. ``"QUERY"``, ``"--out"``) to its path; ``None`` entries are skipped. Character
-    devices and FIFOs (``/dev/null``, ``/dev/stdout``) may appear more than once."""
+    option, e.g. ``"QUERY"``, ``"--out"``) to its path, or for inputs to every path it reads (an
+    image folder's members, see :func:`image_source_inputs`); ``None`` entries are skipped.
+    Character devices and FIFOs (``/dev/null``, ``/dev/stdout``) may appear more than once."""
     import stat
 
     from deformap.errors import OutputError
@@ -196,16 +209,20 @@ def check_distinct_paths(inputs: dict[str, Path | None], outputs: dict[str, Path
         return stat.S_ISCHR(mode) or stat.S_ISFIFO(mode)
 
     outs = [(label, p) for label, p in outputs.items() if p is not None]
-    ins = [(label, p) for label, p in inputs.items() if p is not None]
+    read: dict[tuple[int, int] | str, tuple[str, Path]] = {}
+    for label, given in inputs.items():
+        for src in ([given] if isinstance(given, Path) else given or []):
+            read.setdefault(_file_key(src), (label, src))
     for i, (out_label, out) in enumerate(outs):
         if is_stream(out):
             continue
-        for in_label, src in ins:
-            if _same_file(out, src):
-                raise OutputError(f"{out_label} {out}: is the input {in_label} {src}; "
-                                  "refusing to overwrite an input (choose another output name)")
+        key = _file_key(out)
+        if key in read:
+            in_label, src = read[key]
+            raise OutputError(f"{out_label} {out}: is the input {in_label} {src}; "
+                              "refusing to overwrite an input (choose another output name)")
         for other_label, other in outs[i + 1:]:
-            if _same_file(out, other):
+            if _file_key(other) == key:
                 raise OutputError(f"{out_label} {out}: is also given as {other_label}; each output needs its own file")
 
 

@@ -76,7 +76,7 @@ def register(cli: click.Group) -> None:
             print_warnings([f"X = {', '.join(map(str, unjudged_x))} not judged: {why}; rerun match with "
                             f"--keep-poses {max(config.top_x)} to judge them"])
         summary = top_x_means(qualities, judged_x)
-        table = Table(title=f"{stored.method}: {len(qualities)} hypotheses judged")
+        table = Table(title=f"{stored.method}: {len(qualities)} {'hypothesis' if len(qualities) == 1 else 'hypotheses'} judged")
         table.add_column("X", justify="right")
         for name in ("precision", "recall", "F"):
             table.add_column(name, justify="right")

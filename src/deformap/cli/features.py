@@ -7,8 +7,8 @@ from typing import Any
 
 import click
 
-from deformap.cli.common import (check_distinct_paths, check_output_file, check_output_folder, config_option, console, load_config,
-                                  load_map_arg)
+from deformap.cli.common import (check_distinct_paths, check_output_file, check_output_folder, config_option, console,
+                                  image_source_inputs, load_config, load_map_arg)
 
 CACHE_DIRNAME = ".deformap-cache"
 
@@ -71,13 +71,12 @@ def register(group: click.Group) -> None:
 
         check_output_file(output, "--output")
         check_output_file(json_file, "--json")
-        inputs: dict[str, Path | None] = {"--map": map_file, "--model": model, "--config": config_file}
-        inputs.update({f"IMAGES {s}": Path(s) for s in sources if Path(s).is_file()})
-        check_distinct_paths(inputs, {"--output": output, "--json": json_file})
+        refs = list_images(sources)
+        check_distinct_paths({"--map": map_file, "--model": model, "--config": config_file,
+                              "IMAGES": image_source_inputs(sources)}, {"--output": output, "--json": json_file})
         if not no_cache:
             check_output_folder(cache_dir if cache_dir is not None else output.parent / CACHE_DIRNAME, "--cache")
         config = load_config(config_file)
-        refs = list_images(sources)
         base_map = load_map_arg(map_file) if map_file is not None else None
         if base_map is not None and not skip_bad:
             check_map_images(base_map, [r.name for r in refs])  # fail before any work

@@ -6,7 +6,8 @@ from pathlib import Path
 
 import click
 
-from deformap.cli.common import check_distinct_paths, check_output_file, config_option, console, load_config
+from deformap.cli.common import (check_distinct_paths, check_output_file, config_option, console, image_source_inputs,
+                                 load_config)
 
 CACHE_DIRNAME = ".deformap-cache"
 FORMATS = ("tum", "kitti", "g2o", "csv")
@@ -84,7 +85,8 @@ def register(group: click.Group) -> None:
         check_output_file(output, "--output")
         check_output_file(json_file, "--json")
         check_distinct_paths({"POSES": poses_file, "--times": times_file, "--descriptors": desc_file,
-                              "--ground-truth": gt_file, "--model": model, "--config": config_file},
+                              "--ground-truth": gt_file, "--model": model, "--config": config_file,
+                              "--images": None if images_src is None else image_source_inputs([images_src])},
                              {"--output": output, "--json": json_file})
         if image_time_scale <= 0:
             raise InputError(f"--image-time-scale: must be positive, got {image_time_scale!r}")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from pathlib import Path
 
 import click
@@ -22,9 +24,10 @@ def register(cli: click.Group) -> None:
     @click.option("--keep-poses", type=click.IntRange(min=0), default=10, show_default=True,
                   help="Write merged poses for this many top hypotheses.")
     @click.option("--brute-force", is_flag=True, help="Exhaustive retrieval (the 'exact' front-end) instead of the config's.")
+    @click.option("-q", "--quiet", is_flag=True, help="No progress display (retrieval, seeds, solves).")
     @config_option
     def match_command(query: Path, reference: Path, method: str, out: Path, plot: Path | None,
-                      keep_poses: int, brute_force: bool, config_file: Path | None) -> None:
+                      keep_poses: int, brute_force: bool, quiet: bool, config_file: Path | None) -> None:
         """Match QUERY against REF (map files) and write the ranked hypotheses to OUT."""
         from deformap.diagnostics import retrieval_warnings
         from deformap.fingerprint import map_fingerprint
@@ -39,7 +42,8 @@ def register(cli: click.Group) -> None:
         q, r = load_map_pair(query, reference)
         if brute_force:  # recorded in the output's config, so the run can be reproduced from it
             config = config.replace(retrieval="exact", robust_retrieval=None)  # every method on exact
-        outcome = match(q, r, method, config)
+        with stage_display(quiet):
+            outcome = match(q, r, method, config)
         ranked = outcome.ranked
         print_warnings(retrieval_warnings(outcome.retrieval, config))
         extra = {  # which maps the match was made from: evaluate refuses any others
@@ -50,8 +54,8 @@ def register(cli: click.Group) -> None:
         write_match(out, ranked, config, keep_poses=keep_poses, extra=extra)
         best = ranked[0] if len(ranked) else None
         console.print(
-            f"{method}: {len(ranked)} hypotheses from {len(outcome.retrieval.pairs)} correspondences, "
-            f"{ranked.solves} solves in {ranked.solve_seconds:.2f} s"
+            f"{method}: {plural(len(ranked), 'hypothesis', 'hypotheses')} from {len(outcome.retrieval.pairs)} correspondences, "
+            f"{plural(ranked.solves, 'solve', 'solves')} in {ranked.solve_seconds:.2f} s"
             + (f"; best score {best.score} with {len(best.constraints)} constraints" if best is not None else "")
             + f" -> {out}"
         )
@@ -63,3 +67,43 @@ def register(cli: click.Group) -> None:
             else:
                 plot_match(plot, q, r, best.merged_query, best.merged_reference, best.constraints,
                            f"{method}: best hypothesis (score {best.score})", config.match_radius_m)
+
+
+def plural(count: int, one: str, many: str) -> str:
+    """``"1 hypothesis"``, ``"3 hypotheses"``."""
+    return f"{count} {one if count == 1 else many}"
+
+
+@contextlib.contextmanager
+def stage_display(quiet: bool) -> Iterator[None]:
+    """Show the match's stages as they happen (retrieval, then seeds, then a running count of
+    graph solves, each with its elapsed time) on the terminal; nothing when ``quiet``."""
+    if quiet:
+        yield
+        return
+    from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+
+    from deformap import progress
+
+    labels = {"retrieval": "correspondences", "seeds": "seed alignments", "solves": "graph solves"}
+    with Progress(SpinnerColumn(finished_text="done"), TextColumn("{task.description}"), TimeElapsedColumn(),
+                  console=console, transient=False) as bar:
+        tasks = {"retrieval": bar.add_task("retrieval: finding image correspondences", total=None)}
+        counts = dict.fromkeys(labels, 0)
+
+        def seen(stage: str, count: int) -> None:
+            counts[stage] = counts.get(stage, 0) + count
+            if stage in ("retrieval", "seeds"):  # one-shot stages: done when told
+                if stage not in tasks:
+                    tasks[stage] = bar.add_task("", total=None)
+                bar.update(tasks[stage], description=f"{stage}: {counts[stage]} {labels[stage]}", total=1, completed=1)
+                if stage == "seeds":
+                    tasks["solves"] = bar.add_task("solves: 0 graph solves", total=None)
+            elif stage in tasks:
+                bar.update(tasks[stage], description=f"{stage}: {counts[stage]} {labels.get(stage, '')}".rstrip())
+
+        with progress.listening(seen):
+            yield
+        if "solves" in tasks:
+            bar.update(tasks["solves"], total=max(1, counts["solves"]), completed=max(1, counts["solves"]))
+

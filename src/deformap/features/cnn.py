@@ -1,6 +1,6 @@
 """The CNN descriptor: an AlexNet layer (fc6 by default, as in the paper) read out with PyTorch.
 
-Optional: needs ``pip install deformap[cnn]`` (torch). torch is imported inside the functions, so
+Optional: needs ``pip install deformap[cnn-torch]`` (torch). torch is imported inside the functions, so
 importing this module costs nothing and the rest of deformap works without torch.
 
 The network is AlexNet as torchvision defines it (Krizhevsky et al. 2012, the single-tower
@@ -74,7 +74,7 @@ def _require_torch() -> Any:
         import torch
     except ModuleNotFoundError:
         raise InputError(
-            "the CNN descriptor needs PyTorch: pip install 'deformap[cnn]' (or omit --model to use "
+            "a .pth model needs PyTorch: pip install 'deformap[cnn-torch]' (or omit --model to use "
             "the weight-free patch-normalised descriptor)"
         ) from None
     return torch

@@ -46,6 +46,12 @@ class Extractor(Protocol):
     def compute(self, images: Sequence[NDArray[np.uint8]]) -> NDArray[np.float32]: ...
 
 
+ONNX_SUFFIXES = frozenset({".onnx"})
+"""Model file endings run with ONNX Runtime."""
+TORCH_SUFFIXES = frozenset({".pth", ".pt"})
+"""Model file endings loaded as PyTorch weights."""
+
+
 def make_extractor(
     model: str | os.PathLike[str] | None = None,
     layer: str | None = None,
@@ -54,7 +60,8 @@ def make_extractor(
 ) -> Extractor:
     """The extractor for a ``--model`` file (None: the weight-free descriptor).
 
-    ``.onnx`` files run with ONNX Runtime, any other file is loaded as PyTorch weights. ``layer``
+    ``.onnx`` files run with ONNX Runtime, ``.pth``/``.pt`` files are loaded as PyTorch weights, any
+    other file (or a missing one) is an :class:`InputError` before either runtime is needed. ``layer``
     defaults to ``fc6`` for a model; the weight-free descriptor has no layers.
     """
     if model is None:
@@ -63,7 +70,15 @@ def make_extractor(
         return PatchNormExtractor(patchnorm or PatchNormSpec())
     if patchnorm is not None:
         raise InputError("--size/--patch set the weight-free descriptor; they do not apply with --model")
-    if Path(model).suffix.lower() == ".onnx":
+    suffix = Path(model).suffix.lower()
+    if suffix not in ONNX_SUFFIXES | TORCH_SUFFIXES:
+        raise InputError(f"--model {model}: not a model file ({', '.join(sorted(TORCH_SUFFIXES))} PyTorch weights "
+                         f"or {', '.join(sorted(ONNX_SUFFIXES))} exported model expected)")
+    if not Path(model).is_file():  # before the runtime check: a typo is the likelier mistake
+        from deformap.features.cnn import ModelFileError
+
+        raise ModelFileError(model, "no such file")
+    if suffix in ONNX_SUFFIXES:
         from deformap.features.onnx_model import OnnxExtractor
 
         return OnnxExtractor(model, layer or "fc6", device)

@@ -227,7 +227,7 @@ def check_increasing(path: str, times: FloatArray, lines: NDArray[np.int64], fie
     if bad.size:
         i = int(bad[0]) + 1
         raise TrajectoryFileError(path, int(lines[i]), field,
-                                  f"not increasing: {times[i]!r} after {times[i - 1]!r} (line {int(lines[i - 1])})")
+                                  f"not increasing: {float(times[i])!r} after {float(times[i - 1])!r} (line {int(lines[i - 1])})")
 
 
 def check_level(path: str, level: FloatArray, lines: NDArray[np.int64], plane: Plane, field: str) -> None:
