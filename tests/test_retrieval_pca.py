@@ -89,8 +89,11 @@ def test_median_split_by_hand() -> None:
     values = np.array([[4.0, 1.0, 7.0], [1.0, 2.0, 7.0], [2.0, 3.0, 7.0], [2.0, 4.0, 7.0],
                        [2.0, 5.0, 7.0], [3.0, 6.0, 7.0]])
     # column 0 sorted 1,2,2,2,3,4: ties at the middle, nearest gap is between 2 and 3 -> 2.5
-    # column 1 sorted 1..6: between the third and fourth value -> 3.5; column 2 constant -> 7
-    np.testing.assert_allclose(median_split(values), [2.5, 3.5, 7.0])
+    # column 1 sorted 1..6: between the third and fourth value -> 3.5; column 2 constant: no gap,
+    # so a threshold just above 7 (every bit 0, with a margin of a few float32 steps)
+    t = median_split(values)
+    np.testing.assert_allclose(t[:2], [2.5, 3.5])
+    assert 7.0 < t[2] < 7.0 + 1e-5
 
 
 @pytest.mark.parametrize("n, d, dim", [(600, 900, 20), (600, 900, 80), (700, 300, 20), (150, 400, 20)])

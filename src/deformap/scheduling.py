@@ -46,6 +46,36 @@ def check_scheduler(scheduler: str) -> str:
                      f"(e.g. tcp://host:8786), got {scheduler!r}")
 
 
+def check_reachable(scheduler: str, timeout_s: float = 3.0) -> None:
+    """For a Dask scheduler address (``processes`` and ``local`` pass), an :class:`InputError` in
+    one line unless something accepts TCP connections at it (``tcp://host:port``, ``tls://host:port`` or ``host:port``): asked
+    before any work, instead of the Dask client's 10 s wait and its own lines. Addresses of other
+    transports (``inproc://``, ``ucx://``) are left to Dask."""
+    import socket
+    from urllib.parse import urlsplit
+
+    address = check_scheduler(scheduler)
+    if address in (PROCESSES, LOCAL):
+        return
+    scheme = address.split("://", 1)[0] if "://" in address else "tcp"
+    if scheme not in ("tcp", "tls"):
+        return
+    try:
+        parts = urlsplit(address if "://" in address else f"tcp://{address}")
+        host, port = parts.hostname, parts.port
+    except ValueError as exc:
+        raise InputError(f"--scheduler {address}: not a host:port address ({exc})") from None
+    if not host or port is None:
+        raise InputError(f"--scheduler {address}: expected an address with a host and a port, e.g. tcp://host:8786")
+    try:
+        with socket.create_connection((host, port), timeout=timeout_s):
+            pass
+    except OSError as exc:
+        why = exc.strerror or type(exc).__name__
+        raise InputError(f"--scheduler {address}: no Dask scheduler answers at {host}:{port} ({why}); "
+                         "start one (dask scheduler) or use --scheduler local") from None
+
+
 @contextlib.contextmanager
 def open_executor(scheduler: str = PROCESSES, workers: int | None = None,
                   on_note: Callable[[str], None] | None = None) -> Iterator[Executor]:

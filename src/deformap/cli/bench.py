@@ -7,7 +7,7 @@ from typing import Any
 
 import click
 
-from deformap.cli.common import config_option, console, data_source_option, load_config
+from deformap.cli.common import ProgressDisplay, config_option, console, data_source_option, load_config
 
 
 @click.command(name="bench")
@@ -49,9 +49,10 @@ def bench(build_dir: Path | None, run_dir: Path | None, report_dir: Path | None,
     """
     from deformap.errors import InputError
 
-    from deformap.scheduling import check_scheduler
+    from deformap.scheduling import check_reachable, check_scheduler
 
     check_scheduler(scheduler)
+    check_reachable(scheduler)  # before any work: one line, not the Dask client's wait
     _check_one_step(click.get_current_context(), build_dir, run_dir, report_dir)
     if build_dir is not None:
         _build(build_dir, data, data_dir, descriptor_dir, pairs, seed, config_file)
@@ -139,13 +140,13 @@ def _method_list(methods: str | None) -> tuple[str, ...] | None:
 
 def _run(bench_dir: Path, jobs: int | None, resume: bool, scheduler: str = "processes",
          methods: tuple[str, ...] | None = None) -> None:
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+    from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     from deformap.experiment.report import write_report
     from deformap.experiment.run import run_benchmark
 
     state: dict[str, Any] = {}
-    with Progress(TextColumn("[bold]bench"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+    with ProgressDisplay(TextColumn("[bold]bench"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                   TextColumn("ETA"), TimeRemainingColumn(), console=console) as progress:
         def on_start(todo: int, kept: int) -> None:
             state["bar"] = progress.add_task("tasks", total=todo)

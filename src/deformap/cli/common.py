@@ -8,12 +8,27 @@ from typing import Any
 
 import click
 from rich.console import Console
+from rich.progress import Progress
 
 from deformap.config import Config
 from deformap.maps import Map
 
 console = Console(stderr=True, highlight=False)
 """Progress and tables go to stderr so stdout stays clean for pipes."""
+
+
+class ProgressDisplay(Progress):
+    """rich's progress display, without the empty line rich prints after it on a non-terminal
+    when it showed nothing (a transient display, or one stopped by an error before its first
+    task): that line stood before ``deformap: error: ...``. A display that showed tasks still
+    ends its last line."""
+
+    def stop(self) -> None:
+        if self.disable:
+            return
+        self.live.stop()
+        if not self.console.is_interactive and not self.console.is_jupyter and self.tasks and not self.live.transient:
+            self.console.print()
 
 
 def load_map_arg(path: str | Path) -> Map:
@@ -120,12 +135,14 @@ def _probe_folder(folder: Path, option: str, path: Path) -> None:
         raise OutputError(f"{option} {path}: cannot write in {base} ({exc.strerror or exc})") from None
 
 
-def check_output_file(path: Path | None, option: str) -> None:
+def check_output_file(path: Path | None, option: str, new_folders: bool = True) -> None:
     """Before any work: fail with an :class:`~deformap.errors.OutputError` naming ``option`` and
     ``path`` when the file could not be written, so no command stops half-way with partial output.
 
     A symlink is checked at its target; a character device or FIFO (``/dev/stdout``) only needs
-    write permission, since it is written directly (see :mod:`deformap.atomic`)."""
+    write permission, since it is written directly (see :mod:`deformap.atomic`). Missing folders
+    on the way are created by the write unless ``new_folders`` is false: then they are an error
+    (a mistyped folder would otherwise become a new tree)."""
     if path is None:
         return
     import os
@@ -141,6 +158,8 @@ def check_output_file(path: Path | None, option: str) -> None:
         if not os.access(target, os.W_OK):
             raise OutputError(f"{option} {path}: cannot be written (permission denied)")
         return
+    if not new_folders and not target.parent.is_dir() and str(target.parent) != "":
+        raise OutputError(f"{option} {path}: no folder {target.parent} (create it first)")
     _probe_folder(target.parent, option, path)
 
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from deformap.cli.common import check_output_folder, config_option, console, load_config
+from deformap.cli.common import ProgressDisplay, check_output_folder, config_option, console, load_config
 
 
 def register(cli: click.Group) -> None:
@@ -22,7 +22,7 @@ def register(cli: click.Group) -> None:
         import time
 
         import numpy as np
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+        from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 
         from deformap.atomic import write_json, write_text
         from deformap.demo import run_demo, select_tasks
@@ -41,7 +41,7 @@ def register(cli: click.Group) -> None:
             console.print(f"only {len(tasks)} tasks with enough view overlap could be drawn")
         out_dir.mkdir(parents=True, exist_ok=True)
         columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
-        with Progress(*columns, console=console, transient=False) as progress:
+        with ProgressDisplay(*columns, console=console, transient=False) as progress:
             bar = progress.add_task("tasks", total=len(tasks))
 
             def on_task(task, result) -> None:  # noqa: ANN001

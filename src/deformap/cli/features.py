@@ -7,7 +7,8 @@ from typing import Any
 
 import click
 
-from deformap.cli.common import (check_distinct_paths, check_output_file, check_output_folder, config_option, console,
+from deformap.cli.common import (ProgressDisplay, check_distinct_paths, check_output_file, check_output_folder, config_option,
+                                  console,
                                   image_source_inputs, load_config, load_map_arg)
 
 CACHE_DIRNAME = ".deformap-cache"
@@ -59,7 +60,7 @@ def register(group: click.Group) -> None:
         file (.npz: descriptors, image_names, extractor record); with --map MAPFILE a copy of the
         map with its descriptors replaced is written to -o (the image count must equal the pose count).
         """
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+        from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeRemainingColumn
 
         from deformap.atomic import write_json
         from deformap.features.cache import DescriptorCache
@@ -89,7 +90,7 @@ def register(group: click.Group) -> None:
         extractor = make_extractor(model, layer, device, spec)
         cache = None if no_cache else DescriptorCache(cache_dir if cache_dir is not None else output.parent / CACHE_DIRNAME)
 
-        with Progress(TextColumn("describing"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
+        with ProgressDisplay(TextColumn("describing"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
                       console=console, transient=True) as bar:
             task = bar.add_task("images", total=len(refs))
             result = extract_descriptors(refs, extractor, cache, batch=batch, skip_bad=skip_bad,

@@ -19,7 +19,7 @@ def register(group: click.Group) -> None:
     @group.command("import")
     @click.argument("poses_file", metavar="POSES", type=click.Path(dir_okay=False, path_type=Path))
     @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True,
-                  help="Map file to write (.npz).")
+                  help="Map file to write (.npz), in an existing folder.")
     @click.option("--format", "fmt", type=click.Choice(FORMATS), default=None,
                   help="Format of POSES (default: guessed from its first line).")
     @click.option("--times", "times_file", type=click.Path(dir_okay=False, path_type=Path), default=None,
@@ -82,8 +82,8 @@ def register(group: click.Group) -> None:
         from deformap.io.poses import parse_plane
         from deformap.io.trajectory import DEFAULT_PLANES, guess_format
 
-        check_output_file(output, "--output")
-        check_output_file(json_file, "--json")
+        check_output_file(output, "--output", new_folders=False)
+        check_output_file(json_file, "--json", new_folders=False)
         check_distinct_paths({"POSES": poses_file, "--times": times_file, "--descriptors": desc_file,
                               "--ground-truth": gt_file, "--model": model, "--config": config_file,
                               "--images": None if images_src is None else image_source_inputs([images_src])},

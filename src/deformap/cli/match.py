@@ -8,8 +8,8 @@ from pathlib import Path
 
 import click
 
-from deformap.cli.common import (check_distinct_paths, check_output_file, check_plot_file, config_option, console,
-                                 load_config, load_map_pair, method_option, print_warnings)
+from deformap.cli.common import (ProgressDisplay, check_distinct_paths, check_output_file, check_plot_file,
+                                 config_option, console, load_config, load_map_pair, method_option, print_warnings)
 
 
 def register(cli: click.Group) -> None:
@@ -54,7 +54,8 @@ def register(cli: click.Group) -> None:
         write_match(out, ranked, config, keep_poses=keep_poses, extra=extra)
         best = ranked[0] if len(ranked) else None
         console.print(
-            f"{method}: {plural(len(ranked), 'hypothesis', 'hypotheses')} from {len(outcome.retrieval.pairs)} correspondences, "
+            f"{method}: {plural(len(ranked), 'hypothesis', 'hypotheses')} from "
+            f"{len(outcome.retrieval.pairs)} correspondences, "
             f"{plural(ranked.solves, 'solve', 'solves')} in {ranked.solve_seconds:.2f} s"
             + (f"; best score {best.score} with {len(best.constraints)} constraints" if best is not None else "")
             + f" -> {out}"
@@ -81,12 +82,12 @@ def stage_display(quiet: bool) -> Iterator[None]:
     if quiet:
         yield
         return
-    from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+    from rich.progress import SpinnerColumn, TextColumn, TimeElapsedColumn
 
     from deformap import progress
 
     labels = {"retrieval": "correspondences", "seeds": "seed alignments", "solves": "graph solves"}
-    with Progress(SpinnerColumn(finished_text="done"), TextColumn("{task.description}"), TimeElapsedColumn(),
+    with ProgressDisplay(SpinnerColumn(finished_text="done"), TextColumn("{task.description}"), TimeElapsedColumn(),
                   console=console, transient=False) as bar:
         tasks = {"retrieval": bar.add_task("retrieval: finding image correspondences", total=None)}
         counts = dict.fromkeys(labels, 0)

@@ -42,10 +42,11 @@ def merge_command(maps: tuple[Path, ...], out_dir: Path, method: str | None, sch
 
     from deformap.cli.common import check_output_folder
     from deformap.multisession.run import merge
-    from deformap.scheduling import check_scheduler
+    from deformap.scheduling import check_reachable, check_scheduler
 
     check_output_folder(out_dir, "--out")
     check_scheduler(scheduler)
+    check_reachable(scheduler)  # before any work: one line, not the Dask client's wait
     from deformap.multisession.run import default_config
 
     # Without --config: the defaults with exact retrieval (docs/merge.md says why).

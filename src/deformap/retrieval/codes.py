@@ -6,10 +6,10 @@ coordinate over the reference images: bit ``j`` is 1 iff coordinate ``j`` is abo
 median. Each bit therefore splits the reference set in two halves (exactly, when the coordinate
 has no ties at the median), so the reference codes spread over the hash table's buckets instead of
 piling into a few. The threshold is placed in the gap between the two middle reference values
-(:func:`median_split`), never on a value, so copies of one image share a code even when the
-projection rounds differently in the last bit. Bit ``j`` is stored as bit ``j`` (value ``2**j``)
-of an int64 key, so a code of up to 62 bits is one integer and Hamming distances are popcounts of
-XORs.
+(:func:`median_split`), never on or next to a value, and the projection is accumulated in
+float64 (:meth:`Pca.transform`), so copies of one image share a code whatever the batch or BLAS
+kernel. Bit ``j`` is stored as bit ``j`` (value ``2**j``) of an int64 key, so a code of up to 62
+bits is one integer and Hamming distances are popcounts of XORs.
 """
 
 from __future__ import annotations
@@ -20,6 +20,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from deformap.retrieval.pca import Pca
+
+TIE_STEPS = 8
+"""Reference values closer than this many float32 steps (of the column's largest magnitude) are
+one value to :func:`median_split`: a threshold never falls between them, and stays at least half
+as many steps from every value."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -63,25 +68,31 @@ def fit_binary_projection(pca: Pca, reference_projected: ArrayLike, bits: int) -
 def median_split(values: ArrayLike) -> NDArray[np.float32]:
     """Per column of (N, b) values, a threshold with (as near as possible) half the values above it.
 
-    The threshold lies midway between the two middle sorted values (the median, for even N);
-    where values tie there it moves to the nearest gap between distinct values, and a column with
-    a single value gets that value (every bit 0). No value ever sits on its threshold, so copies of
-    one image get one code even when rounding differs in the last bit between two computations.
+    The threshold lies midway between the two middle sorted values (the median, for even N).
+    Values closer together than :data:`TIE_STEPS` float32 steps of the column's largest magnitude
+    count as ties (copies of one image whose projections rounded differently): where the middle
+    values tie, the threshold moves to the nearest wider gap, and a column without one gets a
+    threshold above all its values (every bit 0). So every value is more than ``TIE_STEPS / 2``
+    steps from its threshold, and a value that differs from it by one rounding step (the same
+    image projected in another batch or by another BLAS kernel, :meth:`Pca.transform`) gets the
+    same bit: identical descriptors always get identical codes.
     """
     z = np.sort(np.asarray(values, dtype=np.float32), axis=0)
     n, b = z.shape
+    if n == 0:
+        return np.zeros(b, dtype=np.float32)
+    z64 = z.astype(np.float64)
+    tie = TIE_STEPS * np.spacing(np.abs(z).max(axis=0)).astype(np.float64)  # (b,)
     if n < 2:
-        return (z[0] if n else np.zeros(b, dtype=np.float32)).astype(np.float32)
-    gaps = z[1:] > z[:-1]  # gaps[j - 1]: a split is possible between sorted rows j-1 and j
+        return (z64[0] + tie).astype(np.float32)
+    gaps = (z64[1:] - z64[:-1]) > tie  # gaps[j - 1]: a split is possible between sorted rows j-1 and j
     split = np.arange(1, n)[:, None]
     badness = np.where(gaps, np.abs(split - n // 2), n + 1)
     j = badness.argmin(axis=0) + 1
     cols = np.arange(b)
-    midpoint = 0.5 * (z[j - 1, cols].astype(np.float64) + z[j, cols].astype(np.float64))
-    # Rounding the midpoint to float32 may land on z[j-1]; step just above it then.
-    t = midpoint.astype(np.float32)
-    t = np.where(t <= z[j - 1, cols], np.nextafter(z[j - 1, cols], np.float32(np.inf)), t)
-    return np.where(gaps.any(axis=0), t, z[0]).astype(np.float32)
+    midpoint = 0.5 * (z64[j - 1, cols] + z64[j, cols])
+    above_all = z64[-1] + tie
+    return np.where(gaps.any(axis=0), midpoint, above_all).astype(np.float32)
 
 
 def popcount(values: ArrayLike) -> NDArray[np.int64]:

@@ -48,7 +48,9 @@ def table_directions(pca_dim: int, bits: int, tables: int, seed: int) -> NDArray
 def table_features(projected: NDArray[np.float32], directions: NDArray[np.float32]) -> NDArray[np.float32]:
     """(T, N, bits) coordinates of (N, pca_dim) PCA features along each table's directions (one
     computation for the thresholds and the codes, so that rounding agrees between them)."""
-    return np.stack([projected @ d for d in directions])
+    # float64 accumulation, as in Pca.transform: a row's features must not depend on its batch
+    rows = np.asarray(projected, dtype=np.float64)
+    return np.stack([(rows @ d.astype(np.float64)).astype(np.float32) for d in directions])
 
 
 @dataclass(frozen=True, eq=False)

@@ -35,6 +35,9 @@ _RELATIVE_EIGEN_TOL = 1e-5
 _LANCZOS_MAX_DIM = 64
 _LANCZOS_MIN_SIZE = 256
 
+# Rows projected per float64 block by Pca.transform (4 MiB of a 512-d descriptor block).
+_TRANSFORM_ROWS = 1024
+
 
 @dataclass(frozen=True, eq=False)
 class Pca:
@@ -57,9 +60,21 @@ class Pca:
         return int(self.components.shape[1])
 
     def transform(self, descriptors: ArrayLike) -> NDArray[np.float32]:
-        """Project (N, D) descriptors to (N, k) PCA coordinates (centred on the fitted mean)."""
+        """Project (N, D) descriptors to (N, k) PCA coordinates (centred on the fitted mean).
+
+        Accumulated in float64 and rounded to float32, so a row's coordinates do not depend on the
+        other rows of the batch: a float32 product's rounding does (BLAS kernels block rows
+        differently; measured 3.6e-7 between a row alone and in a batch of 400 on Haswell), and
+        codes thresholded on the coordinates must agree for copies of one image. In float64 the
+        batch effect is ~1e-13 of a coordinate, below float32's rounding: at most one float32 step.
+        """
         x = np.asarray(descriptors, dtype=np.float32)
-        return (x - self.mean) @ self.components
+        out = np.empty((x.shape[0], self.dim), dtype=np.float32)
+        mean, components = self.mean.astype(np.float64), self.components.astype(np.float64)
+        for start in range(0, x.shape[0], _TRANSFORM_ROWS):  # bounded float64 copies, not one per image
+            block = x[start:start + _TRANSFORM_ROWS].astype(np.float64) - mean
+            out[start:start + _TRANSFORM_ROWS] = block @ components
+        return out
 
     @property
     def nbytes(self) -> int:
