@@ -7,6 +7,8 @@ Writes ``DIR/results.json``, ``DIR/report.md`` and ``DIR/figures/*.png``.
 
 from __future__ import annotations
 
+import hashlib
+import json
 from pathlib import Path
 from typing import Any
 
@@ -177,24 +179,95 @@ def write_report(bench_dir: str | Path, figures: bool = True) -> dict[str, Any]:
     }
     figure_names: dict[str, str] = {}
     if figures:
-        from deformap.plotting.bench import pick_gallery, plot_gallery, plot_per_task_f1
-
-        methods = result_methods(results)
-        fig_dir = bench / "figures"
-        for sc in scenarios:
-            name = f"figures/per_task_f1_{sc}.png"
-            plot_per_task_f1([r for r in results if r["task"]["scenario"] == sc], sc, bench / name, methods)
-            figure_names[f"per_task_{sc}"] = name
-        gallery = pick_gallery([r for r in results if r["task"]["scenario"] == Scenario.UNCERTAIN] or results)
-        pages = plot_gallery(gallery, [_ground_truth_view(bench, r) for r in gallery], fig_dir / "gallery.png",
-                             methods, seed=manifest.get("seed"))
-        figure_names["gallery"] = "figures/gallery.png"
-        for k, page in enumerate(pages[1:], start=2):
-            figure_names[f"gallery_{k}"] = f"figures/{page.name}"
+        figure_names = _write_figures(bench, manifest, results, tuple(scenarios))
         payload["figures"] = figure_names
     write_json(bench / "results.json", payload)
     write_text(bench / "report.md", report_markdown(manifest, payload, figure_names))
     return payload
+
+
+FIGURE_INPUTS = "figures/inputs.json"
+"""Per figure of the report, a digest of what it is drawn from (and the pages it was drawn on):
+a figure whose digest is unchanged and whose files exist is not drawn again, so resuming a
+finished run costs no plotting (issue 25: the gallery was 26 s of an 89 s run)."""
+
+
+def _digest(*parts: Any) -> str:
+    digest = hashlib.sha256()
+    for part in parts:
+        digest.update(json.dumps(part, sort_keys=True, default=str).encode())
+        digest.update(b"\0")
+    return digest.hexdigest()
+
+
+def _file_state(path: Path) -> list[Any]:
+    """What identifies a file's content cheaply: its name, size and modification time."""
+    try:
+        st = path.stat()
+    except OSError:
+        return [str(path), None]
+    return [str(path), st.st_size, st.st_mtime_ns]
+
+
+def _write_figures(bench: Path, manifest: dict[str, Any], results: list[dict[str, Any]],
+                   scenarios: tuple[str, ...]) -> dict[str, str]:
+    """Draw the report's figures whose inputs changed since they were drawn (:data:`FIGURE_INPUTS`);
+    returns figure key -> file name relative to ``bench``."""
+    import importlib.util
+
+    spec = importlib.util.find_spec("deformap.plotting.bench")  # the drawing code is an input too
+    code = Path(spec.origin).read_bytes() if spec is not None and spec.origin else b""
+    code_digest = hashlib.sha256(code).hexdigest()
+    try:
+        drawn = json.loads((bench / FIGURE_INPUTS).read_text())
+    except (OSError, ValueError):
+        drawn = {}
+    if not isinstance(drawn, dict):
+        drawn = {}
+    record: dict[str, Any] = {}
+
+    def current(key: str, digest: str) -> list[str] | None:
+        """The pages of ``key`` drawn from ``digest`` when all of them still exist, else None."""
+        entry = drawn.get(key)
+        if not isinstance(entry, dict) or entry.get("inputs") != digest:
+            return None
+        pages = entry.get("files")
+        if not isinstance(pages, list) or not pages or not all((bench / str(p)).is_file() for p in pages):
+            return None
+        return [str(p) for p in pages]
+
+    methods = result_methods(results)
+    names: dict[str, str] = {}
+    for sc in scenarios:
+        name = f"figures/per_task_f1_{sc}.png"
+        chosen = [r for r in results if r["task"]["scenario"] == sc]
+        digest = _digest(code_digest, sc, methods, chosen)
+        if current(f"per_task_{sc}", digest) is None:
+            from deformap.plotting.bench import plot_per_task_f1
+
+            plot_per_task_f1(chosen, sc, bench / name, methods)
+        record[f"per_task_{sc}"] = {"inputs": digest, "files": [name]}
+        names[f"per_task_{sc}"] = name
+    # The gallery is picked from these (pick_gallery), so they and their maps are its inputs.
+    candidates = [r for r in results if r["task"]["scenario"] == Scenario.UNCERTAIN] or results
+    maps = sorted({tuple(_file_state(bench / r["task"][side])) for r in candidates for side in ("query", "reference")},
+                  key=str)
+    digest = _digest(code_digest, methods, manifest.get("seed"), candidates, maps)
+    pages = current("gallery", digest)
+    if pages is None:
+        from deformap.plotting.bench import pick_gallery, plot_gallery
+
+        gallery = pick_gallery(candidates)
+        written = plot_gallery(gallery, [_ground_truth_view(bench, r) for r in gallery],
+                               bench / "figures" / "gallery.png", methods, seed=manifest.get("seed"))
+        pages = [f"figures/{page.name}" for page in written]
+    record["gallery"] = {"inputs": digest, "files": pages}
+    names["gallery"] = pages[0]
+    for k, page in enumerate(pages[1:], start=2):
+        names[f"gallery_{k}"] = page
+    if record != drawn:
+        write_json(bench / FIGURE_INPUTS, record)
+    return names
 
 
 def _ground_truth_view(bench: Path, result: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
