@@ -346,6 +346,9 @@ def build_benchmark(
     if descriptor_dir is not None and not source.accepts_descriptors:
         raise InputError(f"--descriptors: the {data} data source takes no descriptor files")
     folder = source_folder(source, data_dir)
+    if folder is not None and not folder.is_dir():  # name the folder, not a file pattern inside it
+        how = "given as --data-dir" if data_dir is not None else f"the {source.folder} folder of the data folder"
+        raise InputError(f"--data {data}: no such folder {folder} ({how})")
     request = SourceRequest(out=out, config=config, pairs=params.pairs, gps_windows=params.gps_windows, seed=seed,
                             folder=folder, descriptor_dir=None if descriptor_dir is None else Path(descriptor_dir))
     facts: dict[str, Any] = {"name": data}

@@ -76,7 +76,7 @@ def read_csv(path: str | os.PathLike[str]) -> Trajectory:
     poses = values.copy()
     poses[:, 2] = wrap_if_outside(poses[:, 2])
     return Trajectory(poses=poses, timestamps=times, lines=numbers, path=p,
-                      source={"format": "csv", "projection": "none, planar columns x, y, theta"})
+                      source={"format": "csv", "projection": "planar columns x, y, theta, no projection"})
 
 
 def _is_number(text: str) -> bool:

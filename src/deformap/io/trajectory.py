@@ -60,7 +60,7 @@ def g2o_trajectory(graph: g2o.G2oGraph) -> Trajectory:
         ids = graph.ids[order]
         check_consecutive(graph.path, ids, graph.vertex_lines[order])
         return Trajectory(poses=graph.poses[order], timestamps=None, lines=graph.vertex_lines[order], path=graph.path,
-                          source={"format": "g2o", "projection": "none, planar VERTEX_SE2 poses", "poses": "vertices"})
+                          source={"format": "g2o", "projection": "planar VERTEX_SE2 poses, no projection", "poses": "vertices"})
     ids = np.unique(np.concatenate([graph.edges.i, graph.edges.j]))
     if ids.size == 0:
         raise TrajectoryFileError(graph.path, 0, "<file>", "no VERTEX_SE2 and no EDGE_SE2 line")
@@ -68,7 +68,7 @@ def g2o_trajectory(graph: g2o.G2oGraph) -> Trajectory:
     odo, _, lines = sequential_odometry(graph, int(ids[0]), ids.shape[0])
     return Trajectory(poses=se2.integrate(odo), timestamps=None, lines=np.concatenate([[lines[0]], lines]),
                       path=graph.path,
-                      source={"format": "g2o", "projection": "none, planar EDGE_SE2 measurements",
+                      source={"format": "g2o", "projection": "planar EDGE_SE2 measurements, no projection",
                               "poses": "dead reckoning of the sequential edges (the file has no vertices)"})
 
 

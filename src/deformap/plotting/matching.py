@@ -18,6 +18,8 @@ from deformap.maps import Map
 REFERENCE_COLOUR = "tab:red"
 QUERY_COLOUR = "tab:orange"
 CONSTRAINT_COLOUR = "tab:blue"
+FALSE_COLOUR = "black"
+"""A constraint whose two poses are not within the match radius in ground truth."""
 
 
 SEED_MARKER_SIZE = 10
@@ -43,7 +45,8 @@ def legend_handles(with_false: bool = False) -> list:
                label="constraints added by deformation (small circles)"),
     ]
     if with_false:
-        handles.append(Line2D([], [], color="0.5", lw=1.0, ls="--", label="constraint not true in ground truth"))
+        handles.append(Line2D([], [], color=FALSE_COLOUR, lw=1.6, ls=(0, (4, 2)), marker="x", ms=6, mew=1.6,
+                              label="false constraint: not true in ground truth (black, dashed, crosses)"))
     return handles
 
 
@@ -52,11 +55,17 @@ def _draw(ax, q_xy, r_xy, constraints, title, constraint_ok=None) -> None:
     ax.plot(q_xy[:, 0], q_xy[:, 1], color=QUERY_COLOUR, lw=1.5)
     for i, (q, r) in enumerate(np.asarray(constraints, dtype=np.int64).reshape(-1, 2)):
         ok = True if constraint_ok is None else bool(constraint_ok[i])
-        style = dict(color=CONSTRAINT_COLOUR if ok else "0.5", lw=1.0, ls="-" if ok else "--")
+        # False constraints in black, thicker, dashed, with crosses and on top: told apart from the
+        # true (blue, circles) at a glance even where many overlap.
+        style = (dict(color=CONSTRAINT_COLOUR, lw=0.9, ls="-", zorder=3) if ok
+                 else dict(color=FALSE_COLOUR, lw=1.6, ls=(0, (4, 2)), zorder=5))
         ax.plot([q_xy[q, 0], r_xy[r, 0]], [q_xy[q, 1], r_xy[r, 1]], **style)
         size = SEED_MARKER_SIZE if i == 0 else ADDED_MARKER_SIZE
         for x, y in (q_xy[q], r_xy[r]):
-            ax.plot(x, y, "o", mfc="none", mec=style["color"], ms=size, mew=1.2)
+            if ok:
+                ax.plot(x, y, "o", mfc="none", mec=style["color"], ms=size, mew=1.2, zorder=style["zorder"])
+            else:
+                ax.plot(x, y, "x", color=style["color"], ms=size + 2, mew=1.6, zorder=style["zorder"])
     ax.set_title(title, fontsize=10)
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m]")
@@ -69,8 +78,9 @@ def plot_match(path: str | Path, query: Map, reference: Map, merged_query: np.nd
                radius_m: float = 10.0) -> None:
     """Write the figure to ``path`` (PNG, PDF or SVG by its extension). Without merged poses only the ground-truth panel is drawn.
 
-    In the ground-truth panel a constraint is blue when its two poses are within ``radius_m`` in
-    ground truth (a true correspondence), grey and dashed when not.
+    Where the maps have ground truth, a constraint is blue (circles) when its two poses are within
+    ``radius_m`` in ground truth (a true correspondence), black, dashed and crossed when not, in
+    both panels.
     """
     import matplotlib
 
@@ -84,13 +94,14 @@ def plot_match(path: str | Path, query: Map, reference: Map, merged_query: np.nd
     if panels == 0:
         raise ValueError("nothing to plot: no merged poses and no ground truth")
     fig, axes = plt.subplots(1, panels, figsize=(5.5 * panels, 6.2), squeeze=False)
+    # Which constraints are true, where ground truth tells: marked in both panels.
+    ok = scoring.consistent(query.ground_truth, reference.ground_truth, constraints, radius_m) if has_gt else None
     k = 0
     if merged_query is not None and merged_reference is not None:
         _draw(axes[0, k], merged_query[:, :2], merged_reference[:, :2], constraints,
-              f"{title}\nmerged map ({query.name} onto {reference.name}, reference frame)")
+              f"{title}\nmerged map ({query.name} onto {reference.name}, reference frame)", ok)
         k += 1
     if has_gt:
-        ok = scoring.consistent(query.ground_truth, reference.ground_truth, constraints, radius_m)
         _draw(axes[0, k], query.ground_truth[:, :2], reference.ground_truth[:, :2], constraints,
               f"ground truth ({int(ok.sum())}/{len(ok)} constraints true within {radius_m:g} m)", ok)
     fig.legend(handles=legend_handles(with_false=has_gt), loc="lower center", ncol=3, fontsize=8, frameon=False,

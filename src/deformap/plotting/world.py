@@ -43,7 +43,11 @@ def plot_world(world: object, path: str | Path, title: str | None = None) -> Pat
         ax.annotate("", xy=(gt[i, 0], gt[i, 1]), xytext=(gt[max(i - 15, 0), 0], gt[max(i - 15, 0), 1]),
                     arrowprops={"arrowstyle": "->", "color": colour, "lw": 1.5}, zorder=10)
     nodes = roads.nodes
-    ax.scatter(nodes[:, 0], nodes[:, 1], s=12, color="0.55", zorder=1.5)
+    ax.scatter(nodes[:, 0], nodes[:, 1], s=12, color="0.55", zorder=1.5, label="road junctions")
+    # Legend keys for the markers (drawn once, off the data), so the figure explains itself.
+    ax.plot([], [], ls="none", marker="o", color="white", mec="k", ms=7, label="start of a session")
+    ax.plot([], [], ls="none", marker="s", color="white", mec="k", ms=6, label="end of a session")
+    ax.plot([], [], color="k", lw=0, marker=r"$\rightarrow$", ms=12, label="driving direction")
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")

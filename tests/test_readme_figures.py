@@ -1,0 +1,43 @@
+"""Issue 25, finding 8: the README's quoted figures are what their commands print on the current
+code (benchmarks/readme_figures.py; regenerate a stale block with its ``--write``)."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _script():
+    spec = importlib.util.spec_from_file_location("readme_figures", ROOT / "benchmarks" / "readme_figures.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_a_block_is_found_and_replaced_between_its_markers() -> None:
+    figures = _script()
+    text = "intro\n<!-- figures: demo (cmd) -->\nold 1\n<!-- end figures: demo -->\nafter\n"
+    assert {"demo": "old 1\n"} == {m["name"]: m["body"] for m in figures.MARKER.finditer(text)}
+    assert figures.replace_block(text, "demo", "new 2\n") == text.replace("old 1", "new 2")
+    assert figures.replace_block(text, "other", "x\n") == text
+
+
+def test_every_runner_has_its_block_in_its_file() -> None:
+    figures = _script()
+    for name, (path, _) in figures.RUNNERS.items():
+        assert name in figures.blocks(path), f"{path.name}: no figure block {name}"
+
+
+@pytest.mark.slow
+def test_readme_figures_are_current(capsys) -> None:
+    pytest.importorskip("evo")
+    figures = _script()
+    if not (figures.KITTI / "poses" / "00.txt").is_file():
+        pytest.skip("shared KITTI poses absent")
+    code = figures.main(["--check"])
+    assert code == 0, capsys.readouterr().out + "\nregenerate: python benchmarks/readme_figures.py --write"
