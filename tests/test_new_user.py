@@ -112,7 +112,7 @@ def test_a_link_to_a_pipe_is_written_directly() -> None:
 @pytest.mark.skipif(not Path("/dev/stdout").exists(), reason="needs /dev/stdout")
 def test_match_and_evaluate_write_json_into_a_piped_stdout(maps: Path) -> None:
     cmd = [sys.executable, "-m", "deformap"]
-    matched = subprocess.run([*cmd, "match", maps / "q.npz", maps / "r.npz", "-o", "/dev/stdout", "-q",
+    matched = subprocess.run([*cmd, "match", maps / "q.npz", maps / "r.npz", "-o", "/dev/stdout",
                               "--config", maps / "small.json"], capture_output=True, text=True, timeout=300)
     assert matched.returncode == 0, matched.stderr
     payload = json.loads(matched.stdout)
