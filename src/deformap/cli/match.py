@@ -88,7 +88,7 @@ def stage_display(quiet: bool) -> Iterator[None]:
 
     labels = {"retrieval": "correspondences", "seeds": "seed alignments", "solves": "graph solves"}
     with ProgressDisplay(SpinnerColumn(finished_text="done"), TextColumn("{task.description}"), TimeElapsedColumn(),
-                  console=console, transient=False) as bar:
+                         console=console, transient=False) as bar:
         tasks = {"retrieval": bar.add_task("retrieval: finding image correspondences", total=None)}
         counts = dict.fromkeys(labels, 0)
 
@@ -103,8 +103,12 @@ def stage_display(quiet: bool) -> Iterator[None]:
             elif stage in tasks:
                 bar.update(tasks[stage], description=f"{stage}: {counts[stage]} {labels.get(stage, '')}".rstrip())
 
-        with progress.listening(seen):
-            yield
+        try:
+            with progress.listening(seen):
+                yield
+        except BaseException:  # the error's one line alone: no half-done display left before it
+            bar.live.transient = True
+            raise
         if "solves" in tasks:
             bar.update(tasks["solves"], total=max(1, counts["solves"]), completed=max(1, counts["solves"]))
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from deformap.atomic import write_json, write_text
 from deformap.experiment.build import SCENARIOS
-from deformap.experiment.run import load_results
+from deformap.experiment.run import load_results, task_file
 from deformap.config import Config
 from deformap.experiment.accuracy import aggregate_diagnostics, diagnostics_markdown
 from deformap.kinds import Scenario
@@ -236,12 +236,17 @@ def _write_figures(bench: Path, manifest: dict[str, Any], results: list[dict[str
             return None
         return [str(p) for p in pages]
 
+    def files(chosen: list[dict[str, Any]]) -> list[list[Any]]:
+        # The task files the results were read from stand for the results: their states are
+        # cheap to digest, the results (with merged poses, ~0.5 MB each) are not.
+        return [_file_state(task_file(bench, r["task"]["id"])) for r in chosen]
+
     methods = result_methods(results)
     names: dict[str, str] = {}
     for sc in scenarios:
         name = f"figures/per_task_f1_{sc}.png"
         chosen = [r for r in results if r["task"]["scenario"] == sc]
-        digest = _digest(code_digest, sc, methods, chosen)
+        digest = _digest(code_digest, sc, methods, files(chosen))
         if current(f"per_task_{sc}", digest) is None:
             from deformap.plotting.bench import plot_per_task_f1
 
@@ -252,7 +257,7 @@ def _write_figures(bench: Path, manifest: dict[str, Any], results: list[dict[str
     candidates = [r for r in results if r["task"]["scenario"] == Scenario.UNCERTAIN] or results
     maps = sorted({tuple(_file_state(bench / r["task"][side])) for r in candidates for side in ("query", "reference")},
                   key=str)
-    digest = _digest(code_digest, methods, manifest.get("seed"), candidates, maps)
+    digest = _digest(code_digest, methods, manifest.get("seed"), files(candidates), maps)
     pages = current("gallery", digest)
     if pages is None:
         from deformap.plotting.bench import pick_gallery, plot_gallery

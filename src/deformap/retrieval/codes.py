@@ -22,9 +22,13 @@ from numpy.typing import ArrayLike, NDArray
 from deformap.retrieval.pca import Pca
 
 TIE_STEPS = 8
-"""Reference values closer than this many float32 steps (of the column's largest magnitude) are
-one value to :func:`median_split`: a threshold never falls between them, and stays at least half
-as many steps from every value."""
+"""Neighbouring reference values closer than this many float32 steps (of the larger of the two)
+are one value to :func:`median_split`: a threshold never falls between them, and stays more than
+half as many steps from every value."""
+_TIE_FLOOR = 2.0**-20
+"""The smallest magnitude whose float32 step :func:`median_split` counts in, as a fraction of
+the column's largest: values near zero carry the rounding error of the large ones they were
+summed from."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,29 +73,36 @@ def median_split(values: ArrayLike) -> NDArray[np.float32]:
     """Per column of (N, b) values, a threshold with (as near as possible) half the values above it.
 
     The threshold lies midway between the two middle sorted values (the median, for even N).
-    Values closer together than :data:`TIE_STEPS` float32 steps of the column's largest magnitude
-    count as ties (copies of one image whose projections rounded differently): where the middle
-    values tie, the threshold moves to the nearest wider gap, and a column without one gets a
-    threshold above all its values (every bit 0). So every value is more than ``TIE_STEPS / 2``
-    steps from its threshold, and a value that differs from it by one rounding step (the same
-    image projected in another batch or by another BLAS kernel, :meth:`Pca.transform`) gets the
-    same bit: identical descriptors always get identical codes.
+    Neighbouring values closer together than :data:`TIE_STEPS` float32 steps (of the larger of
+    the two) count as ties: copies of one image whose projections rounded differently. Where the
+    middle values tie, the threshold moves to the nearest wider gap, and a column without one gets
+    a threshold above all its values (every bit 0). So every value is more than ``TIE_STEPS / 2``
+    of its own float32 steps from its threshold, and a value that differs from it by a rounding
+    step (the same image projected in another batch or by another BLAS kernel,
+    :meth:`Pca.transform`) gets the same bit: identical descriptors always get identical codes.
     """
     z = np.sort(np.asarray(values, dtype=np.float32), axis=0)
     n, b = z.shape
     if n == 0:
         return np.zeros(b, dtype=np.float32)
     z64 = z.astype(np.float64)
-    tie = TIE_STEPS * np.spacing(np.abs(z).max(axis=0)).astype(np.float64)  # (b,)
+    # Steps of values near 0 are tiny while their rounding error is not: steps of at least
+    # _TIE_FLOOR of the column's largest magnitude (float64 accumulation errors stay below that).
+    floor = np.abs(z).max(axis=0) * np.float32(_TIE_FLOOR)
+
+    def tie(*near: NDArray[np.float32]) -> NDArray[np.float64]:
+        magnitude = np.maximum.reduce([np.abs(v) for v in near] + [np.broadcast_to(floor, near[0].shape)])
+        return TIE_STEPS * np.spacing(magnitude.astype(np.float32)).astype(np.float64)
+
+    above_all = z64[-1] + tie(z[-1])
     if n < 2:
-        return (z64[0] + tie).astype(np.float32)
-    gaps = (z64[1:] - z64[:-1]) > tie  # gaps[j - 1]: a split is possible between sorted rows j-1 and j
+        return above_all.astype(np.float32)
+    gaps = (z64[1:] - z64[:-1]) > tie(z[1:], z[:-1])  # gaps[j - 1]: a split is possible between rows j-1 and j
     split = np.arange(1, n)[:, None]
     badness = np.where(gaps, np.abs(split - n // 2), n + 1)
     j = badness.argmin(axis=0) + 1
     cols = np.arange(b)
     midpoint = 0.5 * (z64[j - 1, cols] + z64[j, cols])
-    above_all = z64[-1] + tie
     return np.where(gaps.any(axis=0), midpoint, above_all).astype(np.float32)
 
 
