@@ -215,9 +215,11 @@ def _write_figures(bench: Path, manifest: dict[str, Any], results: list[dict[str
     returns figure key -> file name relative to ``bench``."""
     import importlib.util
 
-    spec = importlib.util.find_spec("deformap.plotting.bench")  # the drawing code is an input too
-    code = Path(spec.origin).read_bytes() if spec is not None and spec.origin else b""
-    code_digest = hashlib.sha256(code).hexdigest()
+    code = hashlib.sha256()  # the drawing code is an input too: the gallery draws with matching's panels
+    for module in ("deformap.plotting.bench", "deformap.plotting.matching"):
+        spec = importlib.util.find_spec(module)
+        code.update(Path(spec.origin).read_bytes() if spec is not None and spec.origin else module.encode())
+    code_digest = code.hexdigest()
     try:
         drawn = json.loads((bench / FIGURE_INPUTS).read_text())
     except (OSError, ValueError):
