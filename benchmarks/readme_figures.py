@@ -128,8 +128,10 @@ def own_data(work: Path) -> str:
         "benchmarks/readme_figures.py --write` reruns them and rewrites this block (`--check` says whether "
         "it is current; the test suite runs it).",
     ]
-    for paragraph in prose:
-        lines += ["", textwrap.fill(paragraph, width=100, break_on_hyphens=False, break_long_words=False)]
+    for paragraph in prose:  # wrapped at 100 columns, never inside a `code span`
+        kept = re.sub(r"`[^`]*`", lambda m: m.group(0).replace(" ", "\0"), paragraph)
+        wrapped = textwrap.fill(kept, width=100, break_on_hyphens=False, break_long_words=False)
+        lines += ["", wrapped.replace("\0", " ")]
     return "\n".join(lines) + "\n"
 
 
