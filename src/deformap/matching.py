@@ -21,6 +21,7 @@ from collections.abc import MutableMapping
 from dataclasses import dataclass
 from typing import Any
 
+from deformap import progress
 from deformap.config import Config
 from deformap.maps import Map
 from deformap.methods import RankedHypotheses, get_method
@@ -98,6 +99,8 @@ def match(query: Map, reference: Map, method: str = "robust", config: Config | N
             if retrievals is not None:
                 retrievals[front_end] = found
         retrieval = found
+    progress.advance("retrieval", len(retrieval.pairs))
+    progress.advance("seeds", len(retrieval.seeds))
     started, cpu_started = time.perf_counter(), time.process_time()
     ranked = spec.function(query, reference, retrieval, config)
     method_seconds, cpu_seconds = time.perf_counter() - started, time.process_time() - cpu_started

@@ -7,8 +7,9 @@ from typing import Any
 
 import click
 
-from deformap.cli.common import (check_distinct_paths, check_output_file, check_output_folder, config_option, console, load_config,
-                                  load_map_arg)
+from deformap.cli.common import (ProgressDisplay, check_distinct_paths, check_output_file, check_output_folder, config_option,
+                                  console,
+                                  image_source_inputs, load_config, load_map_arg)
 
 CACHE_DIRNAME = ".deformap-cache"
 
@@ -59,7 +60,7 @@ def register(group: click.Group) -> None:
         file (.npz: descriptors, image_names, extractor record); with --map MAPFILE a copy of the
         map with its descriptors replaced is written to -o (the image count must equal the pose count).
         """
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+        from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeRemainingColumn
 
         from deformap.atomic import write_json
         from deformap.features.cache import DescriptorCache
@@ -71,13 +72,12 @@ def register(group: click.Group) -> None:
 
         check_output_file(output, "--output")
         check_output_file(json_file, "--json")
-        inputs: dict[str, Path | None] = {"--map": map_file, "--model": model, "--config": config_file}
-        inputs.update({f"IMAGES {s}": Path(s) for s in sources if Path(s).is_file()})
-        check_distinct_paths(inputs, {"--output": output, "--json": json_file})
+        refs = list_images(sources)
+        check_distinct_paths({"--map": map_file, "--model": model, "--config": config_file,
+                              "IMAGES": image_source_inputs(sources)}, {"--output": output, "--json": json_file})
         if not no_cache:
             check_output_folder(cache_dir if cache_dir is not None else output.parent / CACHE_DIRNAME, "--cache")
         config = load_config(config_file)
-        refs = list_images(sources)
         base_map = load_map_arg(map_file) if map_file is not None else None
         if base_map is not None and not skip_bad:
             check_map_images(base_map, [r.name for r in refs])  # fail before any work
@@ -90,7 +90,7 @@ def register(group: click.Group) -> None:
         extractor = make_extractor(model, layer, device, spec)
         cache = None if no_cache else DescriptorCache(cache_dir if cache_dir is not None else output.parent / CACHE_DIRNAME)
 
-        with Progress(TextColumn("describing"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
+        with ProgressDisplay(TextColumn("describing"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
                       console=console, transient=True) as bar:
             task = bar.add_task("images", total=len(refs))
             result = extract_descriptors(refs, extractor, cache, batch=batch, skip_bad=skip_bad,
