@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from deformap import se2
+from deformap.geometry import se2
 from deformap.cli.app import main
 from deformap.config import Config
 from deformap.errors import InputError
@@ -26,8 +26,8 @@ from deformap.io.map import write_map
 from deformap.testing.retrieval_data import random_descriptors
 from deformap.testing.roads import road_pair
 
-REPO = Path(__file__).resolve().parents[1]
-SMALL = Config(seeds=3, keep=2, iterations=2, pca_dim=16, code_bits=8)
+REPO = Path(__file__).resolve().parents[2]
+SMALL = Config().replace(seeds=3, keep=2, iterations=2, pca_dim=16, code_bits=8)
 
 
 def _run(argv: list[object], capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
