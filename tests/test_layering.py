@@ -14,7 +14,7 @@ PACKAGE = Path(deformap.__file__).resolve().parent
 
 CORE = {"kinds", "config_checks", "diagnostics", "fingerprint", "se2", "lie2", "maps", "config", "errors", "atomic", "odometry", "threads", "hugepages", "scoring", "evaluation",
         "retrieval", "hypotheses", "posegraph", "chainsolver", "consistency", "methods", "assessment", "matching",
-        "trajectory_error"}
+        "trajectory_error", "session_evaluation"}
 """The computational core: geometry, maps, retrieval, hypotheses, pose graph, methods, scoring, evaluation."""
 
 UPPER = {"io", "synthetic", "features", "experiment", "multisession", "scheduling", "demo", "plotting", "cli",

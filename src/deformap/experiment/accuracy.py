@@ -30,15 +30,15 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from deformap import scoring, se2
+from deformap import scoring, session_evaluation
 from deformap.assessment import ranked_qualities
 from deformap.config import Config
-from deformap.evaluation import evaluate_hypothesis, ground_truth_correspondences
+from deformap.evaluation import evaluate_hypothesis
 from deformap.experiment.diagnostics import register_diagnostic
 from deformap.maps import Map
 from deformap.methods import get_method
 from deformap.methods.registry import configured_front_end
-from deformap.posegraph import MergedPoseGraph
+from deformap.session_evaluation import solve_with_loops
 
 if TYPE_CHECKING:
     from deformap.experiment.runner import JudgedTask
@@ -75,20 +75,17 @@ def correspondence_facts(query: Map, reference: Map, pairs: np.ndarray, seeds: n
     }
 
 
-def ceiling_f(query: Map, reference: Map, loops: np.ndarray, config: Config,
-              graph: MergedPoseGraph | None = None) -> float | None:
+def ceiling_f(query: Map, reference: Map, loops: np.ndarray, config: Config) -> float | None:
     """F of the merged graph solved with ``loops`` (k, 2) as loop constraints, started from the
-    rigid alignment of ``loops[0]``; 0.0 without loops, None when the solve fails."""
+    rigid alignment of ``loops[0]`` (:func:`deformap.session_evaluation.solve_with_loops`); 0.0
+    without loops, None when the solve fails."""
     loops = np.asarray(loops, dtype=np.int64).reshape(-1, 2)
     if loops.shape[0] == 0:
         return 0.0
-    graph = graph or MergedPoseGraph(query, reference, config)
-    q, r = (int(v) for v in loops[0])
-    merged_query = se2.compose(se2.rigid_alignment(query.poses[q], reference.poses[r]), query.poses)
-    outcome = graph.solve(loops, graph.values_from_poses(merged_query, reference.poses))
-    if outcome.values is None:
+    solved = solve_with_loops(query, reference, loops, config)
+    if solved is None:
         return None
-    mq, mr = graph.poses_from_values(outcome.values)
+    mq, mr = solved
     corr = scoring.pose_correspondences(mq, mr, config.match_radius_m)
     return evaluate_hypothesis(query.ground_truth, reference.ground_truth, mq, mr, corr,
                                config.match_radius_m).f_measure
@@ -96,10 +93,7 @@ def ceiling_f(query: Map, reference: Map, loops: np.ndarray, config: Config,
 
 def ground_truth_loops(query: Map, reference: Map, config: Config) -> np.ndarray:
     """(k, 2) the ground-truth correspondences (q, r), the closest pair (in ground truth) first."""
-    corr = ground_truth_correspondences(query.ground_truth, reference.ground_truth, config.match_radius_m)
-    loops = scoring.correspondence_pairs(corr)
-    gap = scoring.pair_distances(query.ground_truth, reference.ground_truth, loops)
-    return loops[np.argsort(gap, kind="stable")]
+    return session_evaluation.ground_truth_loops(query.ground_truth, reference.ground_truth, config.match_radius_m)
 
 
 def loss_attribution(f_at_1: float, oracle: float, retrieval_failed: bool) -> dict[str, float]:
@@ -148,9 +142,17 @@ def oracle(judged: JudgedTask) -> dict[str, float]:
 
 @register_diagnostic("ceiling_true_c")
 def ceiling_true_c(judged: JudgedTask) -> float | None:
-    """F with every true pair of the configured front-end's C as a loop."""
+    """F with every true pair of the configured front-end's C as a loop. When no method of the run
+    used that front-end (``--methods robust``), its C is retrieved here: the key always means the
+    configured front-end's C (each front-end's own ceiling: ``ceiling_true_c_by_front_end``,
+    :mod:`deformap.experiment.own_ceilings`)."""
     task = judged.input
-    retrieval = judged.retrievals.get(configured_front_end(task.config)) or next(iter(judged.retrievals.values()))
+    front_end = configured_front_end(task.config)
+    retrieval = judged.retrievals.get(front_end)
+    if retrieval is None:
+        from deformap.retrieval import retrieve
+
+        retrieval = retrieve(task.query, task.reference, task.config.replace(retrieval=front_end))
     pairs = np.asarray(retrieval.pairs, dtype=np.int64).reshape(-1, 2)  # sorted by descriptor distance
     return ceiling_f(task.query, task.reference, pairs[true_pairs(task.query, task.reference, pairs, task.config)],
                      task.config)

@@ -65,3 +65,4 @@ def correspondence_precision(judged: JudgedTask) -> dict[str, float | None]:
 
 # The diagnostics of where accuracy is lost (oracle, ceilings, loss attribution) register themselves.
 from deformap.experiment import accuracy  # noqa: E402,F401
+from deformap.experiment import own_ceilings  # noqa: E402,F401

@@ -17,6 +17,7 @@ from deformap.experiment.build import SCENARIOS
 from deformap.experiment.run import load_results
 from deformap.config import Config
 from deformap.experiment.accuracy import aggregate_diagnostics, diagnostics_markdown
+from deformap.experiment.own_ceilings import own_ceilings, own_ceilings_markdown
 from deformap.kinds import Scenario
 from deformap.experiment.summary import method_means, prf_table
 
@@ -87,6 +88,7 @@ def aggregate(results: list[dict[str, Any]], methods: tuple[str, ...] | None = N
             scenarios[sc] = {"tasks": len(rs), "methods": method_means(rs, methods)}
             diagnostics = aggregate_diagnostics(rs, methods)
             if diagnostics:
+                diagnostics.update(own_ceilings(rs, methods))
                 scenarios[sc]["diagnostics"] = diagnostics
     return scenarios
 
@@ -250,7 +252,8 @@ def report_markdown(manifest: dict[str, Any], payload: dict[str, Any], figure_na
                     "From ground truth, never seen by a method (docs/baselines.md defines each figure): oracle F = "
                     "the best F among all of a method's hypotheses; loss = its 1 - F@1 attributed to retrieval "
                     "(no true seed or fewer than 5 true pairs in C), generation (oracle below 0.9), ranking "
-                    "(oracle above F@1 by more than 0.1) or other.", "", diagnostics_markdown(entry["diagnostics"])]
+                    "(oracle above F@1 by more than 0.1) or other.", "", diagnostics_markdown(entry["diagnostics"]),
+                    own_ceilings_markdown(entry["diagnostics"])]
         if f"per_task_{sc}" in figure_names:
             out += [f"![per-task F@1, {sc}]({figure_names[f'per_task_{sc}']})", ""]
     if "gallery" in figure_names:

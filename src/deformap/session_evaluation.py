@@ -1,0 +1,251 @@
+"""Judging a match between two whole sessions (SPEC section 11): whether they share a street, whether
+the verdict was right, and the shape of each map before and after merging.
+
+Everything here reads ground truth, which no method sees; it is the evaluation layer beside
+:mod:`deformap.evaluation` (the correspondence quality) and reuses
+:func:`deformap.trajectory_error.single_map_error` for the ATE of one map aligned alone.
+
+- **Street sharing** (:func:`street_sharing`): a query pose *sees* the reference when a reference
+  pose lies within D (metres) of it and faces the same way (headings less than 45 degrees apart),
+  in ground truth. The shared street is the query's travel over the poses that see the reference;
+  a pair *shares a street* when it is at least 100 m, *shares no street* when no query pose sees
+  the reference, and is *partial* in between.
+- **Verdict truth** (:func:`judge_verdict`): a "match" is wrong when its rank-1 hypothesis has
+  P@1 below 0.5 or the sessions share no street; a "no match" is missed when they share a street.
+  A "no match" on a partial pair is neither right nor wrong for that pair: there is too little
+  street to demand a match and too much to call a match wrong (a match there is judged by P@1).
+- **Map shape** (:func:`map_shape_errors`): the ATE (metres) of each map aligned alone onto its own
+  ground truth (one SE(2) fit per map, no scale), for its dead reckoning, a merged map, and the
+  shape ceiling: the same merged pose graph (:class:`deformap.posegraph.MergedPoseGraph`, the
+  config's loop model) solved with every ground-truth correspondence as a loop
+  (:func:`solve_with_loops`).
+- **The verdict of a match** (:func:`match_verdict`): the ``verdict`` key of a match result, with
+  the one fallback for results written before the verdict existed.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
+
+from deformap import scoring, se2
+from deformap.config import Config
+from deformap.evaluation import ground_truth_correspondences
+from deformap.maps import Map
+from deformap.trajectory_error import single_map_error
+
+SHARED_STREET_M = 100.0
+"""A pair shares a street when at least this much of the query's travel (m) sees the reference."""
+SAME_WAY_RAD = math.radians(45.0)
+"""Two poses face the same way when their headings are less than this apart."""
+WRONG_P_AT_1 = 0.5
+"""A "match" whose rank-1 hypothesis has a precision below this is a wrong match."""
+
+MATCH = "match"
+NO_MATCH = "no match"
+VERDICTS = (MATCH, NO_MATCH)
+
+SHARES_A_STREET = "shares a street"
+SHARES_NO_STREET = "shares no street"
+PARTIAL = "partial"
+
+
+@dataclass(frozen=True)
+class StreetSharing:
+    """How much of the query's street the reference also drove, in ground truth.
+
+    Attributes:
+        seeing: (Q,) bool, query poses with a reference pose within D facing the same way.
+        shared_m: the query's travel (m) over the seeing poses: pose i counts the step from i to
+            i + 1 (the last pose counts nothing).
+        query_length_m: the query's whole travel (m).
+    """
+
+    seeing: NDArray[np.bool_]
+    shared_m: float
+    query_length_m: float
+
+    @property
+    def kind(self) -> str:
+        """:data:`SHARES_A_STREET`, :data:`SHARES_NO_STREET` or :data:`PARTIAL`."""
+        if self.shared_m >= SHARED_STREET_M:
+            return SHARES_A_STREET
+        return PARTIAL if self.seeing.any() else SHARES_NO_STREET
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kind": self.kind, "shared_m": self.shared_m, "seeing_query_poses": int(self.seeing.sum()),
+                "query_poses": int(self.seeing.shape[0]), "query_length_m": self.query_length_m}
+
+
+def seeing_poses(query_gt: ArrayLike, reference_gt: ArrayLike, radius_m: float,
+                 max_angle_rad: float = SAME_WAY_RAD) -> NDArray[np.bool_]:
+    """(Q,) bool: query poses with at least one reference pose closer than ``radius_m`` whose
+    heading differs by less than ``max_angle_rad`` (both (N, 3) world-frame ground truth)."""
+    q = np.asarray(query_gt, dtype=np.float64).reshape(-1, 3)
+    r = np.asarray(reference_gt, dtype=np.float64).reshape(-1, 3)
+    out = np.zeros(q.shape[0], dtype=bool)
+    if q.shape[0] == 0 or r.shape[0] == 0:
+        return out
+    near = cKDTree(r[:, :2]).query_ball_point(q[:, :2], r=radius_m, return_sorted=False)
+    counts = np.fromiter((len(n) for n in near), dtype=np.int64, count=q.shape[0])
+    if counts.sum() == 0:
+        return out
+    qi = np.repeat(np.arange(q.shape[0]), counts)
+    ri = np.fromiter((j for n in near for j in n), dtype=np.int64, count=int(counts.sum()))
+    # query_ball_point includes the radius itself; the match radius is strict (scoring.consistent)
+    close = np.linalg.norm(q[qi, :2] - r[ri, :2], axis=1) < radius_m
+    same_way = np.abs(se2.wrap_angle(q[qi, 2] - r[ri, 2])) < max_angle_rad
+    out[qi[close & same_way]] = True
+    return out
+
+
+def street_sharing(query_gt: ArrayLike, reference_gt: ArrayLike, radius_m: float) -> StreetSharing:
+    """How much street the query shares with the reference (module docstring), radius D in metres."""
+    q = np.asarray(query_gt, dtype=np.float64).reshape(-1, 3)
+    seeing = seeing_poses(q, reference_gt, radius_m)
+    steps = np.linalg.norm(np.diff(q[:, :2], axis=0), axis=1)
+    shared = float(steps[seeing[:-1]].sum()) if steps.size else 0.0
+    return StreetSharing(seeing=seeing, shared_m=shared, query_length_m=float(steps.sum()))
+
+
+@dataclass(frozen=True)
+class VerdictJudgement:
+    """A verdict against the ground truth (module docstring).
+
+    Attributes:
+        verdict: "match" or "no match".
+        street: the pair's :attr:`StreetSharing.kind`.
+        p_at_1: precision of the rank-1 hypothesis (None without one).
+        wrong_match: a "match" with P@1 below 0.5, or between sessions sharing no street.
+        missed_match: a "no match" between sessions sharing a street.
+    """
+
+    verdict: str
+    street: str
+    p_at_1: float | None
+    wrong_match: bool
+    missed_match: bool
+
+    @property
+    def right(self) -> bool | None:
+        """True for a right verdict, False for a wrong or missed match, None for a "no match" on a
+        partial pair (nothing to judge)."""
+        if self.wrong_match or self.missed_match:
+            return False
+        if self.verdict == NO_MATCH and self.street == PARTIAL:
+            return None
+        return True
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"verdict": self.verdict, "street": self.street, "p_at_1": self.p_at_1, "right": self.right,
+                "wrong_match": self.wrong_match, "missed_match": self.missed_match}
+
+
+def judge_verdict(verdict: str, street: str, p_at_1: float | None) -> VerdictJudgement:
+    """Whether ``verdict`` ("match" / "no match") was right for a pair whose street sharing is
+    ``street``, its rank-1 hypothesis having precision ``p_at_1`` (None: no hypothesis)."""
+    if verdict not in VERDICTS:
+        raise ValueError(f"verdict {verdict!r}: expected one of {VERDICTS}")
+    if street not in (SHARES_A_STREET, SHARES_NO_STREET, PARTIAL):
+        raise ValueError(f"street {street!r}: expected a StreetSharing kind")
+    matched = verdict == MATCH
+    wrong = matched and (street == SHARES_NO_STREET or p_at_1 is None or p_at_1 < WRONG_P_AT_1)
+    missed = not matched and street == SHARES_A_STREET
+    return VerdictJudgement(verdict, street, p_at_1, wrong, missed)
+
+
+def match_verdict(result: Any) -> str:
+    """The verdict of a match: ``result`` is the pipeline's result (:class:`deformap.matching.MatchOutcome`)
+    or a match file's JSON payload (a mapping).
+
+    Reads the ``verdict`` key (or attribute; an object with its own ``verdict`` attribute is read
+    through). FALLBACK, to be removed once every match result carries a verdict: a result without one
+    (written before the verdict existed) is a "match" when it has any hypothesis, else "no match".
+    """
+    found = result.get("verdict") if isinstance(result, Mapping) else getattr(result, "verdict", None)
+    if found is not None and not isinstance(found, str):
+        found = found.get("verdict") if isinstance(found, Mapping) else getattr(found, "verdict", None)
+    if found is not None:
+        if found not in VERDICTS:
+            raise ValueError(f"verdict {found!r}: expected one of {VERDICTS}")
+        return str(found)
+    if isinstance(result, Mapping):
+        hypotheses = result.get("hypotheses") or []
+    else:
+        hypotheses = getattr(result, "ranked", None) or getattr(result, "hypotheses", None) or []
+    return MATCH if len(hypotheses) else NO_MATCH
+
+
+def solve_with_loops(query: Map, reference: Map, loops: ArrayLike, config: Config
+                     ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """The merged map (query poses, reference poses; both in the reference map's frame) of the
+    merged pose graph solved with ``loops`` (k, 2) pairs (q, r) as loop constraints, started from the
+    rigid alignment of ``loops[0]``; None without loops or when the solve fails."""
+    from deformap.posegraph import MergedPoseGraph
+
+    loops = np.asarray(loops, dtype=np.int64).reshape(-1, 2)
+    if loops.shape[0] == 0:
+        return None
+    graph = MergedPoseGraph(query, reference, config)
+    q, r = (int(v) for v in loops[0])
+    merged_query = se2.compose(se2.rigid_alignment(query.poses[q], reference.poses[r]), query.poses)
+    outcome = graph.solve(loops, graph.values_from_poses(merged_query, reference.poses))
+    if outcome.values is None:
+        return None
+    return graph.poses_from_values(outcome.values)
+
+
+def ground_truth_loops(query_gt: ArrayLike, reference_gt: ArrayLike, radius_m: float) -> NDArray[np.int64]:
+    """(k, 2) the ground-truth correspondences (q, r) (each query pose's nearest reference pose
+    within ``radius_m`` in ground truth), the closest pair first."""
+    loops = scoring.correspondence_pairs(ground_truth_correspondences(query_gt, reference_gt, radius_m))
+    gap = scoring.pair_distances(query_gt, reference_gt, loops)
+    return loops[np.argsort(gap, kind="stable")]
+
+
+@dataclass(frozen=True)
+class ShapeErrors:
+    """ATE (metres) of one pair's maps, each aligned alone onto its own ground truth.
+
+    ``dead_reckoning``: the map's own poses; ``after``: the rank-1 merged map (None without one);
+    ``ceiling``: the shape ceiling (None when the pair has no ground-truth correspondence or its
+    solve failed). Each is ``{"query": m, "reference": m}``.
+    """
+
+    dead_reckoning: dict[str, float]
+    after: dict[str, float] | None
+    ceiling: dict[str, float] | None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"dead_reckoning": self.dead_reckoning, "after": self.after, "ceiling": self.ceiling,
+                "alignment": "each map aligned alone onto its own ground truth (one SE(2) least-squares fit of "
+                             "its positions, no scale); ATE = RMS position error in metres"}
+
+
+def aligned_alone(merged_query: ArrayLike, merged_reference: ArrayLike, query_gt: ArrayLike,
+                  reference_gt: ArrayLike) -> dict[str, float]:
+    """``{"query": m, "reference": m}``: the ATE of each part of a merged map aligned alone."""
+    return {"query": single_map_error(merged_query, query_gt),
+            "reference": single_map_error(merged_reference, reference_gt)}
+
+
+def map_shape_errors(query: Map, reference: Map, config: Config,
+                     merged: tuple[ArrayLike, ArrayLike] | None = None, with_ceiling: bool = True) -> ShapeErrors:
+    """Dead reckoning, after (``merged`` = the rank-1 hypothesis's merged query and reference poses)
+    and shape ceiling of a pair of maps with ground truth (module docstring)."""
+    if query.ground_truth is None or reference.ground_truth is None:
+        raise ValueError("map_shape_errors: both maps need ground truth")
+    qg, rg = query.ground_truth, reference.ground_truth
+    before = aligned_alone(query.poses, reference.poses, qg, rg)
+    after = None if merged is None else aligned_alone(merged[0], merged[1], qg, rg)
+    ceiling = None
+    if with_ceiling:
+        solved = solve_with_loops(query, reference, ground_truth_loops(qg, rg, config.match_radius_m), config)
+        ceiling = None if solved is None else aligned_alone(solved[0], solved[1], qg, rg)
+    return ShapeErrors(before, after, ceiling)
