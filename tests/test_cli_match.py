@@ -69,6 +69,18 @@ def test_evaluate_command(files, capsys) -> None:
     assert out["precision"]["1"] == pytest.approx(q1.precision)
     assert out["f_measure"]["1"] == pytest.approx(q1.f_measure)
     assert "precision" in capsys.readouterr().err
+    # SPEC section 11: the verdict's truth and each map's ATE aligned alone, before and after
+    from deformap.session_evaluation import street_sharing
+    from deformap.trajectory_error import single_map_error
+
+    street = street_sharing(rp.query.ground_truth, rp.reference.ground_truth, 10.0)
+    assert out["verdict"] == "match"  # a match file without a verdict, with hypotheses (the fallback)
+    assert out["verdict_truth"]["street"] == street.kind
+    assert out["verdict_right"] == (q1.precision >= 0.5 and street.kind != "shares no street")
+    ate = out["ate_aligned_alone"]
+    assert ate["query"]["dead_reckoning"] == pytest.approx(single_map_error(rp.query.poses, rp.query.ground_truth))
+    assert ate["reference"]["after"] == pytest.approx(single_map_error(res[0].merged_reference,
+                                                                       rp.reference.ground_truth))
 
 
 def test_evaluate_rejects_bad_inputs(files, tmp_path, capsys) -> None:

@@ -249,3 +249,33 @@ def map_shape_errors(query: Map, reference: Map, config: Config,
         solved = solve_with_loops(query, reference, ground_truth_loops(qg, rg, config.match_radius_m), config)
         ceiling = None if solved is None else aligned_alone(solved[0], solved[1], qg, rg)
     return ShapeErrors(before, after, ceiling)
+
+
+def verdict_and_shape(match_payload: Mapping[str, Any], query: Map, reference: Map, config: Config,
+                      merged: tuple[ArrayLike, ArrayLike] | None, p_at_1: float | None) -> dict[str, Any]:
+    """What ``deformap evaluate`` adds for SPEC section 11: whether the verdict of a match file was
+    right, and each map's ATE aligned alone before (dead reckoning) and after (the rank-1 merged
+    map ``merged``; None for a "no match", whose maps are not merged).
+
+    Keys: ``verdict`` (the match's), ``verdict_right`` (True, False, or None for a "no match" on a
+    partial pair), ``verdict_truth`` (:meth:`VerdictJudgement.to_dict` plus ``shared_street_m``)
+    and ``ate_aligned_alone``: ``{"query": {"dead_reckoning", "after"}, "reference": {...},
+    "alignment"}`` in metres.
+    """
+    if query.ground_truth is None or reference.ground_truth is None:
+        raise ValueError("verdict_and_shape: both maps need ground truth")
+    verdict = match_verdict(match_payload)
+    street = street_sharing(query.ground_truth, reference.ground_truth, config.match_radius_m)
+    judged = judge_verdict(verdict, street.kind, p_at_1)
+    shape = map_shape_errors(query, reference, config, merged=merged if verdict == MATCH else None,
+                             with_ceiling=False)
+    after = shape.after or {}
+    return {
+        "verdict": verdict,
+        "verdict_right": judged.right,
+        "verdict_truth": {**judged.to_dict(), "shared_street_m": street.shared_m},
+        "ate_aligned_alone": {
+            role: {"dead_reckoning": shape.dead_reckoning[role], "after": after.get(role)}
+            for role in ("query", "reference")
+        } | {"alignment": "each map aligned alone onto its own ground truth (one SE(2) least-squares fit, no scale)"},
+    }

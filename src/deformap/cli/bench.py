@@ -25,6 +25,9 @@ from deformap.cli.common import config_option, console, data_source_option, load
               help="nclt: folder of <date>.npz descriptor files (from `deformap features`) instead of simulated appearance.")
 @click.option("--pairs", type=int, default=10, show_default=True, help="Tasks kept per ordered session pair.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the world, appearance and odometry noise.")
+@click.option("--sessions", "n_sessions", type=int, default=4, show_default=True,
+              help="With --data sessions: sessions of the synthetic world (the four built-in ones, then shorter "
+                   "extra ones s04, s05, ...); every ordered pair of them is matched whole.")
 @click.option("--jobs", type=click.IntRange(min=1), default=None,
               help="Worker processes for --run, at least 1 (default: the machine's cores).")
 @click.option("--resume", is_flag=True,
@@ -37,9 +40,8 @@ from deformap.cli.common import config_option, console, data_source_option, load
                    "of --jobs worker processes) or the address of a running Dask scheduler (tcp://host:8786).")
 @config_option
 def bench(build_dir: Path | None, run_dir: Path | None, report_dir: Path | None, data: str, data_dir: Path | None,
-          descriptor_dir: Path | None, pairs: int, seed: int, jobs: int | None, resume: bool, methods: str | None,
-          scheduler: str,
-          config_file: Path | None) -> None:
+          descriptor_dir: Path | None, pairs: int, seed: int, n_sessions: int, jobs: int | None, resume: bool,
+          methods: str | None, scheduler: str, config_file: Path | None) -> None:
     """Build (--build DIR) or run (--run DIR) the paper's map-matching benchmark.
 
     --build cuts loop-less maps from the sessions, keeps the pairs with the largest view overlap
@@ -53,10 +55,27 @@ def bench(build_dir: Path | None, run_dir: Path | None, report_dir: Path | None,
 
     check_scheduler(scheduler)
     _check_one_step(click.get_current_context(), build_dir, run_dir, report_dir)
-    if build_dir is not None:
+    from deformap.experiment import whole_sessions
+
+    if build_dir is not None and data == whole_sessions.DATA:
+        from deformap.cli.bench_sessions import build_sessions
+
+        build_sessions(build_dir, seed, n_sessions, config_file)
+    elif build_dir is not None:
+        if click.get_current_context().get_parameter_source("n_sessions").name != "DEFAULT":
+            raise InputError("bench: --sessions belongs to --data sessions")
         _build(build_dir, data, data_dir, descriptor_dir, pairs, seed, config_file)
-    if run_dir is not None:
+    if run_dir is not None and whole_sessions.is_sessions_benchmark(run_dir):
+        from deformap.cli.bench_sessions import run_sessions
+
+        if scheduler != "processes":
+            raise InputError("bench: a whole-session benchmark runs on the local process pool (--scheduler processes)")
+        run_sessions(run_dir, jobs, resume, _method_list(methods))
+    elif run_dir is not None:
         _run(run_dir, jobs, resume, scheduler, _method_list(methods))
+    elif report_dir is not None and whole_sessions.is_sessions_benchmark(report_dir):
+        whole_sessions.write_sessions_report(report_dir)
+        console.print(f"wrote {report_dir / 'report.md'} and {report_dir / 'results.json'}")
     elif report_dir is not None:
         from deformap.experiment.report import write_report
 
@@ -64,7 +83,7 @@ def bench(build_dir: Path | None, run_dir: Path | None, report_dir: Path | None,
         console.print(f"wrote {report_dir / 'report.md'} and {report_dir / 'results.json'}")
 
 
-_BUILD_ONLY = ("data", "data_dir", "descriptor_dir", "pairs", "seed", "config_file")
+_BUILD_ONLY = ("data", "data_dir", "descriptor_dir", "pairs", "seed", "n_sessions", "config_file")
 _RUN_ONLY = ("jobs", "resume", "scheduler", "methods")
 
 
@@ -93,6 +112,8 @@ def _check_one_step(ctx: click.Context, build_dir: Path | None, run_dir: Path | 
             option = "--config" if name == "config_file" else "--" + name.replace("_dir", "-dir").replace("_", "-")
             if name == "descriptor_dir":
                 option = "--descriptors"
+            if name == "n_sessions":
+                option = "--sessions"
             raise InputError(f"bench: {option} has no effect with {step} (it belongs to "
                              f"{'--run' if name in _RUN_ONLY else '--build'})")
 

@@ -36,6 +36,7 @@ def register(cli: click.Group) -> None:
         from deformap.evaluation import judgeable_depths, top_x_means
         from deformap.fingerprint import check_recorded_map
         from deformap.io.match import read_match
+        from deformap.session_evaluation import verdict_and_shape
         from deformap.trajectory_error import ALIGNMENT, merged_map_error, single_map_error
 
         check_output_file(json_out, "--json")
@@ -108,5 +109,13 @@ def register(cli: click.Group) -> None:
                     "unmerged": {**unmerged, "alignment": "each map's own poses aligned alone onto its ground truth"}},
             "config": config.to_dict(), "seed": None,
         })
+        top = stored.hypotheses[0] if stored.hypotheses else None
+        merged = None if top is None or top.merged_query is None else (top.merged_query, top.merged_reference)
+        whole = verdict_and_shape(stored.payload, q, r, config, merged, qualities[0].precision if qualities else None)
+        payload.update(whole)
+        right = whole["verdict_right"]
+        console.print(f"verdict {whole['verdict']!r}: " + ("not judged (a partial pair)" if right is None else
+                                                           "right" if right else "WRONG")
+                      + f" ({whole['verdict_truth']['street']}, {whole['verdict_truth']['shared_street_m']:.0f} m)")
         write_json(json_out, payload)
         console.print(f"  wrote {json_out}")

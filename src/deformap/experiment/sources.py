@@ -16,7 +16,7 @@ Where the data lives, for a source that needs a folder (in this order):
 With none of these, the build stops with an error naming ``--data-dir`` and ``DEFORMAP_DATA_DIR``.
 
 >>> data_source_names()
-('synthetic', 'nclt-gps', 'kitti', 'nordland', 'nclt')
+('synthetic', 'nclt-gps', 'kitti', 'nordland', 'nclt', 'sessions')
 """
 
 from __future__ import annotations
@@ -197,3 +197,11 @@ def _nordland(request: SourceRequest) -> WrittenTasks:
 def _nclt(request: SourceRequest) -> LoadedSessions:
     assert request.folder is not None
     return LoadedSessions(nclt_sessions(request.folder, descriptor_dir=request.descriptor_dir))
+
+
+@register_data_source("sessions", "whole sessions: every ordered pair of a synthetic world with extra sessions "
+                      "(--sessions N), plus KITTI passes and Nordland traverses where their data is found")
+def _sessions(request: SourceRequest) -> LoadedSessions:
+    raise InputError("--data sessions builds a whole-session benchmark, not tasks: "
+                     "deformap.experiment.whole_sessions.build_sessions_benchmark (`deformap bench --build DIR "
+                     "--data sessions`)")
