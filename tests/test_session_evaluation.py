@@ -20,6 +20,7 @@ from deformap.session_evaluation import (
     SHARES_NO_STREET,
     aligned_alone,
     ground_truth_loops,
+    same_way_loops,
     judge_verdict,
     map_shape_errors,
     match_verdict,
@@ -63,6 +64,15 @@ def test_street_sharing_kinds_by_hand() -> None:
     assert 0 < short.shared_m < 100 and short.kind == PARTIAL
     # a parallel street 30 m away shares nothing
     assert street_sharing(query, line(0.0, 300, y=30.0), 10.0).kind == SHARES_NO_STREET
+
+
+def test_same_way_loops_take_the_nearest_reference_pose_facing_the_same_way() -> None:
+    q = np.array([[0.0, 0.0, 0.0], [5.0, 0.0, 0.0], [50.0, 0.0, 0.0]])
+    # reference 0 faces the other way 0.5 m from query 0; reference 1 the same way 3 m from it and
+    # 2 m from query 1; reference 2 the same way 4 m from query 1
+    r = np.array([[0.5, 0.0, math.pi], [3.0, 0.0, 0.1], [9.0, 0.0, -0.1]])
+    assert same_way_loops(q, r, 10.0).tolist() == [[1, 1], [0, 1]]  # closest pair first (2 m, 3 m)
+    assert same_way_loops(q, r, 1.0).shape == (0, 2)
 
 
 def test_verdict_truth() -> None:

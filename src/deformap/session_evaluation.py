@@ -17,8 +17,9 @@ Everything here reads ground truth, which no method sees; it is the evaluation l
 - **Map shape** (:func:`map_shape_errors`): the ATE (metres) of each map aligned alone onto its own
   ground truth (one SE(2) fit per map, no scale), for its dead reckoning, a merged map, and the
   shape ceiling: the same merged pose graph (:class:`deformap.posegraph.MergedPoseGraph`, the
-  config's loop model) solved with every ground-truth correspondence as a loop
-  (:func:`solve_with_loops`).
+  config's loop model) solved with a loop from every query pose that sees the reference to its
+  nearest reference pose facing the same way (:func:`same_way_loops`), started from the rigid fit
+  of all those pairs (:func:`solve_with_loops`).
 - **The verdict of a match** (:func:`match_verdict`): the ``verdict`` key of a match result, with
   the one fallback for results written before the verdict existed.
 """
@@ -83,26 +84,53 @@ class StreetSharing:
                 "query_poses": int(self.seeing.shape[0]), "query_length_m": self.query_length_m}
 
 
+def _same_way_candidates(q: NDArray[np.float64], r: NDArray[np.float64], radius_m: float, max_angle_rad: float
+                         ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
+    """Every (query index, reference index, distance m) closer than ``radius_m`` with headings less
+    than ``max_angle_rad`` apart."""
+    empty = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0))
+    if q.shape[0] == 0 or r.shape[0] == 0:
+        return empty
+    near = cKDTree(r[:, :2]).query_ball_point(q[:, :2], r=radius_m, return_sorted=False)
+    counts = np.fromiter((len(n) for n in near), dtype=np.int64, count=q.shape[0])
+    if counts.sum() == 0:
+        return empty
+    qi = np.repeat(np.arange(q.shape[0]), counts)
+    ri = np.fromiter((j for n in near for j in n), dtype=np.int64, count=int(counts.sum()))
+    dist = np.linalg.norm(q[qi, :2] - r[ri, :2], axis=1)
+    # query_ball_point includes the radius itself; the match radius is strict (scoring.consistent)
+    keep = (dist < radius_m) & (np.abs(se2.wrap_angle(q[qi, 2] - r[ri, 2])) < max_angle_rad)
+    return qi[keep], ri[keep], dist[keep]
+
+
 def seeing_poses(query_gt: ArrayLike, reference_gt: ArrayLike, radius_m: float,
                  max_angle_rad: float = SAME_WAY_RAD) -> NDArray[np.bool_]:
     """(Q,) bool: query poses with at least one reference pose closer than ``radius_m`` whose
     heading differs by less than ``max_angle_rad`` (both (N, 3) world-frame ground truth)."""
     q = np.asarray(query_gt, dtype=np.float64).reshape(-1, 3)
-    r = np.asarray(reference_gt, dtype=np.float64).reshape(-1, 3)
+    qi, _, _ = _same_way_candidates(q, np.asarray(reference_gt, dtype=np.float64).reshape(-1, 3), radius_m,
+                                    max_angle_rad)
     out = np.zeros(q.shape[0], dtype=bool)
-    if q.shape[0] == 0 or r.shape[0] == 0:
-        return out
-    near = cKDTree(r[:, :2]).query_ball_point(q[:, :2], r=radius_m, return_sorted=False)
-    counts = np.fromiter((len(n) for n in near), dtype=np.int64, count=q.shape[0])
-    if counts.sum() == 0:
-        return out
-    qi = np.repeat(np.arange(q.shape[0]), counts)
-    ri = np.fromiter((j for n in near for j in n), dtype=np.int64, count=int(counts.sum()))
-    # query_ball_point includes the radius itself; the match radius is strict (scoring.consistent)
-    close = np.linalg.norm(q[qi, :2] - r[ri, :2], axis=1) < radius_m
-    same_way = np.abs(se2.wrap_angle(q[qi, 2] - r[ri, 2])) < max_angle_rad
-    out[qi[close & same_way]] = True
+    out[qi] = True
     return out
+
+
+def same_way_loops(query_gt: ArrayLike, reference_gt: ArrayLike, radius_m: float,
+                   max_angle_rad: float = SAME_WAY_RAD) -> NDArray[np.int64]:
+    """(k, 2) pairs (q, r): for each query pose that sees the reference, its nearest reference pose
+    among those closer than ``radius_m`` facing the same way (ground truth); the closest pair first.
+
+    The shape ceiling's loops: the merged graph's loops say "same pose", heading included, so a
+    pose of the same street driven the other way is no loop."""
+    q = np.asarray(query_gt, dtype=np.float64).reshape(-1, 3)
+    qi, ri, dist = _same_way_candidates(q, np.asarray(reference_gt, dtype=np.float64).reshape(-1, 3), radius_m,
+                                        max_angle_rad)
+    if qi.size == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    order = np.lexsort((dist, qi))
+    first = order[np.unique(qi[order], return_index=True)[1]]
+    first = first[np.argsort(dist[first], kind="stable")]
+    return np.column_stack([qi[first], ri[first]]).astype(np.int64)
 
 
 def street_sharing(query_gt: ArrayLike, reference_gt: ArrayLike, radius_m: float) -> StreetSharing:
@@ -182,19 +210,31 @@ def match_verdict(result: Any) -> str:
     return MATCH if len(hypotheses) else NO_MATCH
 
 
-def solve_with_loops(query: Map, reference: Map, loops: ArrayLike, config: Config
+def solve_with_loops(query: Map, reference: Map, loops: ArrayLike, config: Config, start: str = "first"
                      ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
     """The merged map (query poses, reference poses; both in the reference map's frame) of the
-    merged pose graph solved with ``loops`` (k, 2) pairs (q, r) as loop constraints, started from the
-    rigid alignment of ``loops[0]``; None without loops or when the solve fails."""
+    merged pose graph solved with ``loops`` (k, 2) pairs (q, r) as loop constraints; None without
+    loops or when the solve fails.
+
+    The query starts rigidly moved onto the reference: ``start="first"`` by the alignment of
+    ``loops[0]`` (the task ceilings), ``"fit"`` by the SE(2) least-squares fit of the positions of
+    all the loops' query poses onto their reference poses (the shape ceiling: on whole sessions one
+    pair's alignment leaves the far end of a drifting query tens of metres off)."""
     from deformap.posegraph import MergedPoseGraph
+    from deformap.trajectory_error import align_se2
 
     loops = np.asarray(loops, dtype=np.int64).reshape(-1, 2)
     if loops.shape[0] == 0:
         return None
+    if start not in ("first", "fit"):
+        raise ValueError(f"start {start!r}: expected 'first' or 'fit'")
     graph = MergedPoseGraph(query, reference, config)
-    q, r = (int(v) for v in loops[0])
-    merged_query = se2.compose(se2.rigid_alignment(query.poses[q], reference.poses[r]), query.poses)
+    if start == "fit" and loops.shape[0] >= 2:
+        move = align_se2(query.poses[loops[:, 0]], reference.poses[loops[:, 1]])
+    else:
+        q, r = (int(v) for v in loops[0])
+        move = se2.rigid_alignment(query.poses[q], reference.poses[r])
+    merged_query = se2.compose(move, query.poses)
     outcome = graph.solve(loops, graph.values_from_poses(merged_query, reference.poses))
     if outcome.values is None:
         return None
@@ -246,7 +286,7 @@ def map_shape_errors(query: Map, reference: Map, config: Config,
     after = None if merged is None else aligned_alone(merged[0], merged[1], qg, rg)
     ceiling = None
     if with_ceiling:
-        solved = solve_with_loops(query, reference, ground_truth_loops(qg, rg, config.match_radius_m), config)
+        solved = solve_with_loops(query, reference, same_way_loops(qg, rg, config.match_radius_m), config, start="fit")
         ceiling = None if solved is None else aligned_alone(solved[0], solved[1], qg, rg)
     return ShapeErrors(before, after, ceiling)
 
