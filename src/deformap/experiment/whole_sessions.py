@@ -178,8 +178,12 @@ def nordland_traverses(folder: Path, config: Config, seed: int) -> dict[str, Map
 
 def build_sessions_benchmark(out_dir: str | Path, config: Config | None = None,
                              params: SessionBenchParams | None = None, seed: int = 0,
-                             on_note: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """Write the session maps and ``manifest.json`` of a whole-session benchmark (module docstring)."""
+                             on_note: Callable[[str], None] | None = None,
+                             world: Mapping[str, Map] | None = None) -> dict[str, Any]:
+    """Write the session maps and ``manifest.json`` of a whole-session benchmark (module docstring).
+
+    ``world``: the synthetic sessions to pair (maps with ground truth in one world frame); default
+    :func:`world_sessions` of ``seed`` and ``params.sessions``. ``on_note`` hears what was left out."""
     from deformap.experiment.sources import get_data_source, source_folder
     from deformap.fingerprint import map_content_hash
     from deformap.io.map import write_map
@@ -187,7 +191,8 @@ def build_sessions_benchmark(out_dir: str | Path, config: Config | None = None,
     config = config or Config()
     params = params or SessionBenchParams()
     out = Path(out_dir)
-    groups: list[tuple[str, dict[str, Map]]] = [("world", world_sessions(seed, params.sessions))]
+    groups: list[tuple[str, dict[str, Map]]] = [
+        ("world", dict(world) if world is not None else world_sessions(seed, params.sessions))]
     skipped: list[str] = []
     if params.real_geometry:
         for source, load in (("kitti", lambda f: kitti_passes(f, config, seed, params)),

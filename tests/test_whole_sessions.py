@@ -1,0 +1,75 @@
+"""The whole-session benchmark (deformap.experiment.whole_sessions): its summary on hand-made pair
+results, and a build, run and resume on a small world."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from deformap.experiment import whole_sessions as ws
+
+
+def _pair(street: str, verdict: str, p1: float | None, f1: float, dead: float, after: float | None,
+          ceiling: float | None, true_seeds: int = 1) -> dict:
+    from deformap.session_evaluation import judge_verdict
+
+    judged = judge_verdict(verdict, street, p1)
+    both = (lambda v: None if v is None else {"query": v, "reference": v})
+    return {"street": street, "pair": {}, "ate_dead_reckoning_m": both(dead), "ate_ceiling_m": both(ceiling),
+            "methods": {"m": {"verdict": verdict, "verdict_truth": judged.to_dict(), "p_at_1": p1,
+                              "f_at_1": f1 if verdict == "match" else 0.0, "f_at_1_top": f1,
+                              "seed_recall": 1.0 if true_seeds else 0.0, "ate_after_m": both(after),
+                              "seconds": 2.0}}}
+
+
+def test_summary_by_hand() -> None:
+    results = [
+        _pair("shares a street", "match", 0.9, 0.8, dead=10.0, after=8.0, ceiling=4.0),
+        _pair("shares a street", "no match", None, 0.0, dead=10.0, after=None, ceiling=4.0, true_seeds=0),
+        _pair("shares a street", "match", 0.3, 0.2, dead=10.0, after=30.0, ceiling=4.0),  # wrong: P@1 < .5
+        _pair("shares no street", "match", 0.0, 0.0, dead=5.0, after=9.0, ceiling=None),  # wrong: strangers
+        _pair("shares no street", "no match", None, 0.0, dead=5.0, after=None, ceiling=None),
+        _pair("partial", "no match", None, 0.0, dead=5.0, after=None, ceiling=2.0),
+    ]
+    s = ws.summarize(results, "m")
+    assert s["pairs"] == 6 and s["pairs_sharing_a_street"] == 3 and s["pairs_partial"] == 1
+    assert s["mean_f_at_1_shared"] == pytest.approx((0.8 + 0.0 + 0.2) / 3)
+    assert s["wrong_matches"] == 2 and s["missed_matches"] == 1
+    assert s["no_street_said_no_match"] == 1 and s["pairs_sharing_no_street"] == 2
+    assert s["seed_recall_shared"] == pytest.approx(2 / 3)
+    # shape over the matched pairs with a ceiling: the first and the third, two maps each
+    assert s["maps_judged_for_shape"] == 4
+    assert s["mean_ate_dead_reckoning_m"] == pytest.approx(10.0)
+    assert s["mean_ate_after_m"] == pytest.approx(19.0) and s["mean_ate_ceiling_m"] == pytest.approx(4.0)
+    assert s["after_over_ceiling"] == pytest.approx(19.0 / 4.0)
+    assert s["maps_worse_than_dead_reckoning_by_1m"] == 2
+    assert s["median_seconds"] == pytest.approx(2.0)
+
+
+@pytest.mark.slow
+def test_build_run_and_resume_on_a_small_world(tmp_path) -> None:
+    from deformap.testing.sessions import merge_test_config, small_world
+
+    world = small_world(sessions=3, seed=0).sessions
+    config = merge_test_config()
+    params = ws.SessionBenchParams(real_geometry=False)
+    manifest = ws.build_sessions_benchmark(tmp_path, config, params, seed=5, world=world)
+    assert manifest["seed"] == 5 and len(manifest["pairs"]) == 6 and ws.is_sessions_benchmark(tmp_path)
+    done = ws.run_sessions_benchmark(tmp_path, jobs=1, methods=["naive"])
+    assert len(done["computed"]) == 6
+    first = json.loads(ws.pair_file(tmp_path, manifest["pairs"][0]["id"]).read_text())
+    assert first["seed"] == 5 and set(first["methods"]) == {"naive"} and "ate_ceiling_m" in first
+    entry = first["methods"]["naive"]
+    assert entry["verdict"] in ("match", "no match") and 0 <= entry["true_seeds"] <= entry["seeds"]
+    # resume adds a method and keeps the pair's dead reckoning and ceiling
+    again = ws.run_sessions_benchmark(tmp_path, jobs=1, resume=True, methods=["naive", "single"])
+    assert len(again["computed"]) == 6 and not again["kept"]
+    after = json.loads(ws.pair_file(tmp_path, manifest["pairs"][0]["id"]).read_text())
+    assert set(after["methods"]) == {"naive", "single"} and after["methods"]["naive"] == entry
+    assert after["ate_ceiling_m"] == first["ate_ceiling_m"]
+    assert ws.run_sessions_benchmark(tmp_path, jobs=1, resume=True, methods=["naive"])["kept"] == \
+        [p["id"] for p in manifest["pairs"]]
+    payload = ws.write_sessions_report(tmp_path)
+    assert set(payload["methods"]) == {"naive", "single"} and payload["pairs"] == 6
+    assert "| naive |" in (tmp_path / "report.md").read_text()
