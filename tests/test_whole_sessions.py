@@ -73,3 +73,15 @@ def test_build_run_and_resume_on_a_small_world(tmp_path) -> None:
     payload = ws.write_sessions_report(tmp_path)
     assert set(payload["methods"]) == {"naive", "single"} and payload["pairs"] == 6
     assert "| naive |" in (tmp_path / "report.md").read_text()
+
+
+def test_sessions_option_belongs_to_the_sessions_build(tmp_path, capsys) -> None:
+    from deformap.cli.app import main
+
+    for argv in (["bench", "--build", str(tmp_path / "b"), "--data", "synthetic", "--sessions", "5"],
+                 ["bench", "--run", str(tmp_path / "b"), "--sessions", "5"],
+                 ["bench", "--build", str(tmp_path / "c"), "--data", "sessions", "--sessions", "3"]):
+        with pytest.raises(SystemExit) as info:
+            main(argv)
+        assert info.value.code == 2, argv
+    assert "--sessions" in capsys.readouterr().err
