@@ -60,6 +60,10 @@ def bench(build_dir: Path | None, run_dir: Path | None, report_dir: Path | None,
     if build_dir is not None and data == whole_sessions.DATA:
         from deformap.cli.bench_sessions import build_sessions
 
+        for given, option in ((data_dir, "--data-dir"), (descriptor_dir, "--descriptors")):
+            if given is not None:
+                raise InputError(f"bench: {option} has no effect with --data sessions (its real-geometry data is "
+                                 "found in $DEFORMAP_DATA_DIR or the checkout's data folder)")
         build_sessions(build_dir, seed, n_sessions, config_file)
     elif build_dir is not None:
         if click.get_current_context().get_parameter_source("n_sessions").name != "DEFAULT":
