@@ -45,6 +45,10 @@ def test_summary_by_hand() -> None:
     assert s["after_over_ceiling"] == pytest.approx(19.0 / 4.0)
     assert s["maps_worse_than_dead_reckoning_by_1m"] == 2
     assert s["median_seconds"] == pytest.approx(2.0)
+    results[0]["pair"] = {"group": "kitti05"}
+    fams = ws.summaries_by_family(results, ["m"])
+    assert list(fams) == ["world", "kitti"] and fams["kitti"]["m"]["pairs"] == 1
+    assert fams["world"]["m"]["pairs_sharing_a_street"] == 2
 
 
 @pytest.mark.slow

@@ -437,6 +437,20 @@ def summarize(results: Sequence[Mapping[str, Any]], method: str) -> dict[str, An
     }
 
 
+def family(result: Mapping[str, Any]) -> str:
+    """The source a pair comes from: "world", "kitti" or "nordland" (its group less the sequence)."""
+    return str(result["pair"].get("group", "world")).rstrip("0123456789")
+
+
+def summaries_by_family(results: Sequence[Mapping[str, Any]], methods: Sequence[str]
+                        ) -> dict[str, dict[str, dict[str, Any]]]:
+    """``{family: {method: summary}}`` for each source family present (:func:`family`), in the
+    order world, kitti, nordland; the synthetic world's pairs are what the acceptance reads."""
+    present = [f for f in ("world", "kitti", "nordland") if any(family(r) == f for r in results)]
+    present += sorted({family(r) for r in results} - set(present))
+    return {f: {m: summarize([r for r in results if family(r) == f], m) for m in methods} for f in present}
+
+
 def load_pair_results(bench_dir: str | Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """The manifest and every pair's result in manifest order (a missing one is bad input)."""
     bench = Path(bench_dir)
@@ -460,8 +474,10 @@ def _f(v: Any, spec: str = ".3f") -> str:
 
 
 def report_markdown(manifest: Mapping[str, Any], results: Sequence[Mapping[str, Any]],
-                    summaries: Mapping[str, Mapping[str, Any]]) -> str:
-    """The whole-session report: one summary row per method, then per method one row per pair."""
+                    summaries: Mapping[str, Mapping[str, Any]],
+                    by_family: Mapping[str, Mapping[str, Mapping[str, Any]]] | None = None) -> str:
+    """The whole-session report: one summary row per method (all pairs, then per source family),
+    then per method one row per pair."""
     groups = sorted({r["pair"].get("group", "world") for r in results})
     lines = [f"# Whole-session benchmark (seed {manifest.get('seed')})", "",
              f"{len(results)} ordered pairs of whole sessions ({', '.join(groups)}), each matched by "
@@ -476,7 +492,10 @@ def report_markdown(manifest: Mapping[str, Any], results: Sequence[Mapping[str, 
     head = ["method", "mean F@1 (sharing)", "wrong", "missed", "no street: no match", "seed recall",
             "ATE dead reckoning", "ATE after", "ATE ceiling", "after / ceiling", "maps worse by > 1 m", "median s"]
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for m, s in summaries.items():
+    rows = [(m, s) for m, s in summaries.items()]
+    if by_family and len(by_family) > 1:
+        rows += [(f"{m} ({fam})", s) for fam, per in by_family.items() for m, s in per.items()]
+    for m, s in rows:
         lines.append(f"| {m} | {_f(s['mean_f_at_1_shared'])} ({s['pairs_sharing_a_street']} pairs) | "
                      f"{s['wrong_matches']} | {s['missed_matches']} | {s['no_street_said_no_match']} of "
                      f"{s['pairs_sharing_no_street']} | {_f(s['seed_recall_shared'], '.2f')} | "
@@ -510,7 +529,8 @@ def report_markdown(manifest: Mapping[str, Any], results: Sequence[Mapping[str, 
 
 
 def write_sessions_report(bench_dir: str | Path) -> dict[str, Any]:
-    """``DIR/results.json`` (``{"data", "seed", "config", "pairs", "methods": {m: summary}, "per_pair"}``)
+    """``DIR/results.json`` (``{"data", "seed", "config", "pairs", "methods": {m: summary}, "by_family":
+    {family: {m: summary}}, "per_pair"}``)
     and ``DIR/report.md`` of a finished run; returns the results payload."""
     from deformap.experiment.report import result_methods
 
@@ -518,11 +538,13 @@ def write_sessions_report(bench_dir: str | Path) -> dict[str, Any]:
     manifest, results = load_pair_results(bench)
     methods = result_methods(results)
     summaries = {m: summarize(results, m) for m in methods}
+    by_family = summaries_by_family(results, methods)
     payload = {"data": DATA, "format": FORMAT, "seed": manifest.get("seed"), "config": manifest.get("config"),
                "pairs": len(results), "skipped": manifest.get("skipped", []), "methods": summaries,
+               "by_family": by_family,
                "per_pair": [{"id": r["id"], "street": r["street"], "shared_street_m": r["pair"].get("shared_street_m"),
                              "ate_dead_reckoning_m": r["ate_dead_reckoning_m"], "ate_ceiling_m": r.get("ate_ceiling_m"),
                              "methods": r["methods"]} for r in results]}
     write_json(bench / "results.json", payload)
-    write_text(bench / "report.md", report_markdown(manifest, results, summaries))
+    write_text(bench / "report.md", report_markdown(manifest, results, summaries, by_family))
     return payload
