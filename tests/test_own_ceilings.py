@@ -42,6 +42,11 @@ def test_a_task_without_its_front_ends_ceiling_leaves_the_share_out() -> None:
     own = own_ceilings.own_ceilings([a, b], ["robust"])[own_ceilings.OWN]["robust"]
     assert own["ceiling"] is None and own["share"] is None and own["tasks_without_ceiling"] == 1
     assert own_ceilings.own_ceilings([_result({"robust": ("sequence", 0.8)}, None)], ["robust"]) == {}
+    # a failed ceiling solve (None) leaves its task out of the share, counted: .8 / .9
+    c = _result({"robust": ("sequence", 0.2)}, {"sequence": None})
+    own = own_ceilings.own_ceilings([a, c], ["robust"])[own_ceilings.OWN]["robust"]
+    assert own["share"] == pytest.approx(0.8 / 0.9) and own["tasks_without_ceiling"] == 1
+    assert own["f_at_1"] == pytest.approx(0.5)
 
 
 def test_methods_added_with_resume_keep_the_configured_ceiling() -> None:

@@ -10,8 +10,10 @@ share of it.
 
 Aggregate keys (beside :func:`deformap.experiment.accuracy.aggregate_diagnostics`' ones):
 ``ceiling_true_c_by_front_end`` (mean per front-end over the tasks that have it), ``ceiling_own_c``
-(per method: ``{"front_end", "ceiling", "share"}``, share = mean F@1 / mean ceiling on that C; None
-when the ceiling is 0 or some task lacks it).
+(per method: ``{"front_end", "ceiling", "f_at_1", "share", "tasks_without_ceiling"}``, share = mean
+F@1 / mean ceiling on that C over the tasks with a ceiling: a ceiling whose solve failed is left
+out with its task, and counted; None when the ceiling is 0 or some task was run before its
+front-end's ceiling existed).
 """
 
 from __future__ import annotations
@@ -61,13 +63,16 @@ def own_ceilings(results: Sequence[Mapping[str, Any]], methods: Sequence[str]) -
             continue
         fes = {e.get("front_end") for e in entries}
         fe = fes.pop() if len(fes) == 1 else None
-        values = [None if d is None or fe is None else d.get(fe) for d in per_task]
-        complete = fe is not None and all(v is not None for v in values)
-        ceiling = float(np.mean(values)) if complete else None  # type: ignore[arg-type]
-        f1 = float(np.mean([e["f_measure"]["1"] for e in entries]))
-        own[m] = {"front_end": fe, "ceiling": ceiling, "f_at_1": f1,
-                  "share": f1 / ceiling if ceiling else None,
-                  "tasks_without_ceiling": sum(v is None for v in values)}
+        f1s = [float(e["f_measure"]["1"]) for e in entries]
+        # a task run before this front-end's ceiling existed: no fair share; a ceiling whose solve
+        # failed (None): left out of the mean with its task's F@1, and counted
+        complete = fe is not None and all(d is not None and fe in d for d in per_task)
+        kept = [(d[fe], f) for d, f in zip(per_task, f1s) if complete and d[fe] is not None]  # type: ignore[index]
+        ceiling = float(np.mean([c for c, _ in kept])) if kept else None
+        f1_kept = float(np.mean([f for _, f in kept])) if kept else None
+        own[m] = {"front_end": fe, "ceiling": ceiling, "f_at_1": float(np.mean(f1s)),
+                  "share": f1_kept / ceiling if ceiling and f1_kept is not None else None,
+                  "tasks_without_ceiling": sum(d is None or fe is None or d.get(fe) is None for d in per_task)}
     return {BY_FRONT_END: by_fe, OWN: own}
 
 
