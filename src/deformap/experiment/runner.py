@@ -33,7 +33,7 @@ from deformap.maps import Map
 from deformap.matching import match
 from deformap.methods import RankedHypotheses
 from deformap.methods.registry import configured_front_end
-from deformap.experiment import accuracy  # noqa: F401  (registers the diagnostics of where accuracy is lost)
+from deformap.experiment import accuracy, own_ceilings  # noqa: F401  (register the diagnostics of where accuracy is lost)
 from deformap.experiment.diagnostics import compute_diagnostics
 from deformap.experiment.judged import JudgedTask, TaskInput
 from deformap.retrieval import RetrievalResult, ground_truth_precision
