@@ -27,7 +27,7 @@ from deformap.experiment import accuracy  # a module: its names are read at call
 from deformap.experiment.diagnostics import register_diagnostic
 
 if TYPE_CHECKING:
-    from deformap.experiment.runner import JudgedTask
+    from deformap.experiment.judged import JudgedTask
 
 BY_FRONT_END = "ceiling_true_c_by_front_end"
 OWN = "ceiling_own_c"
