@@ -129,7 +129,7 @@ def _map(name: str, truth: np.ndarray, drift_rad_per_step: float) -> Map:
     """A map whose odometry turns ``drift_rad_per_step`` more per 1 m step than the truth, with the
     default noise model's covariance (a loop can bend it back)."""
     odo, _ = exact_odometry(truth)
-    _, cov = simulate_odometry(truth, Config().odometry_noise(), np.random.default_rng(0))
+    _, cov = simulate_odometry(truth, Config().odometry, np.random.default_rng(0))
     odo = odo.copy()
     odo[:, 2] += drift_rad_per_step
     desc = np.random.default_rng(0).standard_normal((truth.shape[0], 8)).astype(np.float32)
