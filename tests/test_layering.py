@@ -18,7 +18,7 @@ CORE = {"kinds", "config_checks", "diagnostics", "fingerprint", "se2", "lie2", "
 """The computational core: geometry, maps, retrieval, hypotheses, pose graph, methods, scoring, evaluation."""
 
 UPPER = {"io", "synthetic", "features", "experiment", "multisession", "scheduling", "demo", "plotting", "cli",
-         "importer", "exporter", "testing",
+         "importer", "exporter", "testing", "posegraph2d",
          "__main__"}
 """What the core must not import: file formats and data sources, the experiment, figures, the CLI."""
 

@@ -87,12 +87,18 @@ def chain_covariance(m: Map) -> ChainCovariance:
     The chain starts at the origin and is then translated so its mean position is the origin:
     any frame gives the same test, and short lever arms keep the prefix sums' rounding small.
     """
-    poses = se2.integrate(m.odometry)
+    return chain_from_odometry(m.odometry, m.odometry_cov)
+
+
+def chain_from_odometry(odometry: NDArray[np.float64], odometry_cov: NDArray[np.float64]) -> ChainCovariance:
+    """:func:`chain_covariance` of a bare chain: (N-1, 3) steps (pose ``i+1`` in the frame of pose
+    ``i``, metres, radians) and their (N-1, 3, 3) covariances (right perturbations, frame of ``i+1``)."""
+    poses = se2.integrate(odometry)
     poses[:, :2] -= poses[:, :2].mean(axis=0)
-    if len(m) == 1:
+    if poses.shape[0] == 1:
         return ChainCovariance(poses=poses, prefix=np.zeros((1, 3, 3)))
     ad = se2.adjoint(poses[1:])
-    steps = ad @ m.odometry_cov @ np.swapaxes(ad, -1, -2)
+    steps = ad @ odometry_cov @ np.swapaxes(ad, -1, -2)
     prefix = np.concatenate([np.zeros((1, 3, 3)), np.cumsum(steps, axis=0)])
     return ChainCovariance(poses=poses, prefix=prefix)
 

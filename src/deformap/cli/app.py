@@ -16,7 +16,8 @@ import click
 from deformap import __version__
 from deformap.errors import DeformapError, InputError
 
-COMMAND_MODULES = ("world", "retrieve", "match", "evaluate", "demo", "bench", "features", "importing", "exporting", "merge")
+COMMAND_MODULES = ("world", "retrieve", "match", "evaluate", "demo", "bench", "features", "importing", "exporting", "merge",
+                   "solve")
 
 
 @click.group(
