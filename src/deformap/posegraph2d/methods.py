@@ -41,6 +41,8 @@ IntArray = NDArray[np.int64]
 INLIER_WEIGHT = 0.5
 """A loop whose final robust weight exceeds this counts as an inlier (TLS weights end at 0 or 1)."""
 DEFAULT_METHOD = "cycle-gate"
+VARIANCE_FLOOR = 1e-4
+"""Smallest variance factor :func:`variance_factor` returns (a hundredth of the file's standard deviation)."""
 PCM_BLOCK = 500
 """Loops per row block of pcm's all-pairs test."""
 
@@ -194,10 +196,11 @@ def variance_factor(pair_chi2: FloatArray) -> float:
     Short cycles are mostly of two true loops, whose squared norms follow the variance factor times
     χ²(3); the median ignores the rest. Capped at 1: it only ever tightens a kernel the file's
     information made too loose (Olson's M3500 gives about 0.02: its information is that of a
-    standard deviation seven times the true one)."""
+    standard deviation seven times the true one). At least :data:`VARIANCE_FLOOR` (noise-free
+    cycles would give 0)."""
     if pair_chi2.size == 0:
         return 1.0
-    return float(min(1.0, np.median(pair_chi2) / chi2.ppf(0.5, CYCLE_DOF)))
+    return float(np.clip(np.median(pair_chi2) / chi2.ppf(0.5, CYCLE_DOF), VARIANCE_FLOOR, 1.0))
 
 
 def _cauchy_solve(factors: FactorGraph, chosen: IntArray, start: FloatArray, scale: float,
