@@ -256,3 +256,33 @@ def test_solve_command_writes_the_spec_keys_and_the_outputs(tmp_path: Path) -> N
     config.write_text(json.dumps({"solve": {"windows": 7}}))
     with pytest.raises(ConfigError, match="windows"):
         read_solve_params(config)
+
+
+def test_cycle_norms_follow_chi_square_3_under_the_noise_model() -> None:
+    """Monte Carlo of the first-order covariances: odometry and loop noise drawn as the model says
+    (right perturbations with the edges' covariances); the squared norms of true cycles then
+    average 3, the mean of χ²(3), for an odometry cycle, two loops apart and two loops whose
+    odometry intervals overlap (steps walked twice)."""
+    rng = np.random.default_rng(11)
+    truth = se2.integrate(np.tile([1.0, 0.0, 2 * np.pi / 40], (59, 1)))
+    from deformap import lie2
+
+    odo_cov, loop_cov = np.diag([0.01**2, 0.02**2, 0.004**2]), np.diag([0.03**2, 0.01**2, 0.01**2])
+    pairs = [(0, 10), (20, 30), (5, 45), (7, 47)]  # (0,10)+(20,30) overlap on steps 10..19
+    chis = []
+    for _ in range(400):
+        steps = se2.compose(se2.between(truth[:-1], truth[1:]),
+                            lie2.exp(rng.multivariate_normal(np.zeros(3), odo_cov, len(truth) - 1)))
+        z = se2.compose(np.array([se2.between(truth[a], truth[b]) for a, b in pairs]),
+                        lie2.exp(rng.multivariate_normal(np.zeros(3), loop_cov, len(pairs))))
+        n = len(truth)
+        g = PoseGraph2D(np.arange(n), truth, Edges(np.arange(n - 1), np.arange(1, n), steps,
+                                                   np.repeat(np.linalg.inv(odo_cov)[None], n - 1, axis=0),
+                                                   np.zeros(n - 1, dtype=np.int64)),
+                        Edges(np.array([a for a, _ in pairs]), np.array([b for _, b in pairs]), z,
+                              np.repeat(np.linalg.inv(loop_cov)[None], len(pairs), axis=0),
+                              np.zeros(len(pairs), dtype=np.int64)))
+        t = CycleTests(g.chain(), g.loops)
+        chis.append(np.r_[t.odometry_chi2()[2], t.pair_chi2(np.array([0, 2]), np.array([1, 3]))])
+    mean = np.mean(chis, axis=0)
+    assert ((mean > 2.5) & (mean < 3.5)).all(), mean
