@@ -129,15 +129,21 @@ def test_ring_with_a_consistent_group_precise_odometry_rejects_it_by_the_odometr
 def test_ring_with_a_consistent_group_loose_odometry_goes_to_the_global_gate() -> None:
     """Odometry information 1e4 times too loose (1 m, 1 rad per step): the cycle tests cannot tell
     the group from the truth (it passes the odometry cycle and supports itself), so the residual
-    gate decides: 80 true loops hold the ring's shape and the group's residuals fail."""
+    gate decides: 80 true loops hold the ring's shape and, with the kernel at the variance factor
+    the short cycles measure, the group's residuals fail."""
     g, is_false = _ring_with_group(np.eye(3))
     t = CycleTests(g.chain(), g.loops)
     assert (t.odometry_chi2()[is_false] <= bound(0.99)).all()
     solved = solve_graph(g, "cycle-gate")
     assert solved.selection.inlier.tolist() == (~is_false).tolist()
     assert solved.selection.details["variance_factor"] < 1e-2  # the short cycles say the file is loose
-    # pcm keeps a group-compatible clique or not; either way it keeps every true loop here
-    assert solve_graph(g, "pcm").selection.inlier[~is_false].all()
+    # What the others make of it: every pair cycle passes (the group agrees with itself, and its
+    # cycles with the true loops run through 40+ poses of loose odometry), so PCM's maximum clique
+    # is every loop, group included; GNC-TLS keeps the group too (the convex start bends the ring
+    # onto it). DCS, like the gate, drops it.
+    assert solve_graph(g, "pcm").selection.inlier.all()
+    assert solve_graph(g, "gnc").selection.inlier.all()
+    assert solve_graph(g, "dcs").selection.inlier.tolist() == (~is_false).tolist()
 
 
 def test_every_method_on_a_small_graph_gives_one_decision_per_loop() -> None:
