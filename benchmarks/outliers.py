@@ -12,7 +12,8 @@ Per graph, method and setting (kind, false-loop count, generator seed): loop pre
 (the appended loops are the false ones; the file's own loops count as true), ATE (metres, RMS
 after one SE(2) alignment of positions) against the ground truth where the data folder has it and
 against the outlier-free solve (least squares over the file's own loops, the same solver), wall
-and CPU seconds of the method alone (``time.process_time``). ``--shares`` gives counts as
+and CPU seconds of the method alone (``time.process_time``); the JSON is rewritten after every
+row, so an interrupted run keeps its rows. ``--shares`` gives counts as
 fractions of the graph's true loops instead. Prints a markdown table, writes JSON (with the seeds
 and parameters) and, with ``--plot``, a figure: ATE against the outlier-free solve over the
 false-loop count, one panel per graph and kind, one line per method (mean over seeds).
@@ -67,9 +68,13 @@ def ate(poses: np.ndarray, truth: np.ndarray) -> float:
 
 
 def run(graphs: list[str], methods: list[str], settings: list[tuple[str, int | float]], seeds: list[int],
-        data: Path, params: SolveParams) -> dict[str, Any]:
+        data: Path, params: SolveParams, progress: Path | None = None) -> dict[str, Any]:
+    """Every graph x setting x seed x method (module docstring); with ``progress``, the result so
+    far is written there after every row (a long run interrupted keeps what it measured)."""
     rows: list[dict[str, Any]] = []
     clean_info: dict[str, Any] = {}
+    result = {"graphs": clean_info, "rows": rows, "methods": methods, "seeds": seeds,
+              "settings": [[k, a] for k, a in settings], "config": {"solve": params.to_dict()}}
     for name in graphs:
         graph = read_pose_graph(data / "vertigo" / f"{name}.g2o")
         truth = ground_truth(name, data)
@@ -99,8 +104,9 @@ def run(graphs: list[str], methods: list[str], settings: list[tuple[str, int | f
                            "details": solved.selection.details}
                     rows.append(row)
                     print(_line(row), file=sys.stderr, flush=True)
-    return {"graphs": clean_info, "rows": rows, "methods": methods, "seeds": seeds,
-            "settings": [[k, a] for k, a in settings], "config": {"solve": params.to_dict()}}
+                    if progress is not None:
+                        write_json(progress, result)
+    return result
 
 
 def _fmt(v: float | None, digits: int = 3) -> str:
@@ -186,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         settings = list(args.settings or [("random", 500), ("local", 300), ("grouped", 200)])
     started = time.perf_counter()
-    result = run(args.graphs, args.methods, settings, args.seeds, args.data, SolveParams())
+    result = run(args.graphs, args.methods, settings, args.seeds, args.data, SolveParams(), progress=args.json)
     result["wall_seconds"] = time.perf_counter() - started
     print(table(result))
     write_json(args.json, result)
