@@ -18,7 +18,7 @@ CORE = {"kinds", "loopmodel", "plugins", "config_checks", "diagnostics", "finger
 """The computational core: geometry, maps, retrieval, hypotheses, pose graph, methods, scoring, evaluation."""
 
 UPPER = {"io", "synthetic", "features", "experiment", "multisession", "scheduling", "demo", "plotting", "cli",
-         "testing",
+         "testing", "posegraph2d",
          "__main__"}
 """What the core must not import: file formats and data sources, the experiment, figures, the CLI."""
 
