@@ -1,0 +1,148 @@
+"""Like-for-like trajectory error of a merge, per session, where the maps carry ground truth.
+
+Four numbers per session, each the RMS position error (metres) after the project's one SE(2) fit
+(:func:`deformap.trajectory_error.align_se2`, least squares over positions, no scale):
+
+- ``dead_reckoning``: the session's own poses (its odometry), aligned alone;
+- ``after``: its merged poses, aligned alone (the shape of the session, whatever the others do);
+- ``after_component``: its merged poses after **one** fit of all sessions of its linked component
+  together (the shape and the placement among the others);
+- ``ceiling``: its poses from the **same joint solver** (:func:`~deformap.multisession.joint.solve_joint`,
+  same config, same sessions, same components) given the ground-truth loops the matcher could
+  find, aligned alone; ``ceiling_component`` the same after one fit per component.
+
+The ground-truth loops (:func:`ground_truth_loops`) are what identity loops can express:
+same-direction passes of two sessions of one component and each session's own revisits; an
+opposite-direction pass is a different image and no "same pose" loop, so it is left out. The
+ceiling is thus what the merge would reach on this world if its matching were perfect: the parts
+of a session that no same-direction pass comes near are corrected by nothing.
+
+Ground truth is read here only, never by the merge's decisions.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from deformap import se2
+from deformap.config import Config
+from deformap.maps import Map
+from deformap.multisession.align import ate_m, merged_ate_m
+from deformap.multisession.joint import JointSolution, Link, solve_joint
+from deformap.trajectory_error import align_se2
+
+CEILING_STEP = 5
+"""Every this many poses of a session a ground-truth loop is tried (about 5 m at 1 m spacing)."""
+CEILING_RADIUS_M = 5.0
+"""A ground-truth loop joins poses at most this far apart (metres, world frame)."""
+CEILING_HEADING_RAD = 0.5
+"""... facing the same way within this angle (radians): a same-direction pass."""
+
+ATE_KEYS = ("dead_reckoning", "after", "after_component", "ceiling", "ceiling_component")
+
+
+def ground_truth_loops(a: Map, b: Map, loop_travel_m: float) -> NDArray[np.int64]:
+    """(k, 2) ground-truth loops (pose of ``a``, pose of ``b``): from every ``CEILING_STEP``-th
+    pose of ``a`` to the nearest pose of ``b`` within ``CEILING_RADIUS_M`` whose heading differs
+    by less than ``CEILING_HEADING_RAD``; for ``a`` itself only poses more than ``loop_travel_m``
+    away in travel (its revisits, not its neighbours)."""
+    from scipy.spatial import cKDTree
+
+    if a.ground_truth is None or b.ground_truth is None:
+        return np.zeros((0, 2), dtype=np.int64)
+    picks = np.arange(0, len(a), CEILING_STEP)
+    ta, tb = se2.travel_distance(a.ground_truth), se2.travel_distance(b.ground_truth)
+    rows = []
+    tree = cKDTree(b.ground_truth[:, :2])
+    for i, near in zip(picks.tolist(), tree.query_ball_point(a.ground_truth[picks, :2], CEILING_RADIUS_M)):
+        js = np.asarray(near, dtype=np.int64)
+        if a.name == b.name:
+            js = js[np.abs(tb[js] - ta[i]) > loop_travel_m]
+        js = js[np.abs(se2.wrap_angle(a.ground_truth[i, 2] - b.ground_truth[js, 2])) < CEILING_HEADING_RAD]
+        if js.size:
+            d = np.linalg.norm(b.ground_truth[js, :2] - a.ground_truth[i, :2], axis=1)
+            rows.append((i, int(js[np.argmin(d)])))
+    return np.asarray(rows, dtype=np.int64).reshape(-1, 2)
+
+
+def ceiling_links(maps: Sequence[Map], components: Sequence[Sequence[str]], config: Config) -> list[Link]:
+    """Ground-truth links inside each component: every ordered pair of its sessions (query before
+    reference in the maps' order, one direction is enough for truth) and each session with itself;
+    a link's transform is the true query frame in the reference frame (for the placement only)."""
+    by_name = {m.name: m for m in maps}
+    links = []
+    for component in components:
+        for i, qa in enumerate(component):
+            for qb in component[i:]:
+                a, b = by_name[qa], by_name[qb]
+                loops = ground_truth_loops(a, b, config.loop_travel_m)
+                if loops.shape[0] < 2:
+                    continue
+                frame = se2.compose(se2.inverse(align_se2(b.poses, b.ground_truth)), align_se2(a.poses, a.ground_truth))
+                links.append(Link(a.name, b.name, loops, frame))
+    return links
+
+
+def _by_component(poses: dict[str, NDArray[np.float64]], truth: dict[str, NDArray[np.float64]],
+                  components: Sequence[Sequence[str]]) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for component in components:
+        out.update(merged_ate_m({n: poses[n] for n in component}, {n: truth[n] for n in component}))
+    return out
+
+
+def like_for_like_ate(maps: Sequence[Map], joint: JointSolution, config: Config,
+                      on_note: Callable[[str], None] | None = None
+                      ) -> tuple[dict[str, dict[str, float]] | None, float]:
+    """Each session's five ATEs (module docstring, metres, 3 decimals) and the seconds the
+    ceiling's solve took; ``(None, 0.0)`` when any map lacks ground truth."""
+    if any(m.ground_truth is None for m in maps):
+        return None, 0.0
+    truth = {m.name: m.ground_truth for m in maps}
+    links = ceiling_links(maps, joint.components, config)
+    if on_note is not None:
+        on_note(f"ceiling: the joint solve with {sum(len(k.loops) for k in links)} ground-truth loops "
+                f"({len(links)} links inside {len(joint.components)} component(s))")
+    # The ceiling keeps the merge's components: fixed, so a session the merge left alone is
+    # compared with what its own revisits could give it.
+    ceiling = solve_joint(list(maps), links, config, components=[list(c) for c in joint.components])
+    after_component = _by_component(joint.poses, truth, joint.components)
+    ceiling_component = _by_component(ceiling.poses, truth, joint.components)
+    out = {}
+    for m in maps:
+        values = {"dead_reckoning": ate_m(m.poses, truth[m.name]), "after": ate_m(joint.poses[m.name], truth[m.name]),
+                  "after_component": after_component[m.name], "ceiling": ate_m(ceiling.poses[m.name], truth[m.name]),
+                  "ceiling_component": ceiling_component[m.name]}
+        out[m.name] = {k: round(float(values[k]), 3) for k in ATE_KEYS}
+    return out, ceiling.seconds
+
+
+SHARED_HEADING_RAD = np.pi / 4
+"""Same direction, for a shared street: headings within 45 degrees (SPEC, section 11)."""
+
+
+def shared_street_m(a: Map, b: Map, radius_m: float) -> float:
+    """Metres of ``a``'s ground truth within ``radius_m`` of ``b``'s facing the same way within
+    45 degrees (for ``a`` itself: of poses more than 100 m away in travel); 0.0 without ground
+    truth. Evaluation only: what the pair selection and the verdicts are judged against."""
+    from scipy.spatial import cKDTree
+
+    if a.ground_truth is None or b.ground_truth is None or len(a) < 2:
+        return 0.0
+    ga, gb = a.ground_truth, b.ground_truth
+    tree = cKDTree(gb[:, :2])
+    near = tree.query_ball_point(ga[:, :2], radius_m)
+    ta, tb = se2.travel_distance(ga), se2.travel_distance(gb)
+    hit = np.zeros(len(ga), dtype=bool)
+    for i, js in enumerate(near):
+        if not js:
+            continue
+        js = np.asarray(js, dtype=np.int64)
+        if a.name == b.name:
+            js = js[np.abs(tb[js] - ta[i]) > 100.0]
+        hit[i] = bool(np.any(np.abs(se2.wrap_angle(gb[js, 2] - ga[i, 2])) < SHARED_HEADING_RAD))
+    step = float(np.median(np.linalg.norm(np.diff(ga[:, :2], axis=0), axis=1)))
+    return round(float(hit.sum()) * step, 1)
