@@ -71,7 +71,7 @@ class FleetIndexParams:
     pca_dim: int = 128
     neighbours: int = 3
     window_m: float = 200.0
-    extra_partners: int = 1
+    extra_partners: int = 3
     min_score: int = 50
     seed: int = 0
 
@@ -214,6 +214,20 @@ def offset_score(query_travel: NDArray[np.float64], match_travel: NDArray[np.flo
     return int(sums.max())
 
 
+def choose_pairs(votes: NDArray[np.int64], params: FleetIndexParams) -> list[tuple[int, int]]:
+    """The selected unordered pairs (i < j, sorted) from the (N, N) ordered scores (module
+    docstring, step 4)."""
+    n = votes.shape[0]
+    score = votes + votes.T
+    keep = params.partners(n)
+    selected: set[tuple[int, int]] = set()
+    for a in range(n):
+        ranked = [b for b in np.argsort(-score[a], kind="stable").tolist() if b != a and score[a, b] >= params.min_score]
+        for b in ranked[:keep]:
+            selected.add((min(a, b), max(a, b)))
+    return sorted(selected)
+
+
 def _unit(descriptors: NDArray[Any]) -> NDArray[np.float32]:
     x = np.asarray(descriptors, dtype=np.float32)
     return x / np.maximum(np.linalg.norm(x, axis=1, keepdims=True), 1e-12)
@@ -250,13 +264,7 @@ def select_pairs(maps: Sequence[Any], params: FleetIndexParams | None = None, ba
             if a != b:
                 rows = slice(bounds[a], bounds[a + 1])
                 votes[a, b] = offset_score(travel[a][query_picks[a]], match_travel[rows], params.window_m)
-    score = votes + votes.T
-    keep = params.partners(n)
-    selected: set[tuple[int, int]] = set()
-    for a in range(n):
-        ranked = [b for b in np.argsort(-score[a], kind="stable").tolist() if b != a and score[a, b] >= params.min_score]
-        for b in ranked[:keep]:
-            selected.add((min(a, b), max(a, b)))
-    pairs = [(names[a], names[b]) for a, b in sorted(selected)]
+    selected = choose_pairs(votes, params)
+    pairs = [(names[a], names[b]) for a, b in selected]
     return FleetSelection(names=names, votes=votes, selected=pairs, backend=used,
                           places=[len(p) for p in query_picks], params=params, seconds=time.perf_counter() - started)

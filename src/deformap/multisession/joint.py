@@ -28,7 +28,8 @@ from __future__ import annotations
 
 import time
 from collections import deque
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import gtsam
 import numpy as np
@@ -82,6 +83,8 @@ class JointSolution:
         offsets: first key of each session.
         seconds: wall time of GNC and the final solve.
         iterations: LM iterations of the final solve (0 when there are no loops).
+        loop_chi2: (L,) squared Mahalanobis norm of each candidate loop's residual under the loop
+            noise in the final poses (kept or not): how much the merged map disagrees with it.
     """
 
     poses: dict[str, NDArray[np.float64]]
@@ -92,6 +95,7 @@ class JointSolution:
     offsets: dict[str, int]
     seconds: float
     iterations: int
+    loop_chi2: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
 
 
 def _placements(names: list[str], links: list[Link]) -> tuple[dict[str, NDArray[np.float64]], list[list[str]]]:
@@ -122,12 +126,18 @@ def _placements(names: list[str], links: list[Link]) -> tuple[dict[str, NDArray[
 
 
 def solve_joint(maps: list[Map], links: list[Link], config: Config,
-                initial: dict[str, NDArray[np.float64]] | None = None) -> JointSolution:
+                initial: dict[str, NDArray[np.float64]] | None = None,
+                on_note: Callable[[str], None] | None = None) -> JointSolution:
     """Build and solve the joint pose graph (module docstring) of ``maps`` with ``links``.
 
     ``initial``: each session's start poses in the common frame (a previous joint solution);
     default: the rigid placement of each session's dead reckoning by the pairs' transforms.
+    ``on_note``: called with one line as each stage starts (progress for a person watching).
     """
+    def note(message: str) -> None:
+        if on_note is not None:
+            on_note(message)
+
     started = time.perf_counter()
     names = [m.name for m in maps]
     index = {n: k for k, n in enumerate(names)}
@@ -175,6 +185,7 @@ def solve_joint(maps: list[Map], links: list[Link], config: Config,
     inlier = np.zeros(len(loops), dtype=bool)
     iterations = 0
     if len(loops):
+        note(f"joint solve: {total} poses, {len(loops)} loops; Cauchy start")
         start = gtsam.NonlinearFactorGraph()
         for k in range(known):
             start.add(graph.at(k))
@@ -187,7 +198,9 @@ def solve_joint(maps: list[Map], links: list[Link], config: Config,
         params = gtsam.GncLMParams(inner)
         params.setLossType(gtsam.GncLossType.TLS)
         params.setKnownInliers(list(range(known)))
-        params.setMaxIterations(GNC_MAX_ITERATIONS)
+        # The attribute, not setMaxIterations(): that one prints a warning on every call.
+        params.maxIterations = GNC_MAX_ITERATIONS
+        note(f"joint solve: GNC (truncated least squares) over {len(loops)} loops")
         gnc = gtsam.GncLMOptimizer(graph, values, params)
         gnc.setInlierCostThresholdsAtProbability(config.merge_probability)
         gnc_values = gnc.optimize()
@@ -204,6 +217,7 @@ def solve_joint(maps: list[Map], links: list[Link], config: Config,
         # stopped at gtsam's default 1e-5 relative decrease leaves it decimetres short of the optimum.
         lm.setRelativeErrorTol(FINAL_ERROR_TOL)
         lm.setAbsoluteErrorTol(FINAL_ERROR_TOL)
+        note(f"joint solve: final least squares over the {int(inlier.sum())} kept loops")
         optimizer = gtsam.LevenbergMarquardtOptimizer(final, gnc_values, lm)
         values = optimizer.optimize()
         iterations = int(optimizer.iterations())
@@ -212,5 +226,9 @@ def solve_joint(maps: list[Map], links: list[Link], config: Config,
         pass
     all_poses = np.asarray(gtsam.utilities.extractPose2(values), dtype=np.float64)
     poses = {m.name: all_poses[offsets[m.name]:offsets[m.name] + len(m)].copy() for m in maps}
+    rel = se2.between(all_poses[keys_a], all_poses[keys_b]) if len(loops) else np.zeros((0, 3))
+    loop_chi2 = ((rel[:, 0] ** 2 + rel[:, 1] ** 2) / config.loop_sigma_xy_m**2
+                 + se2.wrap_angle(rel[:, 2]) ** 2 / config.loop_sigma_theta_rad**2)
     return JointSolution(poses=poses, initial=initial_poses, components=components, loops=loops, inlier=inlier,
-                         offsets=offsets, seconds=time.perf_counter() - started, iterations=iterations)
+                         offsets=offsets, seconds=time.perf_counter() - started, iterations=iterations,
+                         loop_chi2=loop_chi2)

@@ -1,21 +1,29 @@
-"""``merge``: every pair of sessions through an executor, then one joint map and its files.
+"""``merge``: the pairs worth matching through an executor, then one joint map and its files.
 
 1. Load the maps (names must be unique and file-name safe, descriptors of one length), hash
-   their files, and plan the ordered pairs and self pairs (:mod:`~deformap.multisession.plan`).
+   their files, and plan the ordered pairs and self pairs (:mod:`~deformap.multisession.plan`);
+   unless ``all_pairs``, keep the pairs the fleet index selects
+   (:mod:`~deformap.multisession.fleet_index`: about N log N jobs instead of N squared).
 2. With ``resume``, keep each pair file whose key (both maps' content, the method, the config)
    equals its job's; run the others through the executor (:mod:`deformap.scheduling`), each job
-   writing its own file atomically as soon as it finishes.
+   writing its own file atomically as soon as it finishes, reported as it finishes.
 3. Solve the joint pose graph of all sessions with the accepted pairs' loops
-   (:mod:`~deformap.multisession.joint`), write ``merged.npz``, ``trajectories/*.tum``,
+   (:mod:`~deformap.multisession.joint`), drop the links the solved map disagrees with and solve
+   again (:mod:`~deformap.multisession.never_worse`), write ``merged.npz``, ``trajectories/*.tum``,
    ``trajectories/*.kitti``, ``merged.g2o``, ``merge.json`` and the two figures.
 
 ``merge.json``: ``sessions`` (name, file, poses, component), ``pairs`` (``query``, ``reference``,
 ``accepted``, ``score``, ``seconds``, ``reason``, ``candidate_loops``, ``consistent_loops``,
-``overlap_m``, and where ground truth exists ``ground_truth``), ``accepted_pairs`` (list of
-[query, reference]), ``joint`` (loops, inliers, components, seconds), ``ate_m`` per session
-(``before``: its dead reckoning after its own SE(2) fit to its ground truth; ``after``: the merged
-map after one SE(2) fit of all sessions of its component together), the ``method``, ``config``,
-``seed`` and the run's ``seconds`` and ``pairs_computed`` / ``pairs_kept``.
+``overlap_m``, ``joint_loops`` / ``joint_kept`` / ``joint_dropped`` (its loops in the final
+joint graph and GNC's decisions), ``never_worse`` (why the check dropped it, or null), and where
+ground truth exists ``ground_truth``), ``accepted_pairs`` (list of [query, reference]),
+``pairs_selected`` (the fleet index's pairs, scores, backend and parameters; null with
+``all_pairs``), ``joint`` (loops, inliers, components, seconds, rounds, ``never_worse``,
+``loop_decisions``: every loop with kept/dropped and its residual's chi-square), ``ate_m`` per
+session (:mod:`~deformap.multisession.ate`: ``dead_reckoning``, ``after``, ``after_component``,
+``ceiling``, ``ceiling_component``, metres), the ``method``, ``scheduler``, ``workers`` (the number
+used), ``config``, ``seed`` and the run's ``seconds``, ``pair_jobs_all``, ``pairs_computed`` /
+``pairs_kept``.
 """
 
 from __future__ import annotations
@@ -24,7 +32,7 @@ import dataclasses
 import re
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_EXCEPTION, wait
+from concurrent.futures import FIRST_COMPLETED, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -35,9 +43,11 @@ from deformap.atomic import write_json
 from deformap.config import Config
 from deformap.errors import InputError
 from deformap.maps import Map
-from deformap.multisession.align import ate_m, merged_ate_m
+from deformap.multisession.ate import like_for_like_ate, shared_street_m
 from deformap.multisession.export import write_merged_g2o, write_merged_npz, write_trajectories
+from deformap.multisession.fleet_index import FleetIndexParams, FleetSelection, select_pairs
 from deformap.multisession.joint import JointSolution, Link, solve_joint
+from deformap.multisession.never_worse import NeverWorseParams, NeverWorseResult, solve_never_worse
 from deformap.multisession.pairjob import read_pair_file, run_pair_job
 from deformap.multisession.regather import MIN_GAIN, gather_links
 from deformap.multisession.plan import PairJob, Session, file_digest, plan_pairs
@@ -119,19 +129,36 @@ def _run_jobs(todo: list[PairJob], scheduler: str, workers: int | None, on_note:
                 on_done(results[-1])
         return results
     with open_executor(scheduler, workers, on_note) as executor:
-        pending = {executor.submit(run_pair_job, job) for job in todo}
+        # Workers this run started (a pool, a LocalCluster) ignore Ctrl-C; a remote cluster's are left alone.
+        job_function = _pair_job_in_worker if scheduler in ("processes", "local") else run_pair_job
+        pending = {executor.submit(job_function, job) for job in todo}
         try:
             while pending:
-                done, pending = wait(pending, return_when=FIRST_EXCEPTION)
+                # Each pair as it finishes (a person sees progress; its file is already written).
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
                 for fut in done:
                     results.append(fut.result())  # re-raises a worker's exception
                     if on_done is not None:
                         on_done(results[-1])
         except BaseException:
+            from deformap.experiment.workers import stop_workers
+
             for fut in pending:
                 fut.cancel()
+            stop_workers(executor)  # a running pair is not waited for: its file is not written yet
             raise
     return results
+
+
+def _pair_job_in_worker(job: PairJob) -> dict[str, Any]:
+    """:func:`run_pair_job` in a worker process, deaf to Ctrl-C: the merge's own process stops the
+    run and says so in one line; a worker's traceback would only add noise."""
+    import multiprocessing
+    import signal
+
+    if multiprocessing.parent_process() is not None:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    return run_pair_job(job)
 
 
 def _links(results: list[dict[str, Any]]) -> list[Link]:
@@ -165,21 +192,72 @@ def _gather_rounds(maps: list[Map], results: list[dict[str, Any]], joint: JointS
     return joint, rounds, {(link.query, link.reference): int(len(link.loops)) for link in links}
 
 
-def _ate(maps: list[Map], joint: JointSolution) -> dict[str, dict[str, float]] | None:
-    if any(m.ground_truth is None for m in maps):
+class MergeInterrupted(KeyboardInterrupt):
+    """A merge stopped by Ctrl-C while its pairs ran; the message is the one line the CLI prints:
+    how many pair files are kept and how to resume."""
+
+    def __init__(self, out_dir: Path, kept: int, computed: int, command: str) -> None:
+        self.kept, self.computed = kept, computed
+        super().__init__(f"{kept} finished pair file(s) kept in {Path(out_dir) / 'pairs'} ({computed} computed in "
+                         f"this run); resume with `{command} --resume`")
+
+
+def _selected_jobs(jobs: list[PairJob], selection: FleetSelection) -> list[PairJob]:
+    """The jobs of the selected pairs (both directions) and every self pair, in plan order."""
+    chosen = {frozenset(p) for p in selection.selected}
+    return [j for j in jobs if j.is_self or frozenset((j.query.name, j.reference.name)) in chosen]
+
+
+def _workers_used(scheduler: str, workers: int | None) -> int | None:
+    """Worker processes the pair jobs ran on: the pool's size, or the remote cluster's workers."""
+    import os
+
+    if scheduler in ("processes", "local"):
+        return workers or os.cpu_count() or 1
+    try:
+        from distributed import Client
+
+        with Client(scheduler, timeout="5s") as client:
+            return len(client.scheduler_info().get("workers", {}))
+    except Exception:  # noqa: BLE001 - a record only; the merge itself has succeeded
         return None
+
+
+def _loop_decisions(names: list[str], joint: JointSolution) -> dict[str, Any]:
+    """Every candidate loop of the final joint graph and what the joint solve decided about it."""
+    rows = [[names[int(a)], int(i), names[int(b)], int(j), bool(k), round(float(c), 3)]
+            for (a, i, b, j), k, c in zip(joint.loops.tolist(), joint.inlier.tolist(),
+                                           (joint.loop_chi2 if len(joint.loop_chi2) else np.zeros(len(joint.loops))).tolist())]
+    return {"columns": ["query", "query_pose", "reference", "reference_pose", "kept", "chi2"], "rows": rows}
+
+
+def _pair_records(results: list[dict[str, Any]], names: list[str], solved: NeverWorseResult,
+                  maps: list[Map], config: Config) -> list[dict[str, Any]]:
+    index = {n: k for k, n in enumerate(names)}
+    joint = solved.joint
+    dropped = {(d["query"], d["reference"]): d for d in solved.dropped}
     by_name = {m.name: m for m in maps}
-    after: dict[str, float] = {}
-    for component in joint.components:
-        after.update(merged_ate_m({n: joint.poses[n] for n in component},
-                                  {n: by_name[n].ground_truth for n in component}))  # type: ignore[misc]
-    return {m.name: {"before": round(ate_m(m.poses, m.ground_truth), 3), "after": round(after[m.name], 3)}
-            for m in maps}
+    out = []
+    for r in results:
+        q, ref = r["query"], r["reference"]
+        mine = (joint.loops[:, 0] == index[q]) & (joint.loops[:, 2] == index[ref]) if len(joint.loops) else np.zeros(0, bool)
+        record = {k: r.get(k) for k in ("query", "reference", "accepted", "score", "seconds", "reason",
+                                         "candidate_loops", "consistent_loops", "overlap_m", "ground_truth")}
+        record |= {"joint_loops": int(mine.sum()), "joint_kept": int(joint.inlier[mine].sum()) if mine.size else 0,
+                   "joint_dropped": int((~joint.inlier[mine]).sum()) if mine.size else 0,
+                   "never_worse": dropped[(q, ref)]["reason"] if (q, ref) in dropped else None}
+        if record["ground_truth"] is not None and q != ref:
+            record["ground_truth"] = dict(record["ground_truth"]) | {
+                "shared_m": [shared_street_m(by_name[q], by_name[ref], config.match_radius_m),
+                             shared_street_m(by_name[ref], by_name[q], config.match_radius_m)]}
+        out.append(record)
+    return out
 
 
 def merge(map_paths: Sequence[str | Path], out_dir: str | Path, method: str | None = None,
           config: Config | None = None, scheduler: str = "processes", workers: int | None = None,
-          resume: bool = False, seed: int = 0, plots: bool = True,
+          resume: bool = False, seed: int = 0, plots: bool = True, all_pairs: bool = False,
+          fleet: FleetIndexParams | None = None, never_worse: NeverWorseParams | None = None,
           on_start: Callable[[int, int], None] | None = None,
           on_done: Callable[[dict[str, Any]], None] | None = None,
           on_note: Callable[[str], None] | None = None) -> MergeSummary:
@@ -190,16 +268,37 @@ def merge(map_paths: Sequence[str | Path], out_dir: str | Path, method: str | No
         config: the parameters (default :func:`default_config`); recorded in every pair file and merge.json.
         scheduler, workers: where the pair jobs run (:func:`deformap.scheduling.open_executor`).
         resume: keep pair files of an earlier run with the same key; compute only the others.
-        seed: recorded in merge.json (the pipeline itself draws no random numbers).
-        on_start: called with (pairs to compute, pairs kept); on_done with each computed pair's result.
+        seed: recorded in merge.json (the pipeline itself draws no random numbers; the fleet
+            index's PCA draws from ``fleet.seed``).
+        all_pairs: match every ordered pair; default: the pairs the fleet index selects
+            (:mod:`~deformap.multisession.fleet_index`, parameters ``fleet``).
+        never_worse: the joint solve's link check (:mod:`~deformap.multisession.never_worse`).
+        on_start: called with (pairs to compute, pairs kept); on_done with each computed pair's
+            result as it finishes; on_note with one line per stage (index, joint solve, ATE).
+
+    Raises:
+        MergeInterrupted: Ctrl-C while the pairs ran (finished pair files stay on disk).
     """
     started = time.perf_counter()
     config = config or default_config()
     method = method or default_method()
+    fleet = fleet or FleetIndexParams()
+    never_worse = never_worse or NeverWorseParams()
     _check_method(method)
     out = Path(out_dir)
     maps, sessions = load_sessions(map_paths)
+    names = [s.name for s in sessions]
     jobs = plan_pairs(sessions, method, config.to_dict(), out)
+    all_jobs = len(jobs)
+    selection = None
+    if not all_pairs:
+        if on_note is not None:
+            on_note(f"fleet index: choosing the pairs worth matching among {len(maps)} sessions")
+        selection = select_pairs(maps, fleet)
+        jobs = _selected_jobs(jobs, selection)
+        if on_note is not None:
+            on_note(f"fleet index: {len(selection.selected)} pair(s) of sessions selected ({len(jobs)} of "
+                    f"{all_jobs} pair jobs, {selection.backend}, {selection.seconds:.1f} s)")
     summary = MergeSummary()
     kept: dict[str, dict[str, Any]] = {}
     todo = []
@@ -212,31 +311,57 @@ def merge(map_paths: Sequence[str | Path], out_dir: str | Path, method: str | No
             todo.append(job)
     if on_start is not None:
         on_start(len(todo), len(kept))
-    computed = {f"{r['query']}->{r['reference']}": r for r in _run_jobs(todo, scheduler, workers, on_note, on_done)}
+    finished: list[dict[str, Any]] = []
+
+    def done(result: dict[str, Any]) -> None:
+        finished.append(result)
+        if on_done is not None:
+            on_done(result)
+
+    try:
+        _run_jobs(todo, scheduler, workers, on_note, done)
+    except KeyboardInterrupt:
+        command = "deformap merge " + " ".join(str(p) for p in map_paths) + f" -o {out}" + (" --all-pairs" if all_pairs else "")
+        raise MergeInterrupted(out, len(kept) + len(finished), len(finished), command) from None
+    computed = {f"{r['query']}->{r['reference']}": r for r in finished}
     summary.computed = [job.label for job in todo]
     results = [kept.get(job.label) or computed[job.label] for job in jobs]
 
-    joint = solve_joint(maps, _links(results), config)
-    joint, rounds, joint_loops = _gather_rounds(maps, results, joint, config)
+    solved = solve_never_worse(maps, _links(results), config, never_worse, on_note=on_note)
+    joint = solved.joint
+    rounds = solved.rounds
+    if config.merge_joint_rounds > 0:
+        joint, gathered_rounds, _loops = _gather_rounds(maps, results, joint, config)
+        rounds = rounds + gathered_rounds[1:]
+        solved = NeverWorseResult(joint=joint, links=solved.links, dropped=solved.dropped, rounds=rounds,
+                                  final_checks=solved.final_checks)
+    if on_note is not None:
+        on_note("writing the merged map")
     write_merged_npz(out / "merged.npz", maps, joint.poses)
     write_trajectories(out / "trajectories", maps, joint.poses)
     write_merged_g2o(out / "merged.g2o", maps, joint.poses, joint.offsets, joint.loops[joint.inlier], config)
+    ate, ceiling_s = like_for_like_ate(maps, joint, config, on_note=on_note)
     component_of = {n: k for k, comp in enumerate(joint.components) for n in comp}
     payload: dict[str, Any] = {
         "sessions": [{"name": s.name, "file": s.path, "poses": s.poses, "component": component_of[s.name]}
                      for s in sessions],
-        "pairs": [{k: r.get(k) for k in ("query", "reference", "accepted", "score", "seconds", "reason",
-                                         "candidate_loops", "consistent_loops", "overlap_m", "ground_truth")}
-                  | {"joint_loops": joint_loops.get((r["query"], r["reference"]), 0)}
-                  for r in results],
+        "pairs": _pair_records(results, names, solved, maps, config),
         "accepted_pairs": [[r["query"], r["reference"]] for r in results if r["accepted"]],
+        "pairs_selected": None if selection is None else selection.to_dict(),
         "joint": {"loops": int(len(joint.loops)), "inliers": int(joint.inlier.sum()),
                   "components": joint.components, "seconds": round(joint.seconds, 3),
-                  "iterations": joint.iterations, "rounds": rounds},
-        "ate_m": _ate(maps, joint),
+                  "iterations": joint.iterations, "rounds": rounds,
+                  "never_worse": {"params": never_worse.to_dict(), "triggered": solved.triggered,
+                                  "dropped_links": solved.dropped,
+                                  "links": [c.to_dict() for c in solved.final_checks]},
+                  "loop_decisions": _loop_decisions(names, joint)},
+        "ate_m": ate,
+        "ceiling_seconds": round(ceiling_s, 3),
         "method": method,
         "scheduler": scheduler,
-        "workers": workers,
+        "workers": _workers_used(scheduler, workers),
+        "all_pairs": all_pairs,
+        "pair_jobs_all": all_jobs,
         "pairs_computed": len(summary.computed),
         "pairs_kept": len(summary.kept),
         "seconds": round(time.perf_counter() - started, 3),
@@ -246,8 +371,10 @@ def merge(map_paths: Sequence[str | Path], out_dir: str | Path, method: str | No
     if plots:
         from deformap.plotting.merge import plot_merged_sessions, plot_session_graph
 
-        plot_merged_sessions(joint.poses, out / "merged.png")
-        plot_session_graph([s.name for s in sessions], payload["pairs"], out / "session_graph.png")
+        if on_note is not None:
+            on_note("drawing merged.png and session_graph.png")
+        plot_merged_sessions(joint.poses, out / "merged.png", components=joint.components)
+        plot_session_graph(names, payload["pairs"], out / "session_graph.png")
     write_json(out / MERGE_JSON, payload)
     summary.payload = payload
     return summary
