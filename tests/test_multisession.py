@@ -145,12 +145,14 @@ def test_merge_on_a_local_cluster_survives_a_killed_worker_and_resumes(world_fil
             raise Stop
 
         with pytest.raises(Stop):
-            merge(world_files, out, config=CONFIG, scheduler=cluster.scheduler_address, on_done=on_done, plots=False)
+            merge(world_files, out, config=CONFIG, scheduler=cluster.scheduler_address, on_done=on_done, plots=False,
+                  all_pairs=True)
         jobs = plan_pairs([_session(p) for p in world_files], "naive", CONFIG.to_dict(), out)
         on_disk = {j.label: Path(j.out_file).read_bytes() for j in jobs if read_pair_file(j.out_file, j.key)}
         assert finished[0] in on_disk  # the pair that finished before the kill is on disk, complete
 
-        summary = merge(world_files, out, config=CONFIG, scheduler=cluster.scheduler_address, resume=True)
+        summary = merge(world_files, out, config=CONFIG, scheduler=cluster.scheduler_address, resume=True,
+                        all_pairs=True)
     assert sorted(summary.kept) == sorted(on_disk)
     assert sorted(summary.computed) == sorted(j.label for j in jobs if j.label not in on_disk)
     for j in jobs:
@@ -162,6 +164,7 @@ def test_merge_on_a_local_cluster_survives_a_killed_worker_and_resumes(world_fil
     assert len(payload["pairs"]) == 9 and {"query", "reference", "accepted", "score", "seconds"} <= set(payload["pairs"][0])
     assert ["t1", "t2"] in payload["accepted_pairs"] and ["t2", "t1"] in payload["accepted_pairs"]
     assert set(payload["ate_m"]) == {"t0", "t1", "t2"} and payload["config"] == CONFIG.to_dict()
+    assert payload["all_pairs"] and payload["pairs_selected"] is None and payload["workers"] == 2
     for name in ("merged.npz", "merged.g2o", "merged.png", "session_graph.png", "trajectories/t0.tum"):
         assert (out / name).is_file()
 

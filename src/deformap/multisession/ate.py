@@ -8,8 +8,9 @@ Four numbers per session, each the RMS position error (metres) after the project
 - ``after_component``: its merged poses after **one** fit of all sessions of its linked component
   together (the shape and the placement among the others);
 - ``ceiling``: its poses from the **same joint solver** (:func:`~deformap.multisession.joint.solve_joint`,
-  same config, same sessions, same components) given the ground-truth loops the matcher could
-  find, aligned alone; ``ceiling_component`` the same after one fit per component.
+  same config, same sessions) given the ground-truth loops the matcher could find between the
+  sessions of each of the merge's components, aligned alone; ``ceiling_component`` the same
+  after one fit per component.
 
 The ground-truth loops (:func:`ground_truth_loops`) are what identity loops can express:
 same-direction passes of two sessions of one component and each session's own revisits; an
@@ -106,11 +107,12 @@ def like_for_like_ate(maps: Sequence[Map], joint: JointSolution, config: Config,
     if on_note is not None:
         on_note(f"ceiling: the joint solve with {sum(len(k.loops) for k in links)} ground-truth loops "
                 f"({len(links)} links inside {len(joint.components)} component(s))")
-    # The ceiling keeps the merge's components: fixed, so a session the merge left alone is
-    # compared with what its own revisits could give it.
-    ceiling = solve_joint(list(maps), links, config, components=[list(c) for c in joint.components])
+    # Links only inside the merge's components: a session the merge left alone is compared with
+    # what its own revisits could give it. (Two sessions the merge linked without any true
+    # same-direction pass fall apart here; each group then has its own frame and fit.)
+    ceiling = solve_joint(list(maps), links, config)
     after_component = _by_component(joint.poses, truth, joint.components)
-    ceiling_component = _by_component(ceiling.poses, truth, joint.components)
+    ceiling_component = _by_component(ceiling.poses, truth, ceiling.components)
     out = {}
     for m in maps:
         values = {"dead_reckoning": ate_m(m.poses, truth[m.name]), "after": ate_m(joint.poses[m.name], truth[m.name]),

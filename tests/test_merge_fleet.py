@@ -1,0 +1,241 @@
+"""Tests of the merge at fleet scale: the fleet index's pair selection, the never-worse link
+check, the like-for-like ATE, Ctrl-C, and (slow) a merge on a real Dask cluster of separate
+``dask scheduler`` / ``dask worker`` processes with the worker killed mid-run and a resume."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from deformap import se2
+from deformap.errors import InputError
+from deformap.io.map import read_map
+from deformap.multisession import fleet_index
+from deformap.multisession.ate import ATE_KEYS, ground_truth_loops, like_for_like_ate, shared_street_m
+from deformap.multisession.fleet_index import FleetIndexParams, choose_pairs, nearest_places, offset_score, select_pairs
+from deformap.multisession.joint import Link, solve_joint
+from deformap.multisession.never_worse import NeverWorseParams, solve_never_worse
+from deformap.multisession.pairjob import compute_pair
+from deformap.multisession.plan import PairJob, Session, file_digest
+from deformap.multisession.run import MergeInterrupted, merge
+from deformap.testing.sessions import merge_test_config, write_small_world
+
+CONFIG = merge_test_config()
+
+
+@pytest.fixture(scope="module")
+def world_files(tmp_path_factory):
+    return write_small_world(tmp_path_factory.mktemp("world"), sessions=3, seed=0)
+
+
+@pytest.fixture(scope="module")
+def maps(world_files):
+    return [read_map(p) for p in world_files]
+
+
+def _session(path: Path) -> Session:
+    m = read_map(path)
+    return Session(name=m.name, path=str(path), digest=file_digest(path), poses=len(m))
+
+
+def test_the_index_selects_the_pair_that_shares_a_street_with_either_backend(maps):
+    # Ground truth: t1 and t2 share about 515 m of street, t0 shares none with either.
+    assert shared_street_m(maps[1], maps[2], 10.0) > 400 and shared_street_m(maps[0], maps[1], 10.0) == 0.0
+    with_numpy = select_pairs(maps, backend="numpy")
+    assert with_numpy.selected == [("t1", "t2")]
+    assert with_numpy.score("t1", "t2") > 1.5 * max(with_numpy.score("t0", "t1"), with_numpy.score("t0", "t2"))
+    pytest.importorskip("faiss")
+    with_faiss = select_pairs(maps, backend="faiss")
+    assert with_faiss.backend == "faiss" and with_numpy.backend == "numpy"
+    assert np.array_equal(with_faiss.votes, with_numpy.votes)  # the same exact search
+    record = with_faiss.to_dict()
+    assert record["pairs"] == [["t1", "t2"]] and record["params"] == FleetIndexParams().to_dict()
+
+
+def test_the_index_without_faiss_falls_back_to_numpy_or_says_how_to_install_it(maps, monkeypatch):
+    monkeypatch.setattr(fleet_index, "_faiss", lambda: None)
+    q = np.random.default_rng(0).standard_normal((5, 4)).astype(np.float32)
+    idx, used = nearest_places(q, q, 1)
+    assert used == "numpy" and idx[:, 0].tolist() == [0, 1, 2, 3, 4]
+    with pytest.raises(InputError, match="faiss.*'ann' extra"):
+        nearest_places(q, q, 1, backend="faiss")
+    with pytest.raises(InputError, match="stride_m"):
+        FleetIndexParams(stride_m=0.0)
+
+
+def test_offset_votes_count_a_street_once_and_chance_matches_spread():
+    t = np.arange(0.0, 1000.0, 5.0)
+    street = np.column_stack([t + 250.0, t + 251.0, t + 252.0])   # three matches per place, one offset
+    assert offset_score(t, street, 200.0) == 40                     # 200 m of places, each voting once
+    rng = np.random.default_rng(1)
+    chance = rng.uniform(0.0, 1000.0, size=(t.size, 3))
+    assert offset_score(t, chance, 200.0) < 12
+
+
+def test_each_session_keeps_at_most_its_partners_above_the_floor():
+    votes = np.array([[0, 60, 10, 30], [60, 0, 0, 0], [10, 0, 0, 45], [30, 0, 45, 0]])
+    params = FleetIndexParams(min_score=50, extra_partners=0)
+    # scores (both directions): 0-1 120, 2-3 90, 0-3 60, 0-2 20
+    assert choose_pairs(votes, params) == [(0, 1), (0, 3), (2, 3)]
+    assert choose_pairs(votes, FleetIndexParams(min_score=100, extra_partners=0)) == [(0, 1)]
+
+
+def test_never_worse_drops_a_link_the_others_contradict(world_files, maps, tmp_path):
+    pair = [m for m in maps[1:]]
+    good = compute_pair(PairJob(_session(world_files[1]), _session(world_files[2]), "naive", CONFIG.to_dict(),
+                                str(tmp_path / "p.json")))
+    loops = np.asarray(good["loops"], dtype=np.int64)
+    link = Link("t1", "t2", loops, np.asarray(good["transform"]))
+    # t2 -> t1 with a third of its loops tied 150 m off: GNC drops those, the rest agree.
+    half = loops[: len(loops) // 2][:, ::-1].copy()
+    bad = half.copy()
+    bad[: len(bad) // 3, 1] = np.minimum(bad[: len(bad) // 3, 1] + 150, len(pair[0]) - 1)
+    wrong = Link("t2", "t1", bad, se2.inverse(np.asarray(good["transform"])))
+    solved = solve_never_worse(pair, [link, wrong], CONFIG, NeverWorseParams(max_rejected=0.15))
+    assert solved.triggered and [(d["query"], d["reference"]) for d in solved.dropped] == [("t2", "t1")]
+    assert solved.dropped[0]["reason"].startswith("consistency")
+    assert [(x.query, x.reference) for x in solved.links] == [("t1", "t2")]
+    clean = solve_joint(pair, [link], CONFIG)
+    for m in pair:
+        assert np.abs(solved.joint.poses[m.name][:, :2] - clean.poses[m.name][:, :2]).max() < 1e-6
+    off = solve_never_worse(pair, [link, wrong], CONFIG, NeverWorseParams(max_rejected=1.0))
+    assert not off.triggered and len(off.links) == 2
+
+
+def test_like_for_like_ate_of_an_unmerged_map_is_its_dead_reckoning(maps):
+    joint = solve_joint(maps, [], CONFIG)
+    ate, _seconds = like_for_like_ate(maps, joint, CONFIG)
+    assert set(ate) == {"t0", "t1", "t2"}
+    for m in maps:
+        assert set(ate[m.name]) == set(ATE_KEYS)
+        # Each session alone in its component: aligned alone and per component are one fit.
+        assert ate[m.name]["after"] == pytest.approx(ate[m.name]["dead_reckoning"], abs=1e-3)
+        assert ate[m.name]["after_component"] == pytest.approx(ate[m.name]["after"], abs=1e-3)
+    # Ground-truth loops join true neighbours, and a session's own only across its revisits.
+    own = ground_truth_loops(maps[1], maps[1], CONFIG.loop_travel_m)
+    if len(own):
+        assert (np.abs(own[:, 0] - own[:, 1]) > 50).all()
+    cross = ground_truth_loops(maps[1], maps[2], CONFIG.loop_travel_m)
+    assert len(cross) > 20
+    d = np.linalg.norm(maps[1].ground_truth[cross[:, 0], :2] - maps[2].ground_truth[cross[:, 1], :2], axis=1)
+    assert d.max() <= 5.0
+
+
+def test_ctrl_c_keeps_the_finished_pairs_and_names_resume(world_files, tmp_path):
+    out = tmp_path / "m"
+
+    def stop(_result: dict) -> None:
+        raise KeyboardInterrupt
+
+    with pytest.raises(MergeInterrupted) as info:
+        merge(world_files, out, config=CONFIG, workers=1, on_done=stop, plots=False)
+    message = str(info.value)
+    assert "1 finished pair file(s) kept" in message and "--resume" in message and str(out) in message
+    assert len(list((out / "pairs").glob("*.json"))) == 1
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _stop(process: subprocess.Popen) -> None:
+    """End one process this test started and its own process group (it runs in a session of its
+    own, so the group is only what it started): SIGTERM, then SIGKILL after 10 s; reaped."""
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        try:
+            os.killpg(process.pid, sig)
+        except ProcessLookupError:
+            pass
+        try:
+            process.wait(timeout=10)
+            break
+        except subprocess.TimeoutExpired:
+            continue
+
+
+def _wait_for(predicate, timeout_s: float, what: str) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return
+        time.sleep(0.2)
+    raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+
+
+@pytest.mark.slow
+def test_merge_on_a_real_cluster_survives_a_killed_worker_and_resumes(world_files, tmp_path):
+    pytest.importorskip("distributed")
+    dask = shutil.which("dask", path=str(Path(sys.executable).parent)) or shutil.which("dask")
+    if dask is None:
+        pytest.skip("the dask command is not installed")
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    env = dict(os.environ, DASK_LOGGING__DISTRIBUTED="error", OPENBLAS_NUM_THREADS="1")
+    quiet = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env, start_new_session=True)
+    started: list[subprocess.Popen] = []
+
+    def worker() -> subprocess.Popen:
+        p = subprocess.Popen([dask, "worker", address, "--nworkers", "1", "--nthreads", "1", "--no-dashboard",
+                              "--host", "127.0.0.1", "--death-timeout", "60"], **quiet)
+        started.append(p)
+        return p
+
+    def workers_seen() -> int:
+        from distributed import Client
+
+        with Client(address, timeout="5s") as client:
+            return len(client.scheduler_info()["workers"])
+
+    out = tmp_path / "merged"
+    cmd = [sys.executable, "-m", "deformap", "merge", *map(str, world_files), "-o", str(out),
+           "--scheduler", address, "--no-plots"]
+    try:
+        started.append(subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                                         "--no-dashboard"], **quiet))
+        first = worker()
+        _wait_for(lambda: workers_seen() == 1, 60, "the worker to join the scheduler")
+        run = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                               start_new_session=True)
+        started.append(run)
+        pairs = out / "pairs"
+        _wait_for(lambda: pairs.is_dir() and any(pairs.glob("*.json")), 240, "the first pair file")
+        # Kill the worker this test started: its process group (the nanny and the worker it spawned).
+        os.killpg(first.pid, signal.SIGKILL)
+        first.wait(timeout=10)
+        on_disk = {p.name: p.read_bytes() for p in pairs.glob("*.json")}
+        run.send_signal(signal.SIGINT)
+        _out, err = run.communicate(timeout=60)
+        assert run.returncode == 130, err
+        lines = [line for line in err.splitlines() if line.strip()]
+        assert len(lines) == 1 and "--resume" in lines[0] and "kept" in lines[0], err
+
+        worker()
+        _wait_for(lambda: workers_seen() == 1, 60, "a new worker")
+        again = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, env=env, timeout=400)
+        assert again.returncode == 0, again.stderr[-2000:]
+        assert "setMaxIterations" not in again.stdout + again.stderr
+    finally:
+        for p in reversed(started):
+            _stop(p)
+    payload = json.loads((out / "merge.json").read_text())
+    assert payload["workers"] == 1 and payload["pairs_selected"]["pairs"] == [["t1", "t2"]]
+    assert payload["pairs_kept"] == len(on_disk) and payload["pairs_computed"] == 5 - len(on_disk)
+    for name, data in on_disk.items():
+        assert (out / "pairs" / name).read_bytes() == data  # kept, not recomputed
+    assert ["t1", "t2"] in payload["accepted_pairs"]
+    assert set(payload["ate_m"]["t1"]) == set(ATE_KEYS)
+    decisions = payload["joint"]["loop_decisions"]
+    assert len(decisions["rows"]) == payload["joint"]["loops"]
+    assert sum(row[4] for row in decisions["rows"]) == payload["joint"]["inliers"]
