@@ -141,11 +141,14 @@ def _run_jobs(todo: list[PairJob], scheduler: str, workers: int | None, on_note:
                     if on_done is not None:
                         on_done(results[-1])
         except BaseException:
+            from concurrent.futures import ProcessPoolExecutor
+
             from deformap.experiment.workers import stop_workers
 
             for fut in pending:
                 fut.cancel()
-            stop_workers(executor)  # a running pair is not waited for: its file is not written yet
+            if isinstance(executor, ProcessPoolExecutor):
+                stop_workers(executor)  # a running pair is not waited for: its file is not written yet
             raise
     return results
 
