@@ -6,12 +6,20 @@
 For each N it writes the world of ``deformap world --sessions N --seed S`` once, then runs one
 merge per worker count in a fresh folder, each in its own process (``python -m deformap merge``)
 so that peak memory is that run's own: the largest resident set of the merge process and of any
-worker it started (``getrusage`` of the waited-for children). Reported per run: wall time,
-pairs, pairs per second over the pair phase (wall time less the joint solve), the joint solve's
-seconds, accepted pairs, the acceptance test against the ground truth (pairs of sessions that
-share no street in the world's routes, and how many of them were accepted; accepted pairs whose
-loops are mostly false), and every session's ATE before (dead reckoning, its own SE(2) fit) and
-after the merge (one SE(2) fit of the whole merged map). It prints a table and writes JSON.
+worker it started (``getrusage`` of the waited-for children). Reported per run: wall time and
+CPU seconds, pair jobs (of the N squared that ``--all-pairs`` runs), pairs per second over the
+pair phase, the joint solve's and the ceiling's seconds, accepted pairs, the acceptance test
+against the ground truth (pairs of sessions that share no street in the world's routes, and how
+many of them were accepted; accepted pairs whose loops are mostly false), the links the
+never-worse check dropped, and every session's like-for-like ATE from ``merge.json``
+(:mod:`deformap.multisession.ate`: dead reckoning, after and ceiling aligned alone, after aligned
+per component) with their means over the linked sessions. It prints a table and writes JSON.
+
+    PYTHONPATH=src python benchmarks/merge.py --index-only --sessions 32 --out out/bench_merge
+
+``--index-only`` runs only the fleet index and compares its selection with the pairs that share
+at least 200 m of street in both directions in ground truth (what an all-pairs merge would be
+judged against, at a fraction of its cost), with the pair jobs with and without the index.
 
     PYTHONPATH=src python benchmarks/merge.py --compare-methods naive robust pcm --sessions 4 \
         --out out/bench_merge --json out/bench_merge/methods.json
@@ -50,7 +58,7 @@ def build(n: int, seed: int, descriptor_dim: int, folder: Path) -> dict[str, tup
 
 
 def one_run(maps: list[Path], out: Path, workers: int, scheduler: str, method: str | None,
-            config_file: Path | None) -> dict:
+            config_file: Path | None, all_pairs: bool = False) -> dict:
     """Run one merge in a child process; its wall time and peak memory (MB)."""
     usage = resource.getrusage(resource.RUSAGE_CHILDREN)
     before, cpu_before = usage.ru_maxrss, usage.ru_utime + usage.ru_stime
@@ -60,6 +68,8 @@ def one_run(maps: list[Path], out: Path, workers: int, scheduler: str, method: s
         cmd += ["--method", method]
     if config_file:
         cmd += ["--config", str(config_file)]
+    if all_pairs:
+        cmd += ["--all-pairs"]
     start = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True)
     wall = time.perf_counter() - start
@@ -73,65 +83,38 @@ def one_run(maps: list[Path], out: Path, workers: int, scheduler: str, method: s
     return {"wall_s": wall, "cpu_s": cpu, "peak_rss_mb": peak / 1024.0, "peak_is_new": peak > before}
 
 
-CEILING_STEP = 5
-"""Every this many poses a ground-truth loop is tried for the ceiling."""
-CEILING_RADIUS_M = 5.0
-CEILING_HEADING_RAD = 0.5
+def index_vs_truth(maps: list[Path]) -> dict:
+    """The fleet index's selection against the ground truth: the pairs of sessions sharing at
+    least 200 m of street in both directions (SPEC section 11's sense: within D, facing the same
+    way within 45 degrees), how many the index selects, and the pair jobs with and without it."""
+    import itertools
 
-
-def ground_truth_loops(a, b, loop_travel_m: float) -> np.ndarray:
-    """(k, 2) ground-truth loops from every ``CEILING_STEP``-th pose of ``a`` to the nearest pose of
-    ``b`` within ``CEILING_RADIUS_M`` whose heading differs by less than ``CEILING_HEADING_RAD``
-    (same-direction passes); for ``a`` itself only poses more than ``loop_travel_m`` away in travel
-    (its revisits: the nearest pose of a session to its own pose is that pose)."""
-    from scipy.spatial import cKDTree
-
-    from deformap import se2
-
-    picks = np.arange(0, len(a), CEILING_STEP)
-    ta, tb = se2.travel_distance(a.ground_truth), se2.travel_distance(b.ground_truth)
-    rows = []
-    tree = cKDTree(b.ground_truth[:, :2])
-    for i, near in zip(picks.tolist(), tree.query_ball_point(a.ground_truth[picks, :2], CEILING_RADIUS_M)):
-        js = np.asarray(near, dtype=np.int64)
-        if a.name == b.name:
-            js = js[np.abs(tb[js] - ta[i]) > loop_travel_m]
-        js = js[np.abs(se2.wrap_angle(a.ground_truth[i, 2] - b.ground_truth[js, 2])) < CEILING_HEADING_RAD]
-        if js.size:
-            d = np.linalg.norm(b.ground_truth[js, :2] - a.ground_truth[i, :2], axis=1)
-            rows.append((i, int(js[np.argmin(d)])))
-    return np.asarray(rows, dtype=np.int64).reshape(-1, 2)
-
-
-def ceiling_ate(maps: list[Path], config=None) -> dict[str, float]:
-    """Each session's ATE after the same joint solve with ground-truth loops instead of matched
-    ones (:func:`ground_truth_loops` between every pair of sessions and each session and itself).
-    What the joint graph with the identity loop model can reach on this world when matching is
-    perfect: the parts of a session that no same-direction pass of any session (itself included)
-    comes near are corrected by nothing."""
-    from deformap import se2
-    from deformap.config import Config
     from deformap.io.map import read_map
-    from deformap.multisession.align import merged_ate_m
-    from deformap.multisession.joint import Link, solve_joint
-    from deformap.trajectory_error import align_se2
+    from deformap.multisession.ate import shared_street_m
+    from deformap.multisession.fleet_index import select_pairs
+    from deformap.multisession.run import default_config
 
-    config = config or Config()
+    radius = default_config().match_radius_m
     sessions = [read_map(p) for p in maps]
-    links = []
-    for a in sessions:
-        for b in sessions:
-            loops = ground_truth_loops(a, b, config.loop_travel_m)
-            if loops.shape[0] < 2:
-                continue
-            frame = se2.compose(se2.inverse(align_se2(b.poses, b.ground_truth)), align_se2(a.poses, a.ground_truth))
-            links.append(Link(a.name, b.name, loops, frame))
-    solution = solve_joint(sessions, links, config)
-    truth = {m.name: m.ground_truth for m in sessions}
-    out: dict[str, float] = {}
-    for component in solution.components:  # one SE(2) fit per linked group, as merge.json's ATE
-        out.update(merged_ate_m({n: solution.poses[n] for n in component}, {n: truth[n] for n in component}))
-    return out
+    start = time.perf_counter()
+    cpu0 = time.process_time()
+    selection = select_pairs(sessions)
+    wall, cpu = time.perf_counter() - start, time.process_time() - cpu0
+    chosen = {frozenset(p) for p in selection.selected}
+    sharing, nothing = [], []
+    for a, b in itertools.combinations(sessions, 2):
+        ab, ba = shared_street_m(a, b, radius), shared_street_m(b, a, radius)
+        if min(ab, ba) >= 200.0:
+            sharing.append((a.name, b.name))
+        if max(ab, ba) == 0.0:
+            nothing.append((a.name, b.name))
+    n = len(sessions)
+    return {"sessions": n, "pair_jobs_all": n * n, "pair_jobs_index": 2 * len(selection.selected) + n,
+            "pairs_selected": len(selection.selected), "index_wall_s": wall, "index_cpu_s": cpu,
+            "backend": selection.backend,
+            "pairs_sharing_200m": len(sharing), "of_them_selected": sum(frozenset(p) in chosen for p in sharing),
+            "missed": [list(p) for p in sharing if frozenset(p) not in chosen],
+            "pairs_sharing_nothing": len(nothing), "of_them_selected_nothing": sum(frozenset(p) in chosen for p in nothing)}
 
 
 def judge(payload: dict, streets: dict[str, tuple]) -> dict:
@@ -215,7 +198,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, default=None)
     parser.add_argument("--compare-methods", nargs="+", default=None)
     parser.add_argument("--small-world", action="store_true", help="--compare-methods on the tests' small campus")
-    parser.add_argument("--ceiling-only", action="store_true", help="only the ATE with ground-truth loops per N")
+    parser.add_argument("--all-pairs", action="store_true", help="every ordered pair (merge --all-pairs)")
+    parser.add_argument("--index-only", action="store_true",
+                        help="only the fleet index's pair jobs and its selection against the ground truth per N")
     args = parser.parse_args(argv)
     if args.compare_methods:
         return compare_methods(args)
@@ -227,45 +212,61 @@ def main(argv: list[str] | None = None) -> int:
         world_dir = args.out / f"world{n}"
         streets = build(n, args.seed, args.descriptor_dim, world_dir)
         maps = [world_dir / f"{name}.npz" for name in streets]
-        ceiling = ceiling_ate(maps)
-        print(f"N={n}: ATE with ground-truth loops (ceiling) " + ", ".join(f"{k} {v:.1f}" for k, v in ceiling.items())
-              + f"; mean {np.mean(list(ceiling.values())):.1f} m", flush=True)
-        if args.ceiling_only:
+        if args.index_only:
+            r = index_vs_truth(maps)
+            rows.append(r)
+            print(f"N={n}: pair jobs {r['pair_jobs_index']} with the index, {r['pair_jobs_all']} all pairs "
+                  f"({r['pair_jobs_all'] / r['pair_jobs_index']:.1f}x fewer); pairs sharing >= 200 m selected "
+                  f"{r['of_them_selected']} of {r['pairs_sharing_200m']} (missed {r['missed']}); pairs sharing "
+                  f"nothing selected {r['of_them_selected_nothing']} of {r['pairs_sharing_nothing']}; index "
+                  f"{r['index_wall_s']:.1f} s wall, {r['index_cpu_s']:.1f} s CPU ({r['backend']})", flush=True)
             continue
         for w in args.workers:
-            out = args.out / f"merge{n}_w{w}"
-            run = one_run(maps, out, w, args.scheduler, args.method, args.config)
+            out = args.out / (f"merge{n}_w{w}" + ("_all" if args.all_pairs else ""))
+            run = one_run(maps, out, w, args.scheduler, args.method, args.config, args.all_pairs)
             payload = json.loads((out / "merge.json").read_text())
-            pair_phase = max(payload["seconds"] - payload["joint"]["seconds"], 1e-9)
+            pair_phase = max(payload["seconds"] - payload["joint"]["seconds"] - payload["ceiling_seconds"], 1e-9)
             ate = payload["ate_m"]
+            linked = [s["name"] for s in payload["sessions"]
+                      if any(s["name"] in c and len(c) > 1 for c in payload["joint"]["components"])]
+            mean = {k: float(np.mean([ate[s][k] for s in linked])) if linked else float("nan")
+                    for k in ("dead_reckoning", "after", "after_component", "ceiling")}
             row = {
                 "sessions": n, "workers": w, "scheduler": args.scheduler, "method": payload["method"],
-                **run, "pairs": len(payload["pairs"]), "pairs_per_s": len(payload["pairs"]) / pair_phase,
-                "joint_s": payload["joint"]["seconds"], "accepted_pairs": len(payload["accepted_pairs"]),
+                **run, "pairs": len(payload["pairs"]), "pair_jobs_all": payload["pair_jobs_all"],
+                "pairs_per_s": len(payload["pairs"]) / pair_phase,
+                "joint_s": payload["joint"]["seconds"], "ceiling_s": payload["ceiling_seconds"],
+                "accepted_pairs": len(payload["accepted_pairs"]),
+                "never_worse_dropped": [[d["query"], d["reference"]] for d in payload["joint"]["never_worse"]["dropped_links"]],
                 "components": payload["joint"]["components"], **judge(payload, streets), "ate_m": ate,
-                "ate_before_mean": float(np.mean([v["before"] for v in ate.values()])),
-                "ate_after_mean": float(np.mean([v["after"] for v in ate.values()])),
-                "ate_ratio_min": float(min(v["before"] / max(v["after"], 1e-9) for v in ate.values())),
-                "ate_ceiling": ceiling, "ate_ceiling_mean": float(np.mean(list(ceiling.values()))),
+                "linked": linked, "ate_mean_linked": mean,
+                "worse_than_dead_reckoning_by_1m": [s for s, v in ate.items() if v["after"] > v["dead_reckoning"] + 1.0],
             }
             rows.append(row)
-            print(f"N={n} workers={w}: {run['wall_s']:.0f} s, peak {run['peak_rss_mb']:.0f} MB, "
-                  f"{row['pairs_per_s']:.3f} pairs/s, accepted {row['accepted_pairs']}/{row['pairs']}, "
+            print(f"N={n} workers={w}: {run['wall_s']:.0f} s wall, {run['cpu_s']:.0f} s CPU, peak {run['peak_rss_mb']:.0f} MB, "
+                  f"{row['pairs']} of {row['pair_jobs_all']} pair jobs, accepted {row['accepted_pairs']}, "
                   f"no-street pairs accepted {row['of_them_accepted']}/{row['pairs_sharing_no_street']}, "
-                  f"ATE mean {row['ate_before_mean']:.1f} -> {row['ate_after_mean']:.1f} m", flush=True)
+                  f"never-worse dropped {row['never_worse_dropped']}", flush=True)
+    if args.index_only:
+        if args.json:
+            write_json(args.json, {"seed": args.seed, "index": rows})
+        return 0
     print()
-    print("| sessions | workers | wall (s) | CPU (s) | peak RSS (MB) | pairs | pairs/s | joint (s) | accepted | "
-          "no-street pairs accepted | ATE before mean (m) | ATE after mean (m) | min before/after |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| sessions | workers | wall (s) | CPU (s) | peak RSS (MB) | pair jobs (of all) | joint (s) | ceiling (s) | accepted | "
+          "no-street pairs accepted | links dropped (never worse) | mean over linked: dead reckoning / after / after, component / ceiling (m) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['sessions']} | {r['workers']} | {r['wall_s']:.0f} | {r['cpu_s']:.0f} | {r['peak_rss_mb']:.0f} | {r['pairs']} | "
-              f"{r['pairs_per_s']:.3f} | {r['joint_s']:.0f} | {r['accepted_pairs']} | "
-              f"{r['of_them_accepted']} of {r['pairs_sharing_no_street']} | {r['ate_before_mean']:.1f} | "
-              f"{r['ate_after_mean']:.1f} | {r['ate_ratio_min']:.2f} |")
+        m = r["ate_mean_linked"]
+        print(f"| {r['sessions']} | {r['workers']} | {r['wall_s']:.0f} | {r['cpu_s']:.0f} | {r['peak_rss_mb']:.0f} | "
+              f"{r['pairs']} ({r['pair_jobs_all']}) | {r['joint_s']:.0f} | {r['ceiling_s']:.0f} | {r['accepted_pairs']} | "
+              f"{r['of_them_accepted']} of {r['pairs_sharing_no_street']} | {len(r['never_worse_dropped'])} | "
+              f"{m['dead_reckoning']:.1f} / {m['after']:.1f} / {m['after_component']:.1f} / {m['ceiling']:.1f} |")
     print()
+    print("ATE per session (m): dead reckoning / after (alone) / after (component) / ceiling (alone)")
     for r in rows:
         print(f"N={r['sessions']} workers={r['workers']}: " + ", ".join(
-            f"{s} {v['before']:.1f}->{v['after']:.1f} (ceiling {r['ate_ceiling'][s]:.1f})" for s, v in r["ate_m"].items()))
+            f"{s} {v['dead_reckoning']:.1f} / {v['after']:.1f} / {v['after_component']:.1f} / {v['ceiling']:.1f}"
+            for s, v in r["ate_m"].items()))
     if args.json:
         write_json(args.json, {"seed": args.seed, "descriptor_dim": args.descriptor_dim, "runs": rows})
     return 0
