@@ -111,8 +111,10 @@ def plot_session_graph(names: Sequence[str], pairs: Sequence[dict[str, Any]], pa
         (x0, y0), (x1, y1) = xy[a], xy[b]
         if key in kept:
             colour = "tab:red" if key in vetoed else "tab:blue"
-            ax.plot([x0, x1], [y0, y1], color=colour, lw=1.0 + 5.0 * kept[key] / top, zorder=2, alpha=0.8)
-            ax.text((x0 + x1) / 2, (y0 + y1) / 2, f"{kept[key]} / {dropped[key]}", fontsize=7, color=colour,
+            ax.plot([x0, x1], [y0, y1], color=colour, lw=1.0 + 5.0 * kept[key] / top, zorder=2, alpha=0.8,
+                    ls=":" if key in vetoed and not kept[key] else "-")
+            label = "dropped (never worse)" if key in vetoed and not kept[key] else f"{kept[key]} / {dropped[key]}"
+            ax.text((x0 + x1) / 2, (y0 + y1) / 2, label, fontsize=7, color=colour,
                     ha="center", va="center", zorder=4,
                     bbox=dict(boxstyle="round,pad=0.15", fc="white", ec=colour, lw=0.5))
         else:
