@@ -218,8 +218,11 @@ def test_merge_on_a_real_cluster_survives_a_killed_worker_and_resumes(world_file
         run.send_signal(signal.SIGINT)
         _out, err = run.communicate(timeout=60)
         assert run.returncode == 130, err
-        lines = [line for line in err.splitlines() if line.strip()]
-        assert len(lines) == 1 and "--resume" in lines[0] and "kept" in lines[0], err
+        # The progress lines, then one line about the interrupt; no traceback, no Dask logging.
+        errors = [line for line in err.splitlines() if line.startswith("deformap: error")]
+        assert len(errors) == 1 and "interrupted" in errors[0] and "kept" in errors[0], err
+        assert errors[0].rstrip().endswith("--resume`"), err
+        assert "Traceback" not in err and "distributed." not in err and "WARNING" not in err, err
 
         worker()
         _wait_for(lambda: workers_seen() == 1, 60, "a new worker")
