@@ -4,7 +4,9 @@ A pair's test sees two sessions; the joint solve sees all of them. A link whose 
 of the map contradicts bends the sessions it ties: GNC (:mod:`~deformap.multisession.joint`)
 drops the loops that disagree most, but the rest of that link's loops stay and pull. On the
 seed-0 8-session world the two links between 01 and 03 had 23-24% of their loops dropped by GNC
-(the other links 0-13%), and 03 ended 6 m worse than its dead reckoning (aligned alone).
+(the other links 0-13%), and 03 ended 6 m worse than its dead reckoning (aligned alone); dropping
+them did not help 03 (what bends it is links the rest of the map agrees with, docs/merge.md), so
+the check, measured, guards against a contradicted link, not against every bend.
 
 The evidence is the merge's own, never ground truth. After each joint solve, for each link:
 
@@ -12,7 +14,7 @@ The evidence is the merge's own, never ground truth. After each joint solve, for
   ``chi2.ppf(merge_probability, 3)`` in the map the other links agree on);
 - **support**: the loops GNC kept.
 
-A link is dropped when more than ``max_rejected`` of its loops were dropped or fewer than
+A link is dropped when more than ``max_rejected`` (half) of its loops were dropped or fewer than
 ``merge_min_loops`` kept, and the joint graph is solved again without it (from the rigid
 placement, so the dropped link's pull is gone from the start). A session whose every link to the
 others is dropped is left in its own component. At most ``rounds`` re-solves.
@@ -34,15 +36,19 @@ from deformap.multisession.joint import JointSolution, Link, solve_joint
 
 @dataclass(frozen=True)
 class NeverWorseParams:
-    """Parameters of the never-worse check (module docstring); chosen on the seed-1 worlds.
+    """Parameters of the never-worse check (module docstring).
 
     Attributes:
         max_rejected: share of a link's loops GNC may drop before the link is dropped (0 to 1);
-            1.0 turns the check off.
+            1.0 turns the check off. 0.5: at 0.15 the check dropped 11->01 on the seed-1
+            8-session world (34% of its loops dropped by GNC) and 01 ended 12 m worse aligned
+            alone (63.6 -> 75.4 m), and on seed 0 it dropped 01<->03 (23-24%) with no effect
+            on any session beyond 0.4 m (docs/merge.md, "Never worse"). At 0.5 it drops a link
+            only when the rest of the map contradicts most of it.
         rounds: most re-solves.
     """
 
-    max_rejected: float = 0.15
+    max_rejected: float = 0.5
     rounds: int = 2
 
     def __post_init__(self) -> None:
