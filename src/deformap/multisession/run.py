@@ -110,12 +110,20 @@ def _check_method(name: str) -> None:
 
 def _run_jobs(todo: list[PairJob], scheduler: str, workers: int | None, on_note: Callable[[str], None] | None,
               on_done: Callable[[dict[str, Any]], None] | None) -> list[dict[str, Any]]:
-    from deformap.scheduling import open_executor
+    from deformap.scheduling import InlineExecutor, open_executor
 
     results: list[dict[str, Any]] = []
     if not todo:
         return results
     with open_executor(scheduler, workers, on_note, jobs=len(todo)) as executor:
+        if isinstance(executor, InlineExecutor):
+            # One job at a time in this process, so each pair is reported (and Ctrl-C stops the
+            # run) as it finishes, not after all of them ran at submission.
+            for job in todo:
+                results.append(executor.submit(run_pair_job, job).result())
+                if on_done is not None:
+                    on_done(results[-1])
+            return results
         # Workers this run started (a pool, a LocalCluster) ignore Ctrl-C; a remote cluster's are left alone.
         job_function = _pair_job_in_worker if scheduler in ("processes", "local") else run_pair_job
         pending = {executor.submit(job_function, job) for job in todo}
