@@ -13,6 +13,7 @@ from deformap.config_checks import check_field_types, tuple_fields
 from deformap.errors import ConfigError
 from deformap.kinds import Handover, Optimizer, Solver, names
 from deformap.odometry import OdometryNoise
+from deformap.whole_params import WholeSessionParams, WholeSessionParamsError
 
 RETRIEVAL_FRONT_ENDS: tuple[str, ...] = ("paper", "exact", "ann", "multihash", "sequence")
 """Names of the retrieval front-ends (``Config.retrieval``). Each has one module in
@@ -210,6 +211,9 @@ class Config:
     """Drop a hypothesis that a better-ranked kept one outweighs on the loops where the two
     disagree (one-sided sign test at this level, 0 <= alpha < 1; 0: off;
     deformap.methods.robust_rank)."""
+    whole_session: WholeSessionParams = field(default_factory=WholeSessionParams)
+    """Whole-session matching (issue 23, docs/verdict.md): seeds along the whole query, the loop
+    gate's heading check and the verdict (:class:`deformap.whole_params.WholeSessionParams`)."""
     # --- multi-session merge (deformap merge, docs/merge.md) ---
     merge_min_loops: int = 30
     """A pair of sessions is accepted only with at least this many loops that pass the chi-square
@@ -247,6 +251,10 @@ class Config:
         # Types first (integers that are not booleans, finite numbers, lists where lists are
         # meant), so the range checks below never see a value of the wrong kind.
         check_field_types(self)
+        try:  # a config read from JSON holds the nested parameters as an object
+            object.__setattr__(self, "whole_session", WholeSessionParams.from_dict(self.whole_session))
+        except (WholeSessionParamsError, TypeError) as exc:
+            raise ConfigError(f"config field {exc}") from None
         positive_ints = ("pca_dim", "code_bits", "per_query", "seeds", "solver_max_iterations", "merge_min_loops",
                          "merge_bin_loops", "merge_max_loops", "merge_hypotheses")
         for name in positive_ints:

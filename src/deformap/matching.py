@@ -11,15 +11,18 @@ from typing import Any
 from deformap.config import Config
 from deformap.maps import Map
 from deformap.methods import RankedHypotheses, get_method, run_method
+from deformap.methods.robust_verdict import Verdict, judge
 from deformap.retrieval import RetrievalResult, retrieve
 
 
 @dataclass(frozen=True)
 class MatchOutcome:
-    """The retrieval result and the ranked hypotheses of one match."""
+    """The retrieval result, the ranked hypotheses of one match, and the verdict on them
+    (whether the two maps match at all: :mod:`deformap.methods.robust_verdict`, docs/verdict.md)."""
 
     retrieval: RetrievalResult
     ranked: RankedHypotheses
+    verdict: Verdict | None = None
 
 
 def match(query: Map, reference: Map, method: str = "robust", config: Config | None = None,
@@ -30,7 +33,9 @@ def match(query: Map, reference: Map, method: str = "robust", config: Config | N
     config = config or Config()
     front_end = get_method(method).front_end(config)
     retrieval = retrieve(query, reference, config.replace(retrieval=front_end), brute_force=brute_force)
-    return MatchOutcome(retrieval=retrieval, ranked=run_method(method, query, reference, retrieval, config))
+    ranked = run_method(method, query, reference, retrieval, config)
+    verdict = judge(query.poses, reference.poses, ranked, retrieval.pairs, config.match_radius_m, config.whole_session)
+    return MatchOutcome(retrieval=retrieval, ranked=ranked, verdict=verdict)
 
 
 def retrieval_summary(retrieval: RetrievalResult) -> dict[str, Any]:

@@ -5,6 +5,9 @@ from __future__ import annotations
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
+import numpy as np
+from numpy.typing import NDArray
+
 from deformap.hypotheses import Hypothesis
 
 
@@ -22,6 +25,8 @@ class RankedHypotheses(Sequence[Hypothesis]):
         seconds: the method's total wall time (building the shared graph, seeds, scoring).
         exhausted: hypotheses found, when due to make a child, to have no candidate constraint left
             (each counted once; a multiple run then passes them over).
+        seeds: (k, 2) the seed pairs (query index, reference index) the method grew hypotheses
+            from, where it records them (``robust``); None otherwise.
     """
 
     method: str
@@ -30,6 +35,7 @@ class RankedHypotheses(Sequence[Hypothesis]):
     solve_seconds: float = 0.0
     seconds: float = 0.0
     exhausted: int = 0
+    seeds: NDArray[np.int64] | None = None
 
     def __len__(self) -> int:
         return len(self.hypotheses)

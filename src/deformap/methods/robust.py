@@ -50,6 +50,8 @@ from deformap.methods.registry import register_method
 from deformap.methods.result import RankedHypotheses
 from deformap.methods.robust_loops import DescriptorDistances, gate, guided_pairs
 from deformap.methods.robust_rank import plausible
+from deformap.methods.robust_seeds import covering_seeds
+from deformap.methods.robust_verdict import facing_same_way
 from deformap.methods.robust_support import SupportTests, seed_support
 from deformap.methods.run_state import CheckedCorrespondences
 from deformap.posegraph import MergedPoseGraph, SolveOutcome
@@ -115,7 +117,12 @@ class _Task:
         self.query, self.reference, self.config = query, reference, config
         self.model = loop_model(config)
         c = CheckedCorrespondences(retrieval, query, reference, config)
-        self.seeds, self.seed_distances = c.seeds, c.seed_distances
+        # Seeds from along the whole query, ranked by their local support (robust_seeds).
+        whole = config.whole_session
+        chosen = covering_seeds(query.poses, reference.poses, c.pairs, config.seeds, whole.seed_stretch_m,
+                                whole.seed_window_m, config.match_radius_m)
+        self.seeds = c.pairs[chosen] if chosen.size else c.seeds
+        self.seed_distances = np.asarray(c.distances)[chosen] if chosen.size else c.seed_distances
         # Seeds are normally the first pairs of C; one that is not gets appended so that every
         # seed has an index into the pairs the support is drawn from.
         codes = pair_codes(c.pairs, len(reference))
@@ -172,6 +179,9 @@ class _Task:
             if not cfg.robust_residual_gate:
                 break
             ok = gate(mq, mr, loops, keep, self.model.loop_sigma_xy_m, self.model.loop_sigma_theta_rad, self.bound)
+            # An identity loop between poses facing different ways (a crossing, a corner) passes
+            # the chi-square bound under the loose heading sigma and turns both maps: dropped.
+            ok &= facing_same_way(mq, mr, loops, cfg.whole_session.max_loop_heading_rad) | keep
             if ok.all():
                 break
             # Until a re-solve succeeds (or none is left after an accepted iterate) the hypothesis
@@ -258,7 +268,8 @@ def robust(query: Map, reference: Map, retrieval: CorrespondenceSet, config: Con
     ranked = [h for _, h in sorted(kept, key=lambda sh: (-sh[0], sh[1].index))]
     ranked = [ranked[i] for i in plausible(ranked, config.robust_evidence_alpha, config.match_radius_m)]
     return RankedHypotheses(method="robust", hypotheses=tuple(ranked), solves=task.graph.solves,
-                            solve_seconds=task.graph.solve_seconds, seconds=time.perf_counter() - started)
+                            solve_seconds=task.graph.solve_seconds, seconds=time.perf_counter() - started,
+                            seeds=_frozen(task.seeds, np.int64))
 
 
 def _hypothesis(index: int, rigid: _Rigid, state: _State, task: _Task) -> Hypothesis:

@@ -1,0 +1,168 @@
+"""Whether two maps match at all: the verdict on a ranked list of hypotheses (issue 23, docs/verdict.md).
+
+A method always returns a best hypothesis, also for two sessions that never drove the same street;
+it then aligns look-alike places. The verdict reads the method's own evidence, never ground truth:
+
+- **support**: the loops of the rank-1 hypothesis that are pairs of C (image correspondences found
+  by retrieval) and that its solved map satisfies facing the same way (``max_loop_heading_rad``):
+  pairs consistent with each other under both maps' odometry (robust's gate);
+- **extent**: the longest unbroken stretch of travel those loops cover in each session (bins of D
+  along the travel distance holding at least ``bin_loops`` loops, gaps of at most ``max_gap_m``),
+  the smaller of the two (m);
+- **residual**: the RMS position gap (m) of those loops in the solved map;
+- **margin**: how far ahead of the runner-up (rank 2, a plausible alternative that the ranking kept)
+  the best is, ``1 - support_2 / support_1`` (1 without a runner-up).
+
+"match" when the extent reaches ``min_overlap_m`` (the 100 m of street that makes two sessions share
+a street, SPEC section 11) in both sessions; else "no match". Confidence (0 to 1) is the product of
+three factors in [0, 1] (docs/verdict.md): the extent's ``min(1, extent / (2 min_overlap_m))``, the
+margin, and ``min(1, bin_loops D / (residual chain...))`` ... see :func:`judge` for the exact form.
+
+Frames and units: merged poses in the reference frame (m, rad); indices 0-based.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from deformap import se2
+from deformap.hypotheses import pair_codes
+
+MATCH = "match"
+NO_MATCH = "no match"
+
+
+def facing_same_way(merged_query: NDArray[np.float64], merged_reference: NDArray[np.float64],
+                    loops: NDArray[np.int64], max_heading_rad: float) -> NDArray[np.bool_]:
+    """(k,) which loops (q, r) join two poses whose headings differ by at most ``max_heading_rad``
+    in the given merged map (reference frame)."""
+    loops = np.asarray(loops, dtype=np.int64).reshape(-1, 2)
+    if loops.shape[0] == 0:
+        return np.zeros(0, dtype=bool)
+    dtheta = se2.wrap_angle(merged_reference[loops[:, 1], 2] - merged_query[loops[:, 0], 2])
+    return np.abs(dtheta) <= max_heading_rad
+
+
+def supported_stretch_m(poses: NDArray[np.float64], indices: NDArray[np.int64], bin_m: float,
+                        min_per_bin: int, max_gap_m: float) -> float:
+    """The longest stretch of travel (m) of ``poses`` along which the bins of ``bin_m`` of travel
+    that hold at least ``min_per_bin`` of ``indices`` follow each other with gaps of at most
+    ``max_gap_m`` (from its first supported bin to its last).
+
+    >>> import numpy as np
+    >>> line = np.column_stack([np.arange(100.0), np.zeros(100), np.zeros(100)])
+    >>> idx = np.array([1, 2, 3, 11, 12, 13, 21, 22, 35, 36, 37, 55, 56, 57])
+    >>> supported_stretch_m(line, idx, 10.0, 3, 0.0), supported_stretch_m(line, idx, 10.0, 3, 10.0)
+    (20.0, 60.0)
+    """
+    indices = np.asarray(indices, dtype=np.int64).reshape(-1)
+    if indices.size == 0:
+        return 0.0
+    travel = se2.travel_distance(poses)
+    counts = np.bincount(np.floor(travel[indices] / bin_m).astype(np.int64))
+    supported = np.flatnonzero(counts >= min_per_bin)
+    if supported.size == 0:
+        return 0.0
+    max_gap_bins = int(round(max_gap_m / bin_m))
+    breaks = np.flatnonzero(np.diff(supported) > max_gap_bins + 1)
+    starts = supported[np.concatenate([[0], breaks + 1])]
+    ends = supported[np.concatenate([breaks, [supported.size - 1]])]
+    return float((ends - starts + 1).max() * bin_m)
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """Whether the two maps match, how sure, and why.
+
+    Attributes:
+        verdict: ``"match"`` or ``"no match"``.
+        confidence: 0 to 1 (docs/verdict.md): how sure the verdict is, whichever it is.
+        reason: one line naming the evidence that decided.
+        evidence: the numbers it read (support, extent_m per session, residual_m, margin, runner-up).
+    """
+
+    verdict: str
+    confidence: float
+    reason: str
+    evidence: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def matched(self) -> bool:
+        return self.verdict == MATCH
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"verdict": self.verdict, "confidence": self.confidence, "reason": self.reason,
+                "evidence": dict(self.evidence)}
+
+
+@dataclass(frozen=True)
+class _Support:
+    loops: NDArray[np.int64]
+    extent_m: tuple[float, float]
+    residual_m: float
+
+
+def _support(h: Any, c_codes: NDArray[np.int64], query_poses: NDArray[np.float64],
+             reference_poses: NDArray[np.float64], reference_size: int, radius_m: float, params: Any) -> _Support:
+    """The loops of ``h`` from C that its merged map satisfies, and their extent along both maps."""
+    empty = _Support(np.zeros((0, 2), dtype=np.int64), (0.0, 0.0), float("inf"))
+    mq, mr = getattr(h, "merged_query", None), getattr(h, "merged_reference", None)
+    if mq is None or mr is None:
+        return empty
+    mq, mr = np.asarray(mq, dtype=np.float64), np.asarray(mr, dtype=np.float64)
+    loops = np.asarray(h.constraints, dtype=np.int64).reshape(-1, 2)
+    loops = loops[np.isin(pair_codes(loops, reference_size), c_codes)]
+    gap = np.linalg.norm(mq[loops[:, 0], :2] - mr[loops[:, 1], :2], axis=1)
+    ok = (gap <= radius_m) & facing_same_way(mq, mr, loops, params.max_loop_heading_rad)
+    loops, gap = loops[ok], gap[ok]
+    if loops.shape[0] == 0:
+        return empty
+    # The extent is measured along each map's own travel (its dead-reckoned poses).
+    stretch = dict(bin_m=radius_m, min_per_bin=params.bin_loops, max_gap_m=params.max_gap_m)
+    extent = (supported_stretch_m(query_poses, loops[:, 0], **stretch),
+              supported_stretch_m(reference_poses, loops[:, 1], **stretch))
+    return _Support(loops, extent, float(np.sqrt(np.mean(gap**2))))
+
+
+def judge(query_poses: NDArray[np.float64], reference_poses: NDArray[np.float64], hypotheses: Any,
+          pairs: NDArray[np.int64], radius_m: float, params: Any) -> Verdict:
+    """The verdict on ranked ``hypotheses`` (best first) of two maps (module docstring).
+
+    Args:
+        query_poses, reference_poses: (Q, 3), (R, 3) the maps' own dead-reckoned poses (own frames).
+        hypotheses: the ranked hypotheses (each with ``constraints``, ``merged_query``,
+            ``merged_reference``).
+        pairs: (n, 2) C, the image correspondences the method ran on.
+        radius_m: D, the match radius (m).
+        params: :class:`deformap.whole_params.WholeSessionParams`.
+    """
+    ranked = list(hypotheses)
+    if not ranked:
+        return Verdict(NO_MATCH, 1.0, "no hypothesis: retrieval found no correspondence", {"support": 0})
+    r_size = reference_poses.shape[0]
+    c_codes = np.unique(pair_codes(np.asarray(pairs, dtype=np.int64).reshape(-1, 2), r_size))
+    best = _support(ranked[0], c_codes, query_poses, reference_poses, r_size, radius_m, params)
+    runner = (_support(ranked[1], c_codes, query_poses, reference_poses, r_size, radius_m, params)
+              if len(ranked) > 1 else None)
+    n1 = int(best.loops.shape[0])
+    n2 = int(runner.loops.shape[0]) if runner is not None else 0
+    margin = 1.0 - n2 / n1 if n1 else 0.0
+    extent = min(best.extent_m)
+    evidence = {"support": n1, "extent_m": [round(e, 1) for e in best.extent_m],
+                "residual_m": round(best.residual_m, 3) if np.isfinite(best.residual_m) else None,
+                "runner_up_support": n2, "margin": round(margin, 4)}
+    need = params.min_overlap_m
+    if extent >= need:
+        # Sure when the stretch is well beyond the minimum and the runner-up far behind.
+        confidence = min(1.0, extent / (2.0 * need)) * margin
+        reason = (f"match: {n1} loops from C consistent under both odometries cover {best.extent_m[0]:.0f} m / "
+                  f"{best.extent_m[1]:.0f} m of travel (>= {need:g} m), {margin:.0%} ahead of the runner-up")
+        return Verdict(MATCH, round(float(confidence), 4), reason, evidence)
+    confidence = 1.0 - extent / need
+    reason = (f"no match: the best hypothesis's {n1} consistent loops from C cover at most "
+              f"{best.extent_m[0]:.0f} m / {best.extent_m[1]:.0f} m of travel (< {need:g} m of shared street)")
+    return Verdict(NO_MATCH, round(float(confidence), 4), reason, evidence)
