@@ -47,7 +47,7 @@ def register(cli: click.Group) -> None:
             "reference": {"file": str(reference), **map_fingerprint(r)},
             "retrieval": retrieval_summary(outcome.retrieval),
         }
-        write_match(out, ranked, config, keep_poses=keep_poses, extra=extra)
+        write_match(out, ranked, config, keep_poses=keep_poses, extra=extra, verdict=outcome.verdict)
         best = ranked[0] if len(ranked) else None
         console.print(
             f"{method}: {len(ranked)} hypotheses from {len(outcome.retrieval.pairs)} correspondences, "
@@ -55,6 +55,10 @@ def register(cli: click.Group) -> None:
             + (f"; best score {best.score} with {len(best.constraints)} constraints" if best is not None else "")
             + f" -> {out}"
         )
+        if outcome.verdict is not None:
+            v = outcome.verdict
+            console.print(f"verdict: [bold]{v.verdict}[/bold] (confidence {v.confidence:.2f}): {v.reason}",
+                          highlight=False)
         if plot is not None:
             from deformap.plotting.matching import plot_match
 

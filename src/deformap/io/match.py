@@ -1,7 +1,7 @@
 """The match output file: ranked hypotheses as JSON, its writer and its reader.
 
-Layout: ``{"method", "hypotheses": [{"rank", "score", "constraints", "correspondences",
-"merged_poses"?, ...}], "config", "seed", ...}``. Ranks start at 1. ``correspondences`` holds the
+Layout: ``{"method", "verdict", "confidence", "reason", "verdict_evidence", "hypotheses": [{"rank",
+"score", "constraints", "correspondences", "merged_poses"?, ...}], "config", "seed", ...}``. Ranks start at 1. ``correspondences`` holds the
 0-based reference index for each query pose, -1 for none. ``merged_poses`` (both maps in the
 reference frame, ``[[x, y, θ], ...]``) is written for the top ``keep_poses`` hypotheses only, to
 keep files small; a failed hypothesis has ``score`` null, no merged poses and its ``failed``
@@ -23,6 +23,7 @@ from deformap.config import Config
 from deformap.errors import InputError
 from deformap.hypotheses import Hypothesis
 from deformap.methods import RankedHypotheses
+from deformap.methods.robust_verdict import Verdict
 
 DEFAULT_KEEP_POSES = 10
 
@@ -56,9 +57,11 @@ def hypothesis_record(h: Hypothesis, rank: int, with_poses: bool) -> dict[str, A
 
 def match_payload(
     result: RankedHypotheses, config: Config, *, keep_poses: int = DEFAULT_KEEP_POSES,
-    extra: dict[str, Any] | None = None,
+    extra: dict[str, Any] | None = None, verdict: Verdict | None = None,
 ) -> dict[str, Any]:
-    """The whole match output as a JSON-ready dict."""
+    """The whole match output as a JSON-ready dict; with a ``verdict``, its top-level ``verdict``
+    ("match" or "no match"), ``confidence`` (0 to 1), ``reason`` (one line) and
+    ``verdict_evidence`` (docs/verdict.md)."""
     if keep_poses < 0:
         raise InputError(f"keep-poses: must be non-negative, got {keep_poses}")
     payload: dict[str, Any] = {
@@ -71,6 +74,9 @@ def match_payload(
         "exhausted": result.exhausted,
         "failed": result.failed,
     }
+    if verdict is not None:
+        payload.update(verdict=verdict.verdict, confidence=verdict.confidence, reason=verdict.reason,
+                       verdict_evidence=dict(verdict.evidence))
     payload.update(extra or {})
     payload["config"] = config.to_dict()
     payload["seed"] = None
@@ -79,14 +85,14 @@ def match_payload(
 
 def write_match(
     path: str | os.PathLike[str], result: RankedHypotheses, config: Config, *,
-    keep_poses: int = DEFAULT_KEEP_POSES, extra: dict[str, Any] | None = None,
+    keep_poses: int = DEFAULT_KEEP_POSES, extra: dict[str, Any] | None = None, verdict: Verdict | None = None,
 ) -> Path:
     """Write :func:`match_payload` to ``path`` as JSON, atomically; returns the path.
 
     The bytes depend only on the payload (keys in a fixed order, fixed indentation), so the same
     result always gives the same file.
     """
-    write_json(path, match_payload(result, config, keep_poses=keep_poses, extra=extra))
+    write_json(path, match_payload(result, config, keep_poses=keep_poses, extra=extra, verdict=verdict))
     return Path(path)
 
 

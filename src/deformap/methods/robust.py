@@ -119,10 +119,12 @@ class _Task:
         c = CheckedCorrespondences(retrieval, query, reference, config)
         # Seeds from along the whole query, ranked by their local support (robust_seeds).
         whole = config.whole_session
-        chosen = covering_seeds(query.poses, reference.poses, c.pairs, config.seeds, whole.seed_stretch_m,
-                                whole.seed_window_m, config.match_radius_m)
-        self.seeds = c.pairs[chosen] if chosen.size else c.seeds
-        self.seed_distances = np.asarray(c.distances)[chosen] if chosen.size else c.seed_distances
+        top = _indices_of(c.seeds, c.pairs, len(reference))
+        if top is not None:
+            chosen = covering_seeds(query.poses, reference.poses, c.pairs, top, config.seeds,
+                                    whole.seed_stretch_m, whole.seed_window_m, config.match_radius_m)
+            c.seeds, c.seed_distances = c.pairs[chosen], np.asarray(c.distances, dtype=np.float64)[chosen]
+        self.seeds, self.seed_distances = c.seeds, c.seed_distances
         # Seeds are normally the first pairs of C; one that is not gets appended so that every
         # seed has an index into the pairs the support is drawn from.
         codes = pair_codes(c.pairs, len(reference))
@@ -224,6 +226,18 @@ class _Task:
             return int(np.isin(pair_codes(state.loops, len(self.reference)), self.codes[: self.c_size]).sum())
         return scoring.consistency_score(state.merged_query, state.merged_reference, self.pairs[: self.c_size],
                                          self.config.match_radius_m)
+
+
+def _indices_of(seeds: NDArray[np.int64], pairs: NDArray[np.int64], reference_size: int) -> NDArray[np.int64] | None:
+    """Indices into ``pairs`` of ``seeds`` (first occurrence), or None when a seed is not a pair
+    of C (a hand-made retrieval result: its seeds are then taken as they are)."""
+    codes = pair_codes(pairs, reference_size)
+    wanted = pair_codes(seeds, reference_size)
+    order = np.argsort(codes, kind="stable")
+    at = np.searchsorted(codes[order], wanted)
+    if wanted.size and (at.max() >= codes.size or not np.array_equal(codes[order][at], wanted)):
+        return None
+    return order[at].astype(np.int64)
 
 
 def _improved(outcome: SolveOutcome) -> bool:

@@ -14,9 +14,12 @@ the seeds come from along the whole query and are ranked by a cheap support befo
    them), while an aliased look-alike is supported only by chance pairs.
 3. **Per stretch.** The query's travel is cut into stretches of ``seed_stretch_m``; each keeps its
    best-supported candidate (ties: the better retrieval score).
-4. **K seeds.** The stretches' candidates in order of support (ties: score), skipping one that its
-   window shares with an already chosen seed's alignment (it would grow the same hypothesis),
-   until K = ``config.seeds`` are chosen.
+4. **Seeds.** The retrieval's K best-scored seeds (the paper's) stay; the stretches' candidates
+   that are better supported than every one of those join them, in order of support (ties:
+   score), skipping one that its window shares with an already chosen seed's alignment (it would
+   grow the same hypothesis), at most K of them. Where retrieval's best pairs are true (a task
+   built around an overlap) they are the best supported and nothing joins; where they are all
+   look-alikes, the true pairs of a shared street elsewhere do.
 
 Cost: one pass over the pairs of C within each candidate's window, vectorised (about 10 pairs per
 query pose per metre of window). Frames: the maps' own (dead-reckoned) poses; indices are
@@ -79,16 +82,19 @@ def local_support(query_poses: NDArray[np.float64], reference_poses: NDArray[np.
 
 
 def covering_seeds(query_poses: NDArray[np.float64], reference_poses: NDArray[np.float64], pairs: NDArray[np.int64],
-                   count: int, stretch_m: float, window_m: float, radius_m: float) -> NDArray[np.int64]:
-    """Indices into ``pairs`` (C, sorted by retrieval score, best first) of at most ``count``
-    seeds from along the whole query (module docstring), best supported first."""
-    n = pairs.shape[0]
-    if n == 0 or count <= 0:
-        return np.zeros(0, dtype=np.int64)
+                   top: NDArray[np.int64], count: int, stretch_m: float, window_m: float,
+                   radius_m: float) -> NDArray[np.int64]:
+    """Indices into ``pairs`` (C, sorted by retrieval score, best first) of the seeds: the
+    retrieval's ``top`` seeds, then at most ``count`` seeds from along the whole query that are
+    better supported than every one of ``top`` (module docstring), best supported first."""
+    top = np.asarray(top, dtype=np.int64).reshape(-1)
+    if pairs.shape[0] == 0 or count <= 0:
+        return top
     # Step 1: each query pose's best pair (its first in C's order).
     _, first = np.unique(pairs[:, 0], return_index=True)
     candidates = np.sort(first)
     support = local_support(query_poses, reference_poses, pairs, candidates, window_m, radius_m)
+    bar = int(local_support(query_poses, reference_poses, pairs, top, window_m, radius_m).max()) if top.size else -1
     # Step 3: per stretch of travel, its best-supported candidate (ties: score, i.e. index in C).
     travel = se2.travel_distance(query_poses)
     stretch = np.floor(travel[pairs[candidates, 0]] / stretch_m).astype(np.int64)
@@ -96,15 +102,19 @@ def covering_seeds(query_poses: NDArray[np.float64], reference_poses: NDArray[np
     head = np.ones(by.size, dtype=bool)
     head[1:] = stretch[by][1:] != stretch[by][:-1]
     winners = by[head]
+    winners = winners[support[winners] > bar]
     # Step 4: by support, skipping a candidate on a chosen seed's alignment within its window.
     winners = winners[np.lexsort((candidates[winners], -support[winners]))]
-    chosen: list[int] = []
+    chosen: list[int] = top.tolist()
+    extra = 0
     for w in winners.tolist():
         c = int(candidates[w])
-        if any(_same_alignment(query_poses, reference_poses, pairs, travel, s, c, window_m, radius_m) for s in chosen):
+        if c in chosen or any(_same_alignment(query_poses, reference_poses, pairs, travel, s, c, window_m, radius_m)
+                              for s in chosen):
             continue
         chosen.append(c)
-        if len(chosen) == count:
+        extra += 1
+        if extra == count:
             break
     return np.array(chosen, dtype=np.int64)
 
