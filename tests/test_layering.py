@@ -12,7 +12,7 @@ import deformap
 
 PACKAGE = Path(deformap.__file__).resolve().parent
 
-CORE = {"kinds", "config_checks", "diagnostics", "fingerprint", "se2", "lie2", "maps", "config", "errors", "atomic", "odometry", "threads", "hugepages", "scoring", "evaluation",
+CORE = {"kinds", "config_checks", "whole_params", "diagnostics", "fingerprint", "se2", "lie2", "maps", "config", "errors", "atomic", "odometry", "threads", "hugepages", "scoring", "evaluation",
         "retrieval", "hypotheses", "posegraph", "chainsolver", "consistency", "methods", "assessment", "matching",
         "trajectory_error"}
 """The computational core: geometry, maps, retrieval, hypotheses, pose graph, methods, scoring, evaluation."""

@@ -21,8 +21,9 @@ the seeds come from along the whole query and are ranked by a cheap support befo
    built around an overlap) they are the best supported and nothing joins; where they are all
    look-alikes, the true pairs of a shared street elsewhere do.
 
-Cost: one pass over the pairs of C within each candidate's window, vectorised (about 10 pairs per
-query pose per metre of window). Frames: the maps' own (dead-reckoned) poses; indices are
+Cost: one pass over the sampled pairs of C within each candidate's window, vectorised: (Q / 5)
+``per_query`` candidates times (2 ``seed_window_m`` / 5) ``per_query`` rows, about 1e6 for two
+2,600-pose sessions. Frames: the maps' own (dead-reckoned) poses; indices are
 0-based pose indices. Deterministic: stable sorts, ties by score then index.
 """
 
@@ -38,7 +39,8 @@ BLOCK_ROWS = 1 << 20
 
 
 def local_support(query_poses: NDArray[np.float64], reference_poses: NDArray[np.float64], pairs: NDArray[np.int64],
-                  candidates: NDArray[np.int64], window_m: float, radius_m: float) -> NDArray[np.int64]:
+                  candidates: NDArray[np.int64], window_m: float, radius_m: float,
+                  counted: NDArray[np.bool_] | None = None) -> NDArray[np.int64]:
     """(k,) local support of each candidate seed (indices into ``pairs``): the query poses within
     ``window_m`` of travel of the candidate's query pose that have a pair of ``pairs`` within
     ``radius_m`` under the candidate's rigid alignment (module docstring, step 2).
@@ -49,9 +51,11 @@ def local_support(query_poses: NDArray[np.float64], reference_poses: NDArray[np.
         candidates: (k,) indices into ``pairs``.
         window_m: half-width of the travel window (m).
         radius_m: D (m).
+        counted: (Q,) which query poses count (None: all).
     """
     travel = se2.travel_distance(query_poses)
-    order = np.argsort(pairs[:, 0], kind="stable")
+    rows_all = np.arange(pairs.shape[0]) if counted is None else np.flatnonzero(counted[pairs[:, 0]])
+    order = rows_all[np.argsort(pairs[rows_all, 0], kind="stable")]
     sorted_q = pairs[order, 0]
     q0 = pairs[candidates, 0]
     lo_q = np.searchsorted(travel, travel[q0] - window_m, side="left")
@@ -90,13 +94,15 @@ def covering_seeds(query_poses: NDArray[np.float64], reference_poses: NDArray[np
     top = np.asarray(top, dtype=np.int64).reshape(-1)
     if pairs.shape[0] == 0 or count <= 0:
         return top
-    # Step 1: each query pose's best pair (its first in C's order).
-    _, first = np.unique(pairs[:, 0], return_index=True)
-    candidates = np.sort(first)
-    support = local_support(query_poses, reference_poses, pairs, candidates, window_m, radius_m)
-    bar = int(local_support(query_poses, reference_poses, pairs, top, window_m, radius_m).max()) if top.size else -1
-    # Step 3: per stretch of travel, its best-supported candidate (ties: score, i.e. index in C).
+    # Step 1: every pair of C of the query poses one every D / 2 of travel.
     travel = se2.travel_distance(query_poses)
+    sampled = np.zeros(query_poses.shape[0], dtype=bool)
+    sampled[np.unique(np.floor(travel / (radius_m / 2.0)), return_index=True)[1]] = True
+    candidates = np.flatnonzero(sampled[pairs[:, 0]])
+    support = local_support(query_poses, reference_poses, pairs, candidates, window_m, radius_m, sampled)
+    bar = (int(local_support(query_poses, reference_poses, pairs, top, window_m, radius_m, sampled).max())
+           if top.size else -1)
+    # Step 3: per stretch of travel, its best-supported candidate (ties: score, i.e. index in C).
     stretch = np.floor(travel[pairs[candidates, 0]] / stretch_m).astype(np.int64)
     by = np.lexsort((candidates, -support, stretch))
     head = np.ones(by.size, dtype=bool)

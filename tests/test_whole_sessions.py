@@ -1,0 +1,109 @@
+"""Whole-session matching (issue 23): the verdict, seeds from along the whole query, and deformation
+that a false loop does not bend (deformap.methods.robust_verdict, robust_seeds; docs/verdict.md)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from deformap.config import Config
+from deformap.errors import ConfigError
+from deformap.matching import match
+from deformap.methods.robust import robust
+from deformap.methods.robust_seeds import covering_seeds, local_support
+from deformap.methods.robust_verdict import MATCH, NO_MATCH, facing_same_way, judge, supported_stretch_m
+from deformap.odometry import OdometryNoise
+from deformap.scoring import consistent
+from deformap.testing.correspondences import from_pairs
+from deformap.testing.maps import straight_road_map
+from deformap.testing.roads import road_pair
+from deformap.trajectory_error import single_map_error
+from deformap.whole_params import WholeSessionParams
+
+
+def test_maps_sharing_no_street_get_no_match_and_two_passes_of_one_street_a_match():
+    # Both maps drive 300 m along +x; the second pair's reference is 1 km away with other places.
+    noise = OdometryNoise()
+    query = straight_road_map("q", length=300, noise=noise, seed=1)
+    same = straight_road_map("r", length=300, noise=noise, seed=2)
+    elsewhere = straight_road_map("far", length=300, start_x_m=-1000.0, y_m=500.0, noise=noise, seed=3)
+    config = Config()
+    matched = match(query, same, "robust", config).verdict
+    assert matched is not None and matched.verdict == MATCH and 0.0 <= matched.confidence <= 1.0
+    assert min(matched.evidence["extent_m"]) >= config.whole_session.min_overlap_m
+    unmatched = match(query, elsewhere, "robust", config).verdict
+    assert unmatched is not None and unmatched.verdict == NO_MATCH and 0.0 <= unmatched.confidence <= 1.0
+    assert unmatched.reason.startswith("no match")
+
+
+def test_a_true_seed_is_found_where_the_best_scored_pairs_are_all_look_alikes():
+    # The maps share only query poses 200-329 (true pairs (i, i)); every query pose also has an
+    # aliased pair to a reference pose at least 50 m off, and those score best.
+    noise = OdometryNoise()
+    query = straight_road_map("q", length=400, noise=noise, seed=1)
+    reference = straight_road_map("r", length=400, noise=noise, seed=2)
+    rng = np.random.default_rng(7)
+    aliases = np.column_stack([np.arange(400), (np.arange(400) + rng.integers(50, 351, 400)) % 400])
+    true = np.array([[i, i] for i in range(200, 330)])
+    c = from_pairs(np.vstack([aliases, true]), np.r_[rng.uniform(0.1, 0.5, 400), rng.uniform(1.0, 2.0, 130)], seeds=10)
+    gt_true = consistent(query.ground_truth, reference.ground_truth, c.pairs, 10.0)
+    assert not gt_true[:10].any()  # the paper's seeds: the 10 best-scored pairs, all false
+    params = Config().whole_session
+    seeds = covering_seeds(query.poses, reference.poses, c.pairs, np.arange(10), 10, params.seed_stretch_m,
+                           params.seed_window_m, 10.0)
+    assert gt_true[seeds].any()
+    # The true seeds are the best supported: a window of true pairs against chance pairs.
+    support = local_support(query.poses, reference.poses, c.pairs, seeds, params.seed_window_m, 10.0)
+    assert support[gt_true[seeds]].min() > support[~gt_true[seeds]].max()
+    # And the method, given those seeds, ranks the true alignment first.
+    ranked = robust(query, reference, c, Config())
+    top = np.asarray(ranked[0].constraints)
+    assert consistent(query.ground_truth, reference.ground_truth, top, 10.0).mean() > 0.9
+    assert ranked.seeds is not None and ranked.seeds.shape[0] > 10
+
+
+def test_one_false_loop_among_true_ones_does_not_bend_the_query():
+    # An L-shaped road; the reference is exact, so true loops can only improve the noisy query.
+    # The false loop joins query pose 100 (at the corner, facing +x) to reference pose 101 (1 m
+    # further, facing +y) and has the best descriptor distance: it is the first seed.
+    for seed in range(3):
+        pair = road_pair(200.0, shape="l", seed=seed, query_noise=OdometryNoise(), reference_noise=None)
+        query, reference = pair.query, pair.reference
+        true = np.array([[i, i] for i in range(0, 201, 4)])
+        false = np.array([[100, 101]])
+        c = from_pairs(np.vstack([true, false]), np.r_[np.linspace(1.0, 2.0, len(true)), [0.5]], seeds=3)
+        best = robust(query, reference, c, Config(robust_augment_rounds=0))[0]
+        assert [100, 101] not in np.asarray(best.constraints).tolist()
+        before = single_map_error(query.poses, query.ground_truth)
+        after = single_map_error(best.merged_query, query.ground_truth)
+        assert after <= before
+
+
+def test_loops_facing_different_ways_by_hand():
+    mq = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.1]])
+    mr = np.array([[0.0, 0.5, 0.05], [1.0, 0.0, np.pi / 2], [0.0, 0.0, 2 * np.pi - 0.05]])
+    loops = np.array([[0, 0], [1, 1], [0, 2]])
+    assert facing_same_way(mq, mr, loops, 0.15).tolist() == [True, False, True]
+
+
+def test_supported_stretch_by_hand():
+    line = np.column_stack([np.arange(100.0), np.zeros(100), np.zeros(100)])
+    idx = np.array([1, 2, 3, 11, 12, 13, 21, 22, 35, 36, 37, 55, 56, 57])
+    assert supported_stretch_m(line, idx, 10.0, 3, 0.0) == 20.0
+    assert supported_stretch_m(line, idx, 10.0, 3, 10.0) == 60.0
+    assert supported_stretch_m(line, np.zeros(0, dtype=np.int64), 10.0, 3, 10.0) == 0.0
+
+
+def test_verdict_without_hypotheses_is_no_match():
+    v = judge(np.zeros((3, 3)), np.zeros((3, 3)), [], np.zeros((0, 2), dtype=np.int64), 10.0, WholeSessionParams())
+    assert v.verdict == NO_MATCH and v.evidence["support"] == 0
+
+
+def test_whole_session_params_round_trip_and_checks():
+    config = Config(whole_session=WholeSessionParams(min_overlap_m=80.0))
+    again = Config.from_dict(config.to_dict())
+    assert again == config and again.whole_session.min_overlap_m == 80.0
+    with pytest.raises(ConfigError, match="whole_session.bin_loops"):
+        Config.from_dict({**Config().to_dict(), "whole_session": {"bin_loops": 0}})
+    with pytest.raises(ConfigError, match="unknown"):
+        Config.from_dict({**Config().to_dict(), "whole_session": {"nonsense": 1}})
