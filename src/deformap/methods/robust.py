@@ -122,9 +122,12 @@ class _Task:
         top = _indices_of(c.seeds, c.pairs, len(reference))
         if top is not None:
             chosen = covering_seeds(query.poses, reference.poses, c.pairs, top, config.seeds,
-                                    whole.seed_stretch_m, whole.seed_window_m, config.match_radius_m)
+                                    whole.seed_stretch_m, whole.seed_window_m, config.match_radius_m,
+                                    config.robust_min_score_ratio)
             c.seeds, c.seed_distances = c.pairs[chosen], np.asarray(c.distances, dtype=np.float64)[chosen]
         self.seeds, self.seed_distances = c.seeds, c.seed_distances
+        self.top_seeds = int(top.size) if top is not None else int(c.seeds.shape[0])
+        """How many of :attr:`seeds` are the retrieval's own (the rest come from along the query)."""
         # Seeds are normally the first pairs of C; one that is not gets appended so that every
         # seed has an index into the pairs the support is drawn from.
         codes = pair_codes(c.pairs, len(reference))
@@ -228,6 +231,13 @@ class _Task:
                                          self.config.match_radius_m)
 
 
+def _holds(h: Hypothesis, seed: NDArray[np.int64], radius_m: float) -> bool:
+    """True when the seed pair's two poses lie within ``radius_m`` in ``h``'s merged map."""
+    if h.merged_query is None or h.merged_reference is None:
+        return False
+    return bool(scoring.consistent(h.merged_query, h.merged_reference, np.asarray(seed).reshape(1, 2), radius_m)[0])
+
+
 def _indices_of(seeds: NDArray[np.int64], pairs: NDArray[np.int64], reference_size: int) -> NDArray[np.int64] | None:
     """Indices into ``pairs`` of ``seeds`` (first occurrence), or None when a seed is not a pair
     of C (a hand-made retrieval result: its seeds are then taken as they are)."""
@@ -263,7 +273,9 @@ def robust(query: Map, reference: Map, retrieval: CorrespondenceSet, config: Con
     seen_supports: set[bytes] = set()
     seen_loops: set[bytes] = set()
     made: list[tuple[int, Hypothesis]] = []
-    for seed, seed_distance in zip(task.seeds, task.seed_distances.tolist()):
+    for k, (seed, seed_distance) in enumerate(zip(task.seeds, task.seed_distances.tolist())):
+        if k >= task.top_seeds and any(_holds(h, seed, config.match_radius_m) for _, h in made):
+            continue  # a seed from along the query that a grown hypothesis already explains
         seed_index = task.seed_index(seed)
         rigid = _Rigid.of(query, reference, (int(seed[0]), int(seed[1])), seed_distance)
         support = task.support(seed_index, rigid)

@@ -17,7 +17,8 @@ the seeds come from along the whole query and are ranked by a cheap support befo
 4. **Seeds.** The retrieval's K best-scored seeds (the paper's) stay; the stretches' candidates
    that are better supported than every one of those join them, in order of support (ties:
    score), skipping one that its window shares with an already chosen seed's alignment (it would
-   grow the same hypothesis), at most K of them. Where retrieval's best pairs are true (a task
+   grow the same hypothesis), at most K of them, and none below ``robust_min_score_ratio`` of the
+   best candidate's support (the ratio below which the method drops a grown hypothesis). Where retrieval's best pairs are true (a task
    built around an overlap) they are the best supported and nothing joins; where they are all
    look-alikes, the true pairs of a shared street elsewhere do.
 
@@ -87,10 +88,11 @@ def local_support(query_poses: NDArray[np.float64], reference_poses: NDArray[np.
 
 def covering_seeds(query_poses: NDArray[np.float64], reference_poses: NDArray[np.float64], pairs: NDArray[np.int64],
                    top: NDArray[np.int64], count: int, stretch_m: float, window_m: float,
-                   radius_m: float) -> NDArray[np.int64]:
+                   radius_m: float, min_ratio: float = 0.0) -> NDArray[np.int64]:
     """Indices into ``pairs`` (C, sorted by retrieval score, best first) of the seeds: the
     retrieval's ``top`` seeds, then at most ``count`` seeds from along the whole query that are
-    better supported than every one of ``top`` (module docstring), best supported first."""
+    better supported than every one of ``top`` and reach ``min_ratio`` of the best candidate's
+    support (module docstring), best supported first."""
     top = np.asarray(top, dtype=np.int64).reshape(-1)
     if pairs.shape[0] == 0 or count <= 0:
         return top
@@ -108,7 +110,7 @@ def covering_seeds(query_poses: NDArray[np.float64], reference_poses: NDArray[np
     head = np.ones(by.size, dtype=bool)
     head[1:] = stretch[by][1:] != stretch[by][:-1]
     winners = by[head]
-    winners = winners[support[winners] > bar]
+    winners = winners[(support[winners] > bar) & (support[winners] >= min_ratio * support.max(initial=0))]
     # Step 4: by support, skipping a candidate on a chosen seed's alignment within its window.
     winners = winners[np.lexsort((candidates[winners], -support[winners]))]
     chosen: list[int] = top.tolist()

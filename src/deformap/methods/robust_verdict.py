@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 
 from deformap import se2
 from deformap.hypotheses import pair_codes
+from deformap.methods.robust_rank import violated
 
 MATCH = "match"
 NO_MATCH = "no match"
@@ -128,6 +129,21 @@ def _support(h: Any, c_codes: NDArray[np.int64], query_poses: NDArray[np.float64
     return _Support(loops, extent, float(np.sqrt(np.mean(gap**2))))
 
 
+def _rival(ranked: list[Any], loops: NDArray[np.int64], radius_m: float) -> int | None:
+    """Index of the best-ranked hypothesis after the first that contradicts it: its merged map
+    puts more than half of the first's supporting ``loops`` farther than D apart (another answer,
+    not the same one grown from another seed); None if there is none."""
+    if loops.shape[0] == 0:
+        return 1 if len(ranked) > 1 else None
+    for i in range(1, len(ranked)):
+        h = ranked[i]
+        if h.merged_query is None or h.merged_reference is None:
+            continue
+        if 2 * violated(loops, np.asarray(h.merged_query), np.asarray(h.merged_reference), radius_m) > loops.shape[0]:
+            return i
+    return None
+
+
 def judge(query_poses: NDArray[np.float64], reference_poses: NDArray[np.float64], hypotheses: Any,
           pairs: NDArray[np.int64], radius_m: float, params: Any) -> Verdict:
     """The verdict on ranked ``hypotheses`` (best first) of two maps (module docstring).
@@ -146,15 +162,17 @@ def judge(query_poses: NDArray[np.float64], reference_poses: NDArray[np.float64]
     r_size = reference_poses.shape[0]
     c_codes = np.unique(pair_codes(np.asarray(pairs, dtype=np.int64).reshape(-1, 2), r_size))
     best = _support(ranked[0], c_codes, query_poses, reference_poses, r_size, radius_m, params)
-    runner = (_support(ranked[1], c_codes, query_poses, reference_poses, r_size, radius_m, params)
-              if len(ranked) > 1 else None)
+    rival = _rival(ranked, best.loops, radius_m)
+    runner = (_support(ranked[rival], c_codes, query_poses, reference_poses, r_size, radius_m, params)
+              if rival is not None else None)
     n1 = int(best.loops.shape[0])
     n2 = int(runner.loops.shape[0]) if runner is not None else 0
     margin = 1.0 - n2 / n1 if n1 else 0.0
     extent = min(best.extent_m)
     evidence = {"support": n1, "extent_m": [round(e, 1) for e in best.extent_m],
                 "residual_m": round(best.residual_m, 3) if np.isfinite(best.residual_m) else None,
-                "runner_up_support": n2, "margin": round(margin, 4)}
+                "runner_up_rank": None if rival is None else rival + 1, "runner_up_support": n2,
+                "margin": round(margin, 4)}
     need = params.min_overlap_m
     if extent >= need:
         # Sure when the stretch is well beyond the minimum and the runner-up far behind.
