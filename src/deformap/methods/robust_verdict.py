@@ -7,8 +7,8 @@ it then aligns look-alike places. The verdict reads the method's own evidence, n
   by retrieval) and that its solved map satisfies facing the same way (``max_loop_heading_rad``):
   pairs consistent with each other under both maps' odometry (robust's gate);
 - **extent**: the longest unbroken stretch of travel those loops cover in each session (bins of D
-  along the travel distance holding at least ``bin_loops`` loops, gaps of at most ``max_gap_m``),
-  the smaller of the two (m);
+  along the travel distance holding at least ``bin_loops`` distinct poses with a loop, gaps of at
+  most ``max_gap_m``), the smaller of the two (m);
 - **residual**: the RMS position gap (m) of those loops in the solved map;
 - **margin**: how far ahead of the runner-up (rank 2, a plausible alternative that the ranking kept)
   the best is, ``1 - support_2 / support_1`` (1 without a runner-up).
@@ -124,8 +124,10 @@ def _support(h: Any, c_codes: NDArray[np.int64], query_poses: NDArray[np.float64
         return empty
     # The extent is measured along each map's own travel (its dead-reckoned poses).
     stretch = dict(bin_m=radius_m, min_per_bin=params.bin_loops, max_gap_m=params.max_gap_m)
-    extent = (supported_stretch_m(query_poses, loops[:, 0], **stretch),
-              supported_stretch_m(reference_poses, loops[:, 1], **stretch))
+    # Distinct poses: an alias joins many poses of one map to one pose of the other, a street
+    # driven by both gives loops at a new pose of each map every metre.
+    extent = (supported_stretch_m(query_poses, np.unique(loops[:, 0]), **stretch),
+              supported_stretch_m(reference_poses, np.unique(loops[:, 1]), **stretch))
     return _Support(loops, extent, float(np.sqrt(np.mean(gap**2))))
 
 
