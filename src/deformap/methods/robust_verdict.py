@@ -10,13 +10,14 @@ it then aligns look-alike places. The verdict reads the method's own evidence, n
   along the travel distance holding at least ``bin_loops`` distinct poses with a loop, gaps of at
   most ``max_gap_m``), the smaller of the two (m);
 - **residual**: the RMS position gap (m) of those loops in the solved map;
-- **margin**: how far ahead of the runner-up (rank 2, a plausible alternative that the ranking kept)
-  the best is, ``1 - support_2 / support_1`` (1 without a runner-up).
+- **margin**: how far ahead of the runner-up the best is, ``1 - support_2 / support_1``, the
+  runner-up being the best-ranked hypothesis that contradicts the first (more than half of the
+  first's supporting loops farther than D apart in its merged map); 1 without one.
 
 "match" when the extent reaches ``min_overlap_m`` (the 100 m of street that makes two sessions share
-a street, SPEC section 11) in both sessions; else "no match". Confidence (0 to 1) is the product of
-three factors in [0, 1] (docs/verdict.md): the extent's ``min(1, extent / (2 min_overlap_m))``, the
-margin, and ``min(1, bin_loops D / (residual chain...))`` ... see :func:`judge` for the exact form.
+a street, SPEC section 11) in both sessions; else "no match". Confidence (0 to 1): for a match
+``min(1, extent / (2 min_overlap_m)) * margin``, for no match ``1 - extent / min_overlap_m``
+(docs/verdict.md).
 
 Frames and units: merged poses in the reference frame (m, rad); indices 0-based.
 """
