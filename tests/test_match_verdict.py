@@ -107,3 +107,24 @@ def test_whole_session_params_round_trip_and_checks():
         Config.from_dict({**Config().to_dict(), "whole_session": {"bin_loops": 0}})
     with pytest.raises(ConfigError, match="unknown"):
         Config.from_dict({**Config().to_dict(), "whole_session": {"nonsense": 1}})
+
+
+def test_match_command_writes_and_prints_the_verdict(tmp_path, capsys):
+    import json
+
+    from deformap.cli.app import main
+    from deformap.io.map import write_map
+
+    noise = OdometryNoise()
+    write_map(tmp_path / "q.npz", straight_road_map("q", length=300, noise=noise, seed=1))
+    write_map(tmp_path / "r.npz", straight_road_map("r", length=300, start_x_m=-1000.0, y_m=500.0, noise=noise, seed=3))
+    with pytest.raises(SystemExit) as info:
+        main(["match", str(tmp_path / "q.npz"), str(tmp_path / "r.npz"), "-o", str(tmp_path / "m.json")])
+    assert info.value.code == 0
+    payload = json.loads((tmp_path / "m.json").read_text())
+    assert payload["verdict"] == NO_MATCH and 0.0 <= payload["confidence"] <= 1.0
+    assert payload["reason"].startswith("no match") and "\n" not in payload["reason"]
+    assert payload["verdict_evidence"]["support"] >= 0 and payload["hypotheses"]
+    assert payload["config"]["whole_session"]["min_overlap_m"] == 100.0
+    printed = capsys.readouterr()
+    assert "verdict: no match" in printed.out + printed.err
