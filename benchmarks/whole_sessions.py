@@ -187,23 +187,29 @@ def main(argv: list[str] | None = None) -> int:
     config_dict = json.loads(args.config.read_text()) if args.config else None
     rows: list[dict] = []
     started = time.perf_counter()
+
+    def write(done: bool) -> None:
+        # After every pair, so that a run stopped early keeps what it measured.
+        if not args.json:
+            return
+        from deformap.config import Config
+
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        cfg = Config.from_dict(config_dict) if config_dict else Config()
+        args.json.write_text(json.dumps({"seed": args.seed, "sessions": args.sessions, "world": str(folder.name),
+                                         "config": cfg.to_dict(), "pairs": rows, "summary": summarise(rows),
+                                         "complete": done, "seconds": round(time.perf_counter() - started, 1),
+                                         "cpus": os.cpu_count()}, indent=1))
+
     with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
         futures = [pool.submit(run_pair, str(folder), a, b, config_dict) for a, b in pairs]
         for fut in futures:
             row = fut.result()
             rows.append(row)
             print(_line(row), flush=True)
-    summary = summarise(rows)
-    print(json.dumps(summary, indent=1))
-    if args.json:
-        from deformap.config import Config
-
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        cfg = Config.from_dict(config_dict) if config_dict else Config()
-        args.json.write_text(json.dumps({"seed": args.seed, "sessions": args.sessions, "world": str(folder.name),
-                                         "config": cfg.to_dict(), "pairs": rows, "summary": summary,
-                                         "seconds": round(time.perf_counter() - started, 1),
-                                         "cpus": os.cpu_count()}, indent=1))
+            write(False)
+    print(json.dumps(summarise(rows), indent=1))
+    write(True)
     return 0
 
 

@@ -30,7 +30,7 @@ def test_maps_sharing_no_street_get_no_match_and_two_passes_of_one_street_a_matc
     config = Config()
     matched = match(query, same, "robust", config).verdict
     assert matched is not None and matched.verdict == MATCH and 0.0 <= matched.confidence <= 1.0
-    assert min(matched.evidence["extent_m"]) >= config.whole_session.min_overlap_m
+    assert matched.evidence["extent_m"][0] >= config.whole_session.min_overlap_m
     unmatched = match(query, elsewhere, "robust", config).verdict
     assert unmatched is not None and unmatched.verdict == NO_MATCH and 0.0 <= unmatched.confidence <= 1.0
     assert unmatched.reason.startswith("no match")

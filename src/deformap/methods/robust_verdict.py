@@ -8,14 +8,14 @@ it then aligns look-alike places. The verdict reads the method's own evidence, n
   pairs consistent with each other under both maps' odometry (robust's gate);
 - **extent**: the longest unbroken stretch of travel those loops cover in each session (bins of D
   along the travel distance holding at least ``bin_loops`` distinct poses with a loop, gaps of at
-  most ``max_gap_m``), the smaller of the two (m);
+  most ``max_gap_m``), in metres; the query's decides;
 - **residual**: the RMS position gap (m) of those loops in the solved map;
 - **margin**: how far ahead of the runner-up the best is, ``1 - support_2 / support_1``, the
   runner-up being the best-ranked hypothesis that contradicts the first (more than half of the
   first's supporting loops farther than D apart in its merged map); 1 without one.
 
-"match" when the extent reaches ``min_overlap_m`` (the 100 m of street that makes two sessions share
-a street, SPEC section 11) in both sessions; else "no match". Confidence (0 to 1): for a match
+"match" when the query's extent reaches ``min_overlap_m`` (the 100 m of the query's street that
+makes two sessions share a street, SPEC section 11); else "no match". Confidence (0 to 1): for a match
 ``min(1, extent / (2 min_overlap_m)) * margin``, for no match ``1 - extent / min_overlap_m``
 (docs/verdict.md).
 
@@ -171,7 +171,10 @@ def judge(query_poses: NDArray[np.float64], reference_poses: NDArray[np.float64]
     n1 = int(best.loops.shape[0])
     n2 = int(runner.loops.shape[0]) if runner is not None else 0
     margin = 1.0 - n2 / n1 if n1 else 0.0
-    extent = min(best.extent_m)
+    # The query's travel decides, as in the definition of sharing a street (SPEC section 11: at
+    # least 100 m of the query within D of the reference); the reference's is evidence only (its
+    # longest unbroken stretch can be cut by gaps where the reference drives the street apart).
+    extent = best.extent_m[0]
     evidence = {"support": n1, "extent_m": [round(e, 1) for e in best.extent_m],
                 "residual_m": round(best.residual_m, 3) if np.isfinite(best.residual_m) else None,
                 "runner_up_rank": None if rival is None else rival + 1, "runner_up_support": n2,
@@ -181,9 +184,10 @@ def judge(query_poses: NDArray[np.float64], reference_poses: NDArray[np.float64]
         # Sure when the stretch is well beyond the minimum and the runner-up far behind.
         confidence = min(1.0, extent / (2.0 * need)) * margin
         reason = (f"match: {n1} loops from C consistent under both odometries cover {best.extent_m[0]:.0f} m / "
-                  f"{best.extent_m[1]:.0f} m of travel (>= {need:g} m), {margin:.0%} ahead of the runner-up")
+                  f"{best.extent_m[1]:.0f} m of travel (query >= {need:g} m), {margin:.0%} ahead of the runner-up")
         return Verdict(MATCH, round(float(confidence), 4), reason, evidence)
     confidence = 1.0 - extent / need
     reason = (f"no match: the best hypothesis's {n1} consistent loops from C cover at most "
-              f"{best.extent_m[0]:.0f} m / {best.extent_m[1]:.0f} m of travel (< {need:g} m of shared street)")
+              f"{best.extent_m[0]:.0f} m of the query's travel ({best.extent_m[1]:.0f} m of the reference's; "
+              f"< {need:g} m of shared street)")
     return Verdict(NO_MATCH, round(float(confidence), 4), reason, evidence)
