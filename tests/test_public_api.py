@@ -40,7 +40,7 @@ ENTRY_POINTS = [
     ("deformap.io.descriptors", "read_descriptors", ["path"]),
     ("deformap.io.descriptors", "write_descriptors", ["path", "ds"]),
     ("deformap.io.match", "read_match", ["path"]),
-    ("deformap.io.match", "write_match", ["path", "result", "config", "keep_poses", "extra"]),
+    ("deformap.io.match", "write_match", ["path", "result", "config", "keep_poses", "extra", "verdict"]),
     ("deformap.io.tum", "read_tum", ["path", "plane"]),
     ("deformap.io.tum", "write_tum", ["path", "poses", "timestamps", "plane"]),
     ("deformap.io.kitti", "read_kitti", ["path", "plane", "times_path"]),
