@@ -37,15 +37,16 @@ def test_maps_sharing_no_street_get_no_match_and_two_passes_of_one_street_a_matc
 
 
 def test_a_true_seed_is_found_where_the_best_scored_pairs_are_all_look_alikes():
-    # The maps share only query poses 200-329 (true pairs (i, i)); every query pose also has an
-    # aliased pair to a reference pose at least 50 m off, and those score best.
+    # Two 800 m maps (more 50 m stretches than K = 10 seeds) share only query poses 500-629 (true
+    # pairs (i, i)); every query pose also has an aliased pair to a reference pose at least 50 m
+    # off, and those score best.
     noise = OdometryNoise()
-    query = straight_road_map("q", length=400, noise=noise, seed=1)
-    reference = straight_road_map("r", length=400, noise=noise, seed=2)
+    query = straight_road_map("q", length=800, noise=noise, seed=1)
+    reference = straight_road_map("r", length=800, noise=noise, seed=2)
     rng = np.random.default_rng(7)
-    aliases = np.column_stack([np.arange(400), (np.arange(400) + rng.integers(50, 351, 400)) % 400])
-    true = np.array([[i, i] for i in range(200, 330)])
-    c = from_pairs(np.vstack([aliases, true]), np.r_[rng.uniform(0.1, 0.5, 400), rng.uniform(1.0, 2.0, 130)], seeds=10)
+    aliases = np.column_stack([np.arange(800), (np.arange(800) + rng.integers(50, 751, 800)) % 800])
+    true = np.array([[i, i] for i in range(500, 630)])
+    c = from_pairs(np.vstack([aliases, true]), np.r_[rng.uniform(0.1, 0.5, 800), rng.uniform(1.0, 2.0, 130)], seeds=10)
     gt_true = consistent(query.ground_truth, reference.ground_truth, c.pairs, 10.0)
     assert not gt_true[:10].any()  # the paper's seeds: the 10 best-scored pairs, all false
     params = Config().whole_session
@@ -55,6 +56,10 @@ def test_a_true_seed_is_found_where_the_best_scored_pairs_are_all_look_alikes():
     # The true seeds are the best supported: a window of true pairs against chance pairs.
     support = local_support(query.poses, reference.poses, c.pairs, seeds, params.seed_window_m, 10.0)
     assert support[gt_true[seeds]].min() > support[~gt_true[seeds]].max()
+    # A 400 m query (8 stretches, fewer than K) keeps the retrieval's seeds as they are.
+    short = straight_road_map("q", length=400, noise=noise, seed=1)
+    assert covering_seeds(short.poses, reference.poses, c.pairs[c.pairs[:, 0] < 400], np.arange(10), 10,
+                          params.seed_stretch_m, params.seed_window_m, 10.0).tolist() == list(range(10))
     # And the method, given those seeds, ranks the true alignment first.
     ranked = robust(query, reference, c, Config())
     top = np.asarray(ranked[0].constraints)

@@ -14,7 +14,8 @@ the seeds come from along the whole query and are ranked by a cheap support befo
    them), while an aliased look-alike is supported only by chance pairs.
 3. **Per stretch.** The query's travel is cut into stretches of ``seed_stretch_m``; each keeps its
    best-supported candidate (ties: the better retrieval score).
-4. **Seeds.** The retrieval's K best-scored seeds (the paper's) stay; the stretches' candidates
+4. **Seeds.** The retrieval's K best-scored seeds (the paper's) stay. Only a query of more
+   stretches than K gets more (K seeds can cover at most K stretches): the stretches' candidates
    that are better supported than every one of those join them, in order of support (ties:
    score), skipping one that its window shares with an already chosen seed's alignment (it would
    grow the same hypothesis), at most K of them, and none below ``robust_min_score_ratio`` of the
@@ -94,10 +95,13 @@ def covering_seeds(query_poses: NDArray[np.float64], reference_poses: NDArray[np
     better supported than every one of ``top`` and reach ``min_ratio`` of the best candidate's
     support (module docstring), best supported first."""
     top = np.asarray(top, dtype=np.int64).reshape(-1)
-    if pairs.shape[0] == 0 or count <= 0:
+    travel = se2.travel_distance(query_poses)
+    # K seeds can cover at most K stretches: only a query of more stretches needs seeds from along it
+    # (a 400 m task cut around its overlap holds 8 and keeps the retrieval's seeds as they are).
+    stretches = int(np.floor(travel[-1] / stretch_m)) + 1 if travel.size else 0
+    if pairs.shape[0] == 0 or count <= 0 or stretches <= max(count, top.size):
         return top
     # Step 1: every pair of C of the query poses one every D / 2 of travel.
-    travel = se2.travel_distance(query_poses)
     sampled = np.zeros(query_poses.shape[0], dtype=bool)
     sampled[np.unique(np.floor(travel / (radius_m / 2.0)), return_index=True)[1]] = True
     candidates = np.flatnonzero(sampled[pairs[:, 0]])
