@@ -26,6 +26,7 @@ from deformap.errors import ConfigError
 from deformap.kinds import Handover, Optimizer, Solver, names
 from deformap.loopmodel import LoopModel
 from deformap.odometry import OdometryNoise
+from deformap.whole_params import WholeSessionParams
 
 RETRIEVAL_FRONT_ENDS: tuple[str, ...] = ("paper", "exact", "ann", "multihash", "sequence")
 """Names of the built-in retrieval front-ends. The registry (:mod:`deformap.retrieval.registry`)
@@ -414,6 +415,7 @@ class MergeConfig(_Section):
 SECTIONS: dict[str, type] = {
     "retrieval": RetrievalConfig, "paper": PaperConfig, "odometry": OdometryNoise, "loops": LoopModel,
     "solver": SolverConfig, "pcm": PcmConfig, "gnc": GncConfig, "robust": RobustConfig, "merge": MergeConfig,
+    "whole_session": WholeSessionParams,
 }
 """Config's sections by field name; the nested ones of retrieval by theirs (:data:`_SUBSECTIONS`)."""
 _SUBSECTIONS: dict[type, dict[str, type]] = {
@@ -452,6 +454,9 @@ class Config:
     gnc: GncConfig = field(default_factory=GncConfig)
     robust: RobustConfig = field(default_factory=RobustConfig)
     merge: MergeConfig = field(default_factory=MergeConfig)
+    whole_session: WholeSessionParams = field(default_factory=WholeSessionParams)
+    """Whole-session matching (docs/verdict.md): seeds along the whole query, the loop gate's
+    heading check and the verdict (:class:`deformap.whole_params.WholeSessionParams`)."""
     extra: dict[str, Any] = field(default_factory=dict)
     """Free-form parameters of optional components (a data source's), recorded with the rest."""
 

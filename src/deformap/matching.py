@@ -27,6 +27,7 @@ from deformap.maps import Map
 from deformap.methods import RankedHypotheses, get_method
 from deformap.retrieval import RetrievalResult
 from deformap.retrieval.cache import IndexCache
+from deformap.methods.robust.verdict import Verdict, judge
 
 
 @dataclass(frozen=True)
@@ -40,6 +41,8 @@ class MatchOutcome:
         retrieval_seconds: wall seconds of the retrieval in this call (0 when it was reused).
         method_seconds: wall seconds of the method alone.
         method_cpu_seconds: process CPU seconds of the method alone (one core).
+        verdict: whether the two maps match at all (:mod:`deformap.methods.robust.verdict`,
+            docs/verdict.md), judged on the ranked hypotheses.
     """
 
     retrieval: RetrievalResult
@@ -48,6 +51,7 @@ class MatchOutcome:
     retrieval_seconds: float = 0.0
     method_seconds: float = 0.0
     method_cpu_seconds: float = 0.0
+    verdict: Verdict | None = None
 
 
 GIVEN_FRONT_END = "given"
@@ -105,7 +109,8 @@ def match(query: Map, reference: Map, method: str = "robust", config: Config | N
     ranked = spec.function(query, reference, retrieval, config)
     method_seconds, cpu_seconds = time.perf_counter() - started, time.process_time() - cpu_started
     ranked = dataclasses.replace(ranked, front_end=front_end)
-    return MatchOutcome(retrieval, ranked, front_end, retrieval_seconds, method_seconds, cpu_seconds)
+    verdict = judge(query.poses, reference.poses, ranked, retrieval.pairs, config.match_radius_m, config.whole_session)
+    return MatchOutcome(retrieval, ranked, front_end, retrieval_seconds, method_seconds, cpu_seconds, verdict)
 
 
 def retrieval_summary(retrieval: RetrievalResult) -> dict[str, Any]:

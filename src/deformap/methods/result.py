@@ -5,6 +5,9 @@ from __future__ import annotations
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
+import numpy as np
+from numpy.typing import NDArray
+
 from deformap.hypotheses import Hypothesis
 
 
@@ -24,6 +27,8 @@ class RankedHypotheses(Sequence[Hypothesis]):
             (each counted once; a multiple run then passes them over).
         front_end: the retrieval front-end whose C the method ran on (set by the pipeline,
             :func:`deformap.matching.match`; None when the method was called directly).
+        seeds: (k, 2) the seed pairs (query index, reference index) the method grew hypotheses
+            from, where it records them (``robust``); None otherwise.
     """
 
     method: str
@@ -33,6 +38,7 @@ class RankedHypotheses(Sequence[Hypothesis]):
     seconds: float = 0.0
     exhausted: int = 0
     front_end: str | None = None
+    seeds: NDArray[np.int64] | None = None
 
     def __len__(self) -> int:
         return len(self.hypotheses)

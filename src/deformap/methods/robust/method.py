@@ -51,7 +51,9 @@ from deformap.methods.registry import register_method
 from deformap.methods.result import RankedHypotheses
 from deformap.methods.robust.loops import DescriptorDistances, gate, guided_pairs
 from deformap.methods.robust.rank import plausible
+from deformap.methods.robust.seeds import covering_seeds
 from deformap.methods.robust.support import SupportTests, seed_support
+from deformap.methods.robust.verdict import facing_same_way
 from deformap.methods.run_state import CheckedCorrespondences
 from deformap.posegraph import MergedPoseGraph, SolveOutcome
 
@@ -105,7 +107,17 @@ class _Task:
         self.model = loop_model(config)
         self.loops = self.model.loops
         c = CheckedCorrespondences(retrieval, query, reference, config)
+        # Seeds from along the whole query, ranked by their local support (robust.seeds).
+        whole = config.whole_session
+        top = _indices_of(c.seeds, c.pairs, len(reference))
+        if top is not None:
+            chosen = covering_seeds(query.poses, reference.poses, c.pairs, top, config.retrieval.seeds,
+                                    whole.seed_stretch_m, whole.seed_window_m, config.match_radius_m,
+                                    config.robust.min_score_ratio)
+            c.seeds, c.seed_distances = c.pairs[chosen], np.asarray(c.distances, dtype=np.float64)[chosen]
         self.seeds, self.seed_distances = c.seeds, c.seed_distances
+        self.top_seeds = int(top.size) if top is not None else int(c.seeds.shape[0])
+        """How many of :attr:`seeds` are the retrieval's own (the rest come from along the query)."""
         # Seeds are normally the first pairs of C; one that is not gets appended so that every
         # seed has an index into the pairs the support is drawn from.
         codes = pair_codes(c.pairs, len(reference))
@@ -161,6 +173,9 @@ class _Task:
             if not cfg.robust.residual_gate:
                 break
             ok = gate(mq, mr, loops, keep, self.loops, self.bound)
+            # An identity loop between poses facing different ways (a crossing, a corner) passes
+            # the chi-square bound under the loose heading sigma and turns both maps: dropped.
+            ok &= facing_same_way(mq, mr, loops, cfg.whole_session.max_loop_heading_rad) | keep
             if ok.all():
                 break
             # Until a re-solve succeeds (or none is left after an accepted iterate) the hypothesis
@@ -204,6 +219,25 @@ class _Task:
                                          self.config.match_radius_m)
 
 
+def _holds(h: Hypothesis, seed: NDArray[np.int64], radius_m: float) -> bool:
+    """True when the seed pair's two poses lie within ``radius_m`` in ``h``'s merged map."""
+    if h.merged_query is None or h.merged_reference is None:
+        return False
+    return bool(scoring.consistent(h.merged_query, h.merged_reference, np.asarray(seed).reshape(1, 2), radius_m)[0])
+
+
+def _indices_of(seeds: NDArray[np.int64], pairs: NDArray[np.int64], reference_size: int) -> NDArray[np.int64] | None:
+    """Indices into ``pairs`` of ``seeds`` (first occurrence), or None when a seed is not a pair
+    of C (a hand-made retrieval result: its seeds are then taken as they are)."""
+    codes = pair_codes(pairs, reference_size)
+    wanted = pair_codes(seeds, reference_size)
+    order = np.argsort(codes, kind="stable")
+    at = np.searchsorted(codes[order], wanted)
+    if wanted.size and (at.max() >= codes.size or not np.array_equal(codes[order][at], wanted)):
+        return None
+    return order[at].astype(np.int64)
+
+
 def _improved(outcome: SolveOutcome) -> bool:
     """True for a solve stopped by the iteration cap whose last iterate has a finite error below
     the initial one (Gauss-Newton's steps reduced the error; it had not settled yet)."""
@@ -227,7 +261,9 @@ def robust(query: Map, reference: Map, retrieval: CorrespondenceSet, config: Con
     seen_supports: set[bytes] = set()
     seen_loops: set[bytes] = set()
     made: list[tuple[int, Hypothesis]] = []
-    for seed, seed_distance in zip(task.seeds, task.seed_distances.tolist()):
+    for k, (seed, seed_distance) in enumerate(zip(task.seeds, task.seed_distances.tolist())):
+        if k >= task.top_seeds and any(_holds(h, seed, config.match_radius_m) for _, h in made):
+            continue  # a seed from along the query that a grown hypothesis already explains
         seed_index = task.seed_index(seed)
         rigid = _Rigid.of(query, reference, (int(seed[0]), int(seed[1])), seed_distance)
         support = task.support(seed_index, rigid)
@@ -246,7 +282,8 @@ def robust(query: Map, reference: Map, retrieval: CorrespondenceSet, config: Con
     ranked = [h for _, h in sorted(kept, key=lambda sh: (-sh[0], sh[1].index))]
     ranked = [ranked[i] for i in plausible(ranked, config.robust.evidence_alpha, config.match_radius_m)]
     return RankedHypotheses(method="robust", hypotheses=tuple(ranked), solves=task.graph.solves,
-                            solve_seconds=task.graph.solve_seconds, seconds=time.perf_counter() - started)
+                            solve_seconds=task.graph.solve_seconds, seconds=time.perf_counter() - started,
+                            seeds=frozen_array(task.seeds, np.int64))
 
 
 def _hypothesis(index: int, rigid: _Rigid, state: _State, task: _Task) -> Hypothesis:
