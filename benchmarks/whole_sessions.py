@@ -93,7 +93,7 @@ def run_pair(folder: str, q_name: str, r_name: str, config_dict: dict | None = N
     p1 = qualities[0].precision if qualities else 0.0
     seeds = np.asarray(getattr(ranked, "seeds", np.zeros((0, 2))), dtype=np.int64).reshape(-1, 2)
     if seeds.shape[0] == 0:
-        seeds = np.asarray(outcome.retrieval.seeds, dtype=np.int64).reshape(-1, 2)[: config.seeds]
+        seeds = np.asarray(outcome.retrieval.seeds, dtype=np.int64).reshape(-1, 2)[: config.retrieval.seeds]
     true_seeds = int(consistent(qgt, rgt, seeds, config.match_radius_m).sum()) if seeds.size else 0
     ate = {"query": {"dead_reckoning": single_map_error(q.poses, qgt)},
            "reference": {"dead_reckoning": single_map_error(r.poses, rgt)}}

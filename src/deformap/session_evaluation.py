@@ -194,8 +194,8 @@ def match_verdict(result: Any) -> str:
     or a match file's JSON payload (a mapping).
 
     Reads the ``verdict`` key (or attribute; an object with its own ``verdict`` attribute is read
-    through). FALLBACK, to be removed once every match result carries a verdict: a result without one
-    (written before the verdict existed) is a "match" when it has any hypothesis, else "no match".
+    through). A match file written before the verdict existed has none: it is read as the
+    matcher then behaved, a "match" when it has any hypothesis, else "no match".
     """
     found = result.get("verdict") if isinstance(result, Mapping) else getattr(result, "verdict", None)
     if found is not None and not isinstance(found, str):

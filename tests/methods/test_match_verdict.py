@@ -77,7 +77,7 @@ def test_one_false_loop_among_true_ones_does_not_bend_the_query():
         true = np.array([[i, i] for i in range(0, 201, 4)])
         false = np.array([[100, 101]])
         c = from_pairs(np.vstack([true, false]), np.r_[np.linspace(1.0, 2.0, len(true)), [0.5]], seeds=3)
-        best = robust(query, reference, c, Config(robust_augment_rounds=0))[0]
+        best = robust(query, reference, c, Config().replace(robust_augment_rounds=0))[0]
         assert [100, 101] not in np.asarray(best.constraints).tolist()
         before = single_map_error(query.poses, query.ground_truth)
         after = single_map_error(best.merged_query, query.ground_truth)

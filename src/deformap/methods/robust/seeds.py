@@ -34,7 +34,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from deformap import se2
+from deformap.geometry import se2
 
 BLOCK_ROWS = 1 << 20
 """Candidate-window rows evaluated at once (bounds the temporary arrays to some tens of MB)."""

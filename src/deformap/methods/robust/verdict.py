@@ -30,9 +30,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from deformap import se2
+from deformap.geometry import se2
 from deformap.hypotheses import pair_codes
-from deformap.methods.robust_rank import violated
+from deformap.methods.robust.rank import violated
 
 MATCH = "match"
 NO_MATCH = "no match"
