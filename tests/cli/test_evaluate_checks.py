@@ -89,7 +89,7 @@ def test_only_the_judgeable_depths_are_reported(made, tmp_path, capsys) -> None:
     # with all poses kept every depth is judged (a list shorter than X is judged over what there is)
     code, err = _run(["evaluate", d / "m10.json", d / "q.npz", d / "r.npz", "--json", out], capsys)
     assert code == 0 and set(json.loads(out.read_text())["f_measure"]) == {"1", "2", "5", "10"}
-    assert "not judged" not in err
+    assert "X = " not in err  # every depth judged (the verdict line may say a partial pair is not judged)
 
 
 def test_nothing_to_judge_is_bad_input(made, tmp_path, capsys) -> None:

@@ -345,7 +345,8 @@ def run_sessions_benchmark(bench_dir: str | Path, jobs: int | None = None, resum
     """Judge every pair of ``bench_dir/manifest.json`` with every method (or ``methods``); with
     ``resume``, keep finished pair files and add only the methods they lack. Returns the ids
     ``{"computed": [...], "kept": [...]}``."""
-    from deformap.experiment.runner import InlineExecutor, default_executor, run_tasks
+    from deformap.experiment.runner import run_tasks
+    from deformap.scheduling import InlineExecutor, process_executor
     from deformap.io.map import read_map
     from deformap.methods import get_method, method_names
 
@@ -375,7 +376,7 @@ def run_sessions_benchmark(bench_dir: str | Path, jobs: int | None = None, resum
             q, r = read_map(bench / record["query"]), read_map(bench / record["reference"])
             yield PairInput(str(record["id"]), q, r, config, missing, record, seed, with_ceiling=stored is None)
 
-    pool = default_executor(jobs, len(todo))
+    pool = process_executor(jobs, len(todo))
     in_flight = 1 if isinstance(pool, InlineExecutor) else 2 * (jobs or os.cpu_count() or 1)
     try:
         for result in run_tasks(inputs(), pool, in_flight=in_flight, judge_fn=judge_pair):
