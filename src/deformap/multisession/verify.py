@@ -38,9 +38,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from deformap import scoring
-from deformap.geometry import se2
 from deformap.config import Config
 from deformap.maps import Map
+from deformap.methods.robust.verdict import supported_stretch_m
 from deformap.posegraph import MergedPoseGraph
 from deformap.trajectory_error import align_se2
 
@@ -85,32 +85,6 @@ def loop_consistent(merged_query: NDArray[np.float64], merged_reference: NDArray
     ``merge_max_heading_rad``."""
     return config.loops.consistent(merged_query, merged_reference, loops, config.merge.probability,
                                           config.merge.max_heading_rad)
-
-
-def supported_stretch_m(poses: NDArray[np.float64], indices: NDArray[np.int64], bin_m: float,
-                        min_per_bin: int, max_gap_m: float = 0.0) -> float:
-    """The longest stretch of travel (m) along which the bins of ``bin_m`` (of the travel distance
-    of ``poses``) that hold at least ``min_per_bin`` of ``indices`` follow each other with gaps of
-    at most ``max_gap_m`` (a stretch runs from its first supported bin to its last).
-
-    >>> import numpy as np
-    >>> line = np.column_stack([np.arange(100.0), np.zeros(100), np.zeros(100)])
-    >>> idx = np.array([1, 2, 3, 11, 12, 13, 21, 22, 35, 36, 37, 55, 56, 57])
-    >>> supported_stretch_m(line, idx, 10.0, 3), supported_stretch_m(line, idx, 10.0, 3, max_gap_m=10.0)
-    (20.0, 60.0)
-    """
-    if indices.size == 0:
-        return 0.0
-    travel = se2.travel_distance(poses)
-    counts = np.bincount(np.floor(travel[indices] / bin_m).astype(np.int64))
-    supported = np.flatnonzero(counts >= min_per_bin)
-    if supported.size == 0:
-        return 0.0
-    max_gap_bins = int(round(max_gap_m / bin_m))
-    breaks = np.flatnonzero(np.diff(supported) > max_gap_bins + 1)
-    starts = supported[np.concatenate([[0], breaks + 1])]
-    ends = supported[np.concatenate([breaks, [supported.size - 1]])]
-    return float((ends - starts + 1).max() * bin_m)
 
 
 def spread_evenly(loops: NDArray[np.int64], cap: int) -> NDArray[np.int64]:
