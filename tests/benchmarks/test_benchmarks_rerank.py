@@ -14,8 +14,10 @@ ROOT = Path(__file__).resolve().parents[2]
 def test_rerank_benchmark_smoke(tmp_path) -> None:
     out = tmp_path / "bench.json"
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
+    # The timeout only guards against a hang (28 s on an idle 2-core machine; it ran past 120 s
+    # when six benchmark runs shared the cores): a bound on time is no part of what is tested.
     proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "rerank.py"), "--data", "roads", "--tasks", "1",
-                           "--length", "150", "--json", str(out)], capture_output=True, text=True, env=env, timeout=120)
+                           "--length", "150", "--json", str(out)], capture_output=True, text=True, env=env, timeout=600)
     assert proc.returncode == 0, proc.stderr
     result = json.loads(out.read_text())
     rows = {r["method"]: r for r in result["rows"]}
