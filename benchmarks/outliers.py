@@ -119,15 +119,22 @@ def _line(r: dict[str, Any]) -> str:
             f"{r['seconds']:.1f} s ({r['cpu_seconds']:.1f} s CPU)")
 
 
+def _note(r: dict[str, Any]) -> str:
+    """What the table must say beside a row's numbers: a search that stopped at its budget."""
+    if r["details"].get("clique_exact") is False:
+        return f"clique search stopped at the budget ({r['details']['cliques_enumerated']} maximal cliques)"
+    return ""
+
+
 def table(result: dict[str, Any]) -> str:
     """Markdown: one row per graph, setting, seed and method."""
     lines = ["| graph | false loops | seed | method | precision | recall | ATE (m) | clean ATE (m) | "
-             "ATE vs clean (m) | s | CPU s |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "ATE vs clean (m) | s | CPU s | note |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in result["rows"]:
         clean = result["graphs"][r["graph"]]["ate_clean_m"]
         lines.append(f"| {r['graph']} | {r['count']} {r['kind']} ({r['share']:.2f}) | {r['seed']} | {r['method']} | "
                      f"{r['precision']:.4f} | {r['recall']:.4f} | {_fmt(r['ate_m'])} | {_fmt(clean)} | "
-                     f"{_fmt(r['ate_vs_clean_m'])} | {r['seconds']:.1f} | {r['cpu_seconds']:.1f} |")
+                     f"{_fmt(r['ate_vs_clean_m'])} | {r['seconds']:.1f} | {r['cpu_seconds']:.1f} | {_note(r)} |")
     return "\n".join(lines)
 
 

@@ -76,13 +76,42 @@ def test_random_graphs_match_networkx_clique_number() -> None:
 
 
 def test_a_small_budget_stops_the_exact_search_and_counts_its_work() -> None:
-    # A graph with many maximal cliques (complement of a perfect matching on 12 vertices: 2^6).
+    # The complement of a 12-cycle: its complement (the cycle) is connected, so no split helps,
+    # and it has many maximal cliques (the cycle's maximal independent sets).
     n = 12
     a = np.ones((n, n), dtype=bool)
-    for k in range(0, n, 2):
-        a[k, k + 1] = a[k + 1, k] = False
+    for k in range(n):
+        a[k, (k + 1) % n] = a[(k + 1) % n, k] = False
     full = maximum_clique(a, np.ones(n, dtype=bool), np.zeros(n), budget=None)
     assert full.exact and full.vertices.size == 6
     capped = maximum_clique(a, np.ones(n, dtype=bool), np.zeros(n), budget=3)
     assert capped.enumerated == 3 and capped.vertices.size == 6  # greedy already found one
     assert not capped.exact
+
+
+def test_a_nearly_complete_graph_splits_by_its_complement() -> None:
+    # The complement of a perfect matching on 12 vertices has 2^6 maximum cliques, one vertex of
+    # each missing edge: six components of the complement, each solved alone, nothing enumerated.
+    n = 12
+    a = np.ones((n, n), dtype=bool)
+    for k in range(0, n, 2):
+        a[k, k + 1] = a[k + 1, k] = False
+    w = np.arange(n, dtype=np.float64)
+    clique = maximum_clique(a, np.ones(n, dtype=bool), w, budget=0)
+    assert clique.exact and clique.enumerated == 0
+    assert clique.vertices.tolist() == [0, 2, 4, 6, 8, 10]  # the lighter end of each missing edge
+
+
+def test_split_search_matches_networkx_on_dense_random_graphs() -> None:
+    import networkx as nx
+
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        n = int(rng.integers(8, 40))
+        upper = np.triu(rng.random((n, n)) < 0.9, k=1)  # dense: the complement falls apart
+        a = upper | upper.T | np.eye(n, dtype=bool)
+        g = nx.from_numpy_array((a & ~np.eye(n, dtype=bool)).astype(np.uint8))
+        want = max(len(c) for c in nx.find_cliques(g))
+        clique = maximum_clique(a, np.ones(n, dtype=bool), np.zeros(n))
+        assert clique.exact and clique.vertices.size == want
+        assert a[np.ix_(clique.vertices, clique.vertices)].all()

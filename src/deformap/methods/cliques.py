@@ -11,6 +11,15 @@ search small: a greedy clique gives a lower bound ``w``; only the ``w``-core (ve
 at least ``w``) can hold a larger clique, so the search runs there; when that core has at most
 ``w`` vertices the greedy clique is already maximum. Among maximal cliques of equal size the one
 with the smallest summed weight (the descriptor distances) wins, then the earlier found.
+
+Nearly complete graphs (a pose graph's pair cycles through long, loose odometry pass almost every
+pair: M3500's 2,124 loops gave 99.994% of the pairs) are where Bron–Kerbosch is slowest (its pivot
+choice scans every candidate's neighbours at each step; 5,000 maximal cliques took 100 s of CPU
+and did not finish) and where the answer is simplest. So the search first splits the graph by the
+connected components of its *complement*: vertices in two different components are all adjacent
+to each other, so a maximum clique is the union of a maximum clique of each component (sizes and
+weights add), and a vertex adjacent to every other one is a component of its own, in every
+maximum clique. Each component is searched as above, the components sharing the budget.
 """
 
 from __future__ import annotations
@@ -20,6 +29,8 @@ from dataclasses import dataclass
 import networkx as nx
 import numpy as np
 from numpy.typing import NDArray
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import connected_components
 
 GREEDY_STARTS = 20
 """Start vertices (highest degree first) tried by the greedy heuristic."""
@@ -82,9 +93,34 @@ def maximum_clique(adjacency: NDArray[np.bool_], active: NDArray[np.bool_], weig
 
     Args:
         weights: (n,) tie-break among cliques of equal size: the smallest sum wins.
-        budget: maximal cliques the exact search may enumerate (None: no cap); when it would
-            enumerate more, it stops and the result is flagged ``exact=False``.
+        budget: maximal cliques the exact search may enumerate (None: no cap), over all the
+            components of the complement (module docstring) together; when it would enumerate
+            more, each component it stops in keeps its best clique so far (at least the greedy one) and
+            the result is flagged ``exact=False``.
     """
+    idx = np.flatnonzero(active)
+    if idx.size == 0:
+        return Clique(np.zeros(0, dtype=np.int64), exact=True)
+    count, part = connected_components(csr_matrix(~adjacency[np.ix_(idx, idx)]), directed=False)
+    if count == 1:
+        return _search(adjacency, active, weights, budget)
+    members: list[NDArray[np.int64]] = []
+    exact, enumerated = True, 0
+    sizes = np.bincount(part, minlength=count)
+    members.append(idx[sizes[part] == 1])  # adjacent to every other vertex: in every maximum clique
+    for c in np.flatnonzero(sizes > 1):
+        inside = np.zeros_like(active)
+        inside[idx[part == c]] = True
+        found = _search(adjacency, inside, weights, None if budget is None else max(0, budget - enumerated))
+        members.append(found.vertices)
+        exact &= found.exact
+        enumerated += found.enumerated
+    return Clique(np.sort(np.concatenate(members)), exact=exact, enumerated=enumerated)
+
+
+def _search(adjacency: NDArray[np.bool_], active: NDArray[np.bool_], weights: NDArray[np.float64],
+            budget: int | None) -> Clique:
+    """:func:`maximum_clique` of one subgraph: the greedy bound, its core, Bron–Kerbosch within ``budget``."""
     best = greedy_clique(adjacency, active, weights)
     if best.size == 0:
         return Clique(best, exact=True)

@@ -169,7 +169,8 @@ def _odometry_passers(tests: CycleTests, limit: float) -> IntArray:
 @register("pcm", "exact maximum clique of pair-cycle-consistent loops (Mangelson et al. 2018), then least squares")
 def pcm(graph: PoseGraph2D, params: SolveParams) -> Selection:
     """PCM: every pair of the loops that pass their odometry cycle is tested (O(L²)); the maximum
-    clique of the consistency graph (``deformap.methods.cliques``) is solved by least squares."""
+    clique of the consistency graph (``deformap.methods.cliques``, exact unless ``clique_budget``
+    maximal cliques did not suffice: ``details["clique_exact"]`` says which) is solved by least squares."""
     tests = CycleTests(graph.chain(), graph.loops)
     limit = bound(params.probability)
     candidates = _odometry_passers(tests, limit)
@@ -186,7 +187,8 @@ def pcm(graph: PoseGraph2D, params: SolveParams) -> Selection:
     clique = maximum_clique(adjacency, np.ones(n, dtype=bool), np.zeros(n), params.clique_budget)
     chosen = candidates[clique.vertices]
     poses = FactorGraph(graph).least_squares(chosen, graph.initial, params.max_iterations)
-    return _hard(graph, poses, chosen, {"clique_exact": bool(clique.exact), "cliques_enumerated": int(clique.enumerated)})
+    return _hard(graph, poses, chosen, {"odometry_cycle_rejected": len(graph.loops) - n, "pair_tests": n * (n - 1) // 2,
+                                        "clique_exact": bool(clique.exact), "cliques_enumerated": int(clique.enumerated)})
 
 
 def variance_factor(pair_chi2: FloatArray) -> float:
