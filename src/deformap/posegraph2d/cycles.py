@@ -109,15 +109,25 @@ class CycleTests:
     def window_pairs(self, window: int, among: IntArray | None = None) -> tuple[IntArray, IntArray]:
         """Every unordered pair ``(a, b)`` of loops (of ``among``, default all) whose first ends
         and whose second ends are each at most ``window`` poses apart: the short cycles, where the
-        odometry between the loops is precise enough for the test to say something."""
-        idx = np.arange(len(self)) if among is None else np.asarray(among, dtype=np.int64)
-        order = idx[np.lexsort((self.j[idx], self.i[idx]))]
-        first = self.i[order]
-        hi = np.searchsorted(first, first + window, side="right")
-        count = hi - np.arange(order.size) - 1
-        a_pos = np.repeat(np.arange(order.size), count)
-        starts = np.cumsum(count) - count
-        b_pos = a_pos + 1 + (np.arange(a_pos.size) - np.repeat(starts, count))
-        a, b = order[a_pos], order[b_pos]
-        near = np.abs(self.j[a] - self.j[b]) <= window
-        return a[near], b[near]
+        odometry between the loops is precise enough for the test to say something
+        (:func:`window_pairs`)."""
+        return window_pairs(self.i, self.j, window, among)
+
+
+def window_pairs(first: IntArray, second: IntArray, window: int,
+                 among: IntArray | None = None) -> tuple[IntArray, IntArray]:
+    """Every unordered pair ``(a, b)`` of loops (indices into ``first``/``second``, of ``among``,
+    default all) with ``|first[a] - first[b]| <= window`` and ``|second[a] - second[b]| <= window``
+    (pose indices along each end's chain), ``a`` before ``b`` in the order of (first, second)."""
+    first, second = np.asarray(first, dtype=np.int64), np.asarray(second, dtype=np.int64)
+    idx = np.arange(first.shape[0]) if among is None else np.asarray(among, dtype=np.int64)
+    order = idx[np.lexsort((second[idx], first[idx]))]
+    lead = first[order]
+    hi = np.searchsorted(lead, lead + window, side="right")
+    count = hi - np.arange(order.size) - 1
+    a_pos = np.repeat(np.arange(order.size), count)
+    starts = np.cumsum(count) - count
+    b_pos = a_pos + 1 + (np.arange(a_pos.size) - np.repeat(starts, count))
+    a, b = order[a_pos], order[b_pos]
+    near = np.abs(second[a] - second[b]) <= window
+    return a[near], b[near]

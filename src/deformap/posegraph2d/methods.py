@@ -27,12 +27,12 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
-from scipy.stats import chi2
 
 from deformap.errors import InputError
 from deformap.methods.cliques import maximum_clique
 from deformap.posegraph2d.cycles import CYCLE_DOF, CycleTests, bound
 from deformap.posegraph2d.factors import FactorGraph, loop_chi2, poses_of
+from deformap.posegraph2d.gate import readmit, residual_gate, variance_factor
 from deformap.posegraph2d.graph import PoseGraph2D
 from deformap.posegraph2d.params import SolveParams
 
@@ -41,8 +41,6 @@ IntArray = NDArray[np.int64]
 INLIER_WEIGHT = 0.5
 """A loop whose final robust weight exceeds this counts as an inlier (TLS weights end at 0 or 1)."""
 DEFAULT_METHOD = "cycle-gate"
-VARIANCE_FLOOR = 1e-4
-"""Smallest variance factor :func:`variance_factor` returns (a hundredth of the file's standard deviation)."""
 PCM_BLOCK = 500
 """Loops per row block of pcm's all-pairs test."""
 
@@ -191,20 +189,6 @@ def pcm(graph: PoseGraph2D, params: SolveParams) -> Selection:
                                         "clique_exact": bool(clique.exact), "cliques_enumerated": int(clique.enumerated)})
 
 
-def variance_factor(pair_chi2: FloatArray) -> float:
-    """The a-posteriori variance factor (dimensionless) of the information matrices, estimated from
-    the short pair cycles: their median squared norm over the median of χ²(3), capped at 1.
-
-    Short cycles are mostly of two true loops, whose squared norms follow the variance factor times
-    χ²(3); the median ignores the rest. Capped at 1: it only ever tightens a kernel the file's
-    information made too loose (Olson's M3500 gives about 0.02: its information is that of a
-    standard deviation seven times the true one). At least :data:`VARIANCE_FLOOR` (noise-free
-    cycles would give 0)."""
-    if pair_chi2.size == 0:
-        return 1.0
-    return float(np.clip(np.median(pair_chi2) / chi2.ppf(0.5, CYCLE_DOF), VARIANCE_FLOOR, 1.0))
-
-
 def _cauchy_solve(factors: FactorGraph, chosen: IntArray, start: FloatArray, scale: float,
                   max_iterations: int) -> FloatArray:
     kernel = gtsam.noiseModel.mEstimator.Cauchy.Create(scale)
@@ -250,27 +234,14 @@ def cycle_gate(graph: PoseGraph2D, params: SolveParams) -> Selection:
                                       directed=False)
     scale = float(np.sqrt(variance_factor(pair)))
     factors = FactorGraph(graph)
-    chosen = np.flatnonzero(passed & (support >= 1))
-    gate_rounds = 0
-    poses = graph.initial
-    while chosen.size:
-        poses = _cauchy_solve(factors, chosen, graph.initial, scale, params.max_iterations)
-        gate_rounds += 1
-        residual = loop_chi2(graph.loops.take(chosen), poses)
-        worst = float(residual.max())
-        if worst <= limit:
-            break
-        bad_clusters = np.unique(cluster[chosen][residual >= max(limit, params.drop_fraction * worst)])
-        chosen = chosen[~((residual > limit) & np.isin(cluster[chosen], bad_clusters))]
+    gated = residual_gate(lambda c: _cauchy_solve(factors, c, graph.initial, scale, params.max_iterations),
+                          lambda c, p: loop_chi2(graph.loops.take(c), p),
+                          np.flatnonzero(passed & (support >= 1)), cluster, limit, params.drop_fraction)
+    chosen, gate_rounds = gated.chosen, gated.rounds
     poses = factors.least_squares(chosen, graph.initial, params.max_iterations)
-    readmitted = 0
-    for _ in range(params.readmit_rounds):
-        now = np.flatnonzero(passed & (loop_chi2(graph.loops, poses) <= limit))
-        if np.array_equal(now, chosen):
-            break
-        chosen = now
-        readmitted += 1
-        poses = factors.least_squares(chosen, poses, params.max_iterations)
+    chosen, poses, readmitted = readmit(lambda c, start: factors.least_squares(c, start, params.max_iterations),
+                                        lambda p: loop_chi2(graph.loops, p), passed, chosen, poses, limit,
+                                        params.readmit_rounds)
     return _hard(graph, poses, chosen, {
         "odometry_cycle_rejected": int((~passed).sum()), "pair_tests": int(a.size),
         "unsupported": int((passed & (support == 0)).sum()), "variance_factor": scale**2,
