@@ -366,6 +366,10 @@ class RobustConfig(_Section):
 # --- the multi-session merge (deformap.multisession; docs/merge.md) -----------------------------------
 
 
+JOINT_SOLVERS = ("gnc", "cycle-gate")
+"""The joint graph's loop selections (``merge.joint_solver``)."""
+
+
 @dataclass(frozen=True)
 class MergeConfig(_Section):
     """``deformap merge``: the acceptance test of a pair and the joint graph."""
@@ -400,6 +404,11 @@ class MergeConfig(_Section):
     max_loops: int = 500
     """At most this many loops per accepted pair go into the joint graph (evenly spread over the
     query's travel), so the joint solve stays small."""
+    joint_solver: str = "gnc"
+    """How the joint graph decides which loops to trust: ``"gnc"`` (GNC with truncated least
+    squares) or ``"cycle-gate"`` (the pair cycles of each link, the variance factor and the
+    residual gate of ``deformap solve``'s default, each accepted pair's loops as clusters);
+    docs/solve.md measures both (:mod:`deformap.multisession.joint`)."""
 
     def __post_init__(self) -> None:
         self._check()
@@ -410,6 +419,8 @@ class MergeConfig(_Section):
         check_range(_non_negative(self.max_gap_m), "merge.max_gap_m", "a non-negative number", self.max_gap_m)
         check_range(isinstance(self.probability, float) and _probability(self.probability), "merge.probability",
                     "a number in (0, 1)", self.probability)
+        check_range(self.joint_solver in JOINT_SOLVERS, "merge.joint_solver", " or ".join(map(repr, JOINT_SOLVERS)),
+                    self.joint_solver)
 
 
 SECTIONS: dict[str, type] = {

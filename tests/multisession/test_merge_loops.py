@@ -1,5 +1,6 @@
 """The merge's loop selection: the heading gate of a consistent loop, the joint solve from given
-start poses, and what merge.json records of the joint solve (docs/merge.md, "The loops")."""
+start poses, false loops between two sessions under each joint solver, and what merge.json
+records of the joint solve (docs/merge.md, "The loops")."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import pytest
 
 from deformap.geometry import se2
 from deformap.config import Config
+from deformap.errors import ConfigError
 from deformap.maps import Map
 from deformap.multisession.joint import Link, solve_joint
 from deformap.multisession.verify import loop_consistent
@@ -52,6 +54,34 @@ def test_solve_joint_from_given_start_poses_reaches_the_same_optimum():
     for name in ("a", "b"):
         np.testing.assert_allclose(again.poses[name], first.poses[name], atol=1e-6)
     np.testing.assert_allclose(first.poses["b"][:, 1], first.poses["a"][:, 1], atol=1e-3)
+
+
+@pytest.mark.parametrize("solver", ["gnc", "cycle-gate"])
+def test_false_loops_between_two_sessions_are_dropped(solver):
+    # Two parallel drives placed 3 m apart, exact odometry; 40 true loops tie pose i of a to pose
+    # i of b. False: one loop a:100 -> b:160 (60 m off, (60 / 5)^2 = 144 > 11.34) in a link of its
+    # own, and a link of 16 loops a:i -> b:i+60, which agree with each other exactly (one rigid
+    # shift of 60 m) but not with the true loops.
+    a, b = _line_map("a", 200), _line_map("b", 200)
+    placed = np.array([0.0, 3.0, 0.0])
+    true = Link("a", "b", np.column_stack([np.arange(0, 200, 5), np.arange(0, 200, 5)]), placed)
+    single = Link("a", "b", np.array([[100, 160]]), placed)
+    group = Link("a", "b", np.column_stack([np.arange(60, 140, 5), np.arange(60, 140, 5) + 60]), placed)
+    config = CONFIG.replace(merge={"joint_solver": solver})
+    joint = solve_joint([a, b], [true, single, group], config)
+    n = len(true.loops)
+    assert joint.details["solver"] == solver
+    assert joint.inlier[:n].all() and not joint.inlier[n:].any()
+    np.testing.assert_allclose(joint.poses["b"][:, :2], joint.poses["a"][:, :2], atol=1e-6)
+    if solver == "cycle-gate":
+        # The lone loop has no partner in its link (left out of the start, never re-admitted);
+        # the group passes its pair cycles and goes in the gate's second round.
+        assert joint.details["unsupported"] == 1 and joint.details["gate_rounds"] == 2
+
+
+def test_joint_solver_must_be_known():
+    with pytest.raises(ConfigError, match="merge.joint_solver.*'cycle-gate'.*'ransac'"):
+        CONFIG.replace(merge={"joint_solver": "ransac"})
 
 
 @pytest.mark.slow

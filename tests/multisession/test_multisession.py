@@ -96,17 +96,20 @@ def test_a_shared_street_is_accepted_and_a_look_alike_rejected(world_files, tmp_
     assert not apart["accepted"] and apart["reason"].startswith(("score", "consistency", "extent"))
 
 
-def test_joint_graph_drops_the_loops_of_a_wrong_pair(world_files, tmp_path):
+@pytest.mark.parametrize("solver", ["gnc", "cycle-gate"])
+def test_joint_graph_drops_the_loops_of_a_wrong_pair(world_files, tmp_path, solver):
     maps = [load_map(p) for p in world_files[1:]]
     good = _pair(world_files, 1, 2, tmp_path)
     loops = np.asarray(good["loops"], dtype=np.int64)
     link = Link(maps[0].name, maps[1].name, loops, np.asarray(good["transform"]))
-    clean = solve_joint(maps, [link], CONFIG)
+    config = CONFIG.replace(merge={"joint_solver": solver})
+    clean = solve_joint(maps, [link], config)
     # A wrong pair: the same query poses tied to reference poses 150 m further along.
     wrong_loops = loops[loops[:, 1] + 150 < len(maps[1])][:60].copy()
     wrong_loops[:, 1] += 150
     wrong = Link(maps[0].name, maps[1].name, wrong_loops, np.asarray(good["transform"]))
-    robust = solve_joint(maps, [link, wrong], CONFIG)
+    robust = solve_joint(maps, [link, wrong], config)
+    assert robust.details["solver"] == solver
     assert not robust.inlier[len(loops):].any()
     assert robust.inlier[: len(loops)].mean() > 0.9
     for m in maps:

@@ -1,4 +1,4 @@
-"""The joint pose graph of all sessions, solved robustly with gtsam's graduated non-convexity.
+"""The joint pose graph of all sessions, its loops selected by GNC or by ``cycle-gate``.
 
 Variables: every pose of every session, session ``k``'s pose ``i`` under key ``offset[k] + i``,
 all in one common frame, the frame of the first session (its own dead-reckoning frame). Factors:
@@ -20,6 +20,11 @@ at most ``GNC_INNER_ITERATIONS`` LM iterations: with gtsam's defaults (from the 
 solve of the odometry, the priors and the loops GNC kept, from GNC's solution: exactly the
 least-squares optimum of the graph that the g2o export holds.
 
+With ``merge.joint_solver = "cycle-gate"`` the loops are selected instead by the pair cycles,
+variance factor, residual gate and re-admission of ``deformap solve``'s default
+(:func:`_gate`, :mod:`deformap.posegraph2d.gate`), each accepted pair's loops tested only among
+themselves; docs/solve.md measures both on the merge benchmark.
+
 Initial values: sessions are placed by a breadth-first walk over the accepted pairs from the first
 session, composing each pair's rigid transform (query frame in reference frame).
 """
@@ -35,11 +40,18 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
 from deformap.geometry import se2
 from deformap.config import Config
+from deformap.consistency import PairTests, chain_covariance
 from deformap.maps import Map
 from deformap.loopmodel import INLIER_WEIGHT
 from deformap.posegraph import PRIOR_SIGMA_THETA_RAD, PRIOR_SIGMA_XY_M, _odometry_noise_models, loop_graph, loop_noise
+from deformap.posegraph2d.cycles import bound, window_pairs
+from deformap.posegraph2d.gate import readmit, residual_gate, variance_factor
+from deformap.posegraph2d.params import SolveParams
 
 GNC_MAX_ITERATIONS = 100
 """Cap on GNC's outer iterations (each runs one Levenberg-Marquardt solve)."""
@@ -84,6 +96,7 @@ class JointSolution:
         iterations: LM iterations of the final solve (0 when there are no loops).
         loop_chi2: (L,) squared Mahalanobis norm of each candidate loop's residual under the loop
             noise in the final poses (kept or not): how much the merged map disagrees with it.
+        details: the loop selection's name (``merge.joint_solver``) and its own counts (JSON-ready).
     """
 
     poses: dict[str, NDArray[np.float64]]
@@ -95,6 +108,7 @@ class JointSolution:
     seconds: float
     iterations: int
     loop_chi2: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    details: dict[str, object] = field(default_factory=dict)
 
 
 def _placements(names: list[str], links: list[Link]) -> tuple[dict[str, NDArray[np.float64]], list[list[str]]]:
@@ -180,34 +194,22 @@ def solve_joint(maps: list[Map], links: list[Link], config: Config,
 
     inlier = np.zeros(len(loops), dtype=bool)
     iterations = 0
+    details: dict[str, object] = {"solver": config.merge.joint_solver}
     if len(loops):
-        note(f"joint solve: {total} poses, {len(loops)} loops; Cauchy start")
-        start = loop_graph(base, keys_a, keys_b, noise, cauchy_scale=CAUCHY_SCALE)
-        values = gtsam.LevenbergMarquardtOptimizer(start, values, gtsam.LevenbergMarquardtParams()).optimize()
-        inner = gtsam.LevenbergMarquardtParams()
-        inner.setMaxIterations(GNC_INNER_ITERATIONS)
-        params = gtsam.GncLMParams(inner)
-        params.setLossType(gtsam.GncLossType.TLS)
-        params.setKnownInliers(list(range(known)))
-        # The attribute, not setMaxIterations(): that one prints a warning on every call.
-        params.maxIterations = GNC_MAX_ITERATIONS
-        note(f"joint solve: GNC (truncated least squares) over {len(loops)} loops")
-        gnc = gtsam.GncLMOptimizer(graph, values, params)
-        gnc.setInlierCostThresholdsAtProbability(config.merge.probability)
-        gnc_values = gnc.optimize()
-        weights = np.asarray(gnc.getWeights(), dtype=np.float64)
-        inlier = weights[known:] > INLIER_WEIGHT
-        final = loop_graph(base, keys_a[inlier], keys_b[inlier], noise)
-        lm = gtsam.LevenbergMarquardtParams()
-        lm.setMaxIterations(FINAL_MAX_ITERATIONS)
-        # Tight tolerances: the tail of a session past its last loop bends softly, and a solve
-        # stopped at gtsam's default 1e-5 relative decrease leaves it decimetres short of the optimum.
-        lm.setRelativeErrorTol(FINAL_ERROR_TOL)
-        lm.setAbsoluteErrorTol(FINAL_ERROR_TOL)
+        if config.merge.joint_solver == "cycle-gate":
+            note(f"joint solve: {total} poses, {len(loops)} loops; pair cycles and residual gate")
+            inlier, start_values, gate = _gate(maps, links, base, keys_a, keys_b, noise, values, config)
+            details.update(gate)
+        else:
+            inlier, start_values = _gnc(base, graph, keys_a, keys_b, noise, values, known, config, note)
         note(f"joint solve: final least squares over the {int(inlier.sum())} kept loops")
-        optimizer = gtsam.LevenbergMarquardtOptimizer(final, gnc_values, lm)
-        values = optimizer.optimize()
-        iterations = int(optimizer.iterations())
+        values, iterations = _final(base, keys_a, keys_b, noise, inlier, start_values)
+        if config.merge.joint_solver == "cycle-gate":
+            kept, values, rounds, more = _readmit(base, keys_a, keys_b, noise, inlier, values, config)
+            inlier = np.zeros(len(loops), dtype=bool)
+            inlier[kept] = True
+            iterations += more
+            details["readmit_rounds"] = rounds
     else:
         # No loops: the priors and the odometry alone; the dead reckoning is their optimum.
         pass
@@ -217,4 +219,121 @@ def solve_joint(maps: list[Map], links: list[Link], config: Config,
     loop_chi2 = config.loops.whitened_sq(all_poses, all_poses, np.column_stack([keys_a, keys_b]))
     return JointSolution(poses=poses, initial=initial_poses, components=components, loops=loops, inlier=inlier,
                          offsets=offsets, seconds=time.perf_counter() - started, iterations=iterations,
-                         loop_chi2=loop_chi2)
+                         loop_chi2=loop_chi2, details=details)
+
+
+def _gnc(base: gtsam.NonlinearFactorGraph, graph: gtsam.NonlinearFactorGraph, keys_a: NDArray[np.int64],
+         keys_b: NDArray[np.int64], noise: gtsam.noiseModel.Base, values: gtsam.Values, known: int, config: Config,
+         note: Callable[[str], None]) -> tuple[NDArray[np.bool_], gtsam.Values]:
+    """GNC-TLS after a Cauchy start (module docstring): which loops it keeps, and its solution."""
+    start = loop_graph(base, keys_a, keys_b, noise, cauchy_scale=CAUCHY_SCALE)
+    values = gtsam.LevenbergMarquardtOptimizer(start, values, gtsam.LevenbergMarquardtParams()).optimize()
+    inner = gtsam.LevenbergMarquardtParams()
+    inner.setMaxIterations(GNC_INNER_ITERATIONS)
+    params = gtsam.GncLMParams(inner)
+    params.setLossType(gtsam.GncLossType.TLS)
+    params.setKnownInliers(list(range(known)))
+    # The attribute, not setMaxIterations(): that one prints a warning on every call.
+    params.maxIterations = GNC_MAX_ITERATIONS
+    note(f"joint solve: GNC (truncated least squares) over {len(keys_a)} loops")
+    gnc = gtsam.GncLMOptimizer(graph, values, params)
+    gnc.setInlierCostThresholdsAtProbability(config.merge.probability)
+    gnc_values = gnc.optimize()
+    weights = np.asarray(gnc.getWeights(), dtype=np.float64)
+    return weights[known:] > INLIER_WEIGHT, gnc_values
+
+
+def _final(base: gtsam.NonlinearFactorGraph, keys_a: NDArray[np.int64], keys_b: NDArray[np.int64],
+           noise: gtsam.noiseModel.Base, inlier: NDArray[np.bool_], start: gtsam.Values) -> tuple[gtsam.Values, int]:
+    """The plain least-squares optimum over the kept loops from ``start``, and its LM iterations."""
+    final = loop_graph(base, keys_a[inlier], keys_b[inlier], noise)
+    lm = gtsam.LevenbergMarquardtParams()
+    lm.setMaxIterations(FINAL_MAX_ITERATIONS)
+    # Tight tolerances: the tail of a session past its last loop bends softly, and a solve
+    # stopped at gtsam's default 1e-5 relative decrease leaves it decimetres short of the optimum.
+    lm.setRelativeErrorTol(FINAL_ERROR_TOL)
+    lm.setAbsoluteErrorTol(FINAL_ERROR_TOL)
+    optimizer = gtsam.LevenbergMarquardtOptimizer(final, start, lm)
+    return optimizer.optimize(), int(optimizer.iterations())
+
+
+def _all_poses(values: gtsam.Values) -> NDArray[np.float64]:
+    return np.asarray(gtsam.utilities.extractPose2(values), dtype=np.float64)
+
+
+def _loop_chi2(config: Config, values: gtsam.Values, keys_a: NDArray[np.int64],
+               keys_b: NDArray[np.int64]) -> NDArray[np.float64]:
+    poses = _all_poses(values)
+    return config.loops.whitened_sq(poses, poses, np.column_stack([keys_a, keys_b]))
+
+
+def _gate(maps: list[Map], links: list[Link], base: gtsam.NonlinearFactorGraph, keys_a: NDArray[np.int64],
+          keys_b: NDArray[np.int64], noise: gtsam.noiseModel.Base, values: gtsam.Values,
+          config: Config) -> tuple[NDArray[np.bool_], gtsam.Values, dict[str, object]]:
+    """``cycle-gate``'s steps 2-4 (docs/solve.md) on the joint graph's loops.
+
+    Step 1 (a loop against the odometry between its ends) needs both ends on one chain, so it is
+    left out. Step 2: two loops of the same link whose query ends and reference ends are each
+    within ``window`` poses close a cycle through both sessions' odometry, tested by
+    :class:`deformap.consistency.PairTests` (the two-map test of the pair jobs) at the loop model;
+    loops joined by passing cycles form clusters, never across links; a loop that agrees with
+    none is left out of the start (a session's own revisits, query = reference, are tested as two
+    independent chains: where the two stretches overlap, the shared odometry counts twice and
+    the test is looser than the truth). Step 3: the variance factor of those cycles sets the Cauchy
+    kernel's scale. Step 4: the residual gate, every solve from the start poses ``values``.
+    """
+    params = SolveParams()
+    limit = bound(config.merge.probability)
+    chains = {m.name: chain_covariance(m) for m in maps}
+    with_loops = [link for link in links if len(link.loops)]
+    offsets = np.cumsum([0] + [len(link.loops) for link in with_loops])
+    firsts, seconds, cycles = [], [], []
+    for link, off in zip(with_loops, offsets[:-1].tolist()):
+        a, b = window_pairs(link.loops[:, 0], link.loops[:, 1], params.window)
+        tests = PairTests(chains[link.query], chains[link.reference], link.loops, config)
+        firsts.append(a + off)
+        seconds.append(b + off)
+        cycles.append(tests.mahalanobis_sq(a, b))
+    n = int(offsets[-1])
+    a, b, pair = (np.concatenate(x) for x in (firsts, seconds, cycles))
+    ok = pair <= limit
+    support = np.bincount(np.concatenate([a[ok], b[ok]]), minlength=n)
+    _, cluster = connected_components(coo_matrix((np.ones(int(ok.sum())), (a[ok], b[ok])), shape=(n, n)),
+                                      directed=False)
+    scale = float(np.sqrt(variance_factor(pair)))
+
+    def solve(chosen: NDArray[np.int64]) -> gtsam.Values:
+        lm = gtsam.LevenbergMarquardtParams()
+        lm.setMaxIterations(params.max_iterations)
+        cauchy = loop_graph(base, keys_a[chosen], keys_b[chosen], noise, cauchy_scale=scale)
+        return gtsam.LevenbergMarquardtOptimizer(cauchy, values, lm).optimize()
+
+    gated = residual_gate(solve, lambda c, v: _loop_chi2(config, v, keys_a[c], keys_b[c]),
+                          np.flatnonzero(support >= 1), cluster, limit, params.drop_fraction)
+    inlier = np.zeros(n, dtype=bool)
+    inlier[gated.chosen] = True
+    start = gated.poses if gated.poses is not None else values
+    return inlier, start, {"pair_tests": int(pair.size), "unsupported": int((support == 0).sum()),
+                           "variance_factor": scale**2, "gate_rounds": gated.rounds,
+                           "gate": {k: getattr(params, k) for k in ("window", "drop_fraction", "readmit_rounds",
+                                                                    "max_iterations")}}
+
+
+def _readmit(base: gtsam.NonlinearFactorGraph, keys_a: NDArray[np.int64], keys_b: NDArray[np.int64],
+             noise: gtsam.noiseModel.Base, inlier: NDArray[np.bool_], values: gtsam.Values,
+             config: Config) -> tuple[NDArray[np.int64], gtsam.Values, int, int]:
+    """``cycle-gate``'s step 5 on the joint graph: every loop within the bound at the solution is
+    kept and the graph solved again (each solve the tight final least squares)."""
+    iterations = [0]
+
+    def solve(chosen: NDArray[np.int64], start: gtsam.Values) -> gtsam.Values:
+        mask = np.zeros(len(keys_a), dtype=bool)
+        mask[chosen] = True
+        out, its = _final(base, keys_a, keys_b, noise, mask, start)
+        iterations[0] += its
+        return out
+
+    chosen, values, rounds = readmit(solve, lambda v: _loop_chi2(config, v, keys_a, keys_b),
+                                     np.ones(len(keys_a), dtype=bool), np.flatnonzero(inlier), values,
+                                     bound(config.merge.probability), SolveParams().readmit_rounds)
+    return chosen, values, rounds, iterations[0]
