@@ -133,3 +133,15 @@ def test_match_command_writes_and_prints_the_verdict(tmp_path, capsys):
     assert payload["config"]["whole_session"]["min_overlap_m"] == 100.0
     printed = capsys.readouterr()
     assert "verdict: no match" in printed.out + printed.err
+
+
+def test_a_session_with_frames_metres_apart_still_reaches_its_extent() -> None:
+    # A pose every 6 m (Nordland's train): a 10 m bin holds one or two poses, never the three
+    # distinct poses a densely sampled session gives; a loop at each of them is full support.
+    sparse = np.column_stack([6.0 * np.arange(60), np.zeros(60), np.zeros(60)])
+    assert supported_stretch_m(sparse, np.arange(10, 40), 10.0, 3, 20.0) == 180.0
+    # Half the poses with a loop in each bin is not full support: the bins with one of two fail.
+    assert supported_stretch_m(sparse, np.arange(10, 40, 2), 10.0, 3, 0.0) < 180.0
+    # Frames 25 m apart leave empty bins: they are gaps, not support.
+    far = np.column_stack([25.0 * np.arange(20), np.zeros(20), np.zeros(20)])
+    assert supported_stretch_m(far, np.array([3]), 10.0, 3, 0.0) == 10.0

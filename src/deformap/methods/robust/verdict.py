@@ -55,18 +55,29 @@ def supported_stretch_m(poses: NDArray[np.float64], indices: NDArray[np.int64], 
     that hold at least ``min_per_bin`` of ``indices`` follow each other with gaps of at most
     ``max_gap_m`` (from its first supported bin to its last).
 
+    A bin that holds fewer than ``min_per_bin`` poses of the map at all (a session with frames
+    metres apart, e.g. Nordland's train at about 6 m per frame) is supported when every pose it
+    holds is among ``indices``: the rule asks for loops at distinct poses, not for more poses than
+    the map has there.
+
     >>> import numpy as np
     >>> line = np.column_stack([np.arange(100.0), np.zeros(100), np.zeros(100)])
     >>> idx = np.array([1, 2, 3, 11, 12, 13, 21, 22, 35, 36, 37, 55, 56, 57])
     >>> supported_stretch_m(line, idx, 10.0, 3, 0.0), supported_stretch_m(line, idx, 10.0, 3, 10.0)
     (20.0, 60.0)
+    >>> sparse = np.column_stack([6.0 * np.arange(40), np.zeros(40), np.zeros(40)])  # a pose every 6 m
+    >>> supported_stretch_m(sparse, np.arange(5, 30), 10.0, 3, 20.0)  # one or two poses per bin, all held
+    150.0
     """
     indices = np.asarray(indices, dtype=np.int64).reshape(-1)
     if indices.size == 0:
         return 0.0
     travel = se2.travel_distance(poses)
-    counts = np.bincount(np.floor(travel[indices] / bin_m).astype(np.int64))
-    supported = np.flatnonzero(counts >= min_per_bin)
+    bins = np.floor(travel / bin_m).astype(np.int64)
+    held = np.bincount(bins)
+    counts = np.bincount(bins[np.unique(indices)], minlength=held.size)
+    # A bin with no pose (frames farther apart than a bin) is a gap, never support.
+    supported = np.flatnonzero((held > 0) & (counts >= np.minimum(min_per_bin, held)))
     if supported.size == 0:
         return 0.0
     max_gap_bins = int(round(max_gap_m / bin_m))
