@@ -75,7 +75,7 @@ def supported_stretch_m(poses: NDArray[np.float64], indices: NDArray[np.int64], 
     travel = se2.travel_distance(poses)
     bins = np.floor(travel / bin_m).astype(np.int64)
     held = np.bincount(bins)
-    counts = np.bincount(bins[np.unique(indices)], minlength=held.size)
+    counts = np.bincount(bins[indices], minlength=held.size)
     # A bin with no pose (frames farther apart than a bin) is a gap, never support.
     supported = np.flatnonzero((held > 0) & (counts >= np.minimum(min_per_bin, held)))
     if supported.size == 0:
