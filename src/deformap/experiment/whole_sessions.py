@@ -23,8 +23,9 @@ after a run ``pairs/<id>.json`` (one per pair, written atomically as it finishes
 ``results.json`` and ``report.md``.
 
 Run (:func:`run_sessions_benchmark`), per pair and method: the verdict (:func:`deformap.session_evaluation.match_verdict`)
-and its truth, P@1 and F@1 of the rank-1 hypothesis, the seeds (how many, how many true: within D in
-ground truth, and ``seed_recall``: 1 when at least one is true), the ATE of each map aligned alone
+and its truth, P@1 and F@1 of the rank-1 hypothesis, the seeds the method tried (its own where
+it records them, robust's from along the whole query; else the retrieval's): how many, how many
+true (within D in ground truth), and ``seed_recall``: 1 when at least one is true; the ATE of each map aligned alone
 (dead reckoning, after = the rank-1 merged map of a "match", and, once per pair, the shape ceiling),
 and the wall seconds of the match. ``resume`` keeps every pair file computed for the same pair
 record, config and seed, and adds only the methods it lacks.
@@ -292,7 +293,11 @@ def method_entry(query: Map, reference: Map, method: str, config: Config, street
     p1 = qualities[0].precision if qualities else None
     f1 = qualities[0].f_measure if qualities else 0.0
     judged = judge_verdict(verdict, street, p1)
-    seeds = np.asarray(outcome.retrieval.seeds, dtype=np.int64).reshape(-1, 2)
+    # The seeds the method grew hypotheses from (robust's come from along the whole query), or,
+    # for a method that does not record them, the retrieval's.
+    tried = getattr(ranked, "seeds", None)
+    seeds = np.asarray(tried if tried is not None and len(tried) else outcome.retrieval.seeds,
+                       dtype=np.int64).reshape(-1, 2)
     true_seeds = int(scoring.consistent(query.ground_truth, reference.ground_truth, seeds, config.match_radius_m).sum())
     after = None
     if verdict == MATCH and top is not None and top.merged_query is not None and top.merged_reference is not None:
