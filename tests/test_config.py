@@ -58,6 +58,16 @@ def test_removed_knobs_read_at_their_old_default_and_fail_otherwise() -> None:
         Config.from_dict({"brute_force_retrieval": True})
     with pytest.raises(ConfigError, match="'merge_joint_rounds': removed"):
         Config.from_dict({"merge_joint_rounds": 2})
+    # The merge's own acceptance test and loop sigma are gone (the matcher's verdict and loop
+    # model decide): an earlier merge.json's config, flat or nested, reads at their old defaults.
+    old_merge = {"loop_sigma_xy_m": 1.0, "min_loops": 30, "min_overlap_m": 100.0, "bin_loops": 3, "max_gap_m": 20.0,
+                 "probability": 0.99, "max_heading_rad": 0.15, "hypotheses": 10, "max_loops": 500}
+    assert Config.from_dict({"merge": old_merge}) == Config()
+    assert Config.from_dict({"merge_min_overlap_m": 100.0, "merge_hypotheses": 10}) == Config()
+    with pytest.raises(ConfigError, match="'merge_min_overlap_m': removed.*verdict"):
+        Config.from_dict({"merge": {"min_overlap_m": 50.0}})
+    with pytest.raises(ConfigError, match="'merge_loop_sigma_xy_m': removed.*robust.loop_sigma_xy_m"):
+        Config.from_dict({"merge_loop_sigma_xy_m": 5.0})
 
 
 def test_flat_keys_of_earlier_versions_map_to_their_sections() -> None:

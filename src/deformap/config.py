@@ -368,46 +368,25 @@ class RobustConfig(_Section):
 
 @dataclass(frozen=True)
 class MergeConfig(_Section):
-    """``deformap merge``: the acceptance test of a pair and the joint graph."""
+    """``deformap merge``: what the joint graph of all sessions takes from each accepted pair and
+    how it judges the loops (docs/merge.md). Whether a pair is accepted is the matcher's verdict
+    (``whole_session``); the loop model is the matcher's (``robust.loop_sigma_xy_m``)."""
 
     PREFIX = "merge."
-    loop_sigma_xy_m: float = 1.0
-    """Loop position sigma (metres) of everything the merge solves and tests (its pairs' methods,
-    the acceptance test, the joint graph). Chosen on the seed-1 worlds (docs/merge.md): on 16
-    sessions 5 m accepted 3 of the 142 pairs that share no street (mean ATE 173 m after the
-    merge), 1 m none (48 m)."""
     min_loops: int = 30
-    """A pair is accepted only with at least this many loops that pass the chi-square test after
-    a robust solve of the pair's merged graph (consistent under both odometries)."""
-    min_overlap_m: float = 100.0
-    """... and only if those loops cover a stretch of at least this many metres of travel in each
-    session (bins of ``match_radius_m`` holding at least ``bin_loops`` loops each, gaps of at most
-    ``max_gap_m``): a look-alike place matches over a few tens of metres at most."""
-    bin_loops: int = 3
-    """Consistent loops a travel bin of ``match_radius_m`` needs to count towards the stretch."""
-    max_gap_m: float = 20.0
-    """Longest run of travel (m) without supported bins that a stretch may bridge."""
+    """The never-worse check drops a link of the joint graph with fewer than this many loops kept
+    by GNC (:mod:`deformap.multisession.never_worse`)."""
     probability: float = 0.99
-    """Chi-square probability (3 dof) of a loop's residual test, in the pair and the joint graph."""
-    max_heading_rad: float = 0.15
-    """A loop counts as consistent only if its two poses face the same way within this (radians)
-    in the solved map: two poses within D at a corner face different ways, pass the chi-square
-    test under the loose loop heading sigma, and as an identity loop turn the soft odometry
-    heading (docs/merge.md, "The loops")."""
-    hypotheses: int = 10
-    """The pair's best hypothesis is, among the method's top this many, the one whose merged map
-    has the most pairs of the dense (exact) C within D: the paper's score on all of C."""
+    """Chi-square probability (3 dof) of GNC's inlier bound on a loop's whitened residual in the
+    joint graph."""
     max_loops: int = 500
     """At most this many loops per accepted pair go into the joint graph (evenly spread over the
     query's travel), so the joint solve stays small."""
 
     def __post_init__(self) -> None:
         self._check()
-        for name in ("min_loops", "bin_loops", "max_loops", "hypotheses"):
+        for name in ("min_loops", "max_loops"):
             check_range(_positive_int(getattr(self, name)), self.PREFIX + name, "a positive integer", getattr(self, name))
-        for name in ("loop_sigma_xy_m", "min_overlap_m", "max_heading_rad"):
-            check_range(_positive(getattr(self, name)), self.PREFIX + name, "a positive number", getattr(self, name))
-        check_range(_non_negative(self.max_gap_m), "merge.max_gap_m", "a non-negative number", self.max_gap_m)
         check_range(isinstance(self.probability, float) and _probability(self.probability), "merge.probability",
                     "a number in (0, 1)", self.probability)
 
@@ -487,10 +466,6 @@ class Config:
         """The robust method's loop model: the matching's with ``robust.loop_sigma_xy_m``."""
         return dataclasses.replace(self.loops, sigma_xy_m=float(self.robust.loop_sigma_xy_m))
 
-    def merge_loop_model(self) -> LoopModel:
-        """The merge's loop model: the matching's with ``merge.loop_sigma_xy_m``."""
-        return dataclasses.replace(self.loops, sigma_xy_m=float(self.merge.loop_sigma_xy_m))
-
     def to_dict(self) -> dict[str, Any]:
         """All parameters as a JSON-ready dict (sections as nested objects, tuples as lists)."""
         out = dataclasses.asdict(self)
@@ -543,8 +518,7 @@ FLAT_KEYS: dict[str, str] = {
                                               "loop_sigma_xy_m", "solver", "max_iterations", "accept_capped",
                                               "score", "distinct", "min_score_ratio", "evidence_alpha")},
     "robust_retrieval": "robust.front_end",
-    **{f"merge_{k}": f"merge.{k}" for k in ("min_loops", "min_overlap_m", "bin_loops", "max_gap_m", "probability",
-                                            "max_heading_rad", "hypotheses", "max_loops")},
+    **{f"merge_{k}": f"merge.{k}" for k in ("min_loops", "probability", "max_loops")},
 }
 """Flat key of a config file written by an earlier version -> where it lives now (dotted path)."""
 
@@ -553,10 +527,16 @@ REMOVED_KEYS: dict[str, tuple[Any, str]] = {
     "robust_augment_quantile": (1.0, "the guided pairs' bound is the largest distance of C"),
     "robust_loop_sigma_theta_rad": (None, "the robust method's heading sigma is loops.sigma_theta_rad"),
     "merge_joint_rounds": (0, "joint-level loop gathering made the merged map worse (docs/merge.md)"),
+    **{key: (default, "the merge's pair is accepted by the matcher's verdict (whole_session), docs/merge.md")
+       for key, default in (("merge_min_overlap_m", 100.0), ("merge_bin_loops", 3), ("merge_max_gap_m", 20.0),
+                            ("merge_max_heading_rad", 0.15), ("merge_hypotheses", 10))},
+    "merge_loop_sigma_xy_m": (1.0, "the merge's loop model is the matcher's (robust.loop_sigma_xy_m)"),
     "brute_force_retrieval": (False, "write {\"retrieval\": {\"front_end\": \"exact\"}}"),
 }
 """Keys of knobs that were removed: the value each had by default (a file holding it is read,
-the key dropped) and why, for the one-line error on any other value."""
+the key dropped) and why, for the one-line error on any other value. A removed field of a
+section is listed as ``<section>_<field>`` and read the same way in the nested form
+(``{"merge": {"max_gap_m": 20.0}}``)."""
 
 
 def _to_paths(key: str, value: Any) -> list[tuple[str, Any]]:
@@ -567,7 +547,8 @@ def _to_paths(key: str, value: Any) -> list[tuple[str, Any]]:
             return []
         raise ConfigError(f"config field '{key}': removed ({why}), got {value!r}")
     if key in SECTIONS and isinstance(value, dict):
-        return [(f"{key}.{k}", v) for k, v in value.items()]
+        return [path for k, v in value.items()
+                for path in (_to_paths(f"{key}_{k}", v) if f"{key}_{k}" in REMOVED_KEYS else [(f"{key}.{k}", v)])]
     if key in SECTIONS and isinstance(value, SECTIONS[key]):
         return [(key, value)]
     if key in FLAT_KEYS:

@@ -10,7 +10,8 @@ runner (:mod:`deformap.experiment.runner`) and the merge's pair job
         -> the method (query, reference, retrieval, config)
         -> MatchOutcome(retrieval, ranked hypotheses with their front-end, timings)
 
-``match(query, reference, "robust")`` is what ``deformap match`` runs by default.
+``match(query, reference)`` (:data:`DEFAULT_METHOD`, ``robust`` on its own front-end) is what
+``deformap match`` and ``deformap merge`` run by default.
 """
 
 from __future__ import annotations
@@ -54,6 +55,9 @@ class MatchOutcome:
     verdict: Verdict | None = None
 
 
+DEFAULT_METHOD = "robust"
+"""The method :func:`match`, ``deformap match`` and ``deformap merge`` run unless told otherwise."""
+
 GIVEN_FRONT_END = "given"
 """The front-end recorded when the caller hands :func:`match` its own C (a session's revisits)."""
 
@@ -76,7 +80,7 @@ def run_retrieval(front_end: str, query: Map, reference: Map, config: Config,
     return cache.index(reference.descriptors, cfg, reference.name).search(query.descriptors, query.name)
 
 
-def match(query: Map, reference: Map, method: str = "robust", config: Config | None = None, *,
+def match(query: Map, reference: Map, method: str = DEFAULT_METHOD, config: Config | None = None, *,
           cache: IndexCache | None = None, retrievals: MutableMapping[str, RetrievalResult] | None = None,
           retrieval: RetrievalResult | None = None) -> MatchOutcome:
     """Retrieve image correspondences (docs/design.md, "Retrieval") with the front-end ``method``

@@ -27,7 +27,7 @@ from deformap.multisession.joint import Link, solve_joint
 from deformap.multisession.never_worse import NeverWorseParams, solve_never_worse
 from deformap.multisession.pairjob import compute_pair
 from deformap.multisession.plan import PairJob, Session, file_digest
-from deformap.multisession.run import MergeInterrupted, merge
+from deformap.multisession.run import MergeInterrupted, default_method, merge
 from deformap.testing.sessions import merge_test_config, write_small_world
 
 CONFIG = merge_test_config()
@@ -92,7 +92,7 @@ def test_each_session_keeps_at_most_its_partners_above_the_floor():
 
 def test_never_worse_drops_a_link_the_others_contradict(world_files, maps, tmp_path):
     pair = [m for m in maps[1:]]
-    good = compute_pair(PairJob(_session(world_files[1]), _session(world_files[2]), "naive", CONFIG.to_dict(),
+    good = compute_pair(PairJob(_session(world_files[1]), _session(world_files[2]), default_method(), CONFIG.to_dict(),
                                 str(tmp_path / "p.json")))
     loops = np.asarray(good["loops"], dtype=np.int64)
     link = Link("t1", "t2", loops, np.asarray(good["transform"]))

@@ -1,5 +1,5 @@
-"""The merge's loop selection: the heading gate of a consistent loop, the joint solve from given
-start poses, and what merge.json records of the joint solve (docs/merge.md, "The loops")."""
+"""The merge's joint graph: the solve from given start poses, and what merge.json records of the
+joint solve and each pair's loops (docs/merge.md, "The joint graph")."""
 
 from __future__ import annotations
 
@@ -10,7 +10,6 @@ from deformap.geometry import se2
 from deformap.config import Config
 from deformap.maps import Map
 from deformap.multisession.joint import Link, solve_joint
-from deformap.multisession.verify import loop_consistent
 
 CONFIG = Config().replace(retrieval="exact")
 
@@ -22,23 +21,6 @@ def _line_map(name: str, n: int, heading: float = 0.0) -> Map:
     cov = np.tile(np.diag([1e-4, 1e-4, 1e-4]), (n - 1, 1, 1))
     return Map.from_odometry(name=name, odometry=odo, odometry_cov=cov, descriptors=np.ones((n, 4), dtype=np.float32),
                              ground_truth=truth)
-
-
-def test_heading_gate_by_hand():
-    # Query pose 0 faces east; reference poses face east, 0.1 rad, 0.4 rad and north (pi/2),
-    # all at the same position: under the loop sigma (5 m, 0.5 rad) each passes chi2(0.99, 3) =
-    # 11.34 ((pi/2 / 0.5)^2 = 9.87), the 0.15 rad gate keeps only the first two.
-    q = np.zeros((1, 3))
-    r = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.1], [0.0, 0.0, 0.4], [0.0, 0.0, np.pi / 2]])
-    loops = np.array([[0, 0], [0, 1], [0, 2], [0, 3]])
-    assert CONFIG.loops.sigma_xy_m == 5.0 and CONFIG.merge.max_heading_rad == 0.15
-    np.testing.assert_array_equal(loop_consistent(q, r, loops, CONFIG), [True, True, False, False])
-    # The chi-square part still decides on position: 20 m apart fails ((20 / 5)^2 = 16 > 11.34).
-    far = np.array([[20.0, 0.0, 0.0]])
-    np.testing.assert_array_equal(loop_consistent(q, far, np.array([[0, 0]]), CONFIG), [False])
-    # A gate of pi lets every heading through.
-    np.testing.assert_array_equal(loop_consistent(q, r, loops, CONFIG.replace(merge_max_heading_rad=np.pi)),
-                                  [True, True, True, True])
 
 
 def test_solve_joint_from_given_start_poses_reaches_the_same_optimum():

@@ -1,5 +1,6 @@
-"""Tests of the multi-session merge: pair planning, the acceptance test, the joint graph, and
-whole merges through a Dask LocalCluster (with a worker killed mid-run and a resume)."""
+"""Tests of the multi-session merge: pair planning, the pair job (the matcher and its verdict),
+the joint graph, and whole merges through a Dask LocalCluster (with a worker killed mid-run and a
+resume)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import signal
 import threading
 from pathlib import Path
 
+import click
 import gtsam
 import numpy as np
 import pytest
@@ -22,7 +24,7 @@ from deformap.trajectory_error import align_se2
 from deformap.multisession.joint import Link, solve_joint
 from deformap.multisession.pairjob import compute_pair, read_pair_file, revisit_retrieval
 from deformap.multisession.plan import PairJob, Session, file_digest, plan_pairs
-from deformap.multisession.run import merge
+from deformap.multisession.run import default_method, merge
 from deformap.testing.sessions import merge_test_config, write_small_world
 
 CONFIG = merge_test_config()
@@ -78,7 +80,7 @@ def test_revisit_retrieval_never_pairs_neighbours(world_files):
 
 
 def _pair(world_files, a: int, b: int, tmp_path: Path) -> dict:
-    job = PairJob(_session(world_files[a]), _session(world_files[b]), "naive", CONFIG.to_dict(),
+    job = PairJob(_session(world_files[a]), _session(world_files[b]), default_method(), CONFIG.to_dict(),
                   str(tmp_path / "p.json"))
     return compute_pair(job)
 
@@ -86,14 +88,67 @@ def _pair(world_files, a: int, b: int, tmp_path: Path) -> dict:
 def test_a_shared_street_is_accepted_and_a_look_alike_rejected(world_files, tmp_path):
     shared = _pair(world_files, 1, 2, tmp_path)   # t1 and t2 share 520 m of street (ground truth)
     assert shared["accepted"], shared["reason"]
+    assert shared["reason"].startswith("match") and 0.5 <= shared["confidence"] <= 1.0
     assert shared["ground_truth"]["overlap_m"] > 300
-    assert shared["consistent_loops"] >= CONFIG.merge.min_loops
-    # Under the merge's 1 m loop sigma at least 95% of the loops lie within D in ground truth
-    # (under 5 m, whose chi-square bound admits every candidate within D, 469 of 500).
+    assert shared["overlap_m"][0] >= CONFIG.whole_session.min_overlap_m
+    assert 0 < len(shared["loops"]) <= min(shared["consistent_loops"], CONFIG.merge.max_loops)
+    # At least 95% of the loops lie within D in ground truth.
     assert shared["ground_truth"]["true_loops"] >= 0.95 * len(shared["loops"])
+    # The transform places the query's own frame in the reference's: the loops' two poses, each in
+    # its own dead reckoning, land within D of each other on this 500 m campus.
+    q, r = load_map(world_files[1]), load_map(world_files[2])
+    loops = np.asarray(shared["loops"], dtype=np.int64)
+    placed = se2.compose(np.asarray(shared["transform"]), q.poses[loops[:, 0]])
+    assert np.median(np.linalg.norm(placed[:, :2] - r.poses[loops[:, 1], :2], axis=1)) < CONFIG.match_radius_m
     apart = _pair(world_files, 0, 2, tmp_path)    # t0 and t2: 9 m in common, a crossing
     assert apart["ground_truth"]["overlap_m"] < 20
-    assert not apart["accepted"] and apart["reason"].startswith(("score", "consistency", "extent"))
+    assert not apart["accepted"] and apart["reason"].startswith("no match") and apart["loops"] == []
+
+
+def test_the_pair_job_is_the_matcher_and_its_verdict(world_files, tmp_path):
+    # Accepted exactly when match() says "match"; the loops are the rank-1 hypothesis's that the
+    # verdict counts as support: pairs of C, within D and facing the same way in its merged map.
+    from deformap.matching import match
+    from deformap.methods.robust.verdict import facing_same_way
+    from deformap.hypotheses import pair_codes
+
+    q, r = load_map(world_files[1]), load_map(world_files[2])
+    outcome = match(q, r, default_method(), CONFIG)
+    result = _pair(world_files, 1, 2, tmp_path)
+    assert result["accepted"] == outcome.verdict.matched and result["reason"] == outcome.verdict.reason
+    assert result["confidence"] == outcome.verdict.confidence
+    assert result["consistent_loops"] == outcome.verdict.evidence["support"]
+    best = outcome.ranked[0]
+    loops = np.asarray(result["loops"], dtype=np.int64)
+    assert np.isin(pair_codes(loops, len(r)), pair_codes(best.constraints, len(r))).all()
+    assert np.isin(pair_codes(loops, len(r)), pair_codes(outcome.retrieval.pairs, len(r))).all()
+    gap = np.linalg.norm(best.merged_query[loops[:, 0], :2] - best.merged_reference[loops[:, 1], :2], axis=1)
+    assert (gap <= CONFIG.match_radius_m).all()
+    assert facing_same_way(best.merged_query, best.merged_reference, loops,
+                           CONFIG.whole_session.max_loop_heading_rad).all()
+    assert result["retrieval"]["front_end"] == outcome.front_end == "sequence"
+
+
+def test_a_merge_of_two_sessions_sharing_no_street_links_none(world_files, tmp_path):
+    # t0 and t1 share no street (ground truth: no stretch within D facing the same way).
+    payload = merge(world_files[:2], tmp_path / "m", config=CONFIG, workers=1, plots=False, all_pairs=True).payload
+    cross = [p for p in payload["pairs"] if p["query"] != p["reference"]]
+    assert len(cross) == 2 and all(p["ground_truth"]["shared_m"] == [0.0, 0.0] for p in cross)
+    assert not any(p["accepted"] for p in cross)
+    assert all(q == r for q, r in payload["accepted_pairs"])
+    assert payload["joint"]["components"] == [["t0"], ["t1"]]
+    assert payload["method"] == default_method()
+
+
+def test_the_merge_runs_the_matchers_default_method_and_config():
+    from deformap.cli.match import register as register_match
+    from deformap.multisession.run import default_config
+
+    group = click.Group()
+    register_match(group)
+    option = next(p for p in group.commands["match"].params if p.name == "method")
+    assert default_method() == option.default == "robust"
+    assert default_config() == Config()
 
 
 def test_joint_graph_drops_the_loops_of_a_wrong_pair(world_files, tmp_path):
@@ -147,7 +202,7 @@ def test_merge_on_a_local_cluster_survives_a_killed_worker_and_resumes(world_fil
         with pytest.raises(Stop):
             merge(world_files, out, config=CONFIG, scheduler=cluster.scheduler_address, on_done=on_done, plots=False,
                   all_pairs=True)
-        jobs = plan_pairs([_session(p) for p in world_files], "naive", CONFIG.to_dict(), out)
+        jobs = plan_pairs([_session(p) for p in world_files], default_method(), CONFIG.to_dict(), out)
         on_disk = {j.label: Path(j.out_file).read_bytes() for j in jobs if read_pair_file(j.out_file, j.key)}
         assert finished[0] in on_disk  # the pair that finished before the kill is on disk, complete
 

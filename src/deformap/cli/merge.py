@@ -15,7 +15,7 @@ from deformap.cli.common import config_option, console, load_config
 @click.option("-o", "--out", "out_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="Folder for pairs/, merge.json, merged.npz, merged.g2o, trajectories/ and the figures.")
 @click.option("--method", default=None,
-              help="Matching method of every pair (a registered method; default: the merge's default, docs/merge.md).")
+              help="Matching method of every pair (a registered method; default: deformap match's default, robust).")
 @click.option("--scheduler", default="processes", show_default=True,
               help="Where the pair jobs run: 'processes' (a local process pool), 'local' (a Dask LocalCluster "
                    "of --workers processes) or the address of a running Dask scheduler (tcp://host:8786).")
@@ -32,8 +32,8 @@ from deformap.cli.common import config_option, console, load_config
 def merge_command(maps: tuple[Path, ...], out_dir: Path, method: str | None, scheduler: str, workers: int | None,
                   resume: bool, seed: int, no_plots: bool, all_pairs: bool, config_file: Path | None) -> None:
     """Merge the sessions MAP... into one map: match the pairs of sessions the fleet index selects
-    (both directions; every ordered pair with --all-pairs) and each session with itself, accept or
-    reject each pair's best hypothesis, solve one joint pose graph of all sessions with GNC (the
+    (both directions; every ordered pair with --all-pairs) and each session with itself with the
+    matcher (deformap match) and accept the pairs its verdict says match, solve one joint pose graph of all sessions with GNC (the
     first session's frame is the common frame), and drop the links the solved map disagrees with.
 
     Writes DIR/pairs/<query>__<reference>.json as each pair finishes, then DIR/merge.json,
@@ -60,7 +60,7 @@ def merge_command(maps: tuple[Path, ...], out_dir: Path, method: str | None, sch
     os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "error")
     logging.getLogger("distributed").setLevel(logging.ERROR)
 
-    # Without --config: the defaults with exact retrieval (docs/merge.md says why).
+    # Without --config: the matcher's defaults.
     config = default_config() if config_file is None else load_config(config_file)
     started = time.perf_counter()
     state: dict[str, Any] = {"n": 0}
@@ -78,8 +78,10 @@ def merge_command(maps: tuple[Path, ...], out_dir: Path, method: str | None, sch
             state["n"] += 1
             progress.advance(state["bar"])
             verdict = "accepted" if result["accepted"] else "rejected"
+            confidence = result.get("confidence")
+            sure = "" if confidence is None else f", confidence {confidence:.2f}"
             progress.console.print(f"[{state['n']}/{state['total']}] {result['query']}->{result['reference']}: "
-                                   f"{verdict} ({result['consistent_loops']} loops, {result['seconds']:.1f} s)")
+                                   f"{verdict} ({result['consistent_loops']} loops{sure}, {result['seconds']:.1f} s)")
 
         summary = merge(list(maps), out_dir, method=method, config=config, scheduler=scheduler, workers=workers,
                         resume=resume, seed=seed, plots=not no_plots, all_pairs=all_pairs, on_start=on_start,

@@ -1,4 +1,4 @@
-"""Running one pair job: retrieval, the method, the acceptance test, one atomic JSON file.
+"""Running one pair job: the matcher (retrieval, the method, its verdict), one atomic JSON file.
 
 :func:`run_pair_job` is the function an executor runs (a process pool, a Dask worker): it takes
 a :class:`~deformap.multisession.plan.PairJob`, reads the two map files itself, and writes
@@ -23,13 +23,8 @@ from deformap.atomic import write_json
 from deformap.config import Config
 from deformap.maps import Map
 from deformap.multisession.plan import PairJob
-from deformap.multisession.verify import verify
 
 RESULT_FORMAT = "deformap-merge-pair"
-
-
-EXACT_FRONT_END = "exact"
-"""The retrieval front-end of the dense C (exhaustive L2 k-NN)."""
 
 
 REVISIT_BLOCK_ROWS = 256
@@ -95,81 +90,98 @@ def _ground_truth_check(query: Map, reference: Map, loops: np.ndarray, radius_m:
     return {"true_loops": true, "loops": int(len(loops)), "overlap_m": round(overlap * step, 1)}
 
 
-def best_hypothesis(ranked: Any, dense_pairs: np.ndarray, config: Config) -> tuple[Any, int | None]:
-    """The hypothesis the acceptance test judges, and its rank (0-based) in the method's list.
+def spread_evenly(loops: np.ndarray, cap: int) -> np.ndarray:
+    """At most ``cap`` loops, evenly spaced in the order of their query index."""
+    if loops.shape[0] <= cap:
+        return loops
+    ordered = loops[np.lexsort((loops[:, 1], loops[:, 0]))]
+    return ordered[np.unique(np.linspace(0, ordered.shape[0] - 1, cap).round().astype(np.int64))]
 
-    Among the method's first ``merge_hypotheses`` hypotheses with a merged map, the one with
-    the most pairs of the dense C within D (ties: the method's order). A method that ranks by
-    descriptor distance (naive) puts a look-alike place first as often as not; the score on C
-    is what tells a shared street from it (docs/merge.md).
-    """
-    best, best_rank, best_score = None, None, -1
-    for rank, h in enumerate(list(ranked)[: config.merge.hypotheses]):
-        if h.merged_query is None or h.merged_reference is None:
-            continue
-        score = scoring.consistency_score(h.merged_query, h.merged_reference, dense_pairs, config.match_radius_m)
-        if score > best_score:
-            best, best_rank, best_score = h, rank, score
-    return best, best_rank
+
+def verdict_loops(query: Map, reference: Map, outcome: Any, radius_m: float, config: Config) -> np.ndarray:
+    """(k, 2) the loops of the rank-1 hypothesis that the verdict counts as its support: pairs of C
+    within D (``radius_m``) facing the same way in its merged map (the verdict module's own
+    function, :mod:`deformap.methods.robust.verdict`); none without a hypothesis or a merged map."""
+    from deformap.hypotheses import pair_codes
+    from deformap.methods.robust.verdict import _support
+
+    ranked = list(outcome.ranked)
+    if not ranked:
+        return np.zeros((0, 2), dtype=np.int64)
+    pairs = np.asarray(outcome.retrieval.pairs, dtype=np.int64).reshape(-1, 2)
+    codes = np.unique(pair_codes(pairs, len(reference)))
+    support = _support(ranked[0], codes, query.poses, reference.poses, len(reference), radius_m,
+                       config.whole_session)
+    return np.asarray(support.loops, dtype=np.int64).reshape(-1, 2)
+
+
+def query_transform(query: Map, merged_query: np.ndarray | None, loops: np.ndarray) -> np.ndarray:
+    """The query's own frame in the reference frame ``(x m, y m, θ rad)``: the rigid SE(2) fit of
+    the query's dead-reckoned poses onto its merged poses at the loops' query poses (where the
+    merged map is tied to the reference); the identity with fewer than two loops."""
+    from deformap.trajectory_error import align_se2
+
+    if merged_query is None or loops.shape[0] < 2:
+        return np.zeros(3)
+    q = np.unique(loops[:, 0])
+    if q.size < 2:
+        return np.zeros(3)
+    return np.asarray(align_se2(query.poses[q], np.asarray(merged_query, dtype=np.float64)[q]), dtype=np.float64)
 
 
 def compute_pair(job: PairJob) -> dict[str, Any]:
-    """The pair's result (JSON-ready); see :func:`run_pair_job`."""
-    from deformap.io.map import read_map
-    from deformap.matching import match, run_retrieval
+    """The pair's result (JSON-ready); see :func:`run_pair_job`.
 
-    started = time.perf_counter()
-    # The pair's method and acceptance test take the merge's loop model (merge.loop_sigma_xy_m).
+    The pair is the matcher's: :func:`deformap.matching.match` with the job's method and config,
+    and its verdict (:mod:`deformap.methods.robust.verdict`) decides. An accepted pair gives the
+    joint graph the rank-1 hypothesis's loops that the verdict counts as support (at most
+    ``merge.max_loops``, evenly spread over the query's travel) and the query's frame in the
+    reference frame from its merged poses. A self pair runs the same pipeline on the session's
+    revisits (:func:`revisit_retrieval`): two copies of the session, merged and judged as two maps.
+    """
+    from deformap.io.map import read_map
+    from deformap.matching import match
+
+    started, cpu_started = time.perf_counter(), time.process_time()
     config = Config.from_dict(job.config)
-    config = config.replace(loops=config.merge_loop_model())
     query = read_map(job.query.path)
     reference = query if job.is_self else read_map(job.reference.path)
-    t0 = time.perf_counter()
-    if job.is_self:
-        outcome = match(query, reference, job.method, config, retrieval=revisit_retrieval(query, config))
-        dense = outcome.retrieval
-    else:
-        # The acceptance test and the loops read the dense C of exhaustive retrieval: the hash
-        # table's C is sparse (a few hundred pairs for 2,600 images), too few loops for a joint map.
-        retrievals: dict[str, Any] = {}
-        outcome = match(query, reference, job.method, config, retrievals=retrievals)
-        dense = retrievals.get(EXACT_FRONT_END)
-        if dense is None:
-            dense = run_retrieval(EXACT_FRONT_END, query, reference, config)
-    retrieval, ranked, front_end = outcome.retrieval, outcome.ranked, outcome.front_end
-    method_s = outcome.method_seconds
-    retrieval_s = time.perf_counter() - t0 - method_s
-    best, best_rank = best_hypothesis(ranked, dense.pairs, config)
-    t0 = time.perf_counter()
-    verdict = verify(query, reference, None if best is None else best.merged_query,
-                     None if best is None else best.merged_reference, dense.pairs, config)
-    verify_s = time.perf_counter() - t0
-    loops = verdict.loops
+    given = revisit_retrieval(query, config) if job.is_self else None
+    outcome = match(query, reference, job.method, config, retrieval=given)
+    retrieval, ranked, front_end, verdict = outcome.retrieval, outcome.ranked, outcome.front_end, outcome.verdict
+    best = ranked[0] if len(ranked) else None
+    accepted = verdict is not None and verdict.matched
+    support = verdict_loops(query, reference, outcome, config.match_radius_m, config)
+    transform = query_transform(query, None if best is None else best.merged_query, support)
+    loops = spread_evenly(support, config.merge.max_loops) if accepted else np.zeros((0, 2), dtype=np.int64)
     if job.is_self and loops.shape[0]:
         # (i, j) and (j, i) are the same loop of one session: keep each once, i < j.
         loops = np.unique(np.sort(loops, axis=1), axis=0)
+    seconds = time.perf_counter() - started
+    evidence = {} if verdict is None else dict(verdict.evidence)
     return {
         "format": RESULT_FORMAT,
         "key": job.key,
         "query": job.query.name,
         "reference": job.reference.name,
         "method": job.method,
-        "accepted": verdict.accepted,
-        "reason": verdict.reason,
+        "accepted": accepted,
+        "reason": "no verdict" if verdict is None else verdict.reason,
+        "confidence": None if verdict is None else verdict.confidence,
+        "verdict_evidence": evidence,
         "score": None if best is None or best.score is None else int(best.score),
-        "best_rank": best_rank,
-        "candidate_loops": verdict.candidate_loops,
-        "consistent_loops": verdict.consistent_loops,
-        "overlap_m": [round(v, 1) for v in verdict.overlap_m],
-        "transform": [float(v) for v in verdict.transform],
+        "candidate_loops": 0 if best is None else int(np.asarray(best.constraints).reshape(-1, 2).shape[0]),
+        "consistent_loops": int(support.shape[0]),
+        "overlap_m": [round(float(v), 1) for v in evidence.get("extent_m", (0.0, 0.0))],
+        "transform": [float(v) for v in transform],
         "loops": loops.tolist(),
         "retrieval": {"front_end": front_end, "correspondences": int(np.asarray(retrieval.pairs).reshape(-1, 2).shape[0]),
-                      "seeds": int(np.asarray(retrieval.seeds).reshape(-1, 2).shape[0]),
-                      "dense_correspondences": int(np.asarray(dense.pairs).reshape(-1, 2).shape[0])},
+                      "seeds": int(np.asarray(retrieval.seeds).reshape(-1, 2).shape[0])},
         "hypotheses": len(ranked),
-        "seconds": round(time.perf_counter() - started, 3),
-        "seconds_parts": {"retrieval": round(retrieval_s, 3), "method": round(method_s, 3),
-                          "verify": round(verify_s, 3)},
+        "seconds": round(seconds, 3),
+        "cpu_seconds": round(time.process_time() - cpu_started, 3),
+        "seconds_parts": {"retrieval": round(outcome.retrieval_seconds, 3), "method": round(outcome.method_seconds, 3),
+                          "rest": round(max(seconds - outcome.retrieval_seconds - outcome.method_seconds, 0.0), 3)},
         "ground_truth": _ground_truth_check(query, reference, loops, config.match_radius_m, job.is_self,
                                             config.loop_travel_m),
     }

@@ -7,14 +7,16 @@
 2. With ``resume``, keep each pair file whose key (both maps' content, the method, the config)
    equals its job's; run the others through the executor (:mod:`deformap.scheduling`), each job
    writing its own file atomically as soon as it finishes, reported as it finishes.
-3. Solve the joint pose graph of all sessions with the accepted pairs' loops
+3. Solve the joint pose graph of all sessions with the accepted pairs' loops, under the
+   matcher's loop model (:func:`merge_config`)
    (:mod:`~deformap.multisession.joint`), drop the links the solved map disagrees with and solve
    again (:mod:`~deformap.multisession.never_worse`), write ``merged.npz``, ``trajectories/*.tum``,
    ``trajectories/*.kitti``, ``merged.g2o``, ``merge.json`` and the two figures.
 
 ``merge.json``: ``sessions`` (name, file, poses, component), ``pairs`` (``query``, ``reference``,
-``accepted``, ``score``, ``seconds``, ``reason``, ``candidate_loops``, ``consistent_loops``,
-``overlap_m``, ``joint_loops`` / ``joint_kept`` / ``joint_dropped`` (its loops in the final
+``accepted`` and ``confidence`` and ``reason`` (the matcher's verdict), ``score``, ``seconds``,
+``cpu_seconds``, ``candidate_loops``, ``consistent_loops`` (the verdict's support), ``overlap_m``
+(the verdict's extent), ``joint_loops`` / ``joint_kept`` / ``joint_dropped`` (its loops in the final
 joint graph and GNC's decisions), ``never_worse`` (why the check dropped it, or null), and where
 ground truth exists ``ground_truth``), ``accepted_pairs`` (list of [query, reference]),
 ``pairs_selected`` (the fleet index's pairs, scores, backend and parameters; null with
@@ -89,16 +91,23 @@ def load_sessions(paths: Sequence[str | Path]) -> tuple[list[Map], list[Session]
 
 
 def default_config() -> Config:
-    """The merge's defaults: the project's parameters with exact retrieval. The acceptance test
-    judges every pair on the exact C anyway, so the method's own retrieval being exact costs one
-    retrieval per pair instead of two. (The merge's loop sigma is ``merge.loop_sigma_xy_m``,
-    applied by :func:`merge` whatever the config.)"""
-    return Config().replace(retrieval="exact")
+    """The merge's defaults: the matcher's (``Config()``, what ``deformap match`` runs with)."""
+    return Config()
 
 
 def default_method() -> str:
-    """The merge's default matching method (docs/merge.md has the measurement behind it)."""
-    return "naive"
+    """The merge's default matching method: the matcher's (:data:`deformap.matching.DEFAULT_METHOD`)."""
+    from deformap.matching import DEFAULT_METHOD
+
+    return DEFAULT_METHOD
+
+
+def merge_config(config: Config) -> Config:
+    """The config the joint graph, its never-worse check, its g2o file and its ceiling are solved
+    with: ``config`` with the matcher's loop model (:meth:`deformap.config.Config.robust_loop_model`,
+    ``robust.loop_sigma_xy_m``), so the pairs' loops are tested and solved in the joint graph
+    under the noise they were found with."""
+    return config.replace(loops=config.robust_loop_model())
 
 
 def _check_method(name: str) -> None:
@@ -215,8 +224,9 @@ def _pair_records(results: list[dict[str, Any]], names: list[str], solved: Never
     for r in results:
         q, ref = r["query"], r["reference"]
         mine = (joint.loops[:, 0] == index[q]) & (joint.loops[:, 2] == index[ref]) if len(joint.loops) else np.zeros(0, bool)
-        record = {k: r.get(k) for k in ("query", "reference", "accepted", "score", "seconds", "reason",
-                                         "candidate_loops", "consistent_loops", "overlap_m", "ground_truth")}
+        record = {k: r.get(k) for k in ("query", "reference", "accepted", "confidence", "score", "seconds",
+                                         "cpu_seconds", "reason", "candidate_loops", "consistent_loops",
+                                         "overlap_m", "ground_truth")}
         record |= {"joint_loops": int(mine.sum()), "joint_kept": int(joint.inlier[mine].sum()) if mine.size else 0,
                    "joint_dropped": int((~joint.inlier[mine]).sum()) if mine.size else 0,
                    "never_worse": dropped[(q, ref)]["reason"] if (q, ref) in dropped else None}
@@ -301,20 +311,18 @@ def merge(map_paths: Sequence[str | Path], out_dir: str | Path, method: str | No
     summary.computed = [job.label for job in todo]
     results = [kept.get(job.label) or computed[job.label] for job in jobs]
 
-    # Everything the merge solves and tests (the pairs' methods and acceptance test, in the pair
-    # job; the joint graph, its never-worse check, its g2o file and its ceiling, here) takes the
-    # merge's loop model, the one named field merge.loop_sigma_xy_m; the pair keys and merge.json
+    # The joint graph takes the matcher's loop model (merge_config); the pair keys and merge.json
     # record the config as given.
-    merge_config = config.replace(loops=config.merge_loop_model())
-    solved = solve_never_worse(maps, _links(results), merge_config, never_worse, on_note=on_note)
+    joint_config = merge_config(config)
+    solved = solve_never_worse(maps, _links(results), joint_config, never_worse, on_note=on_note)
     joint = solved.joint
     rounds = solved.rounds
     if on_note is not None:
         on_note("writing the merged map")
     write_merged_npz(out / "merged.npz", maps, joint.poses)
     write_trajectories(out / "trajectories", maps, joint.poses)
-    write_merged_g2o(out / "merged.g2o", maps, joint.poses, joint.offsets, joint.loops[joint.inlier], merge_config)
-    ate, ceiling_s = like_for_like_ate(maps, joint, merge_config, on_note=on_note)
+    write_merged_g2o(out / "merged.g2o", maps, joint.poses, joint.offsets, joint.loops[joint.inlier], joint_config)
+    ate, ceiling_s = like_for_like_ate(maps, joint, joint_config, on_note=on_note)
     component_of = {n: k for k, comp in enumerate(joint.components) for n in comp}
     payload: dict[str, Any] = {
         "sessions": [{"name": s.name, "file": s.path, "poses": s.poses, "component": component_of[s.name]}

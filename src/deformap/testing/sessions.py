@@ -1,8 +1,8 @@
 """A small synthetic campus with a few short sessions, for merge tests (a second to build).
 
 The built-in world's machinery (roads, routes, odometry, appearance) on a 500 m campus with a
-3 x 3 grid, sessions of a few hundred poses and short descriptors; exact retrieval, since a
-64-d descriptor is shorter than the paper's 128 PCA dimensions.
+3 x 3 grid, sessions of a few hundred poses and short descriptors (64-d: shorter than the paper's
+128 PCA dimensions, so front-ends with a PCA, as the paper's, do not apply).
 """
 
 from __future__ import annotations
@@ -39,8 +39,8 @@ def write_small_world(folder: str | Path, sessions: int = 3, seed: int = 0, pose
 
 
 def merge_test_config() -> Config:
-    """The merge's defaults (exact retrieval: 64-d descriptors are shorter than the paper's 128
-    PCA dimensions)."""
+    """The merge's defaults (the matcher's: robust on the sequence front-end, which needs no PCA,
+    so the 64-d descriptors serve as they are)."""
     from deformap.multisession.run import default_config
 
     return default_config()
