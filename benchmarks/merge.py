@@ -117,23 +117,50 @@ def index_vs_truth(maps: list[Path]) -> dict:
             "pairs_sharing_nothing": len(nothing), "of_them_selected_nothing": sum(frozenset(p) in chosen for p in nothing)}
 
 
+SHARED_FOR_ACCEPTANCE_M = 200.0
+"""A pair of sessions counts for the acceptance rate when it shares at least this much street in
+both directions in ground truth (SPEC section 11's sense)."""
+
+
 def judge(payload: dict, streets: dict[str, tuple]) -> dict:
-    """The acceptance test against the world's ground truth."""
+    """The acceptance against the world's ground truth: pairs sharing no street in the routes (and
+    how many were accepted), pairs sharing at least 200 m of street both ways (and how many were
+    accepted), and wrong accepted pairs (sharing no street, or most of their loops false)."""
     from deformap.synthetic.routes import shared_streets
 
     cross = [p for p in payload["pairs"] if p["query"] != p["reference"]]
     apart = [p for p in cross if not any(shared_streets(streets[p["query"]], streets[p["reference"]]))]
+    sharing = [p for p in cross if p["ground_truth"] and "shared_m" in p["ground_truth"]
+               and min(p["ground_truth"]["shared_m"]) >= SHARED_FOR_ACCEPTANCE_M]
     false_accepts = [p for p in payload["pairs"] if p["accepted"] and p["ground_truth"]
                      and p["ground_truth"]["true_loops"] < 0.5 * max(p["ground_truth"]["loops"], 1)]
+    wrong = {(p["query"], p["reference"]) for p in false_accepts} | {(p["query"], p["reference"]) for p in apart
+                                                                      if p["accepted"]}
     return {
         "cross_pairs": len(cross),
         "cross_accepted": sum(p["accepted"] for p in cross),
         "pairs_sharing_no_street": len(apart),
         "of_them_accepted": sum(p["accepted"] for p in apart),
         "of_them_in_joint_graph": sum(bool(p.get("joint_loops")) for p in apart),
+        "pairs_sharing_200m": len(sharing),
+        "of_them_accepted_200m": sum(p["accepted"] for p in sharing),
+        "missed_200m": [[p["query"], p["reference"]] for p in sharing if not p["accepted"]],
         "accepted_with_mostly_false_loops": [[p["query"], p["reference"]] for p in false_accepts],
+        "wrong_accepted": sorted([list(w) for w in wrong]),
         "self_accepted": sum(p["accepted"] for p in payload["pairs"] if p["query"] == p["reference"]),
     }
+
+
+def pair_cpu_seconds(payload: dict, out: Path) -> float | None:
+    """CPU seconds of the pair jobs, summed from the pair files (None where a file lacks them)."""
+    total = 0.0
+    for p in payload["pairs"]:
+        path = out / "pairs" / f"{p['query']}__{p['reference']}.json"
+        cpu = json.loads(path.read_text()).get("cpu_seconds") if path.is_file() else None
+        if cpu is None:
+            return None
+        total += float(cpu)
+    return total
 
 
 def compare_methods(args: argparse.Namespace) -> int:
@@ -238,6 +265,7 @@ def main(argv: list[str] | None = None) -> int:
                 "joint_s": payload["joint"]["seconds"], "ceiling_s": payload["ceiling_seconds"],
                 "accepted_pairs": len(payload["accepted_pairs"]),
                 "never_worse_dropped": [[d["query"], d["reference"]] for d in payload["joint"]["never_worse"]["dropped_links"]],
+                "pairs_cpu_s": pair_cpu_seconds(payload, out),
                 "components": payload["joint"]["components"], **judge(payload, streets), "ate_m": ate,
                 "linked": linked, "ate_mean_linked": mean,
                 "worse_than_dead_reckoning_by_1m": [s for s, v in ate.items() if v["after"] > v["dead_reckoning"] + 1.0],
@@ -246,20 +274,25 @@ def main(argv: list[str] | None = None) -> int:
             print(f"N={n} workers={w}: {run['wall_s']:.0f} s wall, {run['cpu_s']:.0f} s CPU, peak {run['peak_rss_mb']:.0f} MB, "
                   f"{row['pairs']} of {row['pair_jobs_all']} pair jobs, accepted {row['accepted_pairs']}, "
                   f"no-street pairs accepted {row['of_them_accepted']}/{row['pairs_sharing_no_street']}, "
-                  f"never-worse dropped {row['never_worse_dropped']}", flush=True)
+                  f"pairs sharing >= 200 m both ways accepted {row['of_them_accepted_200m']}/{row['pairs_sharing_200m']}, "
+                  f"wrong accepted {row['wrong_accepted']}, never-worse dropped {row['never_worse_dropped']}", flush=True)
     if args.index_only:
         if args.json:
             write_json(args.json, {"seed": args.seed, "index": rows})
         return 0
     print()
-    print("| sessions | workers | wall (s) | CPU (s) | peak RSS (MB) | pair jobs (of all) | joint (s) | ceiling (s) | accepted | "
-          "no-street pairs accepted | links dropped (never worse) | mean over linked: dead reckoning / after / after, component / ceiling (m) |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| sessions | workers | wall (s) | CPU (s) | pair jobs CPU (s) | peak RSS (MB) | pair jobs (of all) | joint (s) | "
+          "ceiling (s) | accepted | sharing >= 200 m both ways: accepted | no-street pairs accepted | wrong accepted | "
+          "links dropped (never worse) | mean over linked: dead reckoning / after / after, component / ceiling (m) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         m = r["ate_mean_linked"]
-        print(f"| {r['sessions']} | {r['workers']} | {r['wall_s']:.0f} | {r['cpu_s']:.0f} | {r['peak_rss_mb']:.0f} | "
+        pair_cpu = "-" if r["pairs_cpu_s"] is None else f"{r['pairs_cpu_s']:.0f}"
+        print(f"| {r['sessions']} | {r['workers']} | {r['wall_s']:.0f} | {r['cpu_s']:.0f} | {pair_cpu} | {r['peak_rss_mb']:.0f} | "
               f"{r['pairs']} ({r['pair_jobs_all']}) | {r['joint_s']:.0f} | {r['ceiling_s']:.0f} | {r['accepted_pairs']} | "
-              f"{r['of_them_accepted']} of {r['pairs_sharing_no_street']} | {len(r['never_worse_dropped'])} | "
+              f"{r['of_them_accepted_200m']} of {r['pairs_sharing_200m']} | "
+              f"{r['of_them_accepted']} of {r['pairs_sharing_no_street']} | {len(r['wrong_accepted'])} | "
+              f"{len(r['never_worse_dropped'])} | "
               f"{m['dead_reckoning']:.1f} / {m['after']:.1f} / {m['after_component']:.1f} / {m['ceiling']:.1f} |")
     print()
     print("ATE per session (m): dead reckoning / after (alone) / after (component) / ceiling (alone)")
