@@ -8,12 +8,12 @@ writes loops reads this one model (docs/design.md, "The loop model"):
 - the merged pose graph's loop factors (:mod:`deformap.posegraph`, the chain solver, gtsam);
 - PCM's cycle test and the robust method's support (:mod:`deformap.consistency`);
 - the robust method's residual gate (:mod:`deformap.methods.robust.loops`);
-- the merge's acceptance test and joint graph (:mod:`deformap.multisession`);
+- the merge's joint graph and its never-worse check (:mod:`deformap.multisession`);
 - the g2o files of ``deformap export`` and ``deformap merge``.
 
 The residual of a loop is ``Log(x_q⁻¹ x_r)`` (the SE(2) logmap, as gtsam's ``BetweenFactorPose2``
 whitens it), its squared whitened norm is compared with the chi-square bound of 3 degrees of
-freedom, and the heading gate asks the two poses to face the same way. Nothing here reads files.
+freedom. Nothing here reads files.
 """
 
 from __future__ import annotations
@@ -85,20 +85,3 @@ class LoopModel:
             return np.zeros(0)
         w = self.residuals(merged_query, merged_reference, loops) / self.sigmas()
         return np.einsum("ij,ij->i", w, w)
-
-    def heading_gap(self, merged_query: NDArray[np.float64], merged_reference: NDArray[np.float64],
-                    loops: NDArray[np.int64]) -> NDArray[np.float64]:
-        """(k,) absolute heading difference (radians, in [0, π]) of each loop's two poses."""
-        loops = np.asarray(loops, dtype=np.int64).reshape(-1, 2)
-        return np.abs(se2.wrap_angle(se2.between(merged_query[loops[:, 0]], merged_reference[loops[:, 1]])[:, 2]))
-
-    def consistent(self, merged_query: NDArray[np.float64], merged_reference: NDArray[np.float64],
-                   loops: NDArray[np.int64], probability: float,
-                   max_heading_rad: float | None = None) -> NDArray[np.bool_]:
-        """(k,) which loops the poses satisfy: the squared whitened residual below the chi-square
-        bound at ``probability`` and, with ``max_heading_rad``, a heading gap below it."""
-        loops = np.asarray(loops, dtype=np.int64).reshape(-1, 2)
-        ok = self.whitened_sq(merged_query, merged_reference, loops) < chi2_bound(probability)
-        if max_heading_rad is not None:
-            ok &= self.heading_gap(merged_query, merged_reference, loops) < max_heading_rad
-        return ok

@@ -36,9 +36,10 @@ class WholeSessionParams:
     rigid alignment. Over 50 m the dead-reckoned poses' drift stays well within D."""
     max_loop_heading_rad: float = 0.15
     """A loop (an identity constraint: "the same pose") whose two poses face directions differing by
-    more than this in the solved map is dropped by the gate, as in the merge's test
-    (``merge_max_heading_rad``, docs/merge.md): the loop heading sigma (0.5 rad) lets the
-    chi-square gate pass poses at a crossing facing 90 degrees apart."""
+    more than this in the solved map is dropped by the gate (chosen for the merge's former
+    acceptance test on the seed-1 4-session world, docs/merge.md, "The heading gate"): the loop
+    heading sigma (0.5 rad) lets the chi-square gate pass poses at a crossing facing 90 degrees
+    apart."""
     min_overlap_m: float = 100.0
     """A "match" needs the best hypothesis's loops from C to cover an unbroken stretch of at least
     this many metres of travel in both sessions: the street length that makes two sessions share
