@@ -10,8 +10,8 @@ worker it started (``getrusage`` of the waited-for children). Reported per run: 
 CPU seconds, pair jobs (of the N squared that ``--all-pairs`` runs), pairs per second over the
 pair phase, the joint solve's and the ceiling's seconds, accepted pairs, the acceptance test
 against the ground truth (pairs of sessions that share no street in the world's routes, and how
-many of them were accepted; accepted pairs whose loops are mostly false), the links the
-never-worse check dropped, and every session's like-for-like ATE from ``merge.json``
+many of them were accepted; accepted pairs whose loops are mostly false), the links and
+stretches the never-worse checks dropped (and the stretches tested), and every session's like-for-like ATE from ``merge.json``
 (:mod:`deformap.multisession.ate`: dead reckoning, after and ceiling aligned alone, after aligned
 per component) with their means over the linked sessions. It prints a table and writes JSON.
 
@@ -265,6 +265,9 @@ def main(argv: list[str] | None = None) -> int:
                 "joint_s": payload["joint"]["seconds"], "ceiling_s": payload["ceiling_seconds"],
                 "accepted_pairs": len(payload["accepted_pairs"]),
                 "never_worse_dropped": [[d["query"], d["reference"]] for d in payload["joint"]["never_worse"]["dropped_links"]],
+                "stretches_tested": len(payload["joint"]["never_worse"].get("stretches", [])),
+                "stretches_dropped": [[c["query"], c["reference"], c["loops"]] for c in payload["joint"]["never_worse"].get("stretches", [])
+                                      if not c["kept"]],
                 "pairs_cpu_s": pair_cpu_seconds(payload, out),
                 "components": payload["joint"]["components"], **judge(payload, streets), "ate_m": ate,
                 "linked": linked, "ate_mean_linked": mean,
@@ -275,7 +278,8 @@ def main(argv: list[str] | None = None) -> int:
                   f"{row['pairs']} of {row['pair_jobs_all']} pair jobs, accepted {row['accepted_pairs']}, "
                   f"no-street pairs accepted {row['of_them_accepted']}/{row['pairs_sharing_no_street']}, "
                   f"pairs sharing >= 200 m both ways accepted {row['of_them_accepted_200m']}/{row['pairs_sharing_200m']}, "
-                  f"wrong accepted {row['wrong_accepted']}, never-worse dropped {row['never_worse_dropped']}", flush=True)
+                  f"wrong accepted {row['wrong_accepted']}, never-worse dropped links {row['never_worse_dropped']}, "
+                  f"stretches {row['stretches_dropped']} of {row['stretches_tested']} tested ([query, reference, loops])", flush=True)
     if args.index_only:
         if args.json:
             write_json(args.json, {"seed": args.seed, "index": rows})
@@ -283,8 +287,8 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print("| sessions | workers | wall (s) | CPU (s) | pair jobs CPU (s) | peak RSS (MB) | pair jobs (of all) | joint (s) | "
           "ceiling (s) | accepted | sharing >= 200 m both ways: accepted | no-street pairs accepted | wrong accepted | "
-          "links dropped (never worse) | mean over linked: dead reckoning / after / after, component / ceiling (m) |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "links dropped (never worse) | stretches dropped (of tested) | mean over linked: dead reckoning / after / after, component / ceiling (m) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         m = r["ate_mean_linked"]
         pair_cpu = "-" if r["pairs_cpu_s"] is None else f"{r['pairs_cpu_s']:.0f}"
@@ -292,7 +296,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['pairs']} ({r['pair_jobs_all']}) | {r['joint_s']:.0f} | {r['ceiling_s']:.0f} | {r['accepted_pairs']} | "
               f"{r['of_them_accepted_200m']} of {r['pairs_sharing_200m']} | "
               f"{r['of_them_accepted']} of {r['pairs_sharing_no_street']} | {len(r['wrong_accepted'])} | "
-              f"{len(r['never_worse_dropped'])} | "
+              f"{len(r['never_worse_dropped'])} | {len(r['stretches_dropped'])} ({r['stretches_tested']}) | "
               f"{m['dead_reckoning']:.1f} / {m['after']:.1f} / {m['after_component']:.1f} / {m['ceiling']:.1f} |")
     print()
     print("ATE per session (m): dead reckoning / after (alone) / after (component) / ceiling (alone)")

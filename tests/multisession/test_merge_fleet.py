@@ -90,26 +90,52 @@ def test_each_session_keeps_at_most_its_partners_above_the_floor():
     assert choose_pairs(votes, FleetIndexParams(min_score=100, extra_partners=0)) == [(0, 1)]
 
 
-def test_never_worse_drops_a_link_the_others_contradict(world_files, maps, tmp_path):
+def _good_and_contradicted_links(world_files, maps, tmp_path):
+    """t1 -> t2 as the pair job finds it, and t2 -> t1 with a third of its loops tied 150 m off."""
     pair = [m for m in maps[1:]]
     good = compute_pair(PairJob(_session(world_files[1]), _session(world_files[2]), default_method(), CONFIG.to_dict(),
                                 str(tmp_path / "p.json")))
     loops = np.asarray(good["loops"], dtype=np.int64)
     link = Link("t1", "t2", loops, np.asarray(good["transform"]))
-    # t2 -> t1 with a third of its loops tied 150 m off: GNC drops those, the rest agree.
     half = loops[: len(loops) // 2][:, ::-1].copy()
     bad = half.copy()
     bad[: len(bad) // 3, 1] = np.minimum(bad[: len(bad) // 3, 1] + 150, len(pair[0]) - 1)
     wrong = Link("t2", "t1", bad, se2.inverse(np.asarray(good["transform"])))
-    solved = solve_never_worse(pair, [link, wrong], CONFIG, NeverWorseParams(max_rejected=0.15))
+    return pair, link, wrong, len(bad) // 3
+
+
+def test_never_worse_drops_a_stretch_the_core_map_contradicts(world_files, maps, tmp_path):
+    pair, link, wrong, shifted = _good_and_contradicted_links(world_files, maps, tmp_path)
+    solved = solve_never_worse(pair, [link, wrong], CONFIG)
+    # The shifted loops are a stretch of their own; tested as one measurement against the map of
+    # each link's main stretch, it fails the chi-square bound and goes; the link stays.
+    dropped = [c for c in solved.stretches if not c.kept]
+    assert solved.triggered and not solved.dropped
+    assert [(c.query, c.reference, c.loops) for c in dropped] == [("t2", "t1", shifted)]
+    assert dropped[0].chi2 > 11.34 and dropped[0].gap_m > 100.0
+    assert all(c.chi2 <= 11.34 for c in solved.stretches if c.kept)
+    kept = {(x.query, x.reference): x.loops for x in solved.links}
+    assert np.array_equal(kept[("t2", "t1")], wrong.loops[shifted:])
+    assert solved.rounds[0]["core"] is True
+    clean = solve_joint(pair, [link, Link("t2", "t1", wrong.loops[shifted:], wrong.transform)], CONFIG)
+    for m in pair:
+        assert np.abs(solved.joint.poses[m.name][:, :2] - clean.poses[m.name][:, :2]).max() < 0.05
+
+
+def test_never_worse_drops_a_link_the_others_contradict(world_files, maps, tmp_path):
+    pair, link, wrong, _ = _good_and_contradicted_links(world_files, maps, tmp_path)
+    # Without the stretch test, GNC drops the shifted loops and the link check drops the link.
+    solved = solve_never_worse(pair, [link, wrong], CONFIG, NeverWorseParams(max_rejected=0.15, stretches=False))
     assert solved.triggered and [(d["query"], d["reference"]) for d in solved.dropped] == [("t2", "t1")]
     assert solved.dropped[0]["reason"].startswith("consistency")
     assert [(x.query, x.reference) for x in solved.links] == [("t1", "t2")]
     clean = solve_joint(pair, [link], CONFIG)
     for m in pair:
         assert np.abs(solved.joint.poses[m.name][:, :2] - clean.poses[m.name][:, :2]).max() < 1e-6
-    off = solve_never_worse(pair, [link, wrong], CONFIG, NeverWorseParams(max_rejected=1.0))
+    off = solve_never_worse(pair, [link, wrong], CONFIG, NeverWorseParams(max_rejected=1.0, stretches=False))
     assert not off.triggered and len(off.links) == 2
+    with pytest.raises(InputError, match="stretches"):
+        NeverWorseParams(stretches=1)
 
 
 def test_like_for_like_ate_of_an_unmerged_map_is_its_dead_reckoning(maps):

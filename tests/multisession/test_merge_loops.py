@@ -43,8 +43,10 @@ def test_merge_records_the_joint_solve_and_each_pairs_loops(tmp_path):
 
     files = write_small_world(tmp_path / "world", sessions=3, seed=0)[1:]   # t1 and t2 share a street
     payload = merge(files, tmp_path / "m", config=merge_test_config(), workers=1, plots=False).payload
-    rounds = payload["joint"]["rounds"]
+    rounds = [r for r in payload["joint"]["rounds"] if not r.get("core")]   # the core solve, when any, comes first
     assert len(rounds) == 1 and rounds[0]["loops"] == payload["joint"]["loops"] > 0
+    tested = payload["joint"]["never_worse"]["stretches"]
+    assert payload["joint"]["never_worse"]["stretches_dropped"] == sum(not c["kept"] for c in tested)
     by_pair = {(p["query"], p["reference"]): p for p in payload["pairs"]}
     for q, r in payload["accepted_pairs"]:
         assert by_pair[(q, r)]["joint_loops"] > 0          # an accepted pair keeps its loops

@@ -1,37 +1,58 @@
-"""Never worse: links the joint map disagrees with are dropped and the map solved again.
+"""Never worse: loops and links the rest of the joint map contradicts are dropped, the map solved again.
 
-A pair's test sees two sessions; the joint solve sees all of them. A link whose loops the rest
-of the map contradicts bends the sessions it ties: GNC (:mod:`~deformap.multisession.joint`)
-drops the loops that disagree most, but the rest of that link's loops stay and pull. On the
-seed-0 8-session world the two links between 01 and 03 had 23-24% of their loops dropped by GNC
-(the other links 0-13%), and 03 ended 6 m worse than its dead reckoning (aligned alone); dropping
-them did not help 03 (what bends it is links the rest of the map agrees with, docs/merge.md), so
-the check, measured, guards against a contradicted link, not against every bend.
+A pair's verdict sees two sessions; the joint solve sees all of them. Two checks, both on the
+merge's own evidence, never ground truth:
 
-The evidence is the merge's own, never ground truth. After each joint solve, for each link:
+1. **Stretches** (:func:`split_stretches`, :func:`check_stretches`). A link's loops come in
+   stretches: loops within ``whole_session.max_gap_m`` (20 m) of each other in the travel of both
+   sessions, one street driven by both. The stretch the verdict rests on is the link's longest
+   (in the query's travel); any other stretch is a separate claim that two places are one, and
+   a look-alike place makes such a claim over a few metres with dozens of loops. GNC judges loops
+   one by one, so a dense look-alike stretch at the free tail of a session can outvote the
+   odometry: on the seed-1 4-session world 41 loops tying 11's last 12 m to a street of 03 585 m
+   away were all kept, and 01, 03 and 11 ended 2.7x, 5.9x and 1.9x worse than their dead
+   reckoning (aligned alone). So the joint graph is first solved with each link's main stretch
+   only (the **core**), and every other stretch is tested as **one** measurement against it: the
+   relative pose of its middle loop's two poses in the core map, ``e = Log(x_q⁻¹ x_r)``, against
+   its covariance there (the core graph's linearised information, inverted for those two poses:
+   the odometry's drift between them and the nearest ties) plus the loop noise; kept when
+   ``eᵀ Σ⁻¹ e <= chi2.ppf(merge_probability, 3)`` (11.34). On that world the two look-alike
+   stretches scored 171 and 33, the 31 true ones at most 8.6.
+2. **Links** (:func:`check_links`), after each solve: the share of a link's loops GNC dropped
+   (their residual under the loop noise fails the same bound in the map the other links agree
+   on) and the loops it kept. A link with more than ``max_rejected`` (half) of its loops dropped
+   or fewer than ``merge_min_loops`` kept is dropped whole and the joint graph is solved again
+   without it (from the rigid placement, so the dropped link's pull is gone from the start). A
+   session whose every link to the others is dropped is left in its own component. At most
+   ``rounds`` re-solves.
 
-- **consistency**: the share of its loops GNC dropped (their residual under the loop noise fails
-  ``chi2.ppf(merge_probability, 3)`` in the map the other links agree on);
-- **support**: the loops GNC kept.
-
-A link is dropped when more than ``max_rejected`` (half) of its loops were dropped or fewer than
-``merge_min_loops`` kept, and the joint graph is solved again without it (from the rigid
-placement, so the dropped link's pull is gone from the start). A session whose every link to the
-others is dropped is left in its own component. At most ``rounds`` re-solves.
+Neither check sees a bend that loops which are all true cause (docs/merge.md, "Never worse").
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+import dataclasses
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from deformap.config import Config
 from deformap.errors import InputError
+from deformap.geometry import se2
+from deformap.loopmodel import chi2_bound
 from deformap.maps import Map
 from deformap.multisession.joint import JointSolution, Link, solve_joint
+
+GAUGE_SIGMA = 1.0
+"""Sigma (metres, radians) of the gauge prior on each component's first pose in the core graph
+whose information :func:`check_stretches` inverts: a relative pose's covariance does not depend
+on it (a rigid motion of a whole component leaves every relative pose unchanged), and a unit
+prior keeps the system well conditioned (the joint graph's own 1e-4 m prior does not)."""
+STRETCH_BLOCK = 32
+"""Stretches whose covariance one sparse solve computes (bounds its dense right-hand side)."""
 
 
 @dataclass(frozen=True)
@@ -46,16 +67,22 @@ class NeverWorseParams:
             on any session beyond 0.4 m (docs/merge.md, "Never worse"). At 0.5 it drops a link
             only when the rest of the map contradicts most of it.
         rounds: most re-solves.
+        stretches: whether each link's stretches besides its main one are tested against the
+            core map first (module docstring); False: every loop of every link goes to the joint
+            solve as before.
     """
 
     max_rejected: float = 0.5
     rounds: int = 2
+    stretches: bool = True
 
     def __post_init__(self) -> None:
         if not (isinstance(self.max_rejected, (int, float)) and 0.0 <= self.max_rejected <= 1.0):
             raise InputError(f"never worse: max_rejected must be in [0, 1], got {self.max_rejected!r}")
         if not (isinstance(self.rounds, int) and self.rounds >= 0):
             raise InputError(f"never worse: rounds must be an integer >= 0, got {self.rounds!r}")
+        if not isinstance(self.stretches, bool):
+            raise InputError(f"never worse: stretches must be true or false, got {self.stretches!r}")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -113,16 +140,161 @@ def check_links(joint: JointSolution, links: list[Link], names: list[str], confi
     return out
 
 
+def split_stretches(link: Link, query_travel: NDArray[np.float64], reference_travel: NDArray[np.float64],
+                    gap_m: float) -> NDArray[np.int64]:
+    """(k,) the stretch of each of ``link``'s k loops (module docstring): loops chained by
+    neighbours within ``gap_m`` metres in the travel of both sessions (``*_travel``: each
+    session's travel distance per pose, metres) share one. Label 0 is the main stretch, the one
+    spanning most of the query's travel; the others are numbered by their first query pose.
+
+    >>> link = Link("a", "b", np.array([[0, 0], [10, 10], [20, 20], [300, 40], [305, 45]]), np.zeros(3))
+    >>> split_stretches(link, np.arange(400.0), np.arange(400.0), 20.0).tolist()
+    [0, 0, 0, 1, 1]
+    """
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    tq = query_travel[link.loops[:, 0]]
+    tr = reference_travel[link.loops[:, 1]]
+    near = (np.abs(tq[:, None] - tq[None, :]) <= gap_m) & (np.abs(tr[:, None] - tr[None, :]) <= gap_m)
+    count, labels = connected_components(csr_matrix(near), directed=False)
+    low = np.full(count, np.inf)
+    high = np.full(count, -np.inf)
+    np.minimum.at(low, labels, tq)
+    np.maximum.at(high, labels, tq)
+    main = int(np.argmax(high - low))
+    others = [k for k in np.argsort(low, kind="stable").tolist() if k != main]
+    relabel = np.empty(count, dtype=np.int64)
+    relabel[main] = 0
+    relabel[others] = np.arange(1, count)
+    return relabel[labels]
+
+
 @dataclass(frozen=True)
-class NeverWorseResult:
-    """The final joint solution and what the check did.
+class StretchCheck:
+    """One stretch's test against the core map (module docstring).
 
     Attributes:
-        joint: the last solution (its ``seconds`` summed over every solve).
-        links: the links in it.
+        query, reference: the link's sessions.
+        loops: the stretch's loops.
+        query_travel_m, reference_travel_m: the travel (m) it covers in each session.
+        gap_m: how far apart the core map puts its middle loop's two poses (m).
+        sigma_m: the position standard deviation of that relative pose in the core map, loop
+            noise included (m; the square root of the trace of its position block).
+        chi2: ``eᵀ Σ⁻¹ e`` of that relative pose; kept: whether it is within the bound.
+    """
+
+    query: str
+    reference: str
+    loops: int
+    query_travel_m: tuple[float, float]
+    reference_travel_m: tuple[float, float]
+    gap_m: float
+    sigma_m: float
+    chi2: float
+    kept: bool
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["query_travel_m"] = [round(v, 1) for v in self.query_travel_m]
+        d["reference_travel_m"] = [round(v, 1) for v in self.reference_travel_m]
+        for key in ("gap_m", "sigma_m", "chi2"):
+            d[key] = round(d[key], 3) if np.isfinite(d[key]) else None
+        return d
+
+
+def _core_information(maps: list[Map], core: JointSolution, config: Config) -> Any:
+    """The sparse LU factors of the core graph's information matrix at the core solution: the
+    odometry, a :data:`GAUGE_SIGMA` prior on each component's first pose and the loops GNC kept
+    (the joint graph's factors, :mod:`~deformap.multisession.joint`), linearised by gtsam, three
+    columns per pose in key order."""
+    import gtsam
+    import scipy.sparse as sparse
+    from scipy.sparse.linalg import splu
+
+    from deformap.posegraph import _odometry_noise_models, loop_graph, loop_noise
+
+    names = [m.name for m in maps]
+    graph = gtsam.NonlinearFactorGraph()
+    gauge = gtsam.noiseModel.Isotropic.Sigma(3, GAUGE_SIGMA)
+    for component in core.components:
+        x, y, th = core.poses[component[0]][0]
+        graph.add(gtsam.PriorFactorPose2(core.offsets[component[0]], gtsam.Pose2(x, y, th), gauge))
+    values = gtsam.Values()
+    for m in maps:
+        off = core.offsets[m.name]
+        for i, ((dx, dy, dth), model) in enumerate(zip(m.odometry.tolist(), _odometry_noise_models(m.odometry_cov))):
+            graph.add(gtsam.BetweenFactorPose2(off + i, off + i + 1, gtsam.Pose2(dx, dy, dth), model))
+        for i, (x, y, th) in enumerate(core.poses[m.name].tolist()):
+            values.insert(off + i, gtsam.Pose2(x, y, th))
+    kept = core.loops[core.inlier]
+    first = np.array([core.offsets[n] for n in names], dtype=np.int64)
+    graph = loop_graph(graph, first[kept[:, 0]] + kept[:, 1], first[kept[:, 2]] + kept[:, 3], loop_noise(config.loops))
+    rows, cols, vals = graph.linearize(values).sparseJacobian_()   # 1-based; the last column is the right-hand side
+    rows, cols = rows.astype(np.int64) - 1, cols.astype(np.int64) - 1
+    size = 3 * int(sum(len(m) for m in maps))
+    a = cols < size
+    jacobian = sparse.csc_matrix((vals[a], (rows[a], cols[a])), shape=(int(rows.max()) + 1, size))
+    return splu((jacobian.T @ jacobian).tocsc(), permc_spec="COLAMD")
+
+
+def check_stretches(maps: list[Map], core: JointSolution, candidates: list[tuple[Link, NDArray[np.int64]]],
+                   config: Config) -> list[StretchCheck]:
+    """Each candidate stretch (a link and the stretch's loops) tested as one measurement against
+    the core map (module docstring)."""
+    if not candidates:
+        return []
+    names = [m.name for m in maps]
+    size = 3 * int(sum(len(m) for m in maps))
+    factors = _core_information(maps, core, config)
+    bound = chi2_bound(config.merge.probability)
+    loop_cov = config.loops.covariance()
+    component = {n: k for k, comp in enumerate(core.components) for n in comp}
+    travel = {m.name: se2.travel_distance(m.poses) for m in maps}
+    out: list[StretchCheck] = []
+    for start in range(0, len(candidates), STRETCH_BLOCK):
+        block = candidates[start:start + STRETCH_BLOCK]
+        keys = []
+        for link, loops in block:
+            middle = loops[np.argsort(travel[link.query][loops[:, 0]], kind="stable")[len(loops) // 2]]
+            keys.append((core.offsets[link.query] + int(middle[0]), core.offsets[link.reference] + int(middle[1])))
+        rhs = np.zeros((size, 6 * len(block)))
+        for b, (ka, kb) in enumerate(keys):
+            rhs[3 * ka:3 * ka + 3, 6 * b:6 * b + 3] = np.eye(3)
+            rhs[3 * kb:3 * kb + 3, 6 * b + 3:6 * b + 6] = np.eye(3)
+        solved = factors.solve(rhs)
+        for b, ((link, loops), (ka, kb)) in enumerate(zip(block, keys)):
+            rows = np.r_[3 * ka:3 * ka + 3, 3 * kb:3 * kb + 3]
+            joint_cov = solved[rows, 6 * b:6 * b + 6]
+            xa = core.poses[link.query][ka - core.offsets[link.query]]
+            xb = core.poses[link.reference][kb - core.offsets[link.reference]]
+            relative = se2.between(xa, xb)
+            e = se2.logmap(relative)
+            # Log(x_a⁻¹ x_b) under right perturbations of both: d e ≈ -Ad(T⁻¹) ξ_a + ξ_b.
+            jac = np.hstack([-se2.adjoint(se2.inverse(relative)), np.eye(3)])
+            cov = jac @ joint_cov @ jac.T + loop_cov
+            linked = component[link.query] == component[link.reference]
+            chi2 = float(e @ np.linalg.solve(cov, e)) if linked else float("inf")
+            tq = travel[link.query][loops[:, 0]]
+            tr = travel[link.reference][loops[:, 1]]
+            out.append(StretchCheck(link.query, link.reference, int(len(loops)), (float(tq.min()), float(tq.max())),
+                                    (float(tr.min()), float(tr.max())), float(np.hypot(e[0], e[1])),
+                                    float(np.sqrt(cov[0, 0] + cov[1, 1])), chi2, bool(chi2 <= bound)))
+    return out
+
+
+@dataclass(frozen=True)
+class NeverWorseResult:
+    """The final joint solution and what the checks did.
+
+    Attributes:
+        joint: the last solution (its ``seconds`` summed over every solve, the core's included).
+        links: the links in it (with the loops of their kept stretches).
         dropped: one record per dropped link (``LinkCheck.to_dict()`` plus ``round``).
-        rounds: per solve, its loops, inliers, links, dropped links and seconds.
+        rounds: per solve, its loops, inliers, links, dropped links and seconds (the core solve
+            first, ``"core": true``, when there was one).
         final_checks: the evidence of every link in the last solve.
+        stretches: every stretch tested against the core map.
     """
 
     joint: JointSolution
@@ -130,26 +302,70 @@ class NeverWorseResult:
     dropped: list[dict[str, Any]]
     rounds: list[dict[str, Any]]
     final_checks: list[LinkCheck]
+    stretches: list[StretchCheck] = field(default_factory=list)
 
     @property
     def triggered(self) -> bool:
-        """Whether any link was dropped."""
-        return bool(self.dropped)
+        """Whether any link or stretch was dropped."""
+        return bool(self.dropped) or any(not c.kept for c in self.stretches)
+
+
+def main_stretches(maps: list[Map], links: list[Link], config: Config
+                   ) -> tuple[list[Link], list[tuple[Link, NDArray[np.int64]]], list[NDArray[np.int64]]]:
+    """Each link with its main stretch's loops only, the other stretches as (link, loops)
+    candidates, and each link's stretch labels (:func:`split_stretches`, gap
+    ``whole_session.max_gap_m``)."""
+    travel = {m.name: se2.travel_distance(m.poses) for m in maps}
+    core, candidates, labels = [], [], []
+    for link in links:
+        if not len(link.loops):
+            core.append(link)
+            labels.append(np.zeros(0, dtype=np.int64))
+            continue
+        label = split_stretches(link, travel[link.query], travel[link.reference], config.whole_session.max_gap_m)
+        labels.append(label)
+        core.append(dataclasses.replace(link, loops=link.loops[label == 0]))
+        candidates += [(link, link.loops[label == k]) for k in range(1, int(label.max()) + 1)]
+    return core, candidates, labels
 
 
 def solve_never_worse(maps: list[Map], links: list[Link], config: Config, params: NeverWorseParams | None = None,
                       on_note: Callable[[str], None] | None = None) -> NeverWorseResult:
-    """Solve the joint graph, drop the links the map disagrees with, solve again (module docstring)."""
-    import dataclasses
-
+    """Test the links' stretches against the core map, solve the joint graph, drop the links the
+    map disagrees with, solve again (module docstring)."""
     params = params or NeverWorseParams()
     names = [m.name for m in maps]
     active = list(links)
     dropped: list[dict[str, Any]] = []
     rounds: list[dict[str, Any]] = []
+    stretches: list[StretchCheck] = []
     seconds = 0.0
+    initial = None
+    if params.stretches:
+        core_links, candidates, labels = main_stretches(maps, links, config)
+        if candidates:
+            if on_note is not None:
+                on_note(f"never worse: the core graph (each link's main stretch), then {len(candidates)} other "
+                        f"stretch(es) tested against it")
+            core = solve_joint(maps, core_links, config, on_note=on_note)
+            seconds += core.seconds
+            rounds.append({"core": True, "loops": int(len(core.loops)), "inliers": int(core.inlier.sum()),
+                           "links": len(core_links), "dropped_links": 0, "seconds": round(core.seconds, 3)})
+            stretches = check_stretches(maps, core, candidates, config)
+            verdicts = iter(stretches)
+            active = []
+            for link, label in zip(links, labels):
+                keep = label == 0
+                for k in range(1, int(label.max()) + 1 if len(label) else 1):
+                    check = next(verdicts)
+                    keep |= (label == k) & check.kept
+                    if not check.kept and on_note is not None:
+                        on_note(f"never worse: dropping a stretch of {check.loops} loops of {link.query}->"
+                                f"{link.reference} (chi-square {check.chi2:.1f} against the core map)")
+                active.append(dataclasses.replace(link, loops=link.loops[keep]))
+            initial = core.poses
     for round_no in range(params.rounds + 1):
-        joint = solve_joint(maps, active, config, on_note=on_note)
+        joint = solve_joint(maps, active, config, initial=initial if round_no == 0 else None, on_note=on_note)
         seconds += joint.seconds
         checks = check_links(joint, active, names, config, params)
         bad = {(c.query, c.reference) for c in checks if c.drop}
@@ -165,4 +381,5 @@ def solve_never_worse(maps: list[Map], links: list[Link], config: Config, params
                     on_note(f"never worse: dropping {c.query}->{c.reference} ({c.reason})")
         active = [link for link in active if (link.query, link.reference) not in bad]
     joint = dataclasses.replace(joint, seconds=seconds)
-    return NeverWorseResult(joint=joint, links=active, dropped=dropped, rounds=rounds, final_checks=checks)
+    return NeverWorseResult(joint=joint, links=active, dropped=dropped, rounds=rounds, final_checks=checks,
+                            stretches=stretches)

@@ -17,10 +17,12 @@
 ``accepted`` and ``confidence`` and ``reason`` (the matcher's verdict), ``score``, ``seconds``,
 ``cpu_seconds``, ``candidate_loops``, ``consistent_loops`` (the verdict's support), ``overlap_m``
 (the verdict's extent), ``joint_loops`` / ``joint_kept`` / ``joint_dropped`` (its loops in the final
-joint graph and GNC's decisions), ``never_worse`` (why the check dropped it, or null), and where
+joint graph and GNC's decisions), ``never_worse`` (why the check dropped it, or null),
+``stretches_dropped`` (its stretches the core-map test dropped), and where
 ground truth exists ``ground_truth``), ``accepted_pairs`` (list of [query, reference]),
 ``pairs_selected`` (the fleet index's pairs, scores, backend and parameters; null with
-``all_pairs``), ``joint`` (loops, inliers, components, seconds, rounds, ``never_worse``,
+``all_pairs``), ``joint`` (loops, inliers, components, seconds, rounds, ``never_worse`` (its
+parameters, ``triggered``, the dropped links, every link's evidence, every tested stretch),
 ``loop_decisions``: every loop with kept/dropped and its residual's chi-square), ``ate_m`` per
 session (:mod:`~deformap.multisession.ate`: ``dead_reckoning``, ``after``, ``after_component``,
 ``ceiling``, ``ceiling_component``, metres), the ``method``, ``scheduler``, ``workers`` (the number
@@ -219,6 +221,10 @@ def _pair_records(results: list[dict[str, Any]], names: list[str], solved: Never
     index = {n: k for k, n in enumerate(names)}
     joint = solved.joint
     dropped = {(d["query"], d["reference"]): d for d in solved.dropped}
+    stretches_dropped: dict[tuple[str, str], int] = {}
+    for c in solved.stretches:
+        if not c.kept:
+            stretches_dropped[(c.query, c.reference)] = stretches_dropped.get((c.query, c.reference), 0) + 1
     by_name = {m.name: m for m in maps}
     out = []
     for r in results:
@@ -229,7 +235,8 @@ def _pair_records(results: list[dict[str, Any]], names: list[str], solved: Never
                                          "overlap_m", "ground_truth")}
         record |= {"joint_loops": int(mine.sum()), "joint_kept": int(joint.inlier[mine].sum()) if mine.size else 0,
                    "joint_dropped": int((~joint.inlier[mine]).sum()) if mine.size else 0,
-                   "never_worse": dropped[(q, ref)]["reason"] if (q, ref) in dropped else None}
+                   "never_worse": dropped[(q, ref)]["reason"] if (q, ref) in dropped else None,
+                   "stretches_dropped": stretches_dropped.get((q, ref), 0)}
         if record["ground_truth"] is not None and q != ref:
             record["ground_truth"] = dict(record["ground_truth"]) | {
                 "shared_m": [shared_street_m(by_name[q], by_name[ref], config.match_radius_m),
@@ -335,7 +342,9 @@ def merge(map_paths: Sequence[str | Path], out_dir: str | Path, method: str | No
                   "iterations": joint.iterations, "rounds": rounds,
                   "never_worse": {"params": never_worse.to_dict(), "triggered": solved.triggered,
                                   "dropped_links": solved.dropped,
-                                  "links": [c.to_dict() for c in solved.final_checks]},
+                                  "links": [c.to_dict() for c in solved.final_checks],
+                                  "stretches": [c.to_dict() for c in solved.stretches],
+                                  "stretches_dropped": sum(not c.kept for c in solved.stretches)},
                   "loop_decisions": _loop_decisions(names, joint)},
         "ate_m": ate,
         "ceiling_seconds": round(ceiling_s, 3),
