@@ -51,8 +51,9 @@ GAUGE_SIGMA = 1.0
 whose information :func:`check_stretches` inverts: a relative pose's covariance does not depend
 on it (a rigid motion of a whole component leaves every relative pose unchanged), and a unit
 prior keeps the system well conditioned (the joint graph's own 1e-4 m prior does not)."""
-STRETCH_BLOCK = 32
-"""Stretches whose covariance one sparse solve computes (bounds its dense right-hand side)."""
+STRETCH_BLOCK = 8
+"""Stretches whose covariances one sparse solve computes: its dense right-hand side holds 6 columns
+of 3 rows per pose for each (about 46 MB for 8 stretches on a 40,000-pose graph)."""
 
 
 @dataclass(frozen=True)
@@ -244,7 +245,6 @@ def check_stretches(maps: list[Map], core: JointSolution, candidates: list[tuple
     the core map (module docstring)."""
     if not candidates:
         return []
-    names = [m.name for m in maps]
     size = 3 * int(sum(len(m) for m in maps))
     factors = _core_information(maps, core, config)
     bound = chi2_bound(config.merge.probability)
