@@ -18,7 +18,7 @@ merge's own evidence, never ground truth:
    the odometry's drift between them and the nearest ties) plus the loop noise; kept when
    ``eᵀ Σ⁻¹ e <= chi2.ppf(merge_probability, 3)`` (11.34). On that world the two look-alike
    stretches scored 171 and 33, the 31 true ones at most 8.6; on its 8-session world 171 and 22,
-   and 3 of 49 true ones 23-33 (dropped too: the core map is itself bent there).
+   and 3 of 52 true ones 23-33 (dropped too; the core map there is itself bent by true ties).
 2. **Links** (:func:`check_links`), after each solve: the share of a link's loops GNC dropped
    (their residual under the loop noise fails the same bound in the map the other links agree
    on) and the loops it kept. A link with more than ``max_rejected`` (half) of its loops dropped
