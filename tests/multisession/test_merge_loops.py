@@ -1,6 +1,6 @@
-"""The merge's loop selection: the heading gate of a consistent loop, the joint solve from given
-start poses, false loops between two sessions under each joint solver, and what merge.json
-records of the joint solve (docs/merge.md, "The loops")."""
+"""The merge's joint graph: the solve from given start poses, false loops between two sessions
+under each joint solver, and what merge.json records of the joint solve and each pair's loops
+(docs/merge.md, "The joint graph")."""
 
 from __future__ import annotations
 
@@ -12,7 +12,6 @@ from deformap.config import Config
 from deformap.errors import ConfigError
 from deformap.maps import Map
 from deformap.multisession.joint import Link, solve_joint
-from deformap.multisession.verify import loop_consistent
 
 CONFIG = Config().replace(retrieval="exact")
 
@@ -24,23 +23,6 @@ def _line_map(name: str, n: int, heading: float = 0.0) -> Map:
     cov = np.tile(np.diag([1e-4, 1e-4, 1e-4]), (n - 1, 1, 1))
     return Map.from_odometry(name=name, odometry=odo, odometry_cov=cov, descriptors=np.ones((n, 4), dtype=np.float32),
                              ground_truth=truth)
-
-
-def test_heading_gate_by_hand():
-    # Query pose 0 faces east; reference poses face east, 0.1 rad, 0.4 rad and north (pi/2),
-    # all at the same position: under the loop sigma (5 m, 0.5 rad) each passes chi2(0.99, 3) =
-    # 11.34 ((pi/2 / 0.5)^2 = 9.87), the 0.15 rad gate keeps only the first two.
-    q = np.zeros((1, 3))
-    r = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.1], [0.0, 0.0, 0.4], [0.0, 0.0, np.pi / 2]])
-    loops = np.array([[0, 0], [0, 1], [0, 2], [0, 3]])
-    assert CONFIG.loops.sigma_xy_m == 5.0 and CONFIG.merge.max_heading_rad == 0.15
-    np.testing.assert_array_equal(loop_consistent(q, r, loops, CONFIG), [True, True, False, False])
-    # The chi-square part still decides on position: 20 m apart fails ((20 / 5)^2 = 16 > 11.34).
-    far = np.array([[20.0, 0.0, 0.0]])
-    np.testing.assert_array_equal(loop_consistent(q, far, np.array([[0, 0]]), CONFIG), [False])
-    # A gate of pi lets every heading through.
-    np.testing.assert_array_equal(loop_consistent(q, r, loops, CONFIG.replace(merge_max_heading_rad=np.pi)),
-                                  [True, True, True, True])
 
 
 def test_solve_joint_from_given_start_poses_reaches_the_same_optimum():
@@ -91,8 +73,10 @@ def test_merge_records_the_joint_solve_and_each_pairs_loops(tmp_path):
 
     files = write_small_world(tmp_path / "world", sessions=3, seed=0)[1:]   # t1 and t2 share a street
     payload = merge(files, tmp_path / "m", config=merge_test_config(), workers=1, plots=False).payload
-    rounds = payload["joint"]["rounds"]
+    rounds = [r for r in payload["joint"]["rounds"] if not r.get("core")]   # the core solve, when any, comes first
     assert len(rounds) == 1 and rounds[0]["loops"] == payload["joint"]["loops"] > 0
+    tested = payload["joint"]["never_worse"]["stretches"]
+    assert payload["joint"]["never_worse"]["stretches_dropped"] == sum(not c["kept"] for c in tested)
     by_pair = {(p["query"], p["reference"]): p for p in payload["pairs"]}
     for q, r in payload["accepted_pairs"]:
         assert by_pair[(q, r)]["joint_loops"] > 0          # an accepted pair keeps its loops
