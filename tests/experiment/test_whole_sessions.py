@@ -56,7 +56,8 @@ def test_build_run_and_resume_on_a_small_world(tmp_path) -> None:
     from deformap.testing.sessions import merge_test_config, small_world
 
     world = small_world(sessions=3, seed=0).sessions
-    config = merge_test_config()
+    # naive runs on the configured front-end: exact, since the paper's PCA needs 128-d descriptors.
+    config = merge_test_config().replace(retrieval="exact")
     params = ws.SessionBenchParams(real_geometry=False)
     manifest = ws.build_sessions_benchmark(tmp_path, config, params, seed=5, world=world)
     assert manifest["seed"] == 5 and len(manifest["pairs"]) == 6 and ws.is_sessions_benchmark(tmp_path)
