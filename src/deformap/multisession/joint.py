@@ -12,7 +12,7 @@ all in one common frame, the frame of the first session (its own dead-reckoning 
 
 GNC with the truncated-least-squares loss (Yang et al., RA-L 2020; ``gtsam.GncLMOptimizer``,
 inlier threshold ``chi2.ppf(merge_probability, 3)``) decides which loops to trust, so a wrong pair
-that slipped through the acceptance test loses its loops instead of bending the map. GNC starts
+that slipped through the pair's verdict loses its loops instead of bending the map. GNC starts
 from a Levenberg-Marquardt solve with a Cauchy kernel on the loops, and each of its rounds runs
 at most ``GNC_INNER_ITERATIONS`` LM iterations: with gtsam's defaults (from the rigid placement,
 100 LM iterations per round) the 4-session world's graph took 270-400 s, this way about 30 s

@@ -6,7 +6,7 @@ methods are not symmetric: the retrieval fits its PCA and hash table on the refe
 ``per_query`` candidates per *query* image, the seeds and the score count query-side pairs, and
 the merged map is expressed in the reference frame; so (a, b) and (b, a) see different
 correspondence sets and can reach different answers. Both directions run, and a pair of sessions
-is linked in the joint graph by the loops of every direction that passes the acceptance test
+is linked in the joint graph by the loops of every direction whose verdict is "match"
 (docs/merge.md).
 
 A :class:`PairJob` holds only paths, hashes and plain values (picklable, no maps), so any
