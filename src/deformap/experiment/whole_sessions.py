@@ -25,9 +25,9 @@ after a run ``pairs/<id>.json`` (one per pair, written atomically as it finishes
 Run (:func:`run_sessions_benchmark`), per pair and method: the verdict (:func:`deformap.session_evaluation.match_verdict`)
 and its truth, P@1 and F@1 of the rank-1 hypothesis, the seeds the method tried (its own where
 it records them, robust's from along the whole query; else the retrieval's): how many, how many
-true (within D in ground truth), and ``seed_recall``: 1 when at least one is true; the ATE of each map aligned alone
-(dead reckoning, after = the rank-1 merged map of a "match", and, once per pair, the shape ceiling),
-and the wall seconds of the match. ``resume`` keeps every pair file computed for the same pair
+true (within D in ground truth), and ``seed_recall``: 1 when at least one is true; the ATE of each
+map aligned alone (dead reckoning, after = the rank-1 merged map of a "match", and, once per pair,
+the shape ceiling), and the wall seconds of the match. ``resume`` keeps every pair file computed for the same pair
 record, config and seed, and adds only the methods it lacks.
 
 Summary per method (:func:`summarize`): mean F@1 over the pairs that share a street (a "no match"
