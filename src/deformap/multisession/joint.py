@@ -213,7 +213,7 @@ def solve_joint(maps: list[Map], links: list[Link], config: Config,
     else:
         # No loops: the priors and the odometry alone; the dead reckoning is their optimum.
         pass
-    all_poses = np.asarray(gtsam.utilities.extractPose2(values), dtype=np.float64)
+    all_poses = _all_poses(values)
     poses = {m.name: all_poses[offsets[m.name]:offsets[m.name] + len(m)].copy() for m in maps}
     # Each loop's squared whitened residual at the solution, through the one loop model.
     loop_chi2 = config.loops.whitened_sq(all_poses, all_poses, np.column_stack([keys_a, keys_b]))
@@ -258,11 +258,13 @@ def _final(base: gtsam.NonlinearFactorGraph, keys_a: NDArray[np.int64], keys_b: 
 
 
 def _all_poses(values: gtsam.Values) -> NDArray[np.float64]:
+    """(N, 3) every pose of the joint graph's values, by key."""
     return np.asarray(gtsam.utilities.extractPose2(values), dtype=np.float64)
 
 
 def _loop_chi2(config: Config, values: gtsam.Values, keys_a: NDArray[np.int64],
                keys_b: NDArray[np.int64]) -> NDArray[np.float64]:
+    """(L,) each loop's squared whitened residual under ``config.loops`` at ``values``."""
     poses = _all_poses(values)
     return config.loops.whitened_sq(poses, poses, np.column_stack([keys_a, keys_b]))
 

@@ -98,23 +98,6 @@ def spread_evenly(loops: np.ndarray, cap: int) -> np.ndarray:
     return ordered[np.unique(np.linspace(0, ordered.shape[0] - 1, cap).round().astype(np.int64))]
 
 
-def verdict_loops(query: Map, reference: Map, outcome: Any, radius_m: float, config: Config) -> np.ndarray:
-    """(k, 2) the loops of the rank-1 hypothesis that the verdict counts as its support: pairs of C
-    within D (``radius_m``) facing the same way in its merged map (the verdict module's own
-    function, :mod:`deformap.methods.robust.verdict`); none without a hypothesis or a merged map."""
-    from deformap.hypotheses import pair_codes
-    from deformap.methods.robust.verdict import _support
-
-    ranked = list(outcome.ranked)
-    if not ranked:
-        return np.zeros((0, 2), dtype=np.int64)
-    pairs = np.asarray(outcome.retrieval.pairs, dtype=np.int64).reshape(-1, 2)
-    codes = np.unique(pair_codes(pairs, len(reference)))
-    support = _support(ranked[0], codes, query.poses, reference.poses, len(reference), radius_m,
-                       config.whole_session)
-    return np.asarray(support.loops, dtype=np.int64).reshape(-1, 2)
-
-
 def query_transform(query: Map, merged_query: np.ndarray | None, loops: np.ndarray) -> np.ndarray:
     """The query's own frame in the reference frame ``(x m, y m, θ rad)``: the rigid SE(2) fit of
     the query's dead-reckoned poses onto its merged poses at the loops' query poses (where the
@@ -151,7 +134,7 @@ def compute_pair(job: PairJob) -> dict[str, Any]:
     retrieval, ranked, front_end, verdict = outcome.retrieval, outcome.ranked, outcome.front_end, outcome.verdict
     best = ranked[0] if len(ranked) else None
     accepted = verdict is not None and verdict.matched
-    support = verdict_loops(query, reference, outcome, config.match_radius_m, config)
+    support = np.zeros((0, 2), dtype=np.int64) if verdict is None else np.asarray(verdict.support, dtype=np.int64)
     transform = query_transform(query, None if best is None else best.merged_query, support)
     loops = spread_evenly(support, config.merge.max_loops) if accepted else np.zeros((0, 2), dtype=np.int64)
     if job.is_self and loops.shape[0]:

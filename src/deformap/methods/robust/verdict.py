@@ -96,12 +96,17 @@ class Verdict:
         confidence: 0 to 1 (docs/verdict.md): how sure the verdict is, whichever it is.
         reason: one line naming the evidence that decided.
         evidence: the numbers it read (support, extent_m per session, residual_m, margin, runner-up).
+        support: (k, 2) the rank-1 hypothesis's supporting loops (query index, reference index):
+            its loops from C within D facing the same way in its merged map; what the merge's
+            pair job hands the joint graph. Not part of :meth:`to_dict`.
     """
 
     verdict: str
     confidence: float
     reason: str
     evidence: dict[str, Any] = field(default_factory=dict)
+    support: NDArray[np.int64] = field(default_factory=lambda: np.zeros((0, 2), dtype=np.int64), compare=False,
+                                       repr=False)
 
     @property
     def matched(self) -> bool:
@@ -196,9 +201,9 @@ def judge(query_poses: NDArray[np.float64], reference_poses: NDArray[np.float64]
         confidence = min(1.0, extent / (2.0 * need)) * margin
         reason = (f"match: {n1} loops from C consistent under both odometries cover {best.extent_m[0]:.0f} m / "
                   f"{best.extent_m[1]:.0f} m of travel (query >= {need:g} m), {margin:.0%} ahead of the runner-up")
-        return Verdict(MATCH, round(float(confidence), 4), reason, evidence)
+        return Verdict(MATCH, round(float(confidence), 4), reason, evidence, best.loops)
     confidence = 1.0 - extent / need
     reason = (f"no match: the best hypothesis's {n1} consistent loops from C cover at most "
               f"{best.extent_m[0]:.0f} m of the query's travel ({best.extent_m[1]:.0f} m of the reference's; "
               f"< {need:g} m of shared street)")
-    return Verdict(NO_MATCH, round(float(confidence), 4), reason, evidence)
+    return Verdict(NO_MATCH, round(float(confidence), 4), reason, evidence, best.loops)
