@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from deformap.cli.app import main
+from deformap import scheduling
 from deformap.errors import InputError
 from deformap.experiment.run import run_benchmark, task_file
 from deformap.scheduling import check_scheduler, open_executor
@@ -59,3 +60,43 @@ def test_bench_run_on_a_dask_local_cluster_matches_the_inline_run(circuit_bench:
         a = json.loads(task_file(dask, task_id).read_text())["methods"]
         b = json.loads(task_file(inline, task_id).read_text())["methods"]
         assert {m: e["f_measure"] for m, e in a.items()} == {m: e["f_measure"] for m, e in b.items()}
+
+
+class _ClosingClient:
+    """Stands in for a Dask client: closing it logs through tornado's logger what a real client's
+    loop logs when the futures it cancels fail in their callbacks."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        import logging
+
+        logging.getLogger("tornado.application").error("Exception in callback: FutureCancelledError")
+        return False
+
+
+def test_an_interrupt_closes_the_client_quietly_and_restores_the_loggers(capsys):
+    import logging
+
+    handler = logging.StreamHandler()  # writes to stderr, as logging's last resort does
+    tornado = logging.getLogger("tornado.application")
+    tornado.addHandler(handler)
+    own_level = tornado.level
+    tornado.setLevel(logging.ERROR)  # as Dask's logging config sets it: a parent's level does not override it
+    levels = {name: logging.getLogger(name).level for name in (*scheduling.CLUSTER_LOGGERS, "tornado.application")}
+    try:
+        with scheduling.quiet_close_on_interrupt(_ClosingClient()):
+            pass
+        assert "FutureCancelledError" in capsys.readouterr().err  # no interrupt: nothing silenced
+        with pytest.raises(KeyboardInterrupt):
+            with scheduling.quiet_close_on_interrupt(_ClosingClient()):
+                raise KeyboardInterrupt
+        assert "FutureCancelledError" not in capsys.readouterr().err
+        # Once the client has closed, the loggers are as they were.
+        assert {name: logging.getLogger(name).level for name in levels} == levels
+        tornado.error("Exception in callback: after the interrupt")
+        assert "after the interrupt" in capsys.readouterr().err
+    finally:
+        tornado.removeHandler(handler)
+        tornado.setLevel(own_level)

@@ -212,12 +212,45 @@ def open_executor(scheduler: str = PROCESSES, workers: int | None = None,
 
     if scheduler == LOCAL:
         with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
-                Client(cluster) as client:
+                quiet_close_on_interrupt(Client(cluster)) as client:
             yield client.get_executor()
         return
     try:
         client = Client(scheduler, timeout="10s")
     except (OSError, TimeoutError) as exc:
         raise InputError(f"--scheduler {scheduler}: cannot connect to a Dask scheduler ({exc})") from None
-    with client:
+    with quiet_close_on_interrupt(client):
         yield client.get_executor()
+
+
+CLUSTER_LOGGERS = ("distributed", "tornado", "asyncio")
+"""The loggers a Dask client's event loop writes to: ``distributed``'s own, and the callback
+errors (``tornado.application``) and unretrieved task exceptions (``asyncio``) of its loop."""
+
+
+@contextlib.contextmanager
+def quiet_close_on_interrupt(client: Any) -> Iterator[Any]:
+    """``with client`` (a Dask client, or any context manager), except that on Ctrl-C inside the
+    block :data:`CLUSTER_LOGGERS` are silenced while the client closes: the futures it cancels
+    then fail in its loop's callbacks (``FutureCancelledError`` tracebacks through tornado's
+    logger), which is the interrupt the caller reports in one line, not an error. Their levels
+    are restored once it has closed."""
+    import logging
+
+    saved: dict[str, int] = {}
+    try:
+        with client:
+            try:
+                yield client
+            except KeyboardInterrupt:
+                # The loggers under them too: Dask's logging config gives some their own level
+                # (tornado.application: error), which a parent's level does not override.
+                names = [n for n in list(logging.root.manager.loggerDict)
+                         if any(n == top or n.startswith(top + ".") for top in CLUSTER_LOGGERS)]
+                for name in {*CLUSTER_LOGGERS, *names}:
+                    saved[name] = logging.getLogger(name).level
+                    logging.getLogger(name).setLevel(logging.CRITICAL + 1)
+                raise
+    finally:
+        for name, level in saved.items():
+            logging.getLogger(name).setLevel(level)
