@@ -311,6 +311,11 @@ class RobustConfig(_Section):
     puts within ``augment_radius_m`` of each other and whose descriptors are close."""
     augment_radius_m: float = 10.0
     """Search radius (metres, in the merged map) of guided augmentation."""
+    grow_rounds: int = 20
+    """Most rounds of growth along the aligned streets (0: off): per query pose its best-scored pair
+    of C that the solved map puts within D facing the same way joins as a loop, solved and gated,
+    until a round adds none (the rule); the cap bounds the cost only. Measured on the seed 1-3
+    whole-session worlds (docs/robust.md, "Growth")."""
     loop_sigma_xy_m: float = 1.0
     """Loop position sigma (metres) of the robust method's test and solves, where the matching's
     loop model has 5 m: 1 m is the value the method was tuned with on the seed-1 builds
@@ -346,6 +351,7 @@ class RobustConfig(_Section):
                     self.neighbourhood_cap)
         check_range(_non_negative_int(self.augment_rounds), "robust.augment_rounds", "an integer >= 0",
                     self.augment_rounds)
+        check_range(_non_negative_int(self.grow_rounds), "robust.grow_rounds", "an integer >= 0", self.grow_rounds)
         check_range(_positive(self.augment_radius_m), "robust.augment_radius_m", "a positive number",
                     self.augment_radius_m)
         check_range(_positive(self.loop_sigma_xy_m), "robust.loop_sigma_xy_m", "a positive number", self.loop_sigma_xy_m)
@@ -525,7 +531,7 @@ FLAT_KEYS: dict[str, str] = {
     **{f"pcm_{k}": f"pcm.{k}" for k in ("probability", "cliques", "clique_budget")},
     **{f"gnc_{k}": f"gnc.{k}" for k in ("max_candidates", "inner_iterations", "skip_covered_seeds")},
     **{f"robust_{k}": f"robust.{k}" for k in ("consistency", "neighbourhood_cap", "neighbourhood_order",
-                                              "residual_gate", "augment_rounds", "augment_radius_m",
+                                              "residual_gate", "augment_rounds", "augment_radius_m", "grow_rounds",
                                               "loop_sigma_xy_m", "solver", "max_iterations", "accept_capped",
                                               "score", "distinct", "min_score_ratio", "evidence_alpha")},
     "robust_retrieval": "robust.front_end",

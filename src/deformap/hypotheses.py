@@ -96,6 +96,9 @@ class Hypothesis:
     solve_seconds: float = 0.0
     values: object | None = field(default=None, repr=False)
     """The solution as gtsam Values (children only): reused as its children's initial values."""
+    evidence: NDArray[np.int64] | None = field(default=None, repr=False, compare=False)
+    """(m, 2) the constraints that are evidence for the alignment (robust: its loops before they
+    were grown along the aligned streets); None: all of ``constraints``."""
 
     @property
     def ok(self) -> bool:

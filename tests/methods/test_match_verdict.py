@@ -8,6 +8,7 @@ import pytest
 
 from deformap.config import Config
 from deformap.errors import ConfigError
+from deformap.evaluation import evaluate_hypothesis
 from deformap.matching import match
 from deformap.methods.robust import robust
 from deformap.methods.robust.seeds import covering_seeds, local_support
@@ -145,3 +146,54 @@ def test_a_session_with_frames_metres_apart_still_reaches_its_extent() -> None:
     # Frames 25 m apart leave empty bins: they are gaps, not support.
     far = np.column_stack([25.0 * np.arange(20), np.zeros(20), np.zeros(20)])
     assert supported_stretch_m(far, np.array([3]), 10.0, 3, 0.0) == 10.0
+
+
+def test_growth_spreads_the_alignment_along_the_whole_shared_street():
+    # Two 600 m passes of one street with a strong heading random walk (0.03 rad per metre), the
+    # true pairs (i, i) as C, scored best near pose 300: a 60-pair neighbourhood is then 60 m of
+    # street, and with augmentation off the consistent loops align only that part (the far ends
+    # drift tens of metres apart). Growth joins, round after round, each query pose's pair of C
+    # that the solved map puts within D: the alignment reaches along the street.
+    noise = OdometryNoise(rotation_noise_per_m=0.03)
+    local = {"augment_rounds": 0, "neighbourhood_cap": 60}
+    grown_rounds = Config().robust.grow_rounds
+    gains, reached = [], []
+    for seed in (1, 3, 5, 7, 9):
+        query = straight_road_map("q", length=600, noise=noise, seed=seed)
+        reference = straight_road_map("r", length=600, noise=noise, seed=seed + 1)
+        c = from_pairs(np.column_stack([np.arange(600), np.arange(600)]), 1.0 + np.abs(np.arange(600) - 300) / 600.0,
+                       seeds=3)
+        recall = {}
+        for rounds in (0, grown_rounds):
+            best = robust(query, reference, c, Config().replace(robust={**local, "grow_rounds": rounds}))[0]
+            quality = evaluate_hypothesis(query.ground_truth, reference.ground_truth, best.merged_query,
+                                          best.merged_reference, best.correspondences, 10.0)
+            recall[rounds] = quality.recall
+            # The evidence is the consistent loops before growth: at most the 60-pair neighbourhood
+            # and the seed, a part of the hypothesis's loops once grown.
+            assert len(best.evidence) <= 61 and len(best.evidence) <= len(best.constraints)
+        gains.append(recall[grown_rounds] - recall[0])
+        reached.append(recall[grown_rounds])
+        assert recall[0] < 0.7, (seed, recall)  # the neighbourhood alone leaves much of the street apart
+    # Growth stops where the next poses are still farther than D apart (one of the five streets
+    # drifts so fast that it reaches three quarters of it); on average it aligns nearly all.
+    assert min(gains) > 0.3 and float(np.mean(reached)) > 0.9, (gains, reached)
+
+
+def test_the_verdict_counts_the_evidence_not_the_grown_loops():
+    # One hypothesis on a 300 m street whose merged map puts every pose on its counterpart: its
+    # loops hold all 300 pairs (i, i), its evidence only poses 0-49 (50 m, below the 100 m of
+    # shared street a match needs). Grown loops are found given the alignment, so they are not
+    # evidence for it: "no match". The same hypothesis without a record of its evidence: "match".
+    from types import SimpleNamespace
+
+    poses = np.column_stack([np.arange(300.0), np.zeros(300), np.zeros(300)])
+    pairs = np.column_stack([np.arange(300), np.arange(300)])
+    grown = SimpleNamespace(constraints=pairs, evidence=pairs[:50], merged_query=poses, merged_reference=poses)
+    params = WholeSessionParams()
+    verdict = judge(poses, poses, [grown], pairs, 10.0, params)
+    assert verdict.verdict == NO_MATCH and verdict.evidence["support"] == 50
+    # The loops the merge takes are all those the merged map satisfies, grown ones included.
+    assert verdict.support.shape == (300, 2)
+    plain = SimpleNamespace(constraints=pairs, evidence=None, merged_query=poses, merged_reference=poses)
+    assert judge(poses, poses, [plain], pairs, 10.0, params).verdict == MATCH

@@ -22,7 +22,8 @@ from deformap.odometry import OdometryNoise
 from deformap.testing.correspondences import from_pairs
 from deformap.testing.maps import straight_road_map
 
-NO_AUGMENT = Config().replace(robust_augment_rounds=0)
+NO_AUGMENT = Config().replace(robust_augment_rounds=0, robust_grow_rounds=0)
+"""The consistent loops alone: neither guided augmentation nor growth along the aligned streets."""
 
 
 def _road_pair(noise: OdometryNoise | None = None, length: int = 60):
@@ -87,6 +88,11 @@ def test_false_seed_ranks_below_the_true_hypothesis():
     assert _constraint_set(ranked[0]) == {(10, 10), (40, 40)}
     assert all((40, 33) not in _constraint_set(h) or len(h.constraints) == 1 for h in ranked)
     assert ranked[-1].score < ranked[0].score
+    # Grown, the false seed's alignment (7 m off) brings both true pairs within D; its grown map
+    # cannot satisfy the seed itself, which the gate then drops: every hypothesis left is the
+    # true answer, and no loop of any is the false pair.
+    grown = robust(query, reference, c, NO_AUGMENT.replace(robust={"grow_rounds": 20}))
+    assert all(_constraint_set(h) == {(10, 10), (40, 40)} for h in grown)
 
 
 @settings(max_examples=8, deadline=None)

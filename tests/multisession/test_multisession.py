@@ -106,8 +106,9 @@ def test_a_shared_street_is_accepted_and_a_look_alike_rejected(world_files, tmp_
 
 
 def test_the_pair_job_is_the_matcher_and_its_verdict(world_files, tmp_path):
-    # Accepted exactly when match() says "match"; the loops are the rank-1 hypothesis's that the
-    # verdict counts as support: pairs of C, within D and facing the same way in its merged map.
+    # Accepted exactly when match() says "match"; the loops are the rank-1 hypothesis's that its
+    # merged map satisfies (the verdict's support field): pairs of C, within D and facing the same
+    # way, its evidence and the loops grown along the aligned streets alike.
     from deformap.matching import match
     from deformap.methods.robust.verdict import facing_same_way
     from deformap.hypotheses import pair_codes
@@ -117,7 +118,7 @@ def test_the_pair_job_is_the_matcher_and_its_verdict(world_files, tmp_path):
     result = _pair(world_files, 1, 2, tmp_path)
     assert result["accepted"] == outcome.verdict.matched and result["reason"] == outcome.verdict.reason
     assert result["confidence"] == outcome.verdict.confidence
-    assert result["consistent_loops"] == outcome.verdict.evidence["support"]
+    assert result["consistent_loops"] == outcome.verdict.support.shape[0] >= outcome.verdict.evidence["support"]
     best = outcome.ranked[0]
     loops = np.asarray(result["loops"], dtype=np.int64)
     assert np.isin(pair_codes(loops, len(r)), pair_codes(best.constraints, len(r))).all()

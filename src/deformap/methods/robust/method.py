@@ -19,7 +19,14 @@ and its score (pairs of C within D, which bending onto a false loop raises). For
 3. **Guided augmentation** (``robust_augment_rounds``): pairs of poses that the aligned
    hypothesis puts near each other and whose descriptors are close (beyond C) are added as loops,
    gated and solved again; this extends the deformation to the parts of the overlap C missed.
-4. **Score** (``robust_score``): the loops the hypothesis holds after the gate, i.e. how much of
+4. **Growth along the aligned streets** (``robust_grow_rounds``): per query pose, its best-scored
+   pair of C that the solved map puts within D facing the same way joins as a loop, and the graph
+   is solved and gated again, round after round until a round adds no loop. Each solve pulls the
+   maps together a little beyond the loops it had, so on two whole sessions the alignment spreads
+   along the shared street from the part the consistent loops covered to the rest of it. The loops
+   before growth are the hypothesis's **evidence** (``Hypothesis.evidence``): grown loops are
+   found given the alignment, so the verdict does not count them as evidence for it.
+5. **Score** (``robust_score``): the loops the hypothesis holds after the gate, i.e. how much of
    the overlap agrees with it under the odometry; hypotheses are ranked by it, each constraint set
    once (``robust_distinct``), and those far below the best are dropped
    (``robust_min_score_ratio``); a hypothesis that a better one outweighs on the loops where
@@ -97,6 +104,8 @@ class _State:
     solved: bool = False
     iterations: int = 0
     seconds: float = 0.0
+    evidence: NDArray[np.int64] | None = None
+    """The loops before growth along the aligned streets (None until grown): the evidence."""
 
 
 class _Task:
@@ -207,7 +216,41 @@ class _Task:
             if merged.shape[0] == state.loops.shape[0]:
                 break  # nothing new: the next rounds would repeat this one
             state = self.solve(state, merged, codes == seed_code)
+        return self.grow_along_streets(state)
+
+    def grow_along_streets(self, state: _State) -> _State:
+        """Growth (module docstring, step 4): rounds of :meth:`along_street` pairs joined as loops,
+        solved and gated, until a round adds none, a solve fails or ``robust.grow_rounds`` ran.
+        The loops before the first round are kept as the hypothesis's evidence. The seed's loop is
+        no longer protected from the gate: grown, the hypothesis is its loops, and a seed its own
+        grown map cannot satisfy (a false seed whose clique held true loops) is dropped."""
+        state.evidence = state.loops
+        size = len(self.reference)
+        for _ in range(self.config.robust.grow_rounds):
+            have = pair_codes(state.loops, size)
+            add = pair_codes(self.along_street(state), size)
+            add = add[~np.isin(add, have)]
+            if add.size == 0:
+                break  # converged: the solved map puts no further pair of C within D
+            codes = np.unique(np.concatenate([have, add]))
+            grown = self.solve(state, np.column_stack([codes // size, codes % size]), np.zeros(codes.size, dtype=bool))
+            if grown is state:
+                break  # the solve failed: the hypothesis stays as it was
+            grown.evidence = state.evidence
+            state = grown
         return state
+
+    def along_street(self, state: _State) -> NDArray[np.int64]:
+        """(k, 2) pairs (q, r) of C: per query pose, its best-scored pair that ``state``'s solved
+        map puts within D (``match_radius_m``) facing the same way (``max_loop_heading_rad``);
+        C is sorted by retrieval score, best first."""
+        c = self.pairs[: self.c_size]
+        near = scoring.consistent(state.merged_query, state.merged_reference, c, self.config.match_radius_m)
+        near &= facing_same_way(state.merged_query, state.merged_reference, c,
+                                self.config.whole_session.max_loop_heading_rad)
+        rows = np.flatnonzero(near)
+        _, first = np.unique(c[rows, 0], return_index=True)
+        return c[rows[first]]
 
     def score(self, state: _State) -> int:
         how = self.config.robust.score
@@ -296,6 +339,7 @@ def _hypothesis(index: int, rigid: _Rigid, state: _State, task: _Task) -> Hypoth
         score=task.score(state), seed_pair=rigid.seed_pair, seed_distance=rigid.seed_distance,
         origin=CHILD if state.solved else SEED, generation=1 if state.solved else 0,
         solve_iterations=state.iterations, solve_seconds=state.seconds,
+        evidence=None if state.evidence is None else frozen_array(state.evidence, np.int64),
     )
 
 

@@ -96,9 +96,10 @@ class Verdict:
         confidence: 0 to 1 (docs/verdict.md): how sure the verdict is, whichever it is.
         reason: one line naming the evidence that decided.
         evidence: the numbers it read (support, extent_m per session, residual_m, margin, runner-up).
-        support: (k, 2) the rank-1 hypothesis's supporting loops (query index, reference index):
-            its loops from C within D facing the same way in its merged map; what the merge's
-            pair job hands the joint graph. Not part of :meth:`to_dict`.
+        support: (k, 2) the rank-1 hypothesis's loops (query index, reference index) from C within
+            D facing the same way in its merged map, its evidence and the loops grown along the
+            aligned streets alike; what the merge's pair job hands the joint graph. Not part of
+            :meth:`to_dict`.
     """
 
     verdict: str
@@ -124,19 +125,26 @@ class _Support:
     residual_m: float
 
 
-def _support(h: Any, c_codes: NDArray[np.int64], query_poses: NDArray[np.float64],
-             reference_poses: NDArray[np.float64], reference_size: int, radius_m: float, params: Any) -> _Support:
-    """The loops of ``h`` from C that its merged map satisfies, and their extent along both maps."""
-    empty = _Support(np.zeros((0, 2), dtype=np.int64), (0.0, 0.0), float("inf"))
-    mq, mr = getattr(h, "merged_query", None), getattr(h, "merged_reference", None)
-    if mq is None or mr is None:
-        return empty
-    mq, mr = np.asarray(mq, dtype=np.float64), np.asarray(mr, dtype=np.float64)
-    loops = np.asarray(h.constraints, dtype=np.int64).reshape(-1, 2)
+def _satisfied(h: Any, loops: NDArray[np.int64], c_codes: NDArray[np.int64], reference_size: int, radius_m: float,
+               max_heading_rad: float) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """The ``loops`` (k, 2) of ``h`` that are pairs of C and that its merged map puts within D
+    facing the same way, with their position gaps (m)."""
+    mq, mr = np.asarray(h.merged_query, dtype=np.float64), np.asarray(h.merged_reference, dtype=np.float64)
+    loops = np.asarray(loops, dtype=np.int64).reshape(-1, 2)
     loops = loops[np.isin(pair_codes(loops, reference_size), c_codes)]
     gap = np.linalg.norm(mq[loops[:, 0], :2] - mr[loops[:, 1], :2], axis=1)
-    ok = (gap <= radius_m) & facing_same_way(mq, mr, loops, params.max_loop_heading_rad)
-    loops, gap = loops[ok], gap[ok]
+    ok = (gap <= radius_m) & facing_same_way(mq, mr, loops, max_heading_rad)
+    return loops[ok], gap[ok]
+
+
+def _support(h: Any, c_codes: NDArray[np.int64], query_poses: NDArray[np.float64],
+             reference_poses: NDArray[np.float64], reference_size: int, radius_m: float, params: Any) -> _Support:
+    """The evidence loops of ``h`` from C that its merged map satisfies (module docstring), and
+    their extent along both maps."""
+    empty = _Support(np.zeros((0, 2), dtype=np.int64), (0.0, 0.0), float("inf"))
+    if getattr(h, "merged_query", None) is None or getattr(h, "merged_reference", None) is None:
+        return empty
+    loops, gap = _satisfied(h, _evidence(h), c_codes, reference_size, radius_m, params.max_loop_heading_rad)
     if loops.shape[0] == 0:
         return empty
     # The extent is measured along each map's own travel (its dead-reckoned poses).
@@ -146,6 +154,20 @@ def _support(h: Any, c_codes: NDArray[np.int64], query_poses: NDArray[np.float64
     extent = (supported_stretch_m(query_poses, np.unique(loops[:, 0]), **stretch),
               supported_stretch_m(reference_poses, np.unique(loops[:, 1]), **stretch))
     return _Support(loops, extent, float(np.sqrt(np.mean(gap**2))))
+
+
+def _evidence(h: Any) -> NDArray[np.int64]:
+    """The constraints of ``h`` that are evidence for its alignment: robust's loops before it grew
+    them along the aligned streets (``Hypothesis.evidence``), else all of them."""
+    evidence = getattr(h, "evidence", None)
+    return np.asarray(h.constraints if evidence is None else evidence, dtype=np.int64).reshape(-1, 2)
+
+
+def _aligned(h: Any, c_codes: NDArray[np.int64], reference_size: int, radius_m: float, params: Any) -> NDArray[np.int64]:
+    """All loops of ``h`` (evidence and grown) from C that its merged map satisfies: (k, 2)."""
+    if getattr(h, "merged_query", None) is None or getattr(h, "merged_reference", None) is None:
+        return np.zeros((0, 2), dtype=np.int64)
+    return _satisfied(h, np.asarray(h.constraints), c_codes, reference_size, radius_m, params.max_loop_heading_rad)[0]
 
 
 def _rival(ranked: list[Any], loops: NDArray[np.int64], radius_m: float) -> int | None:
@@ -201,9 +223,11 @@ def judge(query_poses: NDArray[np.float64], reference_poses: NDArray[np.float64]
         confidence = min(1.0, extent / (2.0 * need)) * margin
         reason = (f"match: {n1} loops from C consistent under both odometries cover {best.extent_m[0]:.0f} m / "
                   f"{best.extent_m[1]:.0f} m of travel (query >= {need:g} m), {margin:.0%} ahead of the runner-up")
-        return Verdict(MATCH, round(float(confidence), 4), reason, evidence, best.loops)
+        return Verdict(MATCH, round(float(confidence), 4), reason, evidence, _aligned(ranked[0], c_codes, r_size,
+                                                                                       radius_m, params))
     confidence = 1.0 - extent / need
     reason = (f"no match: the best hypothesis's {n1} consistent loops from C cover at most "
               f"{best.extent_m[0]:.0f} m of the query's travel ({best.extent_m[1]:.0f} m of the reference's; "
               f"< {need:g} m of shared street)")
-    return Verdict(NO_MATCH, round(float(confidence), 4), reason, evidence, best.loops)
+    return Verdict(NO_MATCH, round(float(confidence), 4), reason, evidence, _aligned(ranked[0], c_codes, r_size,
+                                                                                  radius_m, params))
