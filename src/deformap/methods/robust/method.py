@@ -51,6 +51,7 @@ from numpy.typing import NDArray
 from deformap import scoring
 from deformap.config import Config
 from deformap.consistency import chain_covariance, threshold
+from deformap.geometry import se2
 from deformap.hypotheses import (CHILD, SEED, CorrespondenceSet, Hypothesis, frozen_array, pair_codes, rigid_poses,
                                  score_merged)
 from deformap.maps import Map
@@ -143,6 +144,7 @@ class _Task:
         self.bound = threshold(self.model)
         self.graph = MergedPoseGraph(query, reference, self.model)
         self.descriptors = DescriptorDistances(query, reference)
+        self.query_travel = se2.travel_distance(query.poses)
         # The augmentation's bound is in descriptor units: C's plain L2 distances, not the order
         # scores of a front-end such as ``sequence`` (window means, contrast-normalised).
         l2 = getattr(retrieval, "l2_distances", None)
@@ -232,13 +234,21 @@ class _Task:
             add = add[~np.isin(add, have)]
             if add.size == 0:
                 break  # converged: the solved map puts no further pair of C within D
+            spreads = bool(np.setdiff1d(self._travel_bins(add // size), self._travel_bins(state.loops[:, 0])).size)
             codes = np.unique(np.concatenate([have, add]))
             grown = self.solve(state, np.column_stack([codes // size, codes % size]), np.zeros(codes.size, dtype=bool))
             if grown is state:
                 break  # the solve failed: the hypothesis stays as it was
             grown.evidence = state.evidence
             state = grown
+            if not spreads:
+                break  # the new loops only filled in stretches it held: the alignment did not spread
         return state
+
+    def _travel_bins(self, query_indices: NDArray[np.int64]) -> NDArray[np.int64]:
+        """The distinct bins of D (``match_radius_m``) of the query's travel holding these poses."""
+        return np.unique(np.floor(self.query_travel[np.asarray(query_indices, dtype=np.int64)]
+                                  / self.config.match_radius_m).astype(np.int64))
 
     def along_street(self, state: _State) -> NDArray[np.int64]:
         """(k, 2) pairs (q, r) of C: per query pose, its best-scored pair that ``state``'s solved

@@ -3,9 +3,11 @@
 A method always returns a best hypothesis, also for two sessions that never drove the same street;
 it then aligns look-alike places. The verdict reads the method's own evidence, never ground truth:
 
-- **support**: the loops of the rank-1 hypothesis that are pairs of C (image correspondences found
-  by retrieval) and that its solved map satisfies facing the same way (``max_loop_heading_rad``):
-  pairs consistent with each other under both maps' odometry (robust's gate);
+- **support**: the evidence loops of the rank-1 hypothesis (``Hypothesis.evidence``: robust's
+  loops before it grew them along the aligned streets; all its loops otherwise) that are pairs of
+  C (image correspondences found by retrieval) and that its solved map satisfies facing the same
+  way (``max_loop_heading_rad``): pairs consistent with each other under both maps' odometry
+  (robust's gate). Grown loops are found given the alignment and are not evidence for it;
 - **extent**: the longest unbroken stretch of travel those loops cover in each session (bins of D
   along the travel distance holding at least ``bin_loops`` distinct poses with a loop, gaps of at
   most ``max_gap_m``), in metres; the query's decides;
