@@ -119,8 +119,8 @@ def compute_pair(job: PairJob) -> dict[str, Any]:
     and its verdict (:mod:`deformap.methods.robust.verdict`) decides. An accepted pair gives the
     joint graph the rank-1 hypothesis's loops that its merged map satisfies (pairs of C within D
     facing the same way: :attr:`Verdict.support`, the loops grown along the aligned streets
-    included; at most ``merge.max_loops``, evenly spread over the query's travel) and the query's frame in the
-    reference frame from its merged poses. A self pair runs the same pipeline on the session's
+    included; at most ``merge.max_loops``, evenly spread over the query's travel) and the query's
+    frame in the reference frame from its merged poses. A self pair runs the same pipeline on the session's
     revisits (:func:`revisit_retrieval`): two copies of the session, merged and judged as two maps.
     """
     from deformap.io.map import read_map

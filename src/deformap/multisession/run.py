@@ -15,9 +15,10 @@
 
 ``merge.json``: ``sessions`` (name, file, poses, component), ``pairs`` (``query``, ``reference``,
 ``accepted`` and ``confidence`` and ``reason`` (the matcher's verdict), ``score``, ``seconds``,
-``cpu_seconds``, ``candidate_loops``, ``consistent_loops`` (the rank-1's loops of C that its merged map satisfies, grown ones included), ``overlap_m``
-(the verdict's extent), ``joint_loops`` / ``joint_kept`` / ``joint_dropped`` (its loops in the final
-joint graph and GNC's decisions), ``never_worse`` (why the check dropped it, or null),
+``cpu_seconds``, ``candidate_loops``, ``consistent_loops`` (the rank-1's loops of C that its
+merged map satisfies, grown ones included), ``overlap_m`` (the verdict's extent),
+``joint_loops`` / ``joint_kept`` / ``joint_dropped`` (its loops in the final joint graph and GNC's
+decisions), ``never_worse`` (why the check dropped it, or null),
 ``stretches_dropped`` (its stretches the core-map test dropped), and where
 ground truth exists ``ground_truth``), ``accepted_pairs`` (list of [query, reference]),
 ``pairs_selected`` (the fleet index's pairs, scores, backend and parameters; null with
