@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from deformap.methods.cliques import greedy_clique, maximum_clique, peeled_cliques
 
@@ -60,13 +61,17 @@ def test_work_cap_flags_the_heuristic() -> None:
         assert sub.all()
 
 
-def test_random_graphs_match_networkx_clique_number() -> None:
+@pytest.mark.parametrize("seed,sizes,density", [
+    (1, (5, 30), 0.5),  # sparse enough that the search enumerates
+    (2, (8, 40), 0.9),  # dense: the complement falls apart and the search splits by it
+])
+def test_random_graphs_match_networkx_clique_number(seed: int, sizes: tuple[int, int], density: float) -> None:
     import networkx as nx
 
-    rng = np.random.default_rng(1)
+    rng = np.random.default_rng(seed)
     for _ in range(20):
-        n = int(rng.integers(5, 30))
-        upper = np.triu(rng.random((n, n)) < 0.5, k=1)
+        n = int(rng.integers(*sizes))
+        upper = np.triu(rng.random((n, n)) < density, k=1)
         a = upper | upper.T | np.eye(n, dtype=bool)
         g = nx.from_numpy_array((a & ~np.eye(n, dtype=bool)).astype(np.uint8))
         want = max(len(c) for c in nx.find_cliques(g))
@@ -100,18 +105,3 @@ def test_a_nearly_complete_graph_splits_by_its_complement() -> None:
     clique = maximum_clique(a, np.ones(n, dtype=bool), w, budget=0)
     assert clique.exact and clique.enumerated == 0
     assert clique.vertices.tolist() == [0, 2, 4, 6, 8, 10]  # the lighter end of each missing edge
-
-
-def test_split_search_matches_networkx_on_dense_random_graphs() -> None:
-    import networkx as nx
-
-    rng = np.random.default_rng(2)
-    for _ in range(20):
-        n = int(rng.integers(8, 40))
-        upper = np.triu(rng.random((n, n)) < 0.9, k=1)  # dense: the complement falls apart
-        a = upper | upper.T | np.eye(n, dtype=bool)
-        g = nx.from_numpy_array((a & ~np.eye(n, dtype=bool)).astype(np.uint8))
-        want = max(len(c) for c in nx.find_cliques(g))
-        clique = maximum_clique(a, np.ones(n, dtype=bool), np.zeros(n))
-        assert clique.exact and clique.vertices.size == want
-        assert a[np.ix_(clique.vertices, clique.vertices)].all()
