@@ -180,6 +180,40 @@ def test_growth_spreads_the_alignment_along_the_whole_shared_street():
     assert min(gains) > 0.3 and float(np.mean(reached)) > 0.9, (gains, reached)
 
 
+def test_a_grown_hypothesis_is_a_solution_of_exactly_its_loops():
+    # The 600 m street of the test above, with every tenth query pose (45, 55, ...) also paired in C with the
+    # reference pose 6 m behind (within D, a false pair scored better than its true one): growth
+    # joins it and the gate drops it, round after round. Growth's rounds
+    # solve once each and leave the loops their gate drops to the next round's solve, so the end
+    # state must still be what a solve of its own loops gives, and every loop must pass the gate.
+    from deformap.consistency import threshold
+    from deformap.methods.robust.loops import gate
+    from deformap.methods.robust.method import loop_model
+    from deformap.posegraph import MergedPoseGraph
+
+    noise = OdometryNoise(rotation_noise_per_m=0.03)
+    query = straight_road_map("q", length=600, noise=noise, seed=3)
+    reference = straight_road_map("r", length=600, noise=noise, seed=4)
+    true = np.column_stack([np.arange(600), np.arange(600)])
+    false = np.column_stack([np.arange(45, 600, 10), np.arange(45, 600, 10) - 6])
+    true_scores = 1.0 + np.abs(np.arange(600) - 300) / 600.0
+    pairs = np.vstack([true, false])
+    scores = np.concatenate([true_scores, true_scores[false[:, 0]] - 0.001])
+    config = Config().replace(robust={"augment_rounds": 0, "neighbourhood_cap": 60})
+    model = loop_model(config)
+    graph = MergedPoseGraph(query, reference, model)
+    best = robust(query, reference, from_pairs(pairs, scores, seeds=3), config)[0]
+    loops = np.asarray(best.constraints)
+    assert len(loops) > 300  # grown well beyond its 60-pair neighbourhood
+    assert gate(best.merged_query, best.merged_reference, loops, np.zeros(len(loops), dtype=bool),
+                model.loops, threshold(model)).all()
+    again = graph.solve(loops, graph.values_from_poses(best.merged_query, best.merged_reference))
+    assert again.values is not None
+    mq, mr = graph.poses_from_values(again.values)
+    assert np.abs(mq[:, :2] - best.merged_query[:, :2]).max() < 0.05  # metres: already the optimum
+    assert np.abs(mr[:, :2] - best.merged_reference[:, :2]).max() < 0.05
+
+
 def test_the_verdict_counts_the_evidence_not_the_grown_loops():
     # One hypothesis on a 300 m street whose merged map puts every pose on its counterpart: its
     # loops hold all 300 pairs (i, i), its evidence only poses 0-49 (50 m, below the 100 m of

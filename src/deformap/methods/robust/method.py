@@ -168,25 +168,12 @@ class _Task:
     def solve(self, state: _State, loops: NDArray[np.int64], keep: NDArray[np.bool_]) -> _State:
         """``state`` re-solved with ``loops`` (then gated); on a failed first solve, ``state``
         unchanged; on a failed re-solve, the last solution with the loops it satisfies."""
-        cfg, graph = self.config, self.graph
-        initial = state.values if state.values is not None else graph.values_from_poses(
-            state.merged_query, state.merged_reference)
+        initial = self._initial(state)
         for round_ in range(GATE_ROUNDS + 1):
-            outcome = graph.solve(loops, initial)
-            values, capped = outcome.values, False
-            if values is None and cfg.robust.accept_capped and _improved(outcome):
-                values, capped = outcome.last, True  # stopped by the cap, not failed: gated below
-            if values is None:
+            step = self._solve_and_gate(state, loops, keep, initial)
+            if step is None:
                 return state
-            mq, mr = graph.poses_from_values(values)
-            state = _State(loops, keep, mq, mr, values, True, state.iterations + outcome.iterations,
-                           state.seconds + outcome.seconds)
-            if not cfg.robust.residual_gate:
-                break
-            ok = gate(mq, mr, loops, keep, self.loops, self.bound)
-            # An identity loop between poses facing different ways (a crossing, a corner) passes
-            # the chi-square bound under the loose heading sigma and turns both maps: dropped.
-            ok &= facing_same_way(mq, mr, loops, cfg.whole_session.max_loop_heading_rad) | keep
+            state, ok, capped = step
             if ok.all():
                 break
             # Until a re-solve succeeds (or none is left after an accepted iterate) the hypothesis
@@ -197,8 +184,37 @@ class _Task:
                 state = gated
             if round_ == GATE_ROUNDS:
                 break
-            loops, keep, initial = loops[ok], keep[ok], values
+            loops, keep, initial = loops[ok], keep[ok], state.values
         return state
+
+    def _initial(self, state: _State) -> object:
+        """Initial values of the merged graph: ``state``'s solution, else its merged poses."""
+        if state.values is not None:
+            return state.values
+        return self.graph.values_from_poses(state.merged_query, state.merged_reference)
+
+    def _solve_and_gate(self, state: _State, loops: NDArray[np.int64], keep: NDArray[np.bool_],
+                        initial: object) -> tuple[_State, NDArray[np.bool_], bool] | None:
+        """One solve of the merged graph with ``loops`` from ``initial``: the solved state (all of
+        ``loops``), the gate's mask over them (all True without ``robust.residual_gate``) and
+        whether the solve was stopped by the iteration cap; None when the solve failed."""
+        cfg, graph = self.config, self.graph
+        outcome = graph.solve(loops, initial)
+        values, capped = outcome.values, False
+        if values is None and cfg.robust.accept_capped and _improved(outcome):
+            values, capped = outcome.last, True  # stopped by the cap, not failed: gated by the caller
+        if values is None:
+            return None
+        mq, mr = graph.poses_from_values(values)
+        solved = _State(loops, keep, mq, mr, values, True, state.iterations + outcome.iterations,
+                        state.seconds + outcome.seconds, state.evidence)
+        if not cfg.robust.residual_gate:
+            return solved, np.ones(loops.shape[0], dtype=bool), capped
+        ok = gate(mq, mr, loops, keep, self.loops, self.bound)
+        # An identity loop between poses facing different ways (a crossing, a corner) passes
+        # the chi-square bound under the loose heading sigma and turns both maps: dropped.
+        ok &= facing_same_way(mq, mr, loops, cfg.whole_session.max_loop_heading_rad) | keep
+        return solved, ok, capped
 
     def grow(self, seed_index: int, rigid: _Rigid, support: NDArray[np.int64]) -> _State:
         """The hypothesis of one seed: support loops solved and gated, then guided augmentation."""
@@ -225,9 +241,15 @@ class _Task:
         solved and gated, until a round adds none, a solve fails or ``robust.grow_rounds`` ran.
         The loops before the first round are kept as the hypothesis's evidence. The seed's loop is
         no longer protected from the gate: grown, the hypothesis is its loops, and a seed its own
-        grown map cannot satisfy (a false seed whose clique held true loops) is dropped."""
-        state.evidence = state.loops
+        grown map cannot satisfy (a false seed whose clique held true loops) is dropped.
+
+        A round solves once: the loops its gate drops leave the hypothesis, and the next round's
+        solve (with the loops it keeps and the new ones) is the re-solve without them. Only the
+        last round's drops get a re-solve of their own (:meth:`solve`), so that the hypothesis is
+        always a solution of exactly its loops."""
+        state = dataclasses.replace(state, evidence=state.loops)
         size = len(self.reference)
+        pending = False  # state's poses are a solve with loops its gate dropped since
         for _ in range(self.config.robust.grow_rounds):
             have = pair_codes(state.loops, size)
             add = pair_codes(self.along_street(state), size)
@@ -236,14 +258,16 @@ class _Task:
                 break  # converged: the solved map puts no further pair of C within D
             spreads = bool(np.setdiff1d(self._travel_bins(add // size), self._travel_bins(state.loops[:, 0])).size)
             codes = np.unique(np.concatenate([have, add]))
-            grown = self.solve(state, np.column_stack([codes // size, codes % size]), np.zeros(codes.size, dtype=bool))
-            if grown is state:
+            loops = np.column_stack([codes // size, codes % size])
+            step = self._solve_and_gate(state, loops, np.zeros(codes.size, dtype=bool), self._initial(state))
+            if step is None:
                 break  # the solve failed: the hypothesis stays as it was
-            grown.evidence = state.evidence
-            state = grown
+            grown, ok, _ = step
+            pending = not ok.all()
+            state = dataclasses.replace(grown, loops=loops[ok], keep=grown.keep[ok]) if pending else grown
             if not spreads:
                 break  # the new loops only filled in stretches it held: the alignment did not spread
-        return state
+        return self.solve(state, state.loops, state.keep) if pending else state
 
     def _travel_bins(self, query_indices: NDArray[np.int64]) -> NDArray[np.int64]:
         """The distinct bins of D (``match_radius_m``) of the query's travel holding these poses."""
