@@ -250,10 +250,9 @@ class _Task:
         state = dataclasses.replace(state, evidence=state.loops)
         size = len(self.reference)
         pending = False  # state's poses are a solve with loops its gate dropped since
-        refused = np.zeros(0, dtype=np.int64)  # pairs a round's gate dropped: not proposed again
         for _ in range(self.config.robust.grow_rounds):
             have = pair_codes(state.loops, size)
-            add = pair_codes(self.along_street(state, refused), size)
+            add = pair_codes(self.along_street(state), size)
             add = add[~np.isin(add, have)]
             if add.size == 0:
                 break  # converged: the solved map puts no further pair of C within D
@@ -265,7 +264,6 @@ class _Task:
                 break  # the solve failed: the hypothesis stays as it was
             grown, ok, _ = step
             pending = not ok.all()
-            refused = np.union1d(refused, codes[~ok])
             state = dataclasses.replace(grown, loops=loops[ok], keep=grown.keep[ok]) if pending else grown
             if not spreads:
                 break  # the new loops only filled in stretches it held: the alignment did not spread
@@ -276,7 +274,7 @@ class _Task:
         return np.unique(np.floor(self.query_travel[np.asarray(query_indices, dtype=np.int64)]
                                   / self.config.match_radius_m).astype(np.int64))
 
-    def along_street(self, state: _State, refused: NDArray[np.int64] | None = None) -> NDArray[np.int64]:
+    def along_street(self, state: _State) -> NDArray[np.int64]:
         """(k, 2) pairs (q, r) of C: per query pose, its best-scored pair that ``state``'s solved
         map puts within D (``match_radius_m``) facing the same way (``max_loop_heading_rad``);
         C is sorted by retrieval score, best first."""
@@ -284,8 +282,6 @@ class _Task:
         near = scoring.consistent(state.merged_query, state.merged_reference, c, self.config.match_radius_m)
         near &= facing_same_way(state.merged_query, state.merged_reference, c,
                                 self.config.whole_session.max_loop_heading_rad)
-        if refused is not None and refused.size:
-            near &= ~np.isin(self.codes[: self.c_size], refused)
         rows = np.flatnonzero(near)
         _, first = np.unique(c[rows, 0], return_index=True)
         return c[rows[first]]
