@@ -316,6 +316,12 @@ class RobustConfig(_Section):
     of C that the solved map puts within D facing the same way joins as a loop, solved and gated,
     until a round adds none (the rule); the cap bounds the cost only. Measured on the seed 1-3
     whole-session worlds (docs/robust.md, "Growth")."""
+    standing_stretches: bool = True
+    """Before growth, keep of a hypothesis's loops the main stretch and the other stretches that
+    stand on their own as a match would (their supported extent along the query reaches
+    ``whole_session.min_overlap_m``); the loops of the others are dropped and the graph solved
+    again (:mod:`deformap.methods.robust.stretches`; measured on the seed 1-3 whole-session worlds,
+    docs/robust.md, "Stretches")."""
     loop_sigma_xy_m: float = 1.0
     """Loop position sigma (metres) of the robust method's test and solves, where the matching's
     loop model has 5 m: 1 m is the value the method was tuned with on the seed-1 builds

@@ -154,8 +154,11 @@ def test_growth_spreads_the_alignment_along_the_whole_shared_street():
     # street, and with augmentation off the consistent loops align only that part (the far ends
     # drift tens of metres apart). Growth joins, round after round, each query pose's pair of C
     # that the solved map puts within D: the alignment reaches along the street.
+    # Standing stretches are off: the seeds from along the query tie single true pairs far from
+    # the neighbourhood into its hypotheses, which the rule drops as claims that do not stand on
+    # their own (its own test below); here they are the loops growth starts from besides it.
     noise = OdometryNoise(rotation_noise_per_m=0.03)
-    local = {"augment_rounds": 0, "neighbourhood_cap": 60}
+    local = {"augment_rounds": 0, "neighbourhood_cap": 60, "standing_stretches": False}
     grown_rounds = Config().robust.grow_rounds
     gains, reached = [], []
     for seed in (1, 3, 5, 7, 9):
@@ -212,6 +215,39 @@ def test_a_grown_hypothesis_is_a_solution_of_exactly_its_loops():
     mq, mr = graph.poses_from_values(again.values)
     assert np.abs(mq[:, :2] - best.merged_query[:, :2]).max() < 0.05  # metres: already the optimum
     assert np.abs(mr[:, :2] - best.merged_reference[:, :2]).max() < 0.05
+
+
+def test_a_stretch_that_does_not_stand_on_its_own_is_dropped_before_growth():
+    # Two exact 1,200 m passes of one street. A hypothesis holds three stretches of loops: the
+    # main one (query and reference poses 800-1099, 300 m), a second true one (300-449, 150 m:
+    # it stands on its own, more than the 100 m a match needs) and a look-alike (query 50-99 tied
+    # to reference 500-549, 50 m: it does not). The look-alike's loops go, the two others stay,
+    # and the graph is solved again without it. The stretches by hand: stretch_labels.
+    from deformap.methods.robust.method import _State, _Task
+    from deformap.methods.robust.stretches import stretch_labels
+
+    query = straight_road_map("q", length=1200, seed=1)
+    reference = straight_road_map("r", length=1200, seed=2)
+    main = np.column_stack([np.arange(800, 1100), np.arange(800, 1100)])
+    second = np.column_stack([np.arange(300, 450), np.arange(300, 450)])
+    look_alike = np.column_stack([np.arange(50, 100), np.arange(500, 550)])
+    loops = np.vstack([look_alike, second, main])
+    travel = np.arange(1200.0)
+    labels = stretch_labels(travel[loops[:, 0]], travel[loops[:, 1]], 20.0)
+    assert labels.tolist() == [1] * 50 + [2] * 150 + [0] * 300  # main first, then by query travel
+    config = Config()
+    task = _Task(query, reference, from_pairs(loops, np.ones(len(loops)), seeds=1), config)
+    keep = np.zeros(len(loops), dtype=bool)
+    keep[-1] = True  # the seed: a pair of the main stretch
+    state = _State(loops, keep, np.asarray(query.poses), np.asarray(reference.poses), None)
+    kept = task.standing_stretches(state)
+    assert {tuple(p) for p in kept.loops.tolist()} == {tuple(p) for p in np.vstack([second, main]).tolist()}
+    assert kept.solved and kept.keep.sum() == 1
+    # A look-alike long enough (110 m) to stand on its own is kept: the rule is the verdict's.
+    longer = np.column_stack([np.arange(50, 160), np.arange(500, 610)])
+    loops = np.vstack([longer, main])
+    state = _State(loops, np.zeros(len(loops), dtype=bool), np.asarray(query.poses), np.asarray(reference.poses), None)
+    assert task.standing_stretches(state) is state
 
 
 def test_the_verdict_counts_the_evidence_not_the_grown_loops():

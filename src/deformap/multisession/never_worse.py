@@ -45,6 +45,7 @@ from deformap.errors import InputError
 from deformap.geometry import se2
 from deformap.loopmodel import chi2_bound
 from deformap.maps import Map
+from deformap.methods.robust.stretches import stretch_labels
 from deformap.multisession.joint import JointSolution, Link, solve_joint
 
 GAUGE_SIGMA = 1.0
@@ -153,23 +154,7 @@ def split_stretches(link: Link, query_travel: NDArray[np.float64], reference_tra
     >>> split_stretches(link, np.arange(400.0), np.arange(400.0), 20.0).tolist()
     [0, 0, 0, 1, 1]
     """
-    from scipy.sparse import csr_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    tq = query_travel[link.loops[:, 0]]
-    tr = reference_travel[link.loops[:, 1]]
-    near = (np.abs(tq[:, None] - tq[None, :]) <= gap_m) & (np.abs(tr[:, None] - tr[None, :]) <= gap_m)
-    count, labels = connected_components(csr_matrix(near), directed=False)
-    low = np.full(count, np.inf)
-    high = np.full(count, -np.inf)
-    np.minimum.at(low, labels, tq)
-    np.maximum.at(high, labels, tq)
-    main = int(np.argmax(high - low))
-    others = [k for k in np.argsort(low, kind="stable").tolist() if k != main]
-    relabel = np.empty(count, dtype=np.int64)
-    relabel[main] = 0
-    relabel[others] = np.arange(1, count)
-    return relabel[labels]
+    return stretch_labels(query_travel[link.loops[:, 0]], reference_travel[link.loops[:, 1]], gap_m)
 
 
 @dataclass(frozen=True)

@@ -19,13 +19,16 @@ and its score (pairs of C within D, which bending onto a false loop raises). For
 3. **Guided augmentation** (``robust_augment_rounds``): pairs of poses that the aligned
    hypothesis puts near each other and whose descriptors are close (beyond C) are added as loops,
    gated and solved again; this extends the deformation to the parts of the overlap C missed.
-4. **Growth along the aligned streets** (``robust_grow_rounds``): per query pose, its best-scored
-   pair of C that the solved map puts within D facing the same way joins as a loop, and the graph
-   is solved and gated again, round after round until a round adds no loop. Each solve pulls the
-   maps together a little beyond the loops it had, so on two whole sessions the alignment spreads
-   along the shared street from the part the consistent loops covered to the rest of it. The loops
-   before growth are the hypothesis's **evidence** (``Hypothesis.evidence``): grown loops are
-   found given the alignment, so the verdict does not count them as evidence for it.
+4. **Growth along the aligned streets** (``robust_grow_rounds``). First the loops are split into
+   stretches, one street driven by both each (:mod:`deformap.methods.robust.stretches`); a stretch
+   other than the main one is kept only when it stands on its own as a match would
+   (``robust_standing_stretches``), and the graph is solved again without the others. Then, per
+   query pose, its best-scored pair of C that the solved map puts within D facing the same way joins
+   as a loop, and the graph is solved and gated again, round after round until a round adds no loop.
+   Each solve pulls the maps together a little beyond the loops it had, so on two whole sessions the
+   alignment spreads along the shared street from the part the consistent loops covered to the rest
+   of it. The loops before growth are the hypothesis's **evidence** (``Hypothesis.evidence``): grown
+   loops are found given the alignment, so the verdict does not count them as evidence for it.
 5. **Score** (``robust_score``): the loops the hypothesis holds after the gate, i.e. how much of
    the overlap agrees with it under the odometry; hypotheses are ranked by it, each constraint set
    once (``robust_distinct``), and those far below the best are dropped
@@ -61,7 +64,8 @@ from deformap.methods.robust.loops import DescriptorDistances, gate, guided_pair
 from deformap.methods.robust.rank import plausible
 from deformap.methods.robust.seeds import covering_seeds
 from deformap.methods.robust.support import SupportTests, seed_support
-from deformap.methods.robust.verdict import facing_same_way
+from deformap.methods.robust.stretches import stretch_labels
+from deformap.methods.robust.verdict import facing_same_way, supported_stretch_m
 from deformap.methods.run_state import CheckedCorrespondences
 from deformap.posegraph import MergedPoseGraph, SolveOutcome
 
@@ -145,6 +149,7 @@ class _Task:
         self.graph = MergedPoseGraph(query, reference, self.model)
         self.descriptors = DescriptorDistances(query, reference)
         self.query_travel = se2.travel_distance(query.poses)
+        self.reference_travel = se2.travel_distance(reference.poses)
         # The augmentation's bound is in descriptor units: C's plain L2 distances, not the order
         # scores of a front-end such as ``sequence`` (window means, contrast-normalised).
         l2 = getattr(retrieval, "l2_distances", None)
@@ -234,7 +239,30 @@ class _Task:
             if merged.shape[0] == state.loops.shape[0]:
                 break  # nothing new: the next rounds would repeat this one
             state = self.solve(state, merged, codes == seed_code)
+        if self.config.robust.standing_stretches:
+            state = self.standing_stretches(state)
         return self.grow_along_streets(state)
+
+    def standing_stretches(self, state: _State) -> _State:
+        """``state`` with the loops of its main stretch and of the other stretches that stand on
+        their own (:mod:`deformap.methods.robust.stretches`: a supported extent along the query of
+        at least ``whole_session.min_overlap_m``, the verdict's bins of D), solved and gated again
+        when any were dropped; unchanged when that solve fails, and when the main stretch does not
+        stand on its own either (sparse loops, each its own stretch: a 400-pose task's C, or a
+        short overlap; then the loops' mutual consistency is the only evidence there is). The
+        seed's loop goes with its stretch: a hypothesis is its loops."""
+        loops, whole = state.loops, self.config.whole_session
+        if loops.shape[0] < 2:
+            return state
+        labels = stretch_labels(self.query_travel[loops[:, 0]], self.reference_travel[loops[:, 1]], whole.max_gap_m)
+        extent = [supported_stretch_m(self.query.poses, np.unique(loops[labels == k, 0]), self.config.match_radius_m,
+                                      whole.bin_loops, whole.max_gap_m) for k in range(int(labels.max()) + 1)]
+        if extent[0] < whole.min_overlap_m:
+            return state  # no street stands on its own: the loops' mutual consistency is all the evidence
+        stands = np.asarray(extent) >= whole.min_overlap_m
+        stands[0] = True
+        ok = stands[labels]
+        return state if ok.all() else self.solve(state, loops[ok], state.keep[ok])
 
     def grow_along_streets(self, state: _State) -> _State:
         """Growth (module docstring, step 4): rounds of :meth:`along_street` pairs joined as loops,
