@@ -217,37 +217,46 @@ def test_a_grown_hypothesis_is_a_solution_of_exactly_its_loops():
     assert np.abs(mr[:, :2] - best.merged_reference[:, :2]).max() < 0.05
 
 
-def test_a_stretch_that_does_not_stand_on_its_own_is_dropped_before_growth():
+def test_a_stretch_less_supported_than_the_main_one_is_dropped_before_growth():
     # Two exact 1,200 m passes of one street. A hypothesis holds three stretches of loops: the
     # main one (query and reference poses 800-1099, 300 m), a second true one (300-449, 150 m:
-    # it stands on its own, more than the 100 m a match needs) and a look-alike (query 50-99 tied
-    # to reference 500-549, 50 m: it does not). The look-alike's loops go, the two others stay,
-    # and the graph is solved again without it. The stretches by hand: stretch_labels.
+    # more than the 100 m a match needs) and a look-alike (query 50-99 tied to reference 500-549,
+    # 50 m). The look-alike's loops go, the two others stay, and the graph is solved again
+    # without it. The stretches by hand: stretch_labels.
     from deformap.methods.robust.method import _State, _Task
     from deformap.methods.robust.stretches import stretch_labels
 
     query = straight_road_map("q", length=1200, seed=1)
     reference = straight_road_map("r", length=1200, seed=2)
-    main = np.column_stack([np.arange(800, 1100), np.arange(800, 1100)])
-    second = np.column_stack([np.arange(300, 450), np.arange(300, 450)])
-    look_alike = np.column_stack([np.arange(50, 100), np.arange(500, 550)])
+    poses = np.asarray(query.poses), np.asarray(reference.poses)
+
+    def kept_after(*stretches):
+        loops = np.vstack(stretches)
+        task = _Task(query, reference, from_pairs(loops, np.ones(len(loops)), seeds=1), Config())
+        state = _State(loops, np.zeros(len(loops), dtype=bool), *poses, None)
+        out = task.standing_stretches(state)
+        return out, state, {tuple(p) for p in out.loops.tolist()}
+
+    def street(q0, r0, n):
+        return np.column_stack([np.arange(q0, q0 + n), np.arange(r0, r0 + n)])
+
+    main, second, look_alike = street(800, 800, 300), street(300, 300, 150), street(50, 500, 50)
     loops = np.vstack([look_alike, second, main])
     travel = np.arange(1200.0)
     labels = stretch_labels(travel[loops[:, 0]], travel[loops[:, 1]], 20.0)
     assert labels.tolist() == [1] * 50 + [2] * 150 + [0] * 300  # main first, then by query travel
-    config = Config()
-    task = _Task(query, reference, from_pairs(loops, np.ones(len(loops)), seeds=1), config)
-    keep = np.zeros(len(loops), dtype=bool)
-    keep[-1] = True  # the seed: a pair of the main stretch
-    state = _State(loops, keep, np.asarray(query.poses), np.asarray(reference.poses), None)
-    kept = task.standing_stretches(state)
-    assert {tuple(p) for p in kept.loops.tolist()} == {tuple(p) for p in np.vstack([second, main]).tolist()}
-    assert kept.solved and kept.keep.sum() == 1
-    # A look-alike long enough (110 m) to stand on its own is kept: the rule is the verdict's.
-    longer = np.column_stack([np.arange(50, 160), np.arange(500, 610)])
-    loops = np.vstack([longer, main])
-    state = _State(loops, np.zeros(len(loops), dtype=bool), np.asarray(query.poses), np.asarray(reference.poses), None)
-    assert task.standing_stretches(state) is state
+    out, _, kept = kept_after(look_alike, second, main)
+    assert kept == {tuple(p) for p in np.vstack([second, main]).tolist()} and out.solved
+    # A look-alike long enough (110 m) to be a match on its own stays: nothing to drop, no solve.
+    out, state, _ = kept_after(street(50, 500, 110), main)
+    assert out is state
+    # Against a main stretch of 60 m, a stretch of 60 m is as well supported and stays; one of
+    # 30 m goes. Sparse loops, 30 m apart (each its own stretch, none supported), all stay.
+    _, _, kept = kept_after(street(50, 500, 30), street(300, 300, 60), street(800, 800, 61))
+    assert kept == {tuple(p) for p in np.vstack([street(300, 300, 60), street(800, 800, 61)]).tolist()}
+    sparse = np.column_stack([np.arange(0, 1200, 30), np.arange(0, 1200, 30)])
+    out, state, _ = kept_after(sparse)
+    assert out is state
 
 
 def test_the_verdict_counts_the_evidence_not_the_grown_loops():

@@ -21,8 +21,8 @@ and its score (pairs of C within D, which bending onto a false loop raises). For
    gated and solved again; this extends the deformation to the parts of the overlap C missed.
 4. **Growth along the aligned streets** (``robust_grow_rounds``). First the loops are split into
    stretches, one street driven by both each (:mod:`deformap.methods.robust.stretches`); a stretch
-   other than the main one is kept only when it stands on its own as a match would
-   (``robust_standing_stretches``), and the graph is solved again without the others. Then, per
+   other than the main one is kept only when it is as well supported as the main one, up to what a
+   match needs (``robust_standing_stretches``), and the graph is solved again without the others. Then, per
    query pose, its best-scored pair of C that the solved map puts within D facing the same way joins
    as a loop, and the graph is solved and gated again, round after round until a round adds no loop.
    Each solve pulls the maps together a little beyond the loops it had, so on two whole sessions the
@@ -244,23 +244,21 @@ class _Task:
         return self.grow_along_streets(state)
 
     def standing_stretches(self, state: _State) -> _State:
-        """``state`` with the loops of its main stretch and of the other stretches that stand on
-        their own (:mod:`deformap.methods.robust.stretches`: a supported extent along the query of
-        at least ``whole_session.min_overlap_m``, the verdict's bins of D), solved and gated again
-        when any were dropped; unchanged when that solve fails, and when the main stretch does not
-        stand on its own either (sparse loops, each its own stretch: a 400-pose task's C, or a
-        short overlap; then the loops' mutual consistency is the only evidence there is). The
-        seed's loop goes with its stretch: a hypothesis is its loops."""
+        """``state`` with the loops of its main stretch and of the other stretches as well supported
+        as it, up to what a match needs (:mod:`deformap.methods.robust.stretches`: a supported
+        extent along the query, the verdict's bins of D, at least the main stretch's or
+        ``whole_session.min_overlap_m``, whichever is less), solved and gated again when any were
+        dropped; unchanged when that solve fails. Sparse loops (a 400-pose task's C: each loop its
+        own stretch, none with a supported bin) all stay. The seed's loop goes with its stretch:
+        a hypothesis is its loops."""
         loops, whole = state.loops, self.config.whole_session
         if loops.shape[0] < 2:
             return state
         labels = stretch_labels(self.query_travel[loops[:, 0]], self.reference_travel[loops[:, 1]], whole.max_gap_m)
         extent = [supported_stretch_m(self.query.poses, np.unique(loops[labels == k, 0]), self.config.match_radius_m,
                                       whole.bin_loops, whole.max_gap_m) for k in range(int(labels.max()) + 1)]
-        if extent[0] < whole.min_overlap_m:
-            return state  # no street stands on its own: the loops' mutual consistency is all the evidence
-        stands = np.asarray(extent) >= whole.min_overlap_m
-        stands[0] = True
+        # A separate claim must be as well supported as the main one, up to what a match needs.
+        stands = np.asarray(extent) >= min(extent[0], whole.min_overlap_m)
         ok = stands[labels]
         return state if ok.all() else self.solve(state, loops[ok], state.keep[ok])
 

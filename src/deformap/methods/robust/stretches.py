@@ -6,9 +6,10 @@ spanning most of the query's travel; every other stretch is a separate claim tha
 one, which a look-alike place makes over a few metres with dozens of loops, and which odometry
 kilometres long cannot refute (its drift covariance admits almost any placement). The matcher
 (:meth:`deformap.methods.robust.method._Task.standing_stretches`) keeps another stretch only when
-it stands on its own as a match would (its loops' supported extent along the query reaches
-``whole_session.min_overlap_m``, the verdict's rule); the merge (:mod:`deformap.multisession.never_worse`)
-tests each against the joint map of the main stretches.
+it is as well supported as the main one, up to what a match needs: its loops' supported extent
+along the query (the verdict's bins of D) reaches the main stretch's, or
+``whole_session.min_overlap_m`` (100 m), whichever is less. The merge
+(:mod:`deformap.multisession.never_worse`) tests each against the joint map of the main stretches.
 
 Travel distances are metres along each session's own dead reckoning; indices are 0-based.
 """
