@@ -45,18 +45,8 @@ from deformap.errors import InputError
 from deformap.geometry import se2
 from deformap.loopmodel import chi2_bound
 from deformap.maps import Map
-from deformap.methods.robust.stretches import stretch_labels
+from deformap.methods.robust.stretches import Chain, information_factors, relative_pose_tests, stretch_labels
 from deformap.multisession.joint import JointSolution, Link, solve_joint
-
-GAUGE_SIGMA = 1.0
-"""Sigma (metres, radians) of the gauge prior on each component's first pose in the core graph
-whose information :func:`check_stretches` inverts: a relative pose's covariance does not depend
-on it (a rigid motion of a whole component leaves every relative pose unchanged), and a unit
-prior keeps the system well conditioned (the joint graph's own 1e-4 m prior does not)."""
-STRETCH_BLOCK = 8
-"""Stretches whose covariances one sparse solve computes: its dense right-hand side holds 6 columns
-of 3 rows per pose for each (about 46 MB for 8 stretches on a 40,000-pose graph)."""
-
 
 @dataclass(frozen=True)
 class NeverWorseParams:
@@ -191,81 +181,45 @@ class StretchCheck:
 
 
 def _core_information(maps: list[Map], core: JointSolution, config: Config) -> Any:
-    """The sparse LU factors of the core graph's information matrix at the core solution: the
-    odometry, a :data:`GAUGE_SIGMA` prior on each component's first pose and the loops GNC kept
-    (the joint graph's factors, :mod:`~deformap.multisession.joint`), linearised by gtsam, three
-    columns per pose in key order."""
-    import gtsam
-    import scipy.sparse as sparse
-    from scipy.sparse.linalg import splu
-
-    from deformap.posegraph import _odometry_noise_models, loop_graph, loop_noise
-
-    names = [m.name for m in maps]
-    graph = gtsam.NonlinearFactorGraph()
-    gauge = gtsam.noiseModel.Isotropic.Sigma(3, GAUGE_SIGMA)
-    for component in core.components:
-        x, y, th = core.poses[component[0]][0]
-        graph.add(gtsam.PriorFactorPose2(core.offsets[component[0]], gtsam.Pose2(x, y, th), gauge))
-    values = gtsam.Values()
-    for m in maps:
-        off = core.offsets[m.name]
-        for i, ((dx, dy, dth), model) in enumerate(zip(m.odometry.tolist(), _odometry_noise_models(m.odometry_cov))):
-            graph.add(gtsam.BetweenFactorPose2(off + i, off + i + 1, gtsam.Pose2(dx, dy, dth), model))
-        for i, (x, y, th) in enumerate(core.poses[m.name].tolist()):
-            values.insert(off + i, gtsam.Pose2(x, y, th))
+    """The sparse LU factors of the core graph's information matrix at the core solution
+    (:func:`deformap.methods.robust.stretches.information_factors`): the odometry, a gauge prior
+    on each component's first pose and the loops GNC kept (the joint graph's factors,
+    :mod:`~deformap.multisession.joint`)."""
+    chains = [Chain(m.odometry, m.odometry_cov, core.poses[m.name], core.offsets[m.name]) for m in maps]
+    first = np.array([core.offsets[m.name] for m in maps], dtype=np.int64)
     kept = core.loops[core.inlier]
-    first = np.array([core.offsets[n] for n in names], dtype=np.int64)
-    graph = loop_graph(graph, first[kept[:, 0]] + kept[:, 1], first[kept[:, 2]] + kept[:, 3], loop_noise(config.loops))
-    rows, cols, vals = graph.linearize(values).sparseJacobian_()   # 1-based; the last column is the right-hand side
-    rows, cols = rows.astype(np.int64) - 1, cols.astype(np.int64) - 1
-    size = 3 * int(sum(len(m) for m in maps))
-    a = cols < size
-    jacobian = sparse.csc_matrix((vals[a], (rows[a], cols[a])), shape=(int(rows.max()) + 1, size))
-    return splu((jacobian.T @ jacobian).tocsc(), permc_spec="COLAMD")
+    loops = np.column_stack([first[kept[:, 0]] + kept[:, 1], first[kept[:, 2]] + kept[:, 3]])
+    return information_factors(chains, [core.offsets[c[0]] for c in core.components], loops, config.loops)
 
 
 def check_stretches(maps: list[Map], core: JointSolution, candidates: list[tuple[Link, NDArray[np.int64]]],
                    config: Config) -> list[StretchCheck]:
     """Each candidate stretch (a link and the stretch's loops) tested as one measurement against
-    the core map (module docstring)."""
+    the core map (module docstring): its middle loop's relative pose against its covariance there
+    (:func:`deformap.methods.robust.stretches.relative_pose_tests`)."""
     if not candidates:
         return []
     size = 3 * int(sum(len(m) for m in maps))
     factors = _core_information(maps, core, config)
     bound = chi2_bound(config.merge.probability)
-    loop_cov = config.loops.covariance()
     component = {n: k for k, comp in enumerate(core.components) for n in comp}
     travel = {m.name: se2.travel_distance(m.poses) for m in maps}
+    keys = []
+    for link, loops in candidates:
+        middle = loops[np.argsort(travel[link.query][loops[:, 0]], kind="stable")[len(loops) // 2]]
+        keys.append((core.offsets[link.query] + int(middle[0]), core.offsets[link.reference] + int(middle[1])))
+    every_pose = np.zeros((size // 3, 3))
+    for m in maps:
+        every_pose[core.offsets[m.name]:core.offsets[m.name] + len(m)] = core.poses[m.name]
+    chi2, gap, sigma = relative_pose_tests(factors, size, every_pose, np.asarray(keys), config.loops)
     out: list[StretchCheck] = []
-    for start in range(0, len(candidates), STRETCH_BLOCK):
-        block = candidates[start:start + STRETCH_BLOCK]
-        keys = []
-        for link, loops in block:
-            middle = loops[np.argsort(travel[link.query][loops[:, 0]], kind="stable")[len(loops) // 2]]
-            keys.append((core.offsets[link.query] + int(middle[0]), core.offsets[link.reference] + int(middle[1])))
-        rhs = np.zeros((size, 6 * len(block)))
-        for b, (ka, kb) in enumerate(keys):
-            rhs[3 * ka:3 * ka + 3, 6 * b:6 * b + 3] = np.eye(3)
-            rhs[3 * kb:3 * kb + 3, 6 * b + 3:6 * b + 6] = np.eye(3)
-        solved = factors.solve(rhs)
-        for b, ((link, loops), (ka, kb)) in enumerate(zip(block, keys)):
-            rows = np.r_[3 * ka:3 * ka + 3, 3 * kb:3 * kb + 3]
-            joint_cov = solved[rows, 6 * b:6 * b + 6]
-            xa = core.poses[link.query][ka - core.offsets[link.query]]
-            xb = core.poses[link.reference][kb - core.offsets[link.reference]]
-            relative = se2.between(xa, xb)
-            e = se2.logmap(relative)
-            # Log(x_a⁻¹ x_b) under right perturbations of both: d e ≈ -Ad(T⁻¹) ξ_a + ξ_b.
-            jac = np.hstack([-se2.adjoint(se2.inverse(relative)), np.eye(3)])
-            cov = jac @ joint_cov @ jac.T + loop_cov
-            linked = component[link.query] == component[link.reference]
-            chi2 = float(e @ np.linalg.solve(cov, e)) if linked else float("inf")
-            tq = travel[link.query][loops[:, 0]]
-            tr = travel[link.reference][loops[:, 1]]
-            out.append(StretchCheck(link.query, link.reference, int(len(loops)), (float(tq.min()), float(tq.max())),
-                                    (float(tr.min()), float(tr.max())), float(np.hypot(e[0], e[1])),
-                                    float(np.sqrt(cov[0, 0] + cov[1, 1])), chi2, bool(chi2 <= bound)))
+    for (link, loops), c2, g, sg in zip(candidates, chi2, gap, sigma):
+        linked = component[link.query] == component[link.reference]
+        c2 = float(c2) if linked else float("inf")
+        tq = travel[link.query][loops[:, 0]]
+        tr = travel[link.reference][loops[:, 1]]
+        out.append(StretchCheck(link.query, link.reference, int(len(loops)), (float(tq.min()), float(tq.max())),
+                                (float(tr.min()), float(tr.max())), float(g), float(sg), c2, bool(c2 <= bound)))
     return out
 
 

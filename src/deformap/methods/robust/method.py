@@ -64,8 +64,9 @@ from deformap.methods.robust.loops import DescriptorDistances, gate, guided_pair
 from deformap.methods.robust.rank import plausible
 from deformap.methods.robust.seeds import covering_seeds
 from deformap.methods.robust.support import SupportTests, seed_support
-from deformap.methods.robust.stretches import stretch_labels
-from deformap.methods.robust.verdict import facing_same_way, supported_stretch_m
+from deformap.methods.robust.stretches import (Chain, information_factors, middle_loops, relative_pose_tests,
+                                               stretch_labels)
+from deformap.methods.robust.verdict import facing_same_way
 from deformap.methods.run_state import CheckedCorrespondences
 from deformap.posegraph import MergedPoseGraph, SolveOutcome
 
@@ -244,23 +245,36 @@ class _Task:
         return self.grow_along_streets(state)
 
     def standing_stretches(self, state: _State) -> _State:
-        """``state`` with the loops of its main stretch and of the other stretches as well supported
-        as it, up to what a match needs (:mod:`deformap.methods.robust.stretches`: a supported
-        extent along the query, the verdict's bins of D, at least the main stretch's or
-        ``whole_session.min_overlap_m``, whichever is less), solved and gated again when any were
-        dropped; unchanged when that solve fails. Sparse loops (a 400-pose task's C: each loop its
-        own stretch, none with a supported bin) all stay. The seed's loop goes with its stretch:
-        a hypothesis is its loops."""
-        loops, whole = state.loops, self.config.whole_session
+        """``state`` with the loops of its main stretch and of the other stretches the main one's
+        map does not refute (:mod:`deformap.methods.robust.stretches`): the graph solved and gated
+        with the main stretch alone (the core), each other stretch's middle loop tested as one
+        measurement against its covariance in the core graph plus the loop noise, within the
+        residual gate's chi-square bound; then solved and gated again with the main stretch and
+        the stretches that passed. Unchanged when every stretch passes, when there is one, or when
+        the core solve fails. The seed's loop goes with its stretch: a hypothesis is its loops."""
+        loops = state.loops
         if loops.shape[0] < 2:
             return state
-        labels = stretch_labels(self.query_travel[loops[:, 0]], self.reference_travel[loops[:, 1]], whole.max_gap_m)
-        extent = [supported_stretch_m(self.query.poses, np.unique(loops[labels == k, 0]), self.config.match_radius_m,
-                                      whole.bin_loops, whole.max_gap_m) for k in range(int(labels.max()) + 1)]
-        # A separate claim must be as well supported as the main one, up to what a match needs.
-        stands = np.asarray(extent) >= min(extent[0], whole.min_overlap_m)
-        ok = stands[labels]
-        return state if ok.all() else self.solve(state, loops[ok], state.keep[ok])
+        labels = stretch_labels(self.query_travel[loops[:, 0]], self.reference_travel[loops[:, 1]],
+                                self.config.whole_session.max_gap_m)
+        if labels.max() == 0:
+            return state
+        main = labels == 0
+        core = self.solve(state, loops[main], state.keep[main])
+        if core is state:
+            return state
+        size_q = len(self.query)
+        chains = [Chain(self.query.odometry, self.query.odometry_cov, core.merged_query, 0),
+                  Chain(self.reference.odometry, self.reference.odometry_cov, core.merged_reference, size_q)]
+        factors = information_factors(chains, [size_q], core.loops + np.array([0, size_q]), self.loops)
+        middles = middle_loops(loops, labels, self.query_travel) + np.array([0, size_q])
+        chi2, _, _ = relative_pose_tests(factors, 3 * (size_q + len(self.reference)),
+                                         np.vstack([core.merged_query, core.merged_reference]), middles, self.loops)
+        passes = np.concatenate([[True], chi2 <= self.bound])
+        ok = passes[labels]
+        if ok.all():
+            return state
+        return self.solve(core, loops[ok], state.keep[ok])
 
     def grow_along_streets(self, state: _State) -> _State:
         """Growth (module docstring, step 4): rounds of :meth:`along_street` pairs joined as loops,

@@ -16,8 +16,23 @@ Travel distances are metres along each session's own dead reckoning; indices are
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
+
+from deformap.geometry import se2
+from deformap.loopmodel import LoopModel
+
+GAUGE_SIGMA = 1.0
+"""Sigma (metres, radians) of the gauge prior on each component's first pose in the graph whose
+information :func:`information_factors` inverts: a relative pose's covariance does not depend on
+it (a rigid motion of a whole component leaves every relative pose unchanged), and a unit prior
+keeps the system well conditioned."""
+STRETCH_BLOCK = 8
+"""Pairs whose covariances one sparse solve computes: its dense right-hand side holds 6 columns
+of 3 rows per pose for each (about 46 MB for 8 pairs on a 40,000-pose graph)."""
 
 
 def stretch_labels(query_travel: NDArray[np.float64], reference_travel: NDArray[np.float64],
@@ -49,3 +64,99 @@ def stretch_labels(query_travel: NDArray[np.float64], reference_travel: NDArray[
     relabel[main] = 0
     relabel[others] = np.arange(1, count)
     return relabel[labels]
+
+
+@dataclass(frozen=True)
+class Chain:
+    """One session's part of a pose graph whose information :func:`information_factors` factors.
+
+    Attributes:
+        odometry: (N - 1, 3) relative poses between consecutive poses (x m, y m, θ rad, each in
+            the earlier pose's frame).
+        odometry_cov: (N - 1, 3, 3) their covariances (m², rad²).
+        poses: (N, 3) the poses the graph is linearised at, in the common frame.
+        first_key: the key of the session's first pose; its poses are keys first_key .. + N - 1.
+    """
+
+    odometry: NDArray[np.float64]
+    odometry_cov: NDArray[np.float64]
+    poses: NDArray[np.float64]
+    first_key: int
+
+
+def information_factors(chains: list[Chain], gauge_keys: list[int], loops: NDArray[np.int64], loop_model: LoopModel
+                        ) -> Any:
+    """The sparse LU factors of a pose graph's information matrix at its poses: every chain's
+    odometry, a :data:`GAUGE_SIGMA` prior on each of ``gauge_keys`` (one per linked component) and
+    an identity loop factor under ``loop_model`` per row (key a, key b) of ``loops``, linearised by
+    gtsam; three columns per pose in key order (keys 0 .. total poses - 1)."""
+    import gtsam
+    import scipy.sparse as sparse
+    from scipy.sparse.linalg import splu
+
+    from deformap.posegraph import _odometry_noise_models, loop_graph, loop_noise
+
+    poses = {c.first_key + i: p for c in chains for i, p in enumerate(np.asarray(c.poses).tolist())}
+    graph = gtsam.NonlinearFactorGraph()
+    gauge = gtsam.noiseModel.Isotropic.Sigma(3, GAUGE_SIGMA)
+    for key in gauge_keys:
+        graph.add(gtsam.PriorFactorPose2(int(key), gtsam.Pose2(*poses[int(key)]), gauge))
+    values = gtsam.Values()
+    for c in chains:
+        for i, ((dx, dy, dth), model) in enumerate(zip(np.asarray(c.odometry).tolist(),
+                                                       _odometry_noise_models(np.asarray(c.odometry_cov)))):
+            graph.add(gtsam.BetweenFactorPose2(c.first_key + i, c.first_key + i + 1, gtsam.Pose2(dx, dy, dth), model))
+    for key, (x, y, th) in poses.items():
+        values.insert(key, gtsam.Pose2(x, y, th))
+    loops = np.asarray(loops, dtype=np.int64).reshape(-1, 2)
+    graph = loop_graph(graph, loops[:, 0], loops[:, 1], loop_noise(loop_model))
+    rows, cols, vals = graph.linearize(values).sparseJacobian_()  # 1-based; the last column is the right-hand side
+    rows, cols = rows.astype(np.int64) - 1, cols.astype(np.int64) - 1
+    size = 3 * len(poses)
+    inside = cols < size
+    jacobian = sparse.csc_matrix((vals[inside], (rows[inside], cols[inside])), shape=(int(rows.max()) + 1, size))
+    return splu((jacobian.T @ jacobian).tocsc(), permc_spec="COLAMD")
+
+
+def relative_pose_tests(factors: Any, size: int, poses: NDArray[np.float64], pairs: NDArray[np.int64],
+                        loop_model: LoopModel) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Each pair of keys (a, b) of ``pairs`` as one loop measurement against the graph factored in
+    ``factors`` (:func:`information_factors`, ``size`` its unknowns): the relative pose
+    ``e = Log(x_a⁻¹ x_b)`` of the two poses (``poses``: every pose by key, (M, 3), common frame)
+    against its covariance in the graph plus ``loop_model``'s. Returns per pair the squared
+    Mahalanobis norm ``eᵀ Σ⁻¹ e`` (dimensionless), the gap ``|e_xy|`` (m) and the position
+    standard deviation (m, the square root of the trace of Σ's position block)."""
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    chi2, gap, sigma = (np.zeros(len(pairs)) for _ in range(3))
+    loop_cov = loop_model.covariance()
+    for start in range(0, len(pairs), STRETCH_BLOCK):
+        block = pairs[start:start + STRETCH_BLOCK]
+        rhs = np.zeros((size, 6 * len(block)))
+        for b, (ka, kb) in enumerate(block.tolist()):
+            rhs[3 * ka:3 * ka + 3, 6 * b:6 * b + 3] = np.eye(3)
+            rhs[3 * kb:3 * kb + 3, 6 * b + 3:6 * b + 6] = np.eye(3)
+        solved = factors.solve(rhs)
+        for b, (ka, kb) in enumerate(block.tolist()):
+            rows = np.r_[3 * ka:3 * ka + 3, 3 * kb:3 * kb + 3]
+            joint_cov = solved[rows, 6 * b:6 * b + 6]
+            relative = se2.between(poses[ka], poses[kb])
+            e = se2.logmap(relative)
+            # Log(x_a⁻¹ x_b) under right perturbations of both: d e ≈ -Ad(T⁻¹) ξ_a + ξ_b.
+            jac = np.hstack([-se2.adjoint(se2.inverse(relative)), np.eye(3)])
+            cov = jac @ joint_cov @ jac.T + loop_cov
+            k = start + b
+            chi2[k] = float(e @ np.linalg.solve(cov, e))
+            gap[k] = float(np.hypot(e[0], e[1]))
+            sigma[k] = float(np.sqrt(cov[0, 0] + cov[1, 1]))
+    return chi2, gap, sigma
+
+
+def middle_loops(loops: NDArray[np.int64], labels: NDArray[np.int64], query_travel: NDArray[np.float64]
+                 ) -> NDArray[np.int64]:
+    """(S, 2) the middle loop (by the query's travel, metres per pose) of each stretch 1 .. S of
+    ``labels``: the pair a stretch is tested by."""
+    out = []
+    for k in range(1, int(labels.max()) + 1 if labels.size else 1):
+        stretch = loops[labels == k]
+        out.append(stretch[np.argsort(query_travel[stretch[:, 0]], kind="stable")[len(stretch) // 2]])
+    return np.asarray(out, dtype=np.int64).reshape(-1, 2)
