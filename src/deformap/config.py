@@ -317,11 +317,11 @@ class RobustConfig(_Section):
     until a round adds none (the rule); the cap bounds the cost only. Measured on the seed 1-3
     whole-session worlds (docs/robust.md, "Growth")."""
     standing_stretches: bool = True
-    """Before growth, keep of a hypothesis's loops the main stretch and the other stretches as well
-    supported as it, up to what a match needs (supported extent along the query at least the main
-    stretch's or ``whole_session.min_overlap_m``, whichever is less); the loops of the others are
-    dropped and the graph solved again (:mod:`deformap.methods.robust.stretches`; measured on the
-    seed 1-3 whole-session worlds, docs/robust.md, "Standing stretches")."""
+    """Before growth, keep of a hypothesis's loops the main stretch and the other stretches that the
+    main stretch's solved map does not refute (each tested as one measurement against its
+    covariance there, :mod:`deformap.methods.robust.stretches`, the merge's test); the others are
+    dropped and the graph solved again (measured on the seed 1-3 whole-session worlds,
+    docs/robust.md, "Standing stretches")."""
     loop_sigma_xy_m: float = 1.0
     """Loop position sigma (metres) of the robust method's test and solves, where the matching's
     loop model has 5 m: 1 m is the value the method was tuned with on the seed-1 builds

@@ -154,11 +154,8 @@ def test_growth_spreads_the_alignment_along_the_whole_shared_street():
     # street, and with augmentation off the consistent loops align only that part (the far ends
     # drift tens of metres apart). Growth joins, round after round, each query pose's pair of C
     # that the solved map puts within D: the alignment reaches along the street.
-    # Standing stretches are off: the seeds from along the query tie single true pairs far from
-    # the neighbourhood into its hypotheses, which the rule drops as claims that do not stand on
-    # their own (its own test below); here they are the loops growth starts from besides it.
     noise = OdometryNoise(rotation_noise_per_m=0.03)
-    local = {"augment_rounds": 0, "neighbourhood_cap": 60, "standing_stretches": False}
+    local = {"augment_rounds": 0, "neighbourhood_cap": 60}
     grown_rounds = Config().robust.grow_rounds
     gains, reached = [], []
     for seed in (1, 3, 5, 7, 9):
@@ -217,23 +214,25 @@ def test_a_grown_hypothesis_is_a_solution_of_exactly_its_loops():
     assert np.abs(mr[:, :2] - best.merged_reference[:, :2]).max() < 0.05
 
 
-def test_a_stretch_less_supported_than_the_main_one_is_dropped_before_growth():
-    # Two exact 1,200 m passes of one street. A hypothesis holds three stretches of loops: the
-    # main one (query and reference poses 800-1099, 300 m), a second true one (300-449, 150 m:
-    # more than the 100 m a match needs) and a look-alike (query 50-99 tied to reference 500-549,
-    # 50 m). The look-alike's loops go, the two others stay, and the graph is solved again
-    # without it. The stretches by hand: stretch_labels.
+def test_a_stretch_the_main_ones_map_refutes_is_dropped_before_growth():
+    # Two 1,200 m passes of one street (odometry from the default noise). A hypothesis holds three
+    # stretches of loops: the main one (query and reference poses 800-1099, 300 m), a second true
+    # one (300-449) and a look-alike (query 50-99 tied to reference 500-549: 450 m apart along
+    # the street, far beyond what the odometry's drift over 350-750 m admits). The look-alike's
+    # loops go, the two others stay, and the graph is solved again without it. The stretches by
+    # hand: stretch_labels.
     from deformap.methods.robust.method import _State, _Task
     from deformap.methods.robust.stretches import stretch_labels
 
-    query = straight_road_map("q", length=1200, seed=1)
-    reference = straight_road_map("r", length=1200, seed=2)
-    poses = np.asarray(query.poses), np.asarray(reference.poses)
+    noise = OdometryNoise()
+    query = straight_road_map("q", length=1200, noise=noise, seed=1)
+    reference = straight_road_map("r", length=1200, noise=noise, seed=2)
 
     def kept_after(*stretches):
         loops = np.vstack(stretches)
         task = _Task(query, reference, from_pairs(loops, np.ones(len(loops)), seeds=1), Config())
-        state = _State(loops, np.zeros(len(loops), dtype=bool), *poses, None)
+        state = _State(loops, np.zeros(len(loops), dtype=bool), np.asarray(query.ground_truth),
+                       np.asarray(reference.ground_truth), None)
         out = task.standing_stretches(state)
         return out, state, {tuple(p) for p in out.loops.tolist()}
 
@@ -247,15 +246,14 @@ def test_a_stretch_less_supported_than_the_main_one_is_dropped_before_growth():
     assert labels.tolist() == [1] * 50 + [2] * 150 + [0] * 300  # main first, then by query travel
     out, _, kept = kept_after(look_alike, second, main)
     assert kept == {tuple(p) for p in np.vstack([second, main]).tolist()} and out.solved
-    # A look-alike long enough (110 m) to be a match on its own stays: nothing to drop, no solve.
-    out, state, _ = kept_after(street(50, 500, 110), main)
+    # Only the geometry decides, not the length: a 110 m look-alike goes as well.
+    _, _, kept = kept_after(street(50, 500, 110), main)
+    assert kept == {tuple(p) for p in main.tolist()}
+    # True stretches all stay: nothing to drop, the state as it was. Sparse loops 30 m apart are
+    # each a stretch of their own, all true.
+    out, state, _ = kept_after(second, main)
     assert out is state
-    # Against a main stretch of 60 m, a stretch of 60 m is as well supported and stays; one of
-    # 30 m goes. Sparse loops, 30 m apart (each its own stretch, none supported), all stay.
-    _, _, kept = kept_after(street(50, 500, 30), street(300, 300, 60), street(800, 800, 61))
-    assert kept == {tuple(p) for p in np.vstack([street(300, 300, 60), street(800, 800, 61)]).tolist()}
-    sparse = np.column_stack([np.arange(0, 1200, 30), np.arange(0, 1200, 30)])
-    out, state, _ = kept_after(sparse)
+    out, state, _ = kept_after(np.column_stack([np.arange(0, 1200, 30), np.arange(0, 1200, 30)]))
     assert out is state
 
 

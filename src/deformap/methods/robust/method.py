@@ -21,14 +21,15 @@ and its score (pairs of C within D, which bending onto a false loop raises). For
    gated and solved again; this extends the deformation to the parts of the overlap C missed.
 4. **Growth along the aligned streets** (``robust_grow_rounds``). First the loops are split into
    stretches, one street driven by both each (:mod:`deformap.methods.robust.stretches`); a stretch
-   other than the main one is kept only when it is as well supported as the main one, up to what a
-   match needs (``robust_standing_stretches``), and the graph is solved again without the others. Then, per
-   query pose, its best-scored pair of C that the solved map puts within D facing the same way joins
-   as a loop, and the graph is solved and gated again, round after round until a round adds no loop.
-   Each solve pulls the maps together a little beyond the loops it had, so on two whole sessions the
-   alignment spreads along the shared street from the part the consistent loops covered to the rest
-   of it. The loops before growth are the hypothesis's **evidence** (``Hypothesis.evidence``): grown
-   loops are found given the alignment, so the verdict does not count them as evidence for it.
+   other than the main one is kept only when the main one's map does not refute it, tested as one
+   measurement (``robust_standing_stretches``), and the graph is solved again without the others.
+   Then, per query pose, its best-scored pair of C that the solved map puts within D facing the same
+   way joins as a loop, and the graph is solved and gated again, round after round until a round
+   adds no loop. Each solve pulls the maps together a little beyond the loops it had, so on two
+   whole sessions the alignment spreads along the shared street from the part the consistent loops
+   covered to the rest of it. The loops before growth are the hypothesis's **evidence**
+   (``Hypothesis.evidence``): grown loops are found given the alignment, so the verdict does not
+   count them as evidence for it.
 5. **Score** (``robust_score``): the loops the hypothesis holds after the gate, i.e. how much of
    the overlap agrees with it under the odometry; hypotheses are ranked by it, each constraint set
    once (``robust_distinct``), and those far below the best are dropped

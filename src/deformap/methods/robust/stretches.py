@@ -3,15 +3,18 @@
 A hypothesis's loops come in stretches: loops chained by neighbours within ``gap_m`` metres of
 each other in the travel of both sessions, one street driven by both. The main stretch is the one
 spanning most of the query's travel; every other stretch is a separate claim that two places are
-one, which a look-alike place makes over a few metres with dozens of loops, and which odometry
-kilometres long cannot refute (its drift covariance admits almost any placement). The matcher
-(:meth:`deformap.methods.robust.method._Task.standing_stretches`) keeps another stretch only when
-it is as well supported as the main one, up to what a match needs: its loops' supported extent
-along the query (the verdict's bins of D) reaches the main stretch's, or
-``whole_session.min_overlap_m`` (100 m), whichever is less. The merge
-(:mod:`deformap.multisession.never_worse`) tests each against the joint map of the main stretches.
+one, which a look-alike place makes over a few metres with dozens of loops. The pair tests of a
+clique take its loops one pair at a time from the rigid odometry; here the stretch is tested as
+**one** measurement against the map the main stretch alone makes: the relative pose of its middle
+loop's two poses in that map, ``e = Log(x_q⁻¹ x_r)``, against its covariance there (the graph's
+linearised information, inverted for those two poses: the odometry's drift from the nearest ties)
+plus the loop noise, within the chi-square bound. The matcher
+(:meth:`deformap.methods.robust.method._Task.standing_stretches`) and the merge
+(:mod:`deformap.multisession.never_worse`, on the joint map of every link's main stretch) run the
+same test.
 
-Travel distances are metres along each session's own dead reckoning; indices are 0-based.
+Travel distances are metres along each session's own dead reckoning; poses (x m, y m, θ rad) in
+the common frame; keys and indices 0-based.
 """
 
 from __future__ import annotations
