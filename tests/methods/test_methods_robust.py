@@ -75,8 +75,10 @@ def test_false_candidate_of_equal_descriptor_distance_rejected_true_one_kept():
     assert (40, 33) not in top
     assert top == {(10, 10), (40, 40)}
     assert ranked[0].score == 2
-    # Without the consistency test (the paper's notion: within D) and the gate, it is taken.
-    naive = robust(query, reference, c, NO_AUGMENT.replace(robust_consistency=False, robust_residual_gate=False))
+    # Without the consistency test (the paper's notion: within D), the gate and the stretch test
+    # (the seed's map refutes (40, 33) too), it is taken.
+    naive = robust(query, reference, c, NO_AUGMENT.replace(robust_consistency=False, robust_residual_gate=False,
+                                                           robust={"standing_stretches": False}))
     assert (40, 33) in _constraint_set(naive[0])
 
 

@@ -45,7 +45,8 @@ from deformap.errors import InputError
 from deformap.geometry import se2
 from deformap.loopmodel import chi2_bound
 from deformap.maps import Map
-from deformap.methods.robust.stretches import Chain, information_factors, relative_pose_tests, stretch_labels
+from deformap.methods.robust.stretches import (Chain, information_factors, odometry_graph, relative_pose_tests,
+                                               stretch_labels)
 from deformap.multisession.joint import JointSolution, Link, solve_joint
 
 @dataclass(frozen=True)
@@ -185,11 +186,20 @@ def _core_information(maps: list[Map], core: JointSolution, config: Config) -> A
     (:func:`deformap.methods.robust.stretches.information_factors`): the odometry, a gauge prior
     on each component's first pose and the loops GNC kept (the joint graph's factors,
     :mod:`~deformap.multisession.joint`)."""
-    chains = [Chain(m.odometry, m.odometry_cov, core.poses[m.name], core.offsets[m.name]) for m in maps]
+    base = odometry_graph([Chain(m.odometry, m.odometry_cov, core.offsets[m.name]) for m in maps],
+                          [core.offsets[c[0]] for c in core.components])
     first = np.array([core.offsets[m.name] for m in maps], dtype=np.int64)
     kept = core.loops[core.inlier]
     loops = np.column_stack([first[kept[:, 0]] + kept[:, 1], first[kept[:, 2]] + kept[:, 3]])
-    return information_factors(chains, [core.offsets[c[0]] for c in core.components], loops, config.loops)
+    return information_factors(base, _every_pose(maps, core), loops, config.loops)
+
+
+def _every_pose(maps: list[Map], core: JointSolution) -> NDArray[np.float64]:
+    """(M, 3) the core solution's poses by key."""
+    out = np.zeros((int(sum(len(m) for m in maps)), 3))
+    for m in maps:
+        out[core.offsets[m.name]:core.offsets[m.name] + len(m)] = core.poses[m.name]
+    return out
 
 
 def check_stretches(maps: list[Map], core: JointSolution, candidates: list[tuple[Link, NDArray[np.int64]]],
@@ -208,10 +218,7 @@ def check_stretches(maps: list[Map], core: JointSolution, candidates: list[tuple
     for link, loops in candidates:
         middle = loops[np.argsort(travel[link.query][loops[:, 0]], kind="stable")[len(loops) // 2]]
         keys.append((core.offsets[link.query] + int(middle[0]), core.offsets[link.reference] + int(middle[1])))
-    every_pose = np.zeros((size // 3, 3))
-    for m in maps:
-        every_pose[core.offsets[m.name]:core.offsets[m.name] + len(m)] = core.poses[m.name]
-    chi2, gap, sigma = relative_pose_tests(factors, size, every_pose, np.asarray(keys), config.loops)
+    chi2, gap, sigma = relative_pose_tests(factors, size, _every_pose(maps, core), np.asarray(keys), config.loops)
     out: list[StretchCheck] = []
     for (link, loops), c2, g, sg in zip(candidates, chi2, gap, sigma):
         linked = component[link.query] == component[link.reference]

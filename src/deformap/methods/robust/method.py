@@ -65,8 +65,8 @@ from deformap.methods.robust.loops import DescriptorDistances, gate, guided_pair
 from deformap.methods.robust.rank import plausible
 from deformap.methods.robust.seeds import covering_seeds
 from deformap.methods.robust.support import SupportTests, seed_support
-from deformap.methods.robust.stretches import (Chain, information_factors, middle_loops, relative_pose_tests,
-                                               stretch_labels)
+from deformap.methods.robust.stretches import (Chain, information_factors, middle_loops, odometry_graph,
+                                               relative_pose_tests, stretch_labels)
 from deformap.methods.robust.verdict import facing_same_way
 from deformap.methods.run_state import CheckedCorrespondences
 from deformap.posegraph import MergedPoseGraph, SolveOutcome
@@ -152,6 +152,8 @@ class _Task:
         self.descriptors = DescriptorDistances(query, reference)
         self.query_travel = se2.travel_distance(query.poses)
         self.reference_travel = se2.travel_distance(reference.poses)
+        self._odometry_graph: object | None = None
+        """Both maps' odometry factors for the stretch test, built on first use."""
         # The augmentation's bound is in descriptor units: C's plain L2 distances, not the order
         # scores of a front-end such as ``sequence`` (window means, contrast-normalised).
         l2 = getattr(retrieval, "l2_distances", None)
@@ -265,12 +267,14 @@ class _Task:
         if core is state:
             return state
         size_q = len(self.query)
-        chains = [Chain(self.query.odometry, self.query.odometry_cov, core.merged_query, 0),
-                  Chain(self.reference.odometry, self.reference.odometry_cov, core.merged_reference, size_q)]
-        factors = information_factors(chains, [size_q], core.loops + np.array([0, size_q]), self.loops)
+        if self._odometry_graph is None:
+            self._odometry_graph = odometry_graph([Chain(self.query.odometry, self.query.odometry_cov, 0),
+                                                   Chain(self.reference.odometry, self.reference.odometry_cov, size_q)],
+                                                  [size_q])
+        poses = np.vstack([core.merged_query, core.merged_reference])
+        factors = information_factors(self._odometry_graph, poses, core.loops + np.array([0, size_q]), self.loops)
         middles = middle_loops(loops, labels, self.query_travel) + np.array([0, size_q])
-        chi2, _, _ = relative_pose_tests(factors, 3 * (size_q + len(self.reference)),
-                                         np.vstack([core.merged_query, core.merged_reference]), middles, self.loops)
+        chi2, _, _ = relative_pose_tests(factors, 3 * len(poses), poses, middles, self.loops)
         passes = np.concatenate([[True], chi2 <= self.bound])
         ok = passes[labels]
         if ok.all():

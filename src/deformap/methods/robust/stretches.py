@@ -71,48 +71,55 @@ def stretch_labels(query_travel: NDArray[np.float64], reference_travel: NDArray[
 
 @dataclass(frozen=True)
 class Chain:
-    """One session's part of a pose graph whose information :func:`information_factors` factors.
+    """One session's odometry in a pose graph whose information :func:`information_factors` factors.
 
     Attributes:
         odometry: (N - 1, 3) relative poses between consecutive poses (x m, y m, θ rad, each in
             the earlier pose's frame).
         odometry_cov: (N - 1, 3, 3) their covariances (m², rad²).
-        poses: (N, 3) the poses the graph is linearised at, in the common frame.
         first_key: the key of the session's first pose; its poses are keys first_key .. + N - 1.
     """
 
     odometry: NDArray[np.float64]
     odometry_cov: NDArray[np.float64]
-    poses: NDArray[np.float64]
     first_key: int
 
 
-def information_factors(chains: list[Chain], gauge_keys: list[int], loops: NDArray[np.int64], loop_model: LoopModel
-                        ) -> Any:
-    """The sparse LU factors of a pose graph's information matrix at its poses: every chain's
-    odometry, a :data:`GAUGE_SIGMA` prior on each of ``gauge_keys`` (one per linked component) and
-    an identity loop factor under ``loop_model`` per row (key a, key b) of ``loops``, linearised by
-    gtsam; three columns per pose in key order (keys 0 .. total poses - 1)."""
+def odometry_graph(chains: list[Chain], gauge_keys: list[int]) -> Any:
+    """The gtsam factor graph of every chain's odometry and a :data:`GAUGE_SIGMA` prior on each of
+    ``gauge_keys`` (one per linked component): the part of :func:`information_factors`'s graph
+    that does not change between tests, built once. The priors' means are the identity: a prior's
+    mean does not enter a relative pose's covariance."""
     import gtsam
-    import scipy.sparse as sparse
-    from scipy.sparse.linalg import splu
 
-    from deformap.posegraph import _odometry_noise_models, loop_graph, loop_noise
+    from deformap.posegraph import _odometry_noise_models
 
-    poses = {c.first_key + i: p for c in chains for i, p in enumerate(np.asarray(c.poses).tolist())}
     graph = gtsam.NonlinearFactorGraph()
     gauge = gtsam.noiseModel.Isotropic.Sigma(3, GAUGE_SIGMA)
     for key in gauge_keys:
-        graph.add(gtsam.PriorFactorPose2(int(key), gtsam.Pose2(*poses[int(key)]), gauge))
-    values = gtsam.Values()
+        graph.add(gtsam.PriorFactorPose2(int(key), gtsam.Pose2(), gauge))
     for c in chains:
         for i, ((dx, dy, dth), model) in enumerate(zip(np.asarray(c.odometry).tolist(),
                                                        _odometry_noise_models(np.asarray(c.odometry_cov)))):
             graph.add(gtsam.BetweenFactorPose2(c.first_key + i, c.first_key + i + 1, gtsam.Pose2(dx, dy, dth), model))
-    for key, (x, y, th) in poses.items():
-        values.insert(key, gtsam.Pose2(x, y, th))
+    return graph
+
+
+def information_factors(base: Any, poses: NDArray[np.float64], loops: NDArray[np.int64], loop_model: LoopModel
+                        ) -> Any:
+    """The sparse LU factors of a pose graph's information matrix at ``poses`` ((M, 3), every pose
+    by key, the common frame): ``base`` (:func:`odometry_graph`) and an identity loop factor under
+    ``loop_model`` per row (key a, key b) of ``loops``, linearised by gtsam; three columns per pose
+    in key order."""
+    import gtsam
+    import scipy.sparse as sparse
+    from scipy.sparse.linalg import splu
+
+    from deformap.posegraph import _insert, loop_graph, loop_noise
+
     loops = np.asarray(loops, dtype=np.int64).reshape(-1, 2)
-    graph = loop_graph(graph, loops[:, 0], loops[:, 1], loop_noise(loop_model))
+    graph = loop_graph(base, loops[:, 0], loops[:, 1], loop_noise(loop_model))
+    values = _insert(gtsam.Values(), 0, np.asarray(poses, dtype=np.float64))
     rows, cols, vals = graph.linearize(values).sparseJacobian_()  # 1-based; the last column is the right-hand side
     rows, cols = rows.astype(np.int64) - 1, cols.astype(np.int64) - 1
     size = 3 * len(poses)
