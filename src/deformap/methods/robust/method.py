@@ -254,7 +254,7 @@ class _Task:
         measurement against its covariance in the core graph plus the loop noise, within the
         residual gate's chi-square bound; then solved and gated again with the main stretch and
         the stretches that passed. Unchanged when every stretch passes, when there is one, or when
-        the core solve fails. The seed's loop goes with its stretch: a hypothesis is its loops."""
+        the core solve fails or keeps no loop. The seed's loop goes with its stretch: a hypothesis is its loops."""
         loops = state.loops
         if loops.shape[0] < 2:
             return state
@@ -264,8 +264,8 @@ class _Task:
             return state
         main = labels == 0
         core = self.solve(state, loops[main], state.keep[main])
-        if core is state:
-            return state
+        if core is state or core.loops.shape[0] == 0:
+            return state  # no core map to test against (failed, or its gate left no loop to tie the maps)
         size_q = len(self.query)
         if self._odometry_graph is None:
             self._odometry_graph = odometry_graph([Chain(self.query.odometry, self.query.odometry_cov, 0),
