@@ -272,9 +272,9 @@ class _Task:
                                                    Chain(self.reference.odometry, self.reference.odometry_cov, size_q)],
                                                   [size_q])
         poses = np.vstack([core.merged_query, core.merged_reference])
-        factors = information_factors(self._odometry_graph, poses, core.loops + np.array([0, size_q]), self.loops)
+        factors = information_factors(self._odometry_graph, poses, core.loops + np.array([0, size_q]), self.config.loops)
         middles = middle_loops(loops, labels, self.query_travel) + np.array([0, size_q])
-        chi2, _, _ = relative_pose_tests(factors, 3 * len(poses), poses, middles, self.loops)
+        chi2, _, _ = relative_pose_tests(factors, 3 * len(poses), poses, middles, self.config.loops)
         passes = np.concatenate([[True], chi2 <= self.bound])
         ok = passes[labels]
         if ok.all():
