@@ -319,7 +319,8 @@ class RobustConfig(_Section):
     standing_stretches: bool = True
     """Before growth, keep of a hypothesis's loops the main stretch and the other stretches that the
     main stretch's solved map does not refute (each tested as one measurement against its
-    covariance there, :mod:`deformap.methods.robust.stretches`, the merge's test); the others are
+    covariance there under the matching's loop model ``loops``, :mod:`deformap.methods.robust.stretches`,
+    the merge's test); the others are
     dropped and the graph solved again (measured on the seed 1-3 whole-session worlds,
     docs/robust.md, "Standing stretches")."""
     loop_sigma_xy_m: float = 1.0

@@ -252,7 +252,10 @@ class _Task:
         map does not refute (:mod:`deformap.methods.robust.stretches`): the graph solved and gated
         with the main stretch alone (the core), each other stretch's middle loop tested as one
         measurement against its covariance in the core graph plus the loop noise, within the
-        residual gate's chi-square bound; then solved and gated again with the main stretch and
+        residual gate's chi-square bound. The test's loops (in the core graph's information and
+        as the measurement's noise) take the matching's loop model (``loops``, 5 m): how far a
+        true correspondence's two poses can be apart, where robust's own 1 m is a solve sigma
+        (under it true stretches of the NCLT GPS tasks failed, docs/robust.md); then solved and gated again with the main stretch and
         the stretches that passed. Unchanged when every stretch passes, when there is one, or when
         the core solve fails or keeps no loop. The seed's loop goes with its stretch: a hypothesis is its loops."""
         loops = state.loops
