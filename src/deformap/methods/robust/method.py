@@ -226,7 +226,8 @@ class _Task:
         return solved, ok, capped
 
     def grow(self, seed_index: int, rigid: _Rigid, support: NDArray[np.int64]) -> _State:
-        """The hypothesis of one seed: support loops solved and gated, then guided augmentation."""
+        """The hypothesis of one seed: support loops solved and gated, guided augmentation, the
+        stretch test (:meth:`standing_stretches`), then growth (:meth:`grow_along_streets`)."""
         seed_code = self.codes[seed_index]
         loops = self.pairs[support]
         state = _State(loops=loops, keep=self.codes[support] == seed_code, merged_query=np.asarray(rigid.merged_query),
@@ -252,12 +253,13 @@ class _Task:
         map does not refute (:mod:`deformap.methods.robust.stretches`): the graph solved and gated
         with the main stretch alone (the core), each other stretch's middle loop tested as one
         measurement against its covariance in the core graph plus the loop noise, within the
-        residual gate's chi-square bound. The test's loops (in the core graph's information and
-        as the measurement's noise) take the matching's loop model (``loops``, 5 m): how far a
-        true correspondence's two poses can be apart, where robust's own 1 m is a solve sigma
-        (under it true stretches of the NCLT GPS tasks failed, docs/robust.md); then solved and gated again with the main stretch and
-        the stretches that passed. Unchanged when every stretch passes, when there is one, or when
-        the core solve fails or keeps no loop. The seed's loop goes with its stretch: a hypothesis is its loops."""
+        residual gate's chi-square bound; then solved and gated again with the main stretch and
+        the stretches that passed. The test's loops (in the core graph's information and as the
+        measurement's noise) take the matching's loop model (``loops``, 5 m: how far apart a true
+        correspondence's two poses can be; robust's own 1 m is the sigma its solves pull with, and
+        under it true stretches of the NCLT GPS tasks failed, docs/robust.md). Unchanged when
+        every stretch passes, when there is one, or when the core solve fails or keeps no loop.
+        The seed's loop goes with its stretch: a hypothesis is its loops."""
         loops = state.loops
         if loops.shape[0] < 2:
             return state
@@ -275,7 +277,8 @@ class _Task:
                                                    Chain(self.reference.odometry, self.reference.odometry_cov, size_q)],
                                                   [size_q])
         poses = np.vstack([core.merged_query, core.merged_reference])
-        factors = information_factors(self._odometry_graph, poses, core.loops + np.array([0, size_q]), self.config.loops)
+        factors = information_factors(self._odometry_graph, poses, core.loops + np.array([0, size_q]),
+                                      self.config.loops)
         middles = middle_loops(loops, labels, self.query_travel) + np.array([0, size_q])
         chi2, _, _ = relative_pose_tests(factors, 3 * len(poses), poses, middles, self.config.loops)
         passes = np.concatenate([[True], chi2 <= self.bound])
