@@ -319,10 +319,9 @@ class RobustConfig(_Section):
     standing_stretches: bool = True
     """Before growth, keep of a hypothesis's loops the main stretch and the other stretches that the
     main stretch's solved map does not refute (each tested as one measurement against its
-    covariance there under the matching's loop model ``loops``, :mod:`deformap.methods.robust.stretches`,
-    the merge's test); the others are
-    dropped and the graph solved again (measured on the seed 1-3 whole-session worlds,
-    docs/robust.md, "Standing stretches")."""
+    covariance there under the matching's loop model ``loops``: the merge's test,
+    :mod:`deformap.methods.robust.stretches`); the others are dropped and the graph solved again
+    (measured on the seed 1-3 whole-session worlds, docs/robust.md, "Standing stretches")."""
     loop_sigma_xy_m: float = 1.0
     """Loop position sigma (metres) of the robust method's test and solves, where the matching's
     loop model has 5 m: 1 m is the value the method was tuned with on the seed-1 builds

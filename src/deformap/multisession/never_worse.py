@@ -45,8 +45,8 @@ from deformap.errors import InputError
 from deformap.geometry import se2
 from deformap.loopmodel import chi2_bound
 from deformap.maps import Map
-from deformap.methods.robust.stretches import (Chain, information_factors, odometry_graph, relative_pose_tests,
-                                               stretch_labels)
+from deformap.methods.robust.stretches import (Chain, information_factors, middle_loop, odometry_graph,
+                                               relative_pose_tests, stretch_labels)
 from deformap.multisession.joint import JointSolution, Link, solve_joint
 
 @dataclass(frozen=True)
@@ -209,16 +209,15 @@ def check_stretches(maps: list[Map], core: JointSolution, candidates: list[tuple
     (:func:`deformap.methods.robust.stretches.relative_pose_tests`)."""
     if not candidates:
         return []
-    size = 3 * int(sum(len(m) for m in maps))
     factors = _core_information(maps, core, config)
     bound = chi2_bound(config.merge.probability)
     component = {n: k for k, comp in enumerate(core.components) for n in comp}
     travel = {m.name: se2.travel_distance(m.poses) for m in maps}
     keys = []
     for link, loops in candidates:
-        middle = loops[np.argsort(travel[link.query][loops[:, 0]], kind="stable")[len(loops) // 2]]
+        middle = middle_loop(loops, travel[link.query])
         keys.append((core.offsets[link.query] + int(middle[0]), core.offsets[link.reference] + int(middle[1])))
-    chi2, gap, sigma = relative_pose_tests(factors, size, _every_pose(maps, core), np.asarray(keys), config.loops)
+    chi2, gap, sigma = relative_pose_tests(factors, _every_pose(maps, core), np.asarray(keys), config.loops)
     out: list[StretchCheck] = []
     for (link, loops), c2, g, sg in zip(candidates, chi2, gap, sigma):
         linked = component[link.query] == component[link.reference]

@@ -280,7 +280,7 @@ class _Task:
         factors = information_factors(self._odometry_graph, poses, core.loops + np.array([0, size_q]),
                                       self.config.loops)
         middles = middle_loops(loops, labels, self.query_travel) + np.array([0, size_q])
-        chi2, _, _ = relative_pose_tests(factors, 3 * len(poses), poses, middles, self.config.loops)
+        chi2, _, _ = relative_pose_tests(factors, poses, middles, self.config.loops)
         passes = np.concatenate([[True], chi2 <= self.bound])
         ok = passes[labels]
         if ok.all():

@@ -128,15 +128,16 @@ def information_factors(base: Any, poses: NDArray[np.float64], loops: NDArray[np
     return splu((jacobian.T @ jacobian).tocsc(), permc_spec="COLAMD")
 
 
-def relative_pose_tests(factors: Any, size: int, poses: NDArray[np.float64], pairs: NDArray[np.int64],
-                        loop_model: LoopModel) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+def relative_pose_tests(factors: Any, poses: NDArray[np.float64], pairs: NDArray[np.int64], loop_model: LoopModel
+                        ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Each pair of keys (a, b) of ``pairs`` as one loop measurement against the graph factored in
-    ``factors`` (:func:`information_factors`, ``size`` its unknowns): the relative pose
+    ``factors`` (:func:`information_factors` at ``poses``): the relative pose
     ``e = Log(x_a⁻¹ x_b)`` of the two poses (``poses``: every pose by key, (M, 3), common frame)
     against its covariance in the graph plus ``loop_model``'s. Returns per pair the squared
     Mahalanobis norm ``eᵀ Σ⁻¹ e`` (dimensionless), the gap ``|e_xy|`` (m) and the position
     standard deviation (m, the square root of the trace of Σ's position block)."""
     pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    size = 3 * len(poses)
     chi2, gap, sigma = (np.zeros(len(pairs)) for _ in range(3))
     loop_cov = loop_model.covariance()
     for start in range(0, len(pairs), STRETCH_BLOCK):
@@ -161,12 +162,14 @@ def relative_pose_tests(factors: Any, size: int, poses: NDArray[np.float64], pai
     return chi2, gap, sigma
 
 
+def middle_loop(loops: NDArray[np.int64], query_travel: NDArray[np.float64]) -> NDArray[np.int64]:
+    """(2,) the middle loop of one stretch's (k, 2) ``loops`` by the query's travel (``query_travel``:
+    metres per query pose): the pair a stretch is tested by."""
+    return loops[np.argsort(query_travel[loops[:, 0]], kind="stable")[len(loops) // 2]]
+
+
 def middle_loops(loops: NDArray[np.int64], labels: NDArray[np.int64], query_travel: NDArray[np.float64]
                  ) -> NDArray[np.int64]:
-    """(S, 2) the middle loop (by the query's travel, metres per pose) of each stretch 1 .. S of
-    ``labels``: the pair a stretch is tested by."""
-    out = []
-    for k in range(1, int(labels.max()) + 1 if labels.size else 1):
-        stretch = loops[labels == k]
-        out.append(stretch[np.argsort(query_travel[stretch[:, 0]], kind="stable")[len(stretch) // 2]])
+    """(S, 2) :func:`middle_loop` of each stretch 1 .. S of ``labels``."""
+    out = [middle_loop(loops[labels == k], query_travel) for k in range(1, int(labels.max()) + 1 if labels.size else 1)]
     return np.asarray(out, dtype=np.int64).reshape(-1, 2)
