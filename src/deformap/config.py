@@ -221,6 +221,12 @@ class SolverConfig(_Section):
     """"gauss-newton" or "levenberg-marquardt" (docs/rerank.md gives the measurement behind the default)."""
     max_iterations: int = 100
     """Iteration cap of one solve."""
+    line_search: bool = True
+    """Chain solver: a Gauss-Newton step that raises the error is halved until it lowers it (at
+    most 10 times; a backtracking line search along the Gauss-Newton direction), so the error
+    never rises from one iteration to the next. Off: every step is taken whole, as gtsam's
+    Gauss-Newton does, which diverges from initial values far from the optimum (two whole
+    sessions' maps kilometres off, docs/rerank.md)."""
     handover: tuple[str, ...] = ()
     """Chain-solver outcomes, besides numerical failures (always handed over), solved again by
     gtsam from the same initial values: any of "diverged" and "max-iterations". None by default:
@@ -232,6 +238,7 @@ class SolverConfig(_Section):
         check_range(self.optimizer in names(Optimizer), "solver.optimizer", "'gauss-newton' or 'levenberg-marquardt'",
                     self.optimizer)
         check_range(_positive_int(self.max_iterations), "solver.max_iterations", "a positive integer", self.max_iterations)
+        check_range(isinstance(self.line_search, bool), "solver.line_search", "true or false", self.line_search)
         check_range(isinstance(self.handover, tuple) and all(h in names(Handover) for h in self.handover),
                     "solver.handover", "a list of 'diverged' and 'max-iterations'", self.handover)
 

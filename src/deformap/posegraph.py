@@ -176,6 +176,7 @@ class MergedPoseGraph:
             self.loop_model.covariance(),
             self._reference_origin, np.diag([PRIOR_SIGMA_XY_M**2, PRIOR_SIGMA_XY_M**2, PRIOR_SIGMA_THETA_RAD**2]),
             self.max_iterations, ABSOLUTE_ERROR_TOL, RELATIVE_ERROR_TOL, DIVERGENCE_TOL,
+            line_search=bool(config.solver.line_search),
         ) if self.use_chain else None
         self.solves = 0
         self.solve_seconds = 0.0

@@ -20,6 +20,9 @@ from deformap.chainsolver.reduced import Batch, Chain, Plan, blocks_by_shape, bl
 
 FloatArray = NDArray[np.float64]
 
+MAX_STEP_HALVINGS = 10
+"""Most halvings of one Gauss-Newton step by the line search (down to 1/1024 of it)."""
+
 @dataclass(frozen=True, eq=False)
 class ChainValues:
     """Merged poses as arrays: the chain solver's counterpart of gtsam ``Values``.
@@ -68,11 +71,14 @@ class ChainSolver:
         max_iterations: iteration cap.
         absolute_tol, relative_tol, divergence_tol: the stopping rules of
             :class:`deformap.posegraph.MergedPoseGraph` (same meaning).
+        line_search: halve a step that raises the error (:meth:`_line_search`) instead of
+            taking every Gauss-Newton step whole (``solver.line_search``).
     """
 
     def __init__(self, query_odometry: FloatArray, query_cov: FloatArray, reference_odometry: FloatArray,
                  reference_cov: FloatArray, loop_cov: FloatArray, prior_pose: FloatArray, prior_cov: FloatArray,
-                 max_iterations: int, absolute_tol: float, relative_tol: float, divergence_tol: float) -> None:
+                 max_iterations: int, absolute_tol: float, relative_tol: float, divergence_tol: float,
+                 line_search: bool = True) -> None:
         self.query = Chain(query_odometry, query_cov)
         self.reference = Chain(reference_odometry, reference_cov)
         self.loop_cov = np.asarray(loop_cov, dtype=np.float64)
@@ -82,6 +88,7 @@ class ChainSolver:
         self.prior_info = np.linalg.inv(np.asarray(prior_cov, dtype=np.float64))
         self.max_iterations = max_iterations
         self.absolute_tol, self.relative_tol, self.divergence_tol = absolute_tol, relative_tol, divergence_tol
+        self.line_search = line_search
 
     # -- errors ------------------------------------------------------------------------------
 
@@ -104,8 +111,9 @@ class ChainSolver:
     def _step(self, plan: Batch, x: FloatArray, c: FloatArray, s: FloatArray, e: FloatArray,
               coefficients: tuple[FloatArray, FloatArray]) -> tuple[FloatArray, list[str]]:
         """The Gauss-Newton step of every problem of the batch from core poses ``x`` (cosines
-        ``c``, sines ``s``, row errors ``e`` and their exp coefficients): the retracted core poses
-        and each problem's status ("ok", or why its step failed)."""
+        ``c``, sines ``s``, row errors ``e`` and their exp coefficients): the tangent step ``δ``
+        per core pose (its own frame; :meth:`_retract` applies it) and each problem's status
+        ("ok", or why its step failed; its rows of ``δ`` are then zero)."""
         ns, nb = plan.steps, plan.blocks
         e_o, e_l = e[:ns], e[ns:]
         j, end = plan.step_from + 1, plan.seg_end
@@ -149,7 +157,7 @@ class ChainSolver:
         if plan.any_sparse:
             lam = inverse_sym3(sigma)
             if lam is None:
-                return x, ["indeterminate"] * len(plan.plans)
+                return np.zeros_like(x), ["indeterminate"] * len(plan.plans)
             mats, grads = blocks_by_shape(plan, phi, ad[loop_f], lam, j_inv, s_seg, e_l)
         else:
             # Batches of small systems only (the paper's methods) keep the general formulation,
@@ -157,7 +165,7 @@ class ChainSolver:
             try:
                 lam = np.linalg.inv(sigma)
             except np.linalg.LinAlgError:
-                return x, ["indeterminate"] * len(plan.plans)
+                return np.zeros_like(x), ["indeterminate"] * len(plan.plans)
             mats, grads = blocks_general(plan, phi, ad[loop_f], lam, j_inv, s_seg, e_l)
         h_size, g_size = int(plan.hess_off[-1]), int(plan.grad_off[-1])
         hess = (np.bincount(plan.hess_index, weights=mats.ravel(), minlength=h_size + 1)[:h_size]
@@ -213,14 +221,43 @@ class ChainSolver:
             tx, ty = inner[:, 0] - inner[:, 2] * ry, inner[:, 1] + inner[:, 2] * rx
             d[j, 0], d[j, 1], d[j, 2] = cr * tx + sr * ty, -sr * tx + cr * ty, inner[:, 2]
         d[plan.sep_local] = d_sep
-        # Retract as gtsam: x ⊕ Exp(δ), Exp(δ) = (V(ω) v, ω).
+        return d, status
+
+    @staticmethod
+    def _retract(x: FloatArray, c: FloatArray, s: FloatArray, d: FloatArray) -> FloatArray:
+        """Core poses ``x`` (cosines ``c``, sines ``s``) moved by tangent steps ``d``, as gtsam
+        retracts: x ⊕ Exp(δ), Exp(δ) = (V(ω) v, ω)."""
         ea, eb = lie2.exp_coefficients(d[:, 2])
         tx, ty = ea * d[:, 0] - eb * d[:, 1], eb * d[:, 0] + ea * d[:, 1]
         out = np.empty_like(x)
         out[:, 0] = x[:, 0] + c * tx - s * ty
         out[:, 1] = x[:, 1] + s * tx + c * ty
         out[:, 2] = x[:, 2] + d[:, 2]
-        return out, status
+        return out
+
+    def _line_search(self, batch: Batch, x: FloatArray, c: FloatArray, s: FloatArray, d: FloatArray,
+                     status: list[str], core_err: list[float]
+                     ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, tuple[FloatArray, FloatArray], FloatArray]:
+        """The Gauss-Newton step ``d`` taken whole where it lowers a problem's core error, else
+        halved until it does (at most :data:`MAX_STEP_HALVINGS` times; a step that still raises
+        it is not taken, so that problem has converged along its Gauss-Newton direction). Plain
+        Gauss-Newton (``line_search`` off) always takes the whole step. Returns the new core
+        poses, their cosines and sines, row errors, exp coefficients and core error per problem."""
+        scale = np.ones(len(batch.plans))
+        sizes = np.diff(np.asarray(batch.pose_off))
+        halvings = 0
+        while True:
+            step = d * np.repeat(scale, sizes)[:, None] if halvings else d
+            x_new = self._retract(x, c, s, step)
+            c_new, s_new = np.cos(x_new[:, 2]), np.sin(x_new[:, 2])
+            e, new_err, coefficients = residuals(batch, x_new, c_new, s_new)
+            if not self.line_search or halvings > MAX_STEP_HALVINGS:
+                return x_new, c_new, s_new, e, coefficients, new_err
+            worse = np.array([st == "ok" and not float(new_err[k]) <= core_err[k] for k, st in enumerate(status)])
+            if not worse.any():
+                return x_new, c_new, s_new, e, coefficients, new_err
+            halvings += 1
+            scale[worse] = 0.0 if halvings > MAX_STEP_HALVINGS else 0.5 * scale[worse]
 
     # -- the solve ---------------------------------------------------------------------------
 
@@ -254,6 +291,7 @@ class ChainSolver:
         for k, (_, initial) in enumerate(jobs):
             err0.append(float(core_err[k]) + self._free_error(plans[k], initial))
         err = list(err0)
+        core = [float(v) for v in core_err]  # the core's error alone, which a step changes
 
         def failure(i: int, kind: str, reason: str, iteration: int, last: float) -> ChainOutcome:
             return ChainOutcome(None, kind, reason, iteration, err0[i], last)
@@ -283,9 +321,8 @@ class ChainSolver:
                                                self._assemble(plans[i], xk, e[batch.rows_of(k)]))
                 break
             iteration += 1
-            x, status = self._step(batch, x, c, s, e, coefficients)
-            c, s = np.cos(x[:, 2]), np.sin(x[:, 2])
-            e, new_err, coefficients = residuals(batch, x, c, s)
+            d, status = self._step(batch, x, c, s, e, coefficients)
+            x, c, s, e, coefficients, new_err = self._line_search(batch, x, c, s, d, status, [core[i] for i in active])
             for k, i in enumerate(active):
                 if status[k] != "ok":
                     outcomes[i] = failure(i, status[k], f"{status[k]} reduced system at iteration {iteration}",
@@ -299,7 +336,7 @@ class ChainSolver:
                     done.append(k)
                     continue
                 change = abs(err[i] - value)
-                err[i] = value
+                err[i] = core[i] = value
                 if change <= self.absolute_tol or change <= self.relative_tol * value:
                     if value > err0[i] * (1.0 + self.divergence_tol) + self.absolute_tol:
                         outcomes[i] = failure(i, "diverged", f"diverged: settled at error {value:.6g} above the "
