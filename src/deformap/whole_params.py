@@ -34,12 +34,15 @@ class WholeSessionParams:
     """A seed candidate's support is counted over the query poses within this travel distance of
     its query pose (either side): those with a pair of C within D of each other under the seed's
     rigid alignment. Over 50 m the dead-reckoned poses' drift stays well within D."""
-    max_loop_heading_rad: float = 0.15
+    max_loop_heading_rad: float | None = None
     """A loop (an identity constraint: "the same pose") whose two poses face directions differing by
-    more than this in the solved map is dropped by the gate (chosen for the merge's former
-    acceptance test on the seed-1 4-session world, docs/merge.md, "The heading gate"): the loop
-    heading sigma (0.5 rad) lets the chi-square gate pass poses at a crossing facing 90 degrees
-    apart."""
+    more than this in the solved map is dropped by robust's gate, not grown along a street and not
+    counted by the verdict: the loop heading sigma (0.5 rad) lets the chi-square gate pass poses at a
+    crossing facing 90 degrees apart (docs/merge.md, "The heading gate"). None (the default): from
+    both maps' odometry, :func:`deformap.methods.robust.verdict.loop_heading_tolerance` (the heading
+    noise both accumulate over D of travel, at the gate's chi-square bound: 0.15 rad for odometry
+    of 0.01 rad per metre at 1 m steps, the value first chosen by measurement; 0.37 rad for the
+    Nordland maps' 6 m steps). A number fixes it for every pair."""
     min_overlap_m: float = 100.0
     """A "match" needs the best hypothesis's loops from C to cover an unbroken stretch of at least
     this many metres of travel in both sessions: the street length that makes two sessions share
@@ -52,8 +55,11 @@ class WholeSessionParams:
     def __post_init__(self) -> None:
         for name in ("seed_stretch_m", "seed_window_m", "max_loop_heading_rad", "min_overlap_m"):
             value = getattr(self, name)
+            if name == "max_loop_heading_rad" and value is None:
+                continue  # from the maps' odometry
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-                raise WholeSessionParamsError(f"whole_session.{name}: must be a positive number, got {value!r}")
+                raise WholeSessionParamsError(f"whole_session.{name}: must be a positive number"
+                                              f"{' or null' if name == 'max_loop_heading_rad' else ''}, got {value!r}")
         if isinstance(self.bin_loops, bool) or not isinstance(self.bin_loops, int) or self.bin_loops < 1:
             raise WholeSessionParamsError(f"whole_session.bin_loops: must be a positive integer, got {self.bin_loops!r}")
         gap = self.max_gap_m

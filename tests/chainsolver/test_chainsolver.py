@@ -252,3 +252,62 @@ def test_symmetric_inverse_matches_numpy() -> None:
     assert np.allclose(cs.inverse_sym3(m), np.linalg.inv(m), rtol=1e-9, atol=1e-12)
     m[3] = 0.0
     assert cs.inverse_sym3(m) is None
+
+
+@pytest.mark.parametrize("line_search", [True, False])
+def test_line_search_halves_a_step_that_raises_the_error(monkeypatch, line_search) -> None:
+    # Every Gauss-Newton step made 3x too long (the overshoot of a step taken far from the
+    # optimum): plain Gauss-Newton's error goes up again and the chain solver gives up; the line search
+    # halves each step until it lowers the error, so the error falls at every iteration and the
+    # solve ends where gtsam's (unscaled) Gauss-Newton does.
+    query, reference, constraints = _task(7, 6, tail=0.3)
+    start = se2.compose(se2.rigid_alignment(query.poses[constraints[0, 0]], reference.poses[constraints[0, 1]]),
+                        query.poses)
+    start = se2.compose(np.array([2.0, -1.0, 0.05]), start)
+    config = Config().replace(solver=Config().solver.replace(line_search=line_search, max_iterations=30))
+    graph = MergedPoseGraph(query, reference, config)
+    step = ChainSolver._step
+    errors: list[float] = []
+    original = ChainSolver._line_search
+
+    def overshoot(self, *args):
+        d, status = step(self, *args)
+        return 3.0 * d, status
+
+    def record(self, *args):
+        out = original(self, *args)
+        errors.append(float(out[-1][0]))
+        return out
+
+    monkeypatch.setattr(ChainSolver, "_step", overshoot)
+    monkeypatch.setattr(ChainSolver, "_line_search", record)
+    outcome = graph.solve(constraints, graph.values_from_poses(start, reference.poses))
+    if not line_search:
+        # The chain solver's iterations went up again and it gave up (failed, or handed over to gtsam).
+        assert max(errors[1:]) > min(errors)
+        assert outcome.values is None or (outcome.solver == "gtsam" and graph.handovers == 1)
+        return
+    assert outcome.failed is None and outcome.solver == "chain"
+    assert all(b <= a for a, b in zip(errors, errors[1:]))
+    # Settled (by the solver's relative tolerance) within a few centimetres of the optimum.
+    mq, mr = graph.poses_from_values(outcome.values)
+    tq, tr = _tight_gtsam(graph, constraints, graph.gtsam_values(start, reference.poses))
+    assert np.abs(mq[:, :2] - tq[:, :2]).max() < 0.05
+    assert np.abs(mr[:, :2] - tr[:, :2]).max() < 0.05
+    optimum = graph.graph_with(constraints).error(graph.gtsam_values(tq, tr))
+    assert optimum <= outcome.final_error <= 1.01 * optimum
+
+
+def test_line_search_takes_the_whole_step_near_the_optimum() -> None:
+    # Where Gauss-Newton lowers the error at every step (a start near the optimum), the line
+    # search changes nothing: the same iterations and error as without it.
+    query, reference, constraints = _task(7, 6, tail=0.3)
+    start = se2.compose(se2.rigid_alignment(query.poses[constraints[0, 0]], reference.poses[constraints[0, 1]]),
+                        query.poses)
+    outcomes = []
+    for line_search in (True, False):
+        config = Config().replace(solver=Config().solver.replace(line_search=line_search))
+        graph = MergedPoseGraph(query, reference, config)
+        outcomes.append(graph.solve(constraints, graph.values_from_poses(start, reference.poses)))
+    assert outcomes[0].iterations == outcomes[1].iterations
+    assert outcomes[0].final_error == outcomes[1].final_error

@@ -92,6 +92,36 @@ def test_loops_facing_different_ways_by_hand():
     assert facing_same_way(mq, mr, loops, 0.15).tolist() == [True, False, True]
 
 
+def _constant_odometry_map(name: str, steps: int, step_m: float, heading_sd_rad: float):
+    """A straight map of ``steps`` odometry steps of ``step_m`` metres, each with heading sd
+    ``heading_sd_rad`` (and 0.01 m in position)."""
+    from deformap.maps import Map
+
+    odometry = np.tile([step_m, 0.0, 0.0], (steps, 1))
+    cov = np.tile(np.diag([1e-4, 1e-4, heading_sd_rad**2]), (steps, 1, 1))
+    return Map.from_odometry(name, odometry, cov, np.zeros((steps + 1, 4), dtype=np.float32))
+
+
+def test_loop_heading_tolerance_from_the_odometry_by_hand():
+    # Heading variance per metre: (0.01 rad)² per 1 m step = 1e-4; (0.06 rad)² per 6 m step = 6e-4.
+    # Tolerance sqrt(chi2_3(0.99) * D * (h_q + h_r)), chi2_3(0.99) = 11.3449, D = 10 m:
+    # two 1 m maps sqrt(11.3449 * 10 * 2e-4) = 0.1506 rad; two 6 m maps sqrt(11.3449 * 10 * 1.2e-3) = 0.3690.
+    from deformap.methods.robust.verdict import heading_variance_per_metre, loop_heading_tolerance
+
+    fine_q, fine_r = _constant_odometry_map("a", 200, 1.0, 0.01), _constant_odometry_map("b", 300, 1.0, 0.01)
+    coarse_q, coarse_r = _constant_odometry_map("c", 50, 6.0, 0.06), _constant_odometry_map("d", 40, 6.0, 0.06)
+    assert heading_variance_per_metre(fine_q.odometry, fine_q.odometry_cov) == pytest.approx(1e-4)
+    assert heading_variance_per_metre(coarse_q.odometry, coarse_q.odometry_cov) == pytest.approx(6e-4)
+    config = Config()
+    assert loop_heading_tolerance(fine_q, fine_r, config) == pytest.approx(0.1506, abs=1e-4)
+    assert loop_heading_tolerance(coarse_q, coarse_r, config) == pytest.approx(0.3690, abs=1e-4)
+    # A number in the config fixes it for every pair.
+    fixed = config.replace(whole_session=WholeSessionParams(max_loop_heading_rad=0.2))
+    assert loop_heading_tolerance(coarse_q, coarse_r, fixed) == 0.2
+    with pytest.raises(ConfigError, match="whole_session.max_loop_heading_rad"):
+        WholeSessionParams(max_loop_heading_rad=-1.0)
+
+
 def test_supported_stretch_by_hand():
     line = np.column_stack([np.arange(100.0), np.zeros(100), np.zeros(100)])
     idx = np.array([1, 2, 3, 11, 12, 13, 21, 22, 35, 36, 37, 55, 56, 57])
@@ -268,9 +298,9 @@ def test_the_verdict_counts_the_evidence_not_the_grown_loops():
     pairs = np.column_stack([np.arange(300), np.arange(300)])
     grown = SimpleNamespace(constraints=pairs, evidence=pairs[:50], merged_query=poses, merged_reference=poses)
     params = WholeSessionParams()
-    verdict = judge(poses, poses, [grown], pairs, 10.0, params)
+    verdict = judge(poses, poses, [grown], pairs, 10.0, params, 0.15)
     assert verdict.verdict == NO_MATCH and verdict.evidence["support"] == 50
     # The loops the merge takes are all those the merged map satisfies, grown ones included.
     assert verdict.support.shape == (300, 2)
     plain = SimpleNamespace(constraints=pairs, evidence=None, merged_query=poses, merged_reference=poses)
-    assert judge(poses, poses, [plain], pairs, 10.0, params).verdict == MATCH
+    assert judge(poses, poses, [plain], pairs, 10.0, params, 0.15).verdict == MATCH

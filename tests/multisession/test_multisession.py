@@ -110,7 +110,7 @@ def test_the_pair_job_is_the_matcher_and_its_verdict(world_files, tmp_path):
     # merged map satisfies (the verdict's support field): pairs of C, within D and facing the same
     # way, its evidence and the loops grown along the aligned streets alike.
     from deformap.matching import match
-    from deformap.methods.robust.verdict import facing_same_way
+    from deformap.methods.robust.verdict import facing_same_way, loop_heading_tolerance
     from deformap.hypotheses import pair_codes
 
     q, r = load_map(world_files[1]), load_map(world_files[2])
@@ -125,8 +125,7 @@ def test_the_pair_job_is_the_matcher_and_its_verdict(world_files, tmp_path):
     assert np.isin(pair_codes(loops, len(r)), pair_codes(outcome.retrieval.pairs, len(r))).all()
     gap = np.linalg.norm(best.merged_query[loops[:, 0], :2] - best.merged_reference[loops[:, 1], :2], axis=1)
     assert (gap <= CONFIG.match_radius_m).all()
-    assert facing_same_way(best.merged_query, best.merged_reference, loops,
-                           CONFIG.whole_session.max_loop_heading_rad).all()
+    assert facing_same_way(best.merged_query, best.merged_reference, loops, loop_heading_tolerance(q, r, CONFIG)).all()
     assert result["retrieval"]["front_end"] == outcome.front_end == "sequence"
 
 

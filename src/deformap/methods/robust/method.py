@@ -67,7 +67,7 @@ from deformap.methods.robust.seeds import covering_seeds
 from deformap.methods.robust.support import SupportTests, seed_support
 from deformap.methods.robust.stretches import (Chain, information_factors, middle_loops, odometry_graph,
                                                relative_pose_tests, stretch_labels)
-from deformap.methods.robust.verdict import facing_same_way
+from deformap.methods.robust.verdict import facing_same_way, loop_heading_tolerance
 from deformap.methods.run_state import CheckedCorrespondences
 from deformap.posegraph import MergedPoseGraph, SolveOutcome
 
@@ -148,6 +148,8 @@ class _Task:
         self.chains = (chain_covariance(query), chain_covariance(reference))
         self.tests = SupportTests(self.chains, self.pairs, self.model) if config.robust.consistency else None
         self.bound = threshold(self.model)
+        self.max_heading = loop_heading_tolerance(query, reference, config)
+        """How far apart (rad) a loop's two poses may face in a solved map (gate and growth)."""
         self.graph = MergedPoseGraph(query, reference, self.model)
         self.descriptors = DescriptorDistances(query, reference)
         self.query_travel = se2.travel_distance(query.poses)
@@ -222,7 +224,7 @@ class _Task:
         ok = gate(mq, mr, loops, keep, self.loops, self.bound)
         # An identity loop between poses facing different ways (a crossing, a corner) passes
         # the chi-square bound under the loose heading sigma and turns both maps: dropped.
-        ok &= facing_same_way(mq, mr, loops, cfg.whole_session.max_loop_heading_rad) | keep
+        ok &= facing_same_way(mq, mr, loops, self.max_heading) | keep
         return solved, ok, capped
 
     def grow(self, seed_index: int, rigid: _Rigid, support: NDArray[np.int64]) -> _State:
@@ -327,12 +329,11 @@ class _Task:
 
     def along_street(self, state: _State) -> NDArray[np.int64]:
         """(k, 2) pairs (q, r) of C: per query pose, its best-scored pair that ``state``'s solved
-        map puts within D (``match_radius_m``) facing the same way (``max_loop_heading_rad``);
+        map puts within D (``match_radius_m``) facing the same way (:attr:`max_heading`);
         C is sorted by retrieval score, best first."""
         c = self.pairs[: self.c_size]
         near = scoring.consistent(state.merged_query, state.merged_reference, c, self.config.match_radius_m)
-        near &= facing_same_way(state.merged_query, state.merged_reference, c,
-                                self.config.whole_session.max_loop_heading_rad)
+        near &= facing_same_way(state.merged_query, state.merged_reference, c, self.max_heading)
         rows = np.flatnonzero(near)
         _, first = np.unique(c[rows, 0], return_index=True)
         return c[rows[first]]

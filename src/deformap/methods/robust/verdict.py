@@ -6,7 +6,7 @@ it then aligns look-alike places. The verdict reads the method's own evidence, n
 - **support**: the evidence loops of the rank-1 hypothesis (``Hypothesis.evidence``: robust's
   loops before it grew them along the aligned streets; all its loops otherwise) that are pairs of
   C (image correspondences found by retrieval) and that its solved map satisfies facing the same
-  way (``max_loop_heading_rad``): pairs consistent with each other under both maps' odometry
+  way (:func:`loop_heading_tolerance`): pairs consistent with each other under both maps' odometry
   (robust's gate). Grown loops are found given the alignment and are not evidence for it;
 - **extent**: the longest unbroken stretch of travel those loops cover in each session (bins of D
   along the travel distance holding at least ``bin_loops`` distinct poses with a loop, gaps of at
@@ -30,14 +30,41 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
+from deformap.config import Config
+from deformap.consistency import threshold
 from deformap.geometry import se2
 from deformap.hypotheses import pair_codes
+from deformap.maps import Map
 from deformap.methods.robust.rank import violated
 
 MATCH = "match"
 NO_MATCH = "no match"
+
+
+def heading_variance_per_metre(odometry: ArrayLike, odometry_cov: ArrayLike) -> float:
+    """A map's odometry heading variance per metre of travel (rad² / m): the steps' heading
+    variances summed over the travel they cover (per step for a map that does not move)."""
+    steps = np.asarray(odometry, dtype=np.float64).reshape(-1, 3)
+    variance = float(np.asarray(odometry_cov, dtype=np.float64).reshape(-1, 3, 3)[:, 2, 2].sum())
+    travel = float(np.linalg.norm(steps[:, :2], axis=1).sum())
+    return variance / travel if travel > 0 else variance / max(1, steps.shape[0])
+
+
+def loop_heading_tolerance(query: Map, reference: Map, config: Config) -> float:
+    """The most the two poses of a loop may face apart in a solved map (rad): ``config.whole_session
+    .max_loop_heading_rad`` when set, else the heading noise both maps' odometry accumulates over D
+    (``match_radius_m``) of travel, at robust's gate bound (chi-square, 3 dof, ``pcm.probability``):
+    ``sqrt(bound * D * (h_q + h_r))``, h each map's :func:`heading_variance_per_metre`. Two poses
+    within D of each other on one street differ in heading by what each map's odometry turned over
+    that distance; a loop at a crossing or a corner differs by far more."""
+    fixed = config.whole_session.max_loop_heading_rad
+    if fixed is not None:
+        return float(fixed)
+    per_metre = (heading_variance_per_metre(query.odometry, query.odometry_cov)
+                 + heading_variance_per_metre(reference.odometry, reference.odometry_cov))
+    return float(np.sqrt(threshold(config) * config.match_radius_m * per_metre))
 
 
 def facing_same_way(merged_query: NDArray[np.float64], merged_reference: NDArray[np.float64],
@@ -140,13 +167,14 @@ def _satisfied(h: Any, loops: NDArray[np.int64], c_codes: NDArray[np.int64], ref
 
 
 def _support(h: Any, c_codes: NDArray[np.int64], query_poses: NDArray[np.float64],
-             reference_poses: NDArray[np.float64], reference_size: int, radius_m: float, params: Any) -> _Support:
+             reference_poses: NDArray[np.float64], reference_size: int, radius_m: float, params: Any,
+             max_heading_rad: float) -> _Support:
     """The evidence loops of ``h`` from C that its merged map satisfies (module docstring), and
     their extent along both maps."""
     empty = _Support(np.zeros((0, 2), dtype=np.int64), (0.0, 0.0), float("inf"))
     if getattr(h, "merged_query", None) is None or getattr(h, "merged_reference", None) is None:
         return empty
-    loops, gap = _satisfied(h, _evidence(h), c_codes, reference_size, radius_m, params.max_loop_heading_rad)
+    loops, gap = _satisfied(h, _evidence(h), c_codes, reference_size, radius_m, max_heading_rad)
     if loops.shape[0] == 0:
         return empty
     # The extent is measured along each map's own travel (its dead-reckoned poses).
@@ -165,11 +193,12 @@ def _evidence(h: Any) -> NDArray[np.int64]:
     return np.asarray(h.constraints if evidence is None else evidence, dtype=np.int64).reshape(-1, 2)
 
 
-def _aligned(h: Any, c_codes: NDArray[np.int64], reference_size: int, radius_m: float, params: Any) -> NDArray[np.int64]:
+def _aligned(h: Any, c_codes: NDArray[np.int64], reference_size: int, radius_m: float,
+             max_heading_rad: float) -> NDArray[np.int64]:
     """All loops of ``h`` (evidence and grown) from C that its merged map satisfies: (k, 2)."""
     if getattr(h, "merged_query", None) is None or getattr(h, "merged_reference", None) is None:
         return np.zeros((0, 2), dtype=np.int64)
-    return _satisfied(h, np.asarray(h.constraints), c_codes, reference_size, radius_m, params.max_loop_heading_rad)[0]
+    return _satisfied(h, np.asarray(h.constraints), c_codes, reference_size, radius_m, max_heading_rad)[0]
 
 
 def _rival(ranked: list[Any], loops: NDArray[np.int64], radius_m: float) -> int | None:
@@ -188,7 +217,7 @@ def _rival(ranked: list[Any], loops: NDArray[np.int64], radius_m: float) -> int 
 
 
 def judge(query_poses: NDArray[np.float64], reference_poses: NDArray[np.float64], hypotheses: Any,
-          pairs: NDArray[np.int64], radius_m: float, params: Any) -> Verdict:
+          pairs: NDArray[np.int64], radius_m: float, params: Any, max_heading_rad: float | None = None) -> Verdict:
     """The verdict on ranked ``hypotheses`` (best first) of two maps (module docstring).
 
     Args:
@@ -198,15 +227,21 @@ def judge(query_poses: NDArray[np.float64], reference_poses: NDArray[np.float64]
         pairs: (n, 2) C, the image correspondences the method ran on.
         radius_m: D, the match radius (m).
         params: :class:`deformap.whole_params.WholeSessionParams`.
+        max_heading_rad: the loops' heading tolerance (rad; :func:`loop_heading_tolerance`, which
+            needs the maps' odometry); None: ``params.max_loop_heading_rad``, which must then be set.
     """
     ranked = list(hypotheses)
     if not ranked:
         return Verdict(NO_MATCH, 1.0, "no hypothesis: retrieval found no correspondence", {"support": 0})
+    heading = params.max_loop_heading_rad if max_heading_rad is None else max_heading_rad
+    if heading is None:
+        raise ValueError("judge: max_heading_rad is needed when whole_session.max_loop_heading_rad is null "
+                         "(loop_heading_tolerance gives it from the maps' odometry)")
     r_size = reference_poses.shape[0]
     c_codes = np.unique(pair_codes(np.asarray(pairs, dtype=np.int64).reshape(-1, 2), r_size))
-    best = _support(ranked[0], c_codes, query_poses, reference_poses, r_size, radius_m, params)
+    best = _support(ranked[0], c_codes, query_poses, reference_poses, r_size, radius_m, params, heading)
     rival = _rival(ranked, best.loops, radius_m)
-    runner = (_support(ranked[rival], c_codes, query_poses, reference_poses, r_size, radius_m, params)
+    runner = (_support(ranked[rival], c_codes, query_poses, reference_poses, r_size, radius_m, params, heading)
               if rival is not None else None)
     n1 = int(best.loops.shape[0])
     n2 = int(runner.loops.shape[0]) if runner is not None else 0
@@ -226,10 +261,10 @@ def judge(query_poses: NDArray[np.float64], reference_poses: NDArray[np.float64]
         reason = (f"match: {n1} loops from C consistent under both odometries cover {best.extent_m[0]:.0f} m / "
                   f"{best.extent_m[1]:.0f} m of travel (query >= {need:g} m), {margin:.0%} ahead of the runner-up")
         return Verdict(MATCH, round(float(confidence), 4), reason, evidence, _aligned(ranked[0], c_codes, r_size,
-                                                                                       radius_m, params))
+                                                                                       radius_m, heading))
     confidence = 1.0 - extent / need
     reason = (f"no match: the best hypothesis's {n1} consistent loops from C cover at most "
               f"{best.extent_m[0]:.0f} m of the query's travel ({best.extent_m[1]:.0f} m of the reference's; "
               f"< {need:g} m of shared street)")
     return Verdict(NO_MATCH, round(float(confidence), 4), reason, evidence, _aligned(ranked[0], c_codes, r_size,
-                                                                                  radius_m, params))
+                                                                                  radius_m, heading))
