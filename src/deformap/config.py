@@ -221,12 +221,12 @@ class SolverConfig(_Section):
     """"gauss-newton" or "levenberg-marquardt" (docs/rerank.md gives the measurement behind the default)."""
     max_iterations: int = 100
     """Iteration cap of one solve."""
-    line_search: bool = True
-    """Chain solver: a Gauss-Newton step that raises the error is halved until it lowers it (at
-    most 10 times; a backtracking line search along the Gauss-Newton direction), so the error
-    never rises from one iteration to the next. Off: every step is taken whole, as gtsam's
-    Gauss-Newton does, which diverges from initial values far from the optimum (two whole
-    sessions' maps kilometres off, docs/rerank.md)."""
+    line_search: bool = False
+    """Chain solver: halve a Gauss-Newton step that raises the error until it lowers it (at most 10
+    times; a backtracking line search along the Gauss-Newton direction), so the error never rises
+    from one iteration to the next. Off by default here, so the paper's methods and the
+    evaluation's ceilings iterate exactly as gtsam's Gauss-Newton does; robust turns it on for
+    its own solves (``robust.line_search``)."""
     handover: tuple[str, ...] = ()
     """Chain-solver outcomes, besides numerical failures (always handed over), solved again by
     gtsam from the same initial values: any of "diverged" and "max-iterations". None by default:
@@ -343,6 +343,11 @@ class RobustConfig(_Section):
     max_iterations: int = 15
     """Gauss-Newton iterations of one solve before it stops (then judged by ``accept_capped``):
     on the seed-1 Nordland build 15 gave F@1 .915 / .888 at half the time of 100 (.846 / .888)."""
+    line_search: bool = True
+    """The method's solves halve a Gauss-Newton step that raises the error (``solver.line_search``):
+    two whole sessions' maps start hundreds of metres to kilometres apart, where a whole step
+    overshoots and the solve diverges (on the seed-0 Nordland traverses every growth round's solve
+    did, which stopped growth a quarter of the way along; docs/robust.md, "The line search")."""
     accept_capped: bool = True
     """A solve stopped by ``max_iterations`` keeps its last iterate when that lowered the graph
     error (the residual gate then judges its loops); false: it counts as failed and the
@@ -372,6 +377,7 @@ class RobustConfig(_Section):
         check_range(self.front_end is None or bool(self.front_end), "robust.front_end",
                     "null or the name of a retrieval front-end", self.front_end)
         check_range(self.solver in ("gtsam", "chain"), "robust.solver", "'gtsam' or 'chain'", self.solver)
+        check_range(isinstance(self.line_search, bool), "robust.line_search", "true or false", self.line_search)
         check_range(self.neighbourhood_order in ("score", "cycle"), "robust.neighbourhood_order", "'score' or 'cycle'",
                     self.neighbourhood_order)
         check_range(self.score in ("loops", "support", "paper"), "robust.score", "'loops', 'support' or 'paper'",

@@ -77,9 +77,10 @@ docs/robust.md has the measurement behind it."""
 
 
 def loop_model(config: Config) -> Config:
-    """The config the robust method tests and solves with: its own solver, iteration cap and
-    loop model (:meth:`deformap.config.Config.robust_loop_model`)."""
-    solver = config.solver.replace(kind=config.robust.solver, max_iterations=int(config.robust.max_iterations))
+    """The config the robust method tests and solves with: its own solver, iteration cap, line
+    search and loop model (:meth:`deformap.config.Config.robust_loop_model`)."""
+    solver = config.solver.replace(kind=config.robust.solver, max_iterations=int(config.robust.max_iterations),
+                                   line_search=bool(config.robust.line_search))
     return config.replace(solver=solver, loops=config.robust_loop_model())
 
 
