@@ -344,10 +344,13 @@ class RobustConfig(_Section):
     """Gauss-Newton iterations of one solve before it stops (then judged by ``accept_capped``):
     on the seed-1 Nordland build 15 gave F@1 .915 / .888 at half the time of 100 (.846 / .888)."""
     line_search: bool = True
-    """The method's solves halve a Gauss-Newton step that raises the error (``solver.line_search``):
-    two whole sessions' maps start hundreds of metres to kilometres apart, where a whole step
-    overshoots and the solve diverges (on the seed-0 Nordland traverses every growth round's solve
-    did, which stopped growth a quarter of the way along; docs/robust.md, "The line search")."""
+    """A solve Gauss-Newton cannot finish (it failed, or the iteration cap stopped it without
+    lowering the error) is solved again from the same start with the chain solver's line search
+    (``solver.line_search``: a step that raises the error is halved). Two whole sessions' maps
+    start hundreds of metres to kilometres apart, where a whole step overshoots: on the seed-0
+    Nordland traverses every growth round's solve diverged, which stopped growth a quarter of the
+    way along (docs/robust.md, "Growth on noisy odometry"). Only as a second try: where plain
+    Gauss-Newton finishes, the halvings only cost time (1.6x on the world's whole sessions)."""
     accept_capped: bool = True
     """A solve stopped by ``max_iterations`` keeps its last iterate when that lowered the graph
     error (the residual gate then judges its loops); false: it counts as failed and the

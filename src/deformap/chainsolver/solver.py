@@ -236,7 +236,7 @@ class ChainSolver:
         return out
 
     def _line_search(self, batch: Batch, x: FloatArray, c: FloatArray, s: FloatArray, d: FloatArray,
-                     status: list[str], core_err: list[float]
+                     status: list[str], core_err: list[float], enabled: bool
                      ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, tuple[FloatArray, FloatArray], FloatArray]:
         """The Gauss-Newton step ``d`` taken whole where it lowers a problem's core error, else
         halved until it does (at most :data:`MAX_STEP_HALVINGS` times; a step that still raises
@@ -251,7 +251,7 @@ class ChainSolver:
             x_new = self._retract(x, c, s, step)
             c_new, s_new = np.cos(x_new[:, 2]), np.sin(x_new[:, 2])
             e, new_err, coefficients = residuals(batch, x_new, c_new, s_new)
-            if not self.line_search or halvings > MAX_STEP_HALVINGS:
+            if not enabled or halvings > MAX_STEP_HALVINGS:
                 return x_new, c_new, s_new, e, coefficients, new_err
             worse = np.array([st == "ok" and not float(new_err[k]) <= core_err[k] for k, st in enumerate(status)])
             if not worse.any():
@@ -261,17 +261,19 @@ class ChainSolver:
 
     # -- the solve ---------------------------------------------------------------------------
 
-    def solve(self, constraints: NDArray[np.int64], initial: ChainValues) -> ChainOutcome:
+    def solve(self, constraints: NDArray[np.int64], initial: ChainValues, line_search: bool | None = None) -> ChainOutcome:
         """Gauss-Newton from the initial query and reference poses (reference frame).
 
         ``constraints`` (L, 2), L >= 1. Stopping rules as gtsam's loop in
         :meth:`deformap.posegraph.MergedPoseGraph.solve`: converged when an iteration changes the
         error by at most the absolute or relative tolerance; diverged when it then settles above
-        the initial error; failed after ``max_iterations``.
+        the initial error; failed after ``max_iterations``. ``line_search`` overrides the
+        solver's own setting for this solve (None: :attr:`line_search`).
         """
-        return self.solve_many([(constraints, initial)])[0]
+        return self.solve_many([(constraints, initial)], line_search)[0]
 
-    def solve_many(self, jobs: list[tuple[NDArray[np.int64], ChainValues]]) -> list[ChainOutcome]:
+    def solve_many(self, jobs: list[tuple[NDArray[np.int64], ChainValues]],
+                   line_search: bool | None = None) -> list[ChainOutcome]:
         """Several independent solves ``(constraints, initial)`` at once, each exactly as
         :meth:`solve` would do it (its own iterations and stopping rules): one vectorised pass per
         step over all problems still iterating, so numpy's per-call cost is paid once per batch."""
@@ -322,7 +324,8 @@ class ChainSolver:
                 break
             iteration += 1
             d, status = self._step(batch, x, c, s, e, coefficients)
-            x, c, s, e, coefficients, new_err = self._line_search(batch, x, c, s, d, status, [core[i] for i in active])
+            x, c, s, e, coefficients, new_err = self._line_search(batch, x, c, s, d, status, [core[i] for i in active],
+                                                                  self.line_search if line_search is None else line_search)
             for k, i in enumerate(active):
                 if status[k] != "ok":
                     outcomes[i] = failure(i, status[k], f"{status[k]} reduced system at iteration {iteration}",
