@@ -226,7 +226,7 @@ class SolverConfig(_Section):
     times; a backtracking line search along the Gauss-Newton direction), so the error never rises
     from one iteration to the next. Off by default here, so the paper's methods and the
     evaluation's ceilings iterate exactly as gtsam's Gauss-Newton does; robust turns it on for
-    its own solves (``robust.line_search``)."""
+    a second try of a solve plain Gauss-Newton cannot finish (``robust.line_search``)."""
     handover: tuple[str, ...] = ()
     """Chain-solver outcomes, besides numerical failures (always handed over), solved again by
     gtsam from the same initial values: any of "diverged" and "max-iterations". None by default:
