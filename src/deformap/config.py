@@ -223,10 +223,11 @@ class SolverConfig(_Section):
     """Iteration cap of one solve."""
     line_search: bool = False
     """Chain solver: halve a Gauss-Newton step that raises the error until it lowers it (at most 10
-    times; a backtracking line search along the Gauss-Newton direction), so the error never rises
-    from one iteration to the next. Off by default here, so the paper's methods and the
-    evaluation's ceilings iterate exactly as gtsam's Gauss-Newton does; robust turns it on for
-    a second try of a solve plain Gauss-Newton cannot finish (``robust.line_search``)."""
+    times; a backtracking line search along the Gauss-Newton direction, each step's first trial
+    twice the length the last one took, at most whole), so the error never rises from one
+    iteration to the next. Off by default here, so the paper's methods and the evaluation's
+    ceilings iterate exactly as gtsam's Gauss-Newton does; robust turns it on for its own solves
+    (``robust.line_search``)."""
     handover: tuple[str, ...] = ()
     """Chain-solver outcomes, besides numerical failures (always handed over), solved again by
     gtsam from the same initial values: any of "diverged" and "max-iterations". None by default:
@@ -344,13 +345,11 @@ class RobustConfig(_Section):
     """Gauss-Newton iterations of one solve before it stops (then judged by ``accept_capped``):
     on the seed-1 Nordland build 15 gave F@1 .915 / .888 at half the time of 100 (.846 / .888)."""
     line_search: bool = True
-    """A solve Gauss-Newton cannot finish (it failed, or the iteration cap stopped it without
-    lowering the error) is solved again from the same start with the chain solver's line search
-    (``solver.line_search``: a step that raises the error is halved). Two whole sessions' maps
-    start hundreds of metres to kilometres apart, where a whole step overshoots: on the seed-0
-    Nordland traverses every growth round's solve diverged, which stopped growth a quarter of the
-    way along (docs/robust.md, "Growth on noisy odometry"). Only as a second try: where plain
-    Gauss-Newton finishes, the halvings only cost time (1.6x on the world's whole sessions)."""
+    """The method's solves halve a Gauss-Newton step that raises the error (``solver.line_search``;
+    each step starts at twice the last one's length): two whole sessions' maps start hundreds of
+    metres to kilometres apart, where a whole step overshoots; on the seed-0 Nordland traverses
+    every growth round's solve diverged, which stopped growth a quarter of the way along
+    (docs/robust.md, "Growth on noisy odometry")."""
     accept_capped: bool = True
     """A solve stopped by ``max_iterations`` keeps its last iterate when that lowered the graph
     error (the residual gate then judges its loops); false: it counts as failed and the

@@ -249,8 +249,7 @@ class MergedPoseGraph:
         c = np.asarray(constraints, dtype=np.int64).reshape(-1, 2)
         return loop_graph(self.base, c[:, 0], self.query_size + c[:, 1], self.loop_noise, cauchy_scale)
 
-    def solve(self, constraints: ArrayLike, initial: gtsam.Values | ChainValues,
-              line_search: bool | None = None) -> SolveOutcome:
+    def solve(self, constraints: ArrayLike, initial: gtsam.Values | ChainValues) -> SolveOutcome:
         """Solve the merged graph of ``constraints`` from ``initial`` values.
 
         Never raises for a numerical failure: a system gtsam finds indeterminate, a solve that does
@@ -259,14 +258,13 @@ class MergedPoseGraph:
         system is retried once with QR before it is declared failed. With the chain solver, a solve
         it cannot finish (a numerical failure, or an outcome named in ``Config.solver_handover``)
         is solved again by gtsam from the same initial values, and gtsam's outcome stands.
-        ``line_search`` overrides ``solver.line_search`` for this solve (chain solver only).
         """
         start = time.perf_counter()
         cons = np.asarray(constraints, dtype=np.int64).reshape(-1, 2)
         outcome = None
         if self.chain is not None and cons.shape[0] > 0:
             start_values = initial if isinstance(initial, ChainValues) else ChainValues(*self.poses_from_values(initial))
-            chained = self.chain.solve(cons, start_values, line_search)
+            chained = self.chain.solve(cons, start_values)
             self.iterations += chained.iterations
             outcome = SolveOutcome(chained.values, chained.failed, chained.iterations, chained.initial_error,
                                    chained.final_error, time.perf_counter() - start, "chain", chained.last)

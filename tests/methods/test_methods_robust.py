@@ -271,32 +271,28 @@ def test_a_solve_stopped_by_the_iteration_cap_keeps_its_last_iterate():
     assert np.array_equal(a.merged_query, b.merged_query)
 
 
-def test_a_solve_gauss_newton_cannot_finish_is_tried_again_with_the_line_search(monkeypatch):
-    # Every plain Gauss-Newton solve made to fail (diverged: no values, no improved iterate): with
-    # robust.line_search each one is solved again from the same start with the line search and the
-    # hypothesis is solved; without it the hypothesis stays the seed's rigid alignment.
-    from deformap.posegraph import MergedPoseGraph, SolveOutcome
+@pytest.mark.parametrize("line_search", [True, False])
+def test_robust_solves_with_the_line_search_it_is_configured_with(monkeypatch, line_search):
+    # robust.line_search reaches the chain solver of robust's own graph (the paper's methods keep
+    # solver.line_search, off); either way the true loops are solved.
+    from deformap.chainsolver import ChainSolver
 
     query, reference = _stretched_road_pair()
     loops = [[k, k] for k in range(0, 60, 5)]
     c = from_pairs(loops, np.arange(len(loops), dtype=float), seeds=1)
-    original = MergedPoseGraph.solve
-    calls: list[bool | None] = []
+    original = ChainSolver._line_search
+    searched: list[bool] = []
 
-    def plain_fails(self, constraints, initial, line_search=None):
-        calls.append(line_search)
-        if line_search:
-            return original(self, constraints, initial, line_search=True)
-        return SolveOutcome(None, "diverged: settled at error 9 above the initial 1", 3, 1.0, 9.0, 0.0, "chain")
+    def record(self, batch, x, c_, s_, d, status, core_err, starts):
+        searched.append(starts is not None)
+        return original(self, batch, x, c_, s_, d, status, core_err, starts)
 
-    monkeypatch.setattr(MergedPoseGraph, "solve", plain_fails)
-    retried = robust(query, reference, c, NO_AUGMENT)[0]
-    assert retried.generation == 1 and calls[:2] == [None, True]
-    mq, mr = np.asarray(retried.merged_query), np.asarray(retried.merged_reference)
-    assert max(np.linalg.norm(mq[k, :2] - mr[k, :2]) for k, _ in loops) < 1.0
-    calls.clear()
-    off = robust(query, reference, c, NO_AUGMENT.replace(robust=NO_AUGMENT.robust.replace(line_search=False)))[0]
-    assert off.generation == 0 and True not in calls
+    monkeypatch.setattr(ChainSolver, "_line_search", record)
+    config = NO_AUGMENT.replace(robust=NO_AUGMENT.robust.replace(line_search=line_search))
+    top = robust(query, reference, c, config)[0]
+    assert searched and set(searched) == {line_search}
+    mq, mr = np.asarray(top.merged_query), np.asarray(top.merged_reference)
+    assert top.generation == 1 and max(np.linalg.norm(mq[k, :2] - mr[k, :2]) for k, _ in loops) < 1.0
 
 
 def test_an_accepted_capped_iterate_holds_only_the_loops_it_satisfies():

@@ -78,7 +78,7 @@ class ChainSolver:
     def __init__(self, query_odometry: FloatArray, query_cov: FloatArray, reference_odometry: FloatArray,
                  reference_cov: FloatArray, loop_cov: FloatArray, prior_pose: FloatArray, prior_cov: FloatArray,
                  max_iterations: int, absolute_tol: float, relative_tol: float, divergence_tol: float,
-                 line_search: bool = True) -> None:
+                 line_search: bool = False) -> None:
         self.query = Chain(query_odometry, query_cov)
         self.reference = Chain(reference_odometry, reference_cov)
         self.loop_cov = np.asarray(loop_cov, dtype=np.float64)
@@ -236,44 +236,50 @@ class ChainSolver:
         return out
 
     def _line_search(self, batch: Batch, x: FloatArray, c: FloatArray, s: FloatArray, d: FloatArray,
-                     status: list[str], core_err: list[float], enabled: bool
-                     ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, tuple[FloatArray, FloatArray], FloatArray]:
-        """The Gauss-Newton step ``d`` taken whole where it lowers a problem's core error, else
-        halved until it does (at most :data:`MAX_STEP_HALVINGS` times; a step that still raises
-        it is not taken, so that problem has converged along its Gauss-Newton direction). Plain
-        Gauss-Newton (``line_search`` off) always takes the whole step. Returns the new core
-        poses, their cosines and sines, row errors, exp coefficients and core error per problem."""
-        scale = np.ones(len(batch.plans))
+                     status: list[str], core_err: list[float], starts: list[float] | None
+                     ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, tuple[FloatArray, FloatArray], FloatArray,
+                                FloatArray]:
+        """The Gauss-Newton step ``d`` of each problem scaled by its start length (``starts``, 1 =
+        the whole step) where that lowers the problem's core error, else halved until it does (at
+        most :data:`MAX_STEP_HALVINGS` times; a step that still raises it is not taken, so that
+        problem has converged along its Gauss-Newton direction). ``starts`` None: plain
+        Gauss-Newton, every step whole. Returns the new core poses, their cosines and sines, row
+        errors, exp coefficients, core error per problem and the step length each took."""
+        n = len(batch.plans)
+        if starts is None:
+            x_new = self._retract(x, c, s, d)
+            c_new, s_new = np.cos(x_new[:, 2]), np.sin(x_new[:, 2])
+            e, new_err, coefficients = residuals(batch, x_new, c_new, s_new)
+            return x_new, c_new, s_new, e, coefficients, new_err, np.ones(n)
+        scale = np.asarray(starts, dtype=np.float64).copy()
         sizes = np.diff(np.asarray(batch.pose_off))
         halvings = 0
         while True:
-            step = d * np.repeat(scale, sizes)[:, None] if halvings else d
+            step = d * np.repeat(scale, sizes)[:, None] if (scale != 1.0).any() else d
             x_new = self._retract(x, c, s, step)
             c_new, s_new = np.cos(x_new[:, 2]), np.sin(x_new[:, 2])
             e, new_err, coefficients = residuals(batch, x_new, c_new, s_new)
-            if not enabled or halvings > MAX_STEP_HALVINGS:
-                return x_new, c_new, s_new, e, coefficients, new_err
+            if halvings > MAX_STEP_HALVINGS:
+                return x_new, c_new, s_new, e, coefficients, new_err, scale
             worse = np.array([st == "ok" and not float(new_err[k]) <= core_err[k] for k, st in enumerate(status)])
             if not worse.any():
-                return x_new, c_new, s_new, e, coefficients, new_err
+                return x_new, c_new, s_new, e, coefficients, new_err, scale
             halvings += 1
             scale[worse] = 0.0 if halvings > MAX_STEP_HALVINGS else 0.5 * scale[worse]
 
     # -- the solve ---------------------------------------------------------------------------
 
-    def solve(self, constraints: NDArray[np.int64], initial: ChainValues, line_search: bool | None = None) -> ChainOutcome:
+    def solve(self, constraints: NDArray[np.int64], initial: ChainValues) -> ChainOutcome:
         """Gauss-Newton from the initial query and reference poses (reference frame).
 
         ``constraints`` (L, 2), L >= 1. Stopping rules as gtsam's loop in
         :meth:`deformap.posegraph.MergedPoseGraph.solve`: converged when an iteration changes the
         error by at most the absolute or relative tolerance; diverged when it then settles above
-        the initial error; failed after ``max_iterations``. ``line_search`` overrides the
-        solver's own setting for this solve (None: :attr:`line_search`).
+        the initial error; failed after ``max_iterations``.
         """
-        return self.solve_many([(constraints, initial)], line_search)[0]
+        return self.solve_many([(constraints, initial)])[0]
 
-    def solve_many(self, jobs: list[tuple[NDArray[np.int64], ChainValues]],
-                   line_search: bool | None = None) -> list[ChainOutcome]:
+    def solve_many(self, jobs: list[tuple[NDArray[np.int64], ChainValues]]) -> list[ChainOutcome]:
         """Several independent solves ``(constraints, initial)`` at once, each exactly as
         :meth:`solve` would do it (its own iterations and stopping rules): one vectorised pass per
         step over all problems still iterating, so numpy's per-call cost is paid once per batch."""
@@ -294,6 +300,7 @@ class ChainSolver:
             err0.append(float(core_err[k]) + self._free_error(plans[k], initial))
         err = list(err0)
         core = [float(v) for v in core_err]  # the core's error alone, which a step changes
+        length = [1.0] * len(jobs)  # each problem's first trial step length (line search)
 
         def failure(i: int, kind: str, reason: str, iteration: int, last: float) -> ChainOutcome:
             return ChainOutcome(None, kind, reason, iteration, err0[i], last)
@@ -324,8 +331,13 @@ class ChainSolver:
                 break
             iteration += 1
             d, status = self._step(batch, x, c, s, e, coefficients)
-            x, c, s, e, coefficients, new_err = self._line_search(batch, x, c, s, d, status, [core[i] for i in active],
-                                                                  self.line_search if line_search is None else line_search)
+            x, c, s, e, coefficients, new_err, taken = self._line_search(
+                batch, x, c, s, d, status, [core[i] for i in active],
+                [length[i] for i in active] if self.line_search else None)
+            for k, i in enumerate(active):
+                # The next step starts at twice this one's length (whole steps again within a few
+                # iterations once Gauss-Newton's model holds): fewer halvings on long descents.
+                length[i] = min(1.0, max(2.0 * float(taken[k]), 0.5 ** MAX_STEP_HALVINGS))
             for k, i in enumerate(active):
                 if status[k] != "ok":
                     outcomes[i] = failure(i, status[k], f"{status[k]} reduced system at iteration {iteration}",

@@ -77,9 +77,10 @@ docs/robust.md has the measurement behind it."""
 
 
 def loop_model(config: Config) -> Config:
-    """The config the robust method tests and solves with: its own solver, iteration cap and
-    loop model (:meth:`deformap.config.Config.robust_loop_model`)."""
-    solver = config.solver.replace(kind=config.robust.solver, max_iterations=int(config.robust.max_iterations))
+    """The config the robust method tests and solves with: its own solver, iteration cap, line
+    search and loop model (:meth:`deformap.config.Config.robust_loop_model`)."""
+    solver = config.solver.replace(kind=config.robust.solver, max_iterations=int(config.robust.max_iterations),
+                                   line_search=bool(config.robust.line_search))
     return config.replace(solver=solver, loops=config.robust_loop_model())
 
 
@@ -208,14 +209,9 @@ class _Task:
                         initial: object) -> tuple[_State, NDArray[np.bool_], bool] | None:
         """One solve of the merged graph with ``loops`` from ``initial``: the solved state (all of
         ``loops``), the gate's mask over them (all True without ``robust.residual_gate``) and
-        whether the solve was stopped by the iteration cap; None when the solve failed. A solve
-        Gauss-Newton cannot finish is tried again with the line search (``robust.line_search``)."""
+        whether the solve was stopped by the iteration cap; None when the solve failed."""
         cfg, graph = self.config, self.graph
         outcome = graph.solve(loops, initial)
-        if outcome.values is None and cfg.robust.line_search and not (cfg.robust.accept_capped and _improved(outcome)):
-            # Gauss-Newton could not finish from this start (whole steps overshoot far from the
-            # optimum): again from the same start, each step halved until it lowers the error.
-            outcome = graph.solve(loops, initial, line_search=True)
         values, capped = outcome.values, False
         if values is None and cfg.robust.accept_capped and _improved(outcome):
             values, capped = outcome.last, True  # stopped by the cap, not failed: gated by the caller
