@@ -133,6 +133,20 @@ def _odometry_noise_models(cov: NDArray[np.float64]) -> list[gtsam.noiseModel.Ba
     return out
 
 
+def add_odometry(graph: gtsam.NonlinearFactorGraph, first_key: int, odometry: ArrayLike,
+                 odometry_cov: ArrayLike) -> gtsam.NonlinearFactorGraph:
+    """The one builder of a session's odometry factors: ``BetweenFactorPose2(first_key + i,
+    first_key + i + 1, odometry[i])`` with that step's covariance (``odometry`` (N - 1, 3): x m,
+    y m, θ rad in the earlier pose's frame; ``odometry_cov`` (N - 1, 3, 3)), added to ``graph``.
+    Used by the merged pose graph, the merge's joint graph and the stretch test's information."""
+    between, pose2 = gtsam.BetweenFactorPose2, gtsam.Pose2
+    models = _odometry_noise_models(np.asarray(odometry_cov, dtype=np.float64))
+    for i, ((dx, dy, dth), model) in enumerate(zip(np.asarray(odometry, dtype=np.float64).tolist(), models),
+                                               start=int(first_key)):
+        graph.add(between(i, i + 1, pose2(dx, dy, dth), model))
+    return graph
+
+
 def _insert(values: gtsam.Values, first_key: int, poses: NDArray[np.float64]) -> gtsam.Values:
     """Insert (n, 3) poses as Pose2 under keys first_key.. (gtsam has no batch insert)."""
     pose2, insert = gtsam.Pose2, values.insert
@@ -200,10 +214,7 @@ class MergedPoseGraph:
         graph.add(gtsam.PriorFactorPose2(self.query_size, gtsam.Pose2(x, y, th),
                                          _diagonal_noise(PRIOR_SIGMA_XY_M, PRIOR_SIGMA_THETA_RAD)))
         for offset, m in ((0, query), (self.query_size, reference)):
-            models = _odometry_noise_models(m.odometry_cov)
-            between, pose2 = gtsam.BetweenFactorPose2, gtsam.Pose2
-            for i, ((dx, dy, dth), model) in enumerate(zip(m.odometry.tolist(), models)):
-                graph.add(between(offset + i, offset + i + 1, pose2(dx, dy, dth), model))
+            add_odometry(graph, offset, m.odometry, m.odometry_cov)
         return graph
 
     # -- values <-> arrays --------------------------------------------------------------------

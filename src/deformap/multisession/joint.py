@@ -48,7 +48,7 @@ from deformap.config import Config
 from deformap.consistency import PairTests, chain_covariance
 from deformap.maps import Map
 from deformap.loopmodel import INLIER_WEIGHT
-from deformap.posegraph import PRIOR_SIGMA_THETA_RAD, PRIOR_SIGMA_XY_M, _odometry_noise_models, loop_graph, loop_noise
+from deformap.posegraph import PRIOR_SIGMA_THETA_RAD, PRIOR_SIGMA_XY_M, _insert, add_odometry, loop_graph, loop_noise
 from deformap.posegraph2d.cycles import bound, window_pairs
 from deformap.posegraph2d.gate import readmit, residual_gate, variance_factor
 from deformap.posegraph2d.params import SolveParams
@@ -170,11 +170,8 @@ def solve_joint(maps: list[Map], links: list[Link], config: Config,
         first = component[0]
         x, y, th = initial_poses[first][0]
         graph.add(gtsam.PriorFactorPose2(offsets[first], gtsam.Pose2(x, y, th), prior_noise))
-    between, pose2 = gtsam.BetweenFactorPose2, gtsam.Pose2
     for m in maps:
-        off = offsets[m.name]
-        for i, ((dx, dy, dth), model) in enumerate(zip(m.odometry.tolist(), _odometry_noise_models(m.odometry_cov))):
-            graph.add(between(off + i, off + i + 1, pose2(dx, dy, dth), model))
+        add_odometry(graph, offsets[m.name], m.odometry, m.odometry_cov)
     known = graph.size()
 
     rows = [np.column_stack([np.full(len(link.loops), index[link.query]), link.loops[:, 0],
@@ -188,9 +185,7 @@ def solve_joint(maps: list[Map], links: list[Link], config: Config,
 
     values = gtsam.Values()
     for m in maps:
-        off = offsets[m.name]
-        for i, (x, y, th) in enumerate(initial_poses[m.name].tolist()):
-            values.insert(off + i, pose2(x, y, th))
+        _insert(values, offsets[m.name], initial_poses[m.name])
 
     inlier = np.zeros(len(loops), dtype=bool)
     iterations = 0

@@ -92,16 +92,14 @@ def odometry_graph(chains: list[Chain], gauge_keys: list[int]) -> Any:
     mean does not enter a relative pose's covariance."""
     import gtsam
 
-    from deformap.posegraph import _odometry_noise_models
+    from deformap.posegraph import add_odometry
 
     graph = gtsam.NonlinearFactorGraph()
     gauge = gtsam.noiseModel.Isotropic.Sigma(3, GAUGE_SIGMA)
     for key in gauge_keys:
         graph.add(gtsam.PriorFactorPose2(int(key), gtsam.Pose2(), gauge))
     for c in chains:
-        for i, ((dx, dy, dth), model) in enumerate(zip(np.asarray(c.odometry).tolist(),
-                                                       _odometry_noise_models(np.asarray(c.odometry_cov)))):
-            graph.add(gtsam.BetweenFactorPose2(c.first_key + i, c.first_key + i + 1, gtsam.Pose2(dx, dy, dth), model))
+        add_odometry(graph, c.first_key, c.odometry, c.odometry_cov)
     return graph
 
 
