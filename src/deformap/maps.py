@@ -182,3 +182,12 @@ class Map:
     def replace(self, **changes: Any) -> Map:
         """A copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
+
+
+def same_session(a: Map, b: Map) -> bool:
+    """Whether two maps are one session (the same object, or equal poses, odometry and
+    descriptors): matching such a pair is a search for the session's own revisits."""
+    if a is b:
+        return True
+    return (len(a) == len(b) and np.array_equal(a.poses, b.poses) and np.array_equal(a.odometry, b.odometry)
+            and np.array_equal(a.descriptors, b.descriptors))

@@ -24,7 +24,7 @@ from typing import Any
 
 from deformap import progress
 from deformap.config import Config
-from deformap.maps import Map
+from deformap.maps import Map, same_session
 from deformap.methods import RankedHypotheses, get_method
 from deformap.retrieval import RetrievalResult
 from deformap.retrieval.cache import IndexCache
@@ -114,7 +114,7 @@ def match(query: Map, reference: Map, method: str = DEFAULT_METHOD, config: Conf
     method_seconds, cpu_seconds = time.perf_counter() - started, time.process_time() - cpu_started
     ranked = dataclasses.replace(ranked, front_end=front_end)
     verdict = judge(query.poses, reference.poses, ranked, retrieval.pairs, config.match_radius_m, config.whole_session,
-                    loop_heading_tolerance(query, reference, config))
+                    loop_heading_tolerance(query, reference, config), same_session(query, reference))
     return MatchOutcome(retrieval, ranked, front_end, retrieval_seconds, method_seconds, cpu_seconds, verdict)
 
 

@@ -10,7 +10,10 @@
   a new loop candidate, the one of them with the smallest descriptor L2 distance, if that
   distance is at most ``max_distance``. This looks beyond C (retrieval keeps only a few
   candidates per query image, found without knowing where the maps overlap) and extends the
-  alignment along the whole overlap; the gate then removes the candidates that disagree.
+  alignment along the whole overlap; the gate then removes the candidates that disagree. A map
+  matched against itself (a search for its own revisits) never gets a candidate between poses
+  ``loop_travel_m`` or less apart in travel: those are its neighbours, which any alignment of the
+  map onto itself near the identity puts together.
 
 Poses are (N, 3) arrays (x m, y m, theta rad) in the reference frame; nothing here reads files.
 """
@@ -23,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
+from deformap.geometry import se2
 from deformap.loopmodel import LoopModel
 from deformap.maps import Map
 
@@ -37,12 +41,17 @@ def gate(merged_query: NDArray[np.float64], merged_reference: NDArray[np.float64
 
 class DescriptorDistances:
     """Descriptor L2 distances of query and reference images, computed on first use for the whole
-    (Q, R) grid with one matrix product (float32) and then only looked up."""
+    (Q, R) grid with one matrix product (float32) and then only looked up.
 
-    def __init__(self, query: Map, reference: Map) -> None:
+    ``neighbours_within_m`` (metres of travel; a map matched against itself): pairs of poses at
+    most that far apart along the map's travel are no candidates, their distance is infinite."""
+
+    def __init__(self, query: Map, reference: Map, neighbours_within_m: float | None = None) -> None:
         self._q = np.asarray(query.descriptors, dtype=np.float32)
         self._r = np.asarray(reference.descriptors, dtype=np.float32)
         self._grid: NDArray[np.float32] | None = None
+        self._travel = None if neighbours_within_m is None else se2.travel_distance(query.poses)
+        self._neighbours_within_m = neighbours_within_m
 
     @property
     def grid(self) -> NDArray[np.float32]:
@@ -52,6 +61,9 @@ class DescriptorDistances:
             rn = np.einsum("ij,ij->i", self._r, self._r)
             sq = qn[:, None] + rn[None, :] - 2.0 * (self._q @ self._r.T)
             self._grid = np.sqrt(np.maximum(sq, 0.0))
+            if self._travel is not None:
+                near = np.abs(self._travel[:, None] - self._travel[None, :]) <= self._neighbours_within_m
+                self._grid[near] = np.inf
         return self._grid
 
 

@@ -18,7 +18,9 @@ and its score (pairs of C within D, which bending onto a false loop raises). For
    solution cannot satisfy within the chi-square bound are dropped and the graph solved again.
 3. **Guided augmentation** (``robust_augment_rounds``): pairs of poses that the aligned
    hypothesis puts near each other and whose descriptors are close (beyond C) are added as loops,
-   gated and solved again; this extends the deformation to the parts of the overlap C missed.
+   gated and solved again; this extends the deformation to the parts of the overlap C missed. A
+   session matched against itself (:func:`deformap.maps.same_session`) gets none between poses
+   ``loop_travel_m`` or less apart in travel (its neighbours, not its revisits).
 4. **Growth along the aligned streets** (``robust_grow_rounds``). First the loops are split into
    stretches, one street driven by both each (:mod:`deformap.methods.robust.stretches`); a stretch
    other than the main one is kept only when the main one's map does not refute it, tested as one
@@ -58,7 +60,7 @@ from deformap.consistency import chain_covariance, threshold
 from deformap.geometry import se2
 from deformap.hypotheses import (CHILD, SEED, CorrespondenceSet, Hypothesis, frozen_array, pair_codes, rigid_poses,
                                  score_merged)
-from deformap.maps import Map
+from deformap.maps import Map, same_session
 from deformap.methods.registry import register_method
 from deformap.methods.result import RankedHypotheses
 from deformap.methods.robust.loops import DescriptorDistances, gate, guided_pairs
@@ -152,7 +154,9 @@ class _Task:
         self.max_heading = loop_heading_tolerance(query, reference, config)
         """How far apart (rad) a loop's two poses may face in a solved map (gate and growth)."""
         self.graph = MergedPoseGraph(query, reference, self.model)
-        self.descriptors = DescriptorDistances(query, reference)
+        self.self_pair = same_session(query, reference)
+        """A session against itself: its guided loops skip poses ``loop_travel_m`` or less apart in travel."""
+        self.descriptors = DescriptorDistances(query, reference, config.loop_travel_m if self.self_pair else None)
         self.query_travel = se2.travel_distance(query.poses)
         self.reference_travel = se2.travel_distance(reference.poses)
         self._odometry_graph: object | None = None

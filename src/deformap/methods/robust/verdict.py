@@ -201,23 +201,30 @@ def _aligned(h: Any, c_codes: NDArray[np.int64], reference_size: int, radius_m: 
     return _satisfied(h, np.asarray(h.constraints), c_codes, reference_size, radius_m, max_heading_rad)[0]
 
 
-def _rival(ranked: list[Any], loops: NDArray[np.int64], radius_m: float) -> int | None:
+def _rival(ranked: list[Any], loops: NDArray[np.int64], radius_m: float, self_pair: bool = False) -> int | None:
     """Index of the best-ranked hypothesis after the first that contradicts it: its merged map
     puts more than half of the first's supporting ``loops`` farther than D apart (another answer,
-    not the same one grown from another seed); None if there is none."""
+    not the same one grown from another seed); None if there is none. For a session against
+    itself (``self_pair``) a loop (i, j) is the loop (j, i) too: a hypothesis that holds the
+    first's loops reversed (the same revisit, found from its other pass) does not contradict it."""
     if loops.shape[0] == 0:
         return 1 if len(ranked) > 1 else None
     for i in range(1, len(ranked)):
         h = ranked[i]
         if h.merged_query is None or h.merged_reference is None:
             continue
-        if 2 * violated(loops, np.asarray(h.merged_query), np.asarray(h.merged_reference), radius_m) > loops.shape[0]:
+        mq, mr = np.asarray(h.merged_query), np.asarray(h.merged_reference)
+        broken = violated(loops, mq, mr, radius_m)
+        if self_pair:
+            broken = min(broken, violated(loops[:, ::-1], mq, mr, radius_m))
+        if 2 * broken > loops.shape[0]:
             return i
     return None
 
 
 def judge(query_poses: NDArray[np.float64], reference_poses: NDArray[np.float64], hypotheses: Any,
-          pairs: NDArray[np.int64], radius_m: float, params: Any, max_heading_rad: float | None = None) -> Verdict:
+          pairs: NDArray[np.int64], radius_m: float, params: Any, max_heading_rad: float | None = None,
+          self_pair: bool = False) -> Verdict:
     """The verdict on ranked ``hypotheses`` (best first) of two maps (module docstring).
 
     Args:
@@ -229,6 +236,8 @@ def judge(query_poses: NDArray[np.float64], reference_poses: NDArray[np.float64]
         params: :class:`deformap.whole_params.WholeSessionParams`.
         max_heading_rad: the loops' heading tolerance (rad; :func:`loop_heading_tolerance`, which
             needs the maps' odometry); None: ``params.max_loop_heading_rad``, which must then be set.
+        self_pair: the two maps are one session (:func:`deformap.maps.same_session`): its revisits,
+            where a loop (i, j) is also (j, i) (:func:`_rival`).
     """
     ranked = list(hypotheses)
     if not ranked:
@@ -240,7 +249,7 @@ def judge(query_poses: NDArray[np.float64], reference_poses: NDArray[np.float64]
     r_size = reference_poses.shape[0]
     c_codes = np.unique(pair_codes(np.asarray(pairs, dtype=np.int64).reshape(-1, 2), r_size))
     best = _support(ranked[0], c_codes, query_poses, reference_poses, r_size, radius_m, params, heading)
-    rival = _rival(ranked, best.loops, radius_m)
+    rival = _rival(ranked, best.loops, radius_m, self_pair)
     runner = (_support(ranked[rival], c_codes, query_poses, reference_poses, r_size, radius_m, params, heading)
               if rival is not None else None)
     n1 = int(best.loops.shape[0])
