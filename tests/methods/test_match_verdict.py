@@ -9,12 +9,16 @@ import pytest
 from deformap.config import Config
 from deformap.errors import ConfigError
 from deformap.evaluation import evaluate_hypothesis
+from deformap.geometry import se2
+from deformap.maps import Map
 from deformap.matching import match
 from deformap.methods.robust import robust
 from deformap.methods.robust.seeds import covering_seeds, local_support
+from deformap.multisession.pairjob import revisit_retrieval
 from deformap.methods.robust.verdict import MATCH, NO_MATCH, facing_same_way, judge, supported_stretch_m
 from deformap.odometry import OdometryNoise
 from deformap.scoring import consistent
+from deformap.testing.bench import circuit_poses, grid_appearance
 from deformap.testing.correspondences import from_pairs
 from deformap.testing.maps import straight_road_map
 from deformap.testing.roads import road_pair
@@ -304,3 +308,55 @@ def test_the_verdict_counts_the_evidence_not_the_grown_loops():
     assert verdict.support.shape == (300, 2)
     plain = SimpleNamespace(constraints=pairs, evidence=None, merged_query=poses, merged_reference=poses)
     assert judge(poses, poses, [plain], pairs, 10.0, params, 0.15).verdict == MATCH
+
+
+def _lapped_session(laps: float, seed: int) -> Map:
+    """A session driving a 150 m x 60 m rectangle (420 m round) ``laps`` times at 1 m a pose, its
+    odometry the true steps plus noise (0.02 m, 0.002 rad per step), its descriptors the grid
+    appearance (one per 2 m cell and heading quadrant, plus per-image noise): from 420 m of
+    travel on it drives its own first lap again, the same way round."""
+    truth = circuit_poses([(0, 0), (150, 0), (150, 60), (0, 60)], laps=laps)
+    rng = np.random.default_rng(seed)
+    sigma = np.array([0.02, 0.02, 0.002])
+    steps = se2.relative_motions(truth) + sigma * rng.standard_normal((truth.shape[0] - 1, 3))
+    cov = np.broadcast_to(np.diag(sigma**2), (steps.shape[0], 3, 3)).copy()
+    describe = grid_appearance(dim=32, seed=seed)
+    return Map.from_odometry("lapped", steps, cov, describe(truth, 0, rng), ground_truth=truth)
+
+
+def test_a_session_against_itself_finds_its_revisit_and_never_its_neighbours():
+    # 1.6 laps: the last 250 m drive the first 250 m again. Matched against itself on its revisit
+    # correspondences (what the merge's self pair does), the loops join the two passes only; a
+    # map laid onto itself near the identity puts every pose next to its neighbours, which must
+    # not become loops (they once made such a hypothesis rank first and the verdict say no match).
+    session = _lapped_session(1.6, seed=4)
+    config = Config()
+    outcome = match(session, session, "robust", config, retrieval=revisit_retrieval(session, config))
+    verdict = outcome.verdict
+    assert verdict is not None and verdict.verdict == MATCH, verdict.reason
+    travel = se2.travel_distance(session.poses)
+    for h in outcome.ranked:
+        loops = np.asarray(h.constraints, dtype=np.int64).reshape(-1, 2)
+        assert (np.abs(travel[loops[:, 0]] - travel[loops[:, 1]]) > config.loop_travel_m).all()
+    support = np.asarray(verdict.support, dtype=np.int64)
+    assert consistent(session.ground_truth, session.ground_truth, support, config.match_radius_m).mean() >= 0.95
+    # The same revisit found from its other pass is no runner-up: the loops (i, j) are (j, i).
+    assert verdict.evidence["margin"] == 1.0
+    # One lap and a little: no revisit of 100 m, no match.
+    short = _lapped_session(1.1, seed=4)
+    alone = match(short, short, "robust", config, retrieval=revisit_retrieval(short, config)).verdict
+    assert alone is not None and alone.verdict == NO_MATCH, alone.reason
+
+
+def test_descriptor_distances_of_a_session_against_itself_skip_its_neighbours():
+    # Five poses 1 m apart: with neighbours within 2 m of travel skipped, only pairs 3 m or more
+    # apart along the travel keep their distance.
+    from deformap.methods.robust.loops import DescriptorDistances
+
+    line = straight_road_map("line", length=5, noise=OdometryNoise(), seed=0)
+    grid = DescriptorDistances(line, line, neighbours_within_m=2.0).grid
+    travel = se2.travel_distance(line.poses)
+    near = np.abs(travel[:, None] - travel[None, :]) <= 2.0
+    assert np.isinf(grid[near]).all() and np.isfinite(grid[~near]).all()
+    np.testing.assert_allclose(grid[0, 4], np.linalg.norm(line.descriptors[0] - line.descriptors[4]), rtol=1e-5)
+    assert np.isfinite(DescriptorDistances(line, line).grid).all()
