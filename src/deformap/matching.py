@@ -59,7 +59,8 @@ DEFAULT_METHOD = "robust"
 """The method :func:`match`, ``deformap match`` and ``deformap merge`` run unless told otherwise."""
 
 GIVEN_FRONT_END = "given"
-"""The front-end recorded when the caller hands :func:`match` its own C (a session's revisits)."""
+"""The front-end recorded when the caller hands :func:`match` its own C."""
+
 
 
 def front_end_of(method: str, config: Config) -> str:
@@ -91,12 +92,23 @@ def match(query: Map, reference: Map, method: str = DEFAULT_METHOD, config: Conf
         retrievals: results by front-end name shared by calls on the same two maps: a front-end
             found there is not run again, one run here is added.
         retrieval: C to run the method on instead of any front-end's (recorded as ``"given"``).
+
+    Two maps of one session (:func:`deformap.maps.same_session`) are matched on the session's
+    revisits: each image's nearest images more than ``loop_travel_m`` away in travel (recorded
+    as ``"revisits"``), so the hypotheses are its loop closures, not its neighbouring images.
     """
     config = config or Config()
     spec = get_method(method)
     retrieval_seconds = 0.0
+    one_session = same_session(query, reference)
     if retrieval is not None:
         front_end = GIVEN_FRONT_END
+    elif one_session:
+        from deformap.retrieval.revisits import REVISITS, revisit_retrieval
+
+        started = time.perf_counter()
+        front_end, retrieval = REVISITS, revisit_retrieval(query, config)
+        retrieval_seconds = time.perf_counter() - started
     else:
         front_end = spec.front_end(config)
         found = None if retrievals is None else retrievals.get(front_end)
@@ -114,7 +126,7 @@ def match(query: Map, reference: Map, method: str = DEFAULT_METHOD, config: Conf
     method_seconds, cpu_seconds = time.perf_counter() - started, time.process_time() - cpu_started
     ranked = dataclasses.replace(ranked, front_end=front_end)
     verdict = judge(query.poses, reference.poses, ranked, retrieval.pairs, config.match_radius_m, config.whole_session,
-                    loop_heading_tolerance(query, reference, config), same_session(query, reference))
+                    loop_heading_tolerance(query, reference, config), one_session)
     return MatchOutcome(retrieval, ranked, front_end, retrieval_seconds, method_seconds, cpu_seconds, verdict)
 
 

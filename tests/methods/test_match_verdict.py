@@ -14,7 +14,7 @@ from deformap.maps import Map
 from deformap.matching import match
 from deformap.methods.robust import robust
 from deformap.methods.robust.seeds import covering_seeds, local_support
-from deformap.multisession.pairjob import revisit_retrieval
+from deformap.retrieval.revisits import revisit_retrieval
 from deformap.methods.robust.verdict import MATCH, NO_MATCH, facing_same_way, judge, supported_stretch_m
 from deformap.odometry import OdometryNoise
 from deformap.scoring import consistent
@@ -325,13 +325,16 @@ def _lapped_session(laps: float, seed: int) -> Map:
 
 
 def test_a_session_against_itself_finds_its_revisit_and_never_its_neighbours():
-    # 1.6 laps: the last 250 m drive the first 250 m again. Matched against itself on its revisit
-    # correspondences (what the merge's self pair does), the loops join the two passes only; a
-    # map laid onto itself near the identity puts every pose next to its neighbours, which must
-    # not become loops (they once made such a hypothesis rank first and the verdict say no match).
+    # 1.6 laps: the last 250 m drive the first 250 m again. Matched against itself (here a copy
+    # read back apart: equal arrays, another object), match runs on its revisit correspondences
+    # (never its neighbouring images) and the loops join the two passes only; a map laid onto
+    # itself near the identity puts every pose next to its neighbours, which must not become
+    # loops (they once made such a hypothesis rank first and the verdict say no match).
     session = _lapped_session(1.6, seed=4)
     config = Config()
-    outcome = match(session, session, "robust", config, retrieval=revisit_retrieval(session, config))
+    outcome = match(session, session.replace(name="copy"), "robust", config)
+    assert outcome.front_end == "revisits"
+    np.testing.assert_array_equal(outcome.retrieval.pairs, revisit_retrieval(session, config).pairs)
     verdict = outcome.verdict
     assert verdict is not None and verdict.verdict == MATCH, verdict.reason
     travel = se2.travel_distance(session.poses)
@@ -344,7 +347,7 @@ def test_a_session_against_itself_finds_its_revisit_and_never_its_neighbours():
     assert verdict.evidence["margin"] == 1.0
     # One lap and a little: no revisit of 100 m, no match.
     short = _lapped_session(1.1, seed=4)
-    alone = match(short, short, "robust", config, retrieval=revisit_retrieval(short, config)).verdict
+    alone = match(short, short, "robust", config).verdict
     assert alone is not None and alone.verdict == NO_MATCH, alone.reason
 
 

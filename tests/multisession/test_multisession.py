@@ -22,7 +22,8 @@ from deformap.io.map import read_map as load_map
 from deformap.multisession.align import ate_m, merged_ate_m
 from deformap.trajectory_error import align_se2
 from deformap.multisession.joint import Link, solve_joint
-from deformap.multisession.pairjob import compute_pair, read_pair_file, revisit_retrieval
+from deformap.multisession.pairjob import compute_pair, read_pair_file
+from deformap.retrieval.revisits import revisit_retrieval
 from deformap.multisession.plan import PairJob, Session, file_digest, plan_pairs
 from deformap.multisession.run import default_method, merge
 from deformap.testing.sessions import merge_test_config, write_small_world

@@ -3,9 +3,10 @@
 :func:`run_pair_job` is the function an executor runs (a process pool, a Dask worker): it takes
 a :class:`~deformap.multisession.plan.PairJob`, reads the two map files itself, and writes
 ``DIR/pairs/<query>__<reference>.json`` atomically before it returns, so a pair that finished is
-on disk whatever happens to the run afterwards. A self pair (a session against itself) keeps only
-correspondences more than ``loop_travel_m`` apart in travel: the session's revisits, not its
-neighbouring images (:func:`revisit_retrieval`).
+on disk whatever happens to the run afterwards. A self pair (a session against itself) is matched
+on its revisits, correspondences more than ``loop_travel_m`` apart in travel, not its neighbouring
+images: :func:`deformap.matching.match` does that for any pair of one session
+(:mod:`deformap.retrieval.revisits`).
 """
 
 from __future__ import annotations
@@ -25,47 +26,6 @@ from deformap.maps import Map
 from deformap.multisession.plan import PairJob
 
 RESULT_FORMAT = "deformap-merge-pair"
-
-
-REVISIT_BLOCK_ROWS = 256
-"""Query rows per block of the revisit search's distance matrix (bounds its memory)."""
-
-
-def revisit_retrieval(session: Map, config: Config) -> Any:
-    """C of a session against itself: each image's ``per_query`` nearest images by exact L2
-    among those more than ``loop_travel_m`` away in travel (its revisits, never its neighbours),
-    sorted by distance, the ``seeds`` best as seeds."""
-    from deformap.retrieval import RetrievalResult
-    from deformap.retrieval.distances import pair_l2
-
-    travel = se2.travel_distance(session.poses)
-    desc = session.descriptors
-    n, k = len(session), config.retrieval.per_query
-    mean = desc.mean(axis=0, dtype=np.float64)
-    centred = desc.astype(np.float64) - mean
-    sq = np.einsum("ij,ij->i", centred, centred)
-    qi_parts, ri_parts = [], []
-    for start in range(0, n, REVISIT_BLOCK_ROWS):  # blocks of rows, not a loop over images
-        stop = min(n, start + REVISIT_BLOCK_ROWS)
-        d = sq[None, :] - 2.0 * (centred[start:stop] @ centred.T)
-        near = np.abs(travel[start:stop, None] - travel[None, :]) <= config.loop_travel_m
-        d[near] = np.inf
-        keep = min(k, n)
-        idx = np.argpartition(d, keep - 1, axis=1)[:, :keep] if keep < n else np.tile(np.arange(n), (stop - start, 1))
-        valid = np.isfinite(np.take_along_axis(d, idx, axis=1))
-        rows = np.repeat(np.arange(start, stop), keep).reshape(-1, keep)
-        qi_parts.append(rows[valid])
-        ri_parts.append(idx[valid])
-    qi = np.concatenate(qi_parts).astype(np.int64) if qi_parts else np.zeros(0, dtype=np.int64)
-    ri = np.concatenate(ri_parts).astype(np.int64) if ri_parts else np.zeros(0, dtype=np.int64)
-    dist = pair_l2(desc, desc, qi, ri)
-    order = np.lexsort((ri, qi, dist))
-    pairs = np.column_stack([qi[order], ri[order]]).astype(np.int64).reshape(-1, 2)
-    distances = dist[order]
-    s = min(config.retrieval.seeds, pairs.shape[0])
-    return RetrievalResult(pairs=pairs, distances=distances, seeds=pairs[:s].copy(), seed_distances=distances[:s].copy(),
-                           queries=n, queries_with_candidates=int(np.unique(qi).size), buckets_probed=0,
-                           candidates_compared=n * n, buckets_dropped=0)
 
 
 def _ground_truth_check(query: Map, reference: Map, loops: np.ndarray, radius_m: float, is_self: bool,
@@ -120,8 +80,9 @@ def compute_pair(job: PairJob) -> dict[str, Any]:
     joint graph the rank-1 hypothesis's loops that its merged map satisfies (pairs of C within D
     facing the same way: :attr:`Verdict.support`, the loops grown along the aligned streets
     included; at most ``merge.max_loops``, evenly spread over the query's travel) and the query's
-    frame in the reference frame from its merged poses. A self pair runs the same pipeline on the session's
-    revisits (:func:`revisit_retrieval`): two copies of the session, merged and judged as two maps.
+    frame in the reference frame from its merged poses. A self pair runs the same pipeline, which
+    matches one session on its revisits (:mod:`deformap.retrieval.revisits`): two copies of the
+    session, merged and judged as two maps.
     """
     from deformap.io.map import read_map
     from deformap.matching import match
@@ -130,8 +91,7 @@ def compute_pair(job: PairJob) -> dict[str, Any]:
     config = Config.from_dict(job.config)
     query = read_map(job.query.path)
     reference = query if job.is_self else read_map(job.reference.path)
-    given = revisit_retrieval(query, config) if job.is_self else None
-    outcome = match(query, reference, job.method, config, retrieval=given)
+    outcome = match(query, reference, job.method, config)
     retrieval, ranked, front_end, verdict = outcome.retrieval, outcome.ranked, outcome.front_end, outcome.verdict
     best = ranked[0] if len(ranked) else None
     accepted = verdict is not None and verdict.matched
