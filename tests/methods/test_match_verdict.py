@@ -363,3 +363,24 @@ def test_descriptor_distances_of_a_session_against_itself_skip_its_neighbours():
     assert np.isinf(grid[near]).all() and np.isfinite(grid[~near]).all()
     np.testing.assert_allclose(grid[0, 4], np.linalg.norm(line.descriptors[0] - line.descriptors[4]), rtol=1e-5)
     assert np.isfinite(DescriptorDistances(line, line).grid).all()
+
+
+def test_match_command_on_one_session_runs_on_its_revisits_and_evaluate_says_so(tmp_path, capsys):
+    import json
+
+    from deformap.cli.app import main
+    from deformap.io.map import write_map
+
+    write_map(tmp_path / "s.npz", _lapped_session(1.6, seed=4))
+    with pytest.raises(SystemExit) as info:
+        main(["match", str(tmp_path / "s.npz"), str(tmp_path / "s.npz"), "-o", str(tmp_path / "m.json"), "-q"])
+    assert info.value.code == 0
+    payload = json.loads((tmp_path / "m.json").read_text())
+    assert payload["front_end"] == "revisits" and payload["verdict"] == MATCH
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as info:
+        main(["evaluate", str(tmp_path / "m.json"), str(tmp_path / "s.npz"), str(tmp_path / "s.npz"),
+              "--json", str(tmp_path / "e.json")])
+    assert info.value.code == 0
+    printed = capsys.readouterr()
+    assert "are one session" in " ".join((printed.out + printed.err).split())

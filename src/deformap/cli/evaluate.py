@@ -36,6 +36,7 @@ def register(cli: click.Group) -> None:
         from deformap.evaluation import judgeable_depths, top_x_means
         from deformap.fingerprint import check_recorded_map
         from deformap.io.match import read_match
+        from deformap.maps import same_session
         from deformap.session_evaluation import verdict_and_shape
         from deformap.trajectory_error import ALIGNMENT, merged_map_error, single_map_error
 
@@ -51,6 +52,10 @@ def register(cli: click.Group) -> None:
             print_warnings([f"{match_file} records no content hash of its maps (written by an older deformap): "
                             "only the pose counts were checked against the maps given"])
         require_ground_truth(q, r)
+        if same_session(q, r):
+            print_warnings([f"{query} and {reference} are one session: its ground-truth correspondences are each "
+                            "pose's own neighbourhood, so precision, recall, F and the verdict's truth below do not "
+                            "judge its revisits (only the trajectory errors do)"])
         for h in stored.hypotheses:
             if h.correspondences.shape[0] != len(q):
                 raise InputError(f"{match_file}: rank {h.rank} has {h.correspondences.shape[0]} correspondences "
