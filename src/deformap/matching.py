@@ -62,7 +62,6 @@ GIVEN_FRONT_END = "given"
 """The front-end recorded when the caller hands :func:`match` its own C."""
 
 
-
 def front_end_of(method: str, config: Config) -> str:
     """The retrieval front-end ``method`` runs on under ``config`` (:attr:`MethodSpec.front_end`)."""
     return get_method(method).front_end(config)
