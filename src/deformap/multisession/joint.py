@@ -57,6 +57,12 @@ GNC_MAX_ITERATIONS = 100
 """Cap on GNC's outer iterations (each runs one Levenberg-Marquardt solve)."""
 GNC_INNER_ITERATIONS = 5
 """Levenberg-Marquardt iterations per GNC round (see the module docstring)."""
+GNC_MU_STEP = 2.0
+"""Factor by which GNC's control parameter mu grows each round (gtsam's ``lambdaStep``, default
+1.4, Yang et al.'s value): the truncated-least-squares surrogate reaches the plain TLS loss in
+about half the rounds. Measured on the merge benchmark's joint graphs (seeds 0-2 4 sessions, seed
+0 8 and 16 sessions): the same loops kept to the last one and the same poses, GNC 15.3 -> 7.0 s
+(8 sessions) and 81 -> 42 s (16 sessions) on one core (docs/merge.md, "The joint graph")."""
 CAUCHY_SCALE = 1.0
 """Scale (whitened units) of the Cauchy kernel of GNC's starting solve."""
 FINAL_MAX_ITERATIONS = 500
@@ -230,6 +236,7 @@ def _gnc(base: gtsam.NonlinearFactorGraph, graph: gtsam.NonlinearFactorGraph, ke
     params.setKnownInliers(list(range(known)))
     # The attribute, not setMaxIterations(): that one prints a warning on every call.
     params.maxIterations = GNC_MAX_ITERATIONS
+    params.setLambdaStep(GNC_MU_STEP)
     note(f"joint solve: GNC (truncated least squares) over {len(keys_a)} loops")
     gnc = gtsam.GncLMOptimizer(graph, values, params)
     gnc.setInlierCostThresholdsAtProbability(config.merge.probability)
