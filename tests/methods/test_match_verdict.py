@@ -384,3 +384,22 @@ def test_match_command_on_one_session_runs_on_its_revisits_and_evaluate_says_so(
     assert info.value.code == 0
     printed = capsys.readouterr()
     assert "are one session" in " ".join((printed.out + printed.err).split())
+
+
+def test_a_revisit_of_one_session_needs_the_extent_on_both_passes():
+    # A 300 m session whose hypothesis ties poses 0-119 (120 m) to poses 200-239 (40 m, three
+    # loops a pose): between two sessions the query's 120 m decide, "match"; for one session
+    # against itself there is no query, and a revisit claimed over 120 m of one pass but 40 m of
+    # the other is "no match" (the smaller extent decides).
+    from types import SimpleNamespace
+
+    poses = np.column_stack([np.arange(300.0), np.zeros(300), np.zeros(300)])
+    loops = np.column_stack([np.arange(120), 200 + np.arange(120) // 3])
+    placed = poses.copy()
+    placed[200:240, 0] = np.arange(0.0, 120.0, 3.0)  # the merged map lays pose 200 + k onto pose 3k
+    h = SimpleNamespace(constraints=loops, evidence=None, merged_query=poses, merged_reference=placed)
+    params = WholeSessionParams()
+    across = judge(poses, poses, [h], loops, 10.0, params, 0.15)
+    assert across.verdict == MATCH and across.evidence["extent_m"] == [120.0, 40.0]
+    alone = judge(poses, poses, [h], loops, 10.0, params, 0.15, self_pair=True)
+    assert alone.verdict == NO_MATCH and "both passes" in alone.reason

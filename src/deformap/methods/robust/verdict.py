@@ -17,7 +17,8 @@ it then aligns look-alike places. The verdict reads the method's own evidence, n
   first's supporting loops farther than D apart in its merged map); 1 without one.
 
 "match" when the query's extent reaches ``min_overlap_m`` (the 100 m of the query's street that
-makes two sessions share a street, SPEC section 11); else "no match". Confidence (0 to 1): for a match
+makes two sessions share a street, SPEC section 11); for a session against itself, when both
+passes' extents do; else "no match". Confidence (0 to 1): for a match
 ``min(1, extent / (2 min_overlap_m)) * margin``, for no match ``1 - extent / min_overlap_m``
 (docs/verdict.md).
 
@@ -237,7 +238,8 @@ def judge(query_poses: NDArray[np.float64], reference_poses: NDArray[np.float64]
         max_heading_rad: the loops' heading tolerance (rad; :func:`loop_heading_tolerance`, which
             needs the maps' odometry); None: ``params.max_loop_heading_rad``, which must then be set.
         self_pair: the two maps are one session (:func:`deformap.maps.same_session`): its revisits,
-            where a loop (i, j) is also (j, i) (:func:`_rival`).
+            where a loop (i, j) is also (j, i) (:func:`_rival`) and both passes of a revisit must
+            reach the extent (the smaller of the two decides).
     """
     ranked = list(hypotheses)
     if not ranked:
@@ -258,7 +260,9 @@ def judge(query_poses: NDArray[np.float64], reference_poses: NDArray[np.float64]
     # The query's travel decides, as in the definition of sharing a street (SPEC section 11: at
     # least 100 m of the query within D of the reference); the reference's is evidence only (its
     # longest unbroken stretch can be cut by gaps where the reference drives the street apart).
-    extent = best.extent_m[0]
+    # A session against itself has no query and reference: a revisit is the same street driven
+    # twice by one session, so both passes must hold the extent.
+    extent = min(best.extent_m) if self_pair else best.extent_m[0]
     evidence = {"support": n1, "extent_m": [round(e, 1) for e in best.extent_m],
                 "residual_m": round(best.residual_m, 3) if np.isfinite(best.residual_m) else None,
                 "runner_up_rank": None if rival is None else rival + 1, "runner_up_support": n2,
@@ -267,13 +271,15 @@ def judge(query_poses: NDArray[np.float64], reference_poses: NDArray[np.float64]
     if extent >= need:
         # Sure when the stretch is well beyond the minimum and the runner-up far behind.
         confidence = min(1.0, extent / (2.0 * need)) * margin
+        side = "both passes" if self_pair else "query"
         reason = (f"match: {n1} loops from C consistent under both odometries cover {best.extent_m[0]:.0f} m / "
-                  f"{best.extent_m[1]:.0f} m of travel (query >= {need:g} m), {margin:.0%} ahead of the runner-up")
+                  f"{best.extent_m[1]:.0f} m of travel ({side} >= {need:g} m), {margin:.0%} ahead of the runner-up")
         return Verdict(MATCH, round(float(confidence), 4), reason, evidence, _aligned(ranked[0], c_codes, r_size,
                                                                                        radius_m, heading))
     confidence = 1.0 - extent / need
     reason = (f"no match: the best hypothesis's {n1} consistent loops from C cover at most "
               f"{best.extent_m[0]:.0f} m of the query's travel ({best.extent_m[1]:.0f} m of the reference's; "
-              f"< {need:g} m of shared street)")
+              f"< {need:g} m of {'revisited' if self_pair else 'shared'} street"
+              f"{' on both passes' if self_pair else ''})")
     return Verdict(NO_MATCH, round(float(confidence), 4), reason, evidence, _aligned(ranked[0], c_codes, r_size,
                                                                                   radius_m, heading))
