@@ -41,3 +41,18 @@ def test_pose_correspondences_nearest_within_radius() -> None:
 def test_correspondence_pairs_drops_no_match() -> None:
     np.testing.assert_array_equal(correspondence_pairs([2, -1, 0]), [[0, 2], [2, 0]])
     assert correspondence_pairs([-1, -1]).shape == (0, 2)
+
+
+def test_pose_correspondences_of_one_session_are_its_revisits() -> None:
+    # 1.5 laps of a 40 m x 10 m rectangle, a pose a metre (100 m round): pose i and i + 100 are one
+    # place. Without the travel rule every pose's nearest pose is itself or its twin; with it
+    # (poses more than 50 m apart in travel) pose 0 is 100, 49 is 149, 120 is 20, and pose 60,
+    # on the top side driven once and 10 m from the bottom one, has none within 5 m.
+    from deformap.testing.bench import circuit_poses
+
+    lapped = circuit_poses([(0, 0), (40, 0), (40, 10), (0, 10)], laps=1.5)
+    c = pose_correspondences(lapped, lapped, 5.0, apart_in_travel_m=50.0)
+    assert (c[0], c[49], c[120], c[149], c[60]) == (100, 149, 20, 49, -1)
+    matched = np.flatnonzero(c >= 0)
+    assert (np.abs(matched - c[matched]) > 50).all()  # a metre of travel a pose
+    assert pose_correspondences(lapped, lapped, 5.0)[2] == 2

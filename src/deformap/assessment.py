@@ -16,7 +16,7 @@ import numpy as np
 from deformap.config import Config
 from deformap.errors import InputError
 from deformap.evaluation import Quality, evaluate_hypothesis, ground_truth_correspondences
-from deformap.maps import Map
+from deformap.maps import Map, same_session
 
 
 class JudgeableHypothesis(Protocol):
@@ -44,6 +44,8 @@ def ranked_qualities(query: Map, reference: Map, hypotheses: Iterable[JudgeableH
     """
     query_gt, reference_gt = require_ground_truth(query, reference)
     radius = config.match_radius_m
+    # One session against itself is judged on its revisits (deformap.maps.same_session).
+    apart = config.loop_travel_m if same_session(query, reference) else None
     missed_all: Quality | None = None
     out: list[Quality] = []
     for h in hypotheses:
@@ -51,7 +53,7 @@ def ranked_qualities(query: Map, reference: Map, hypotheses: Iterable[JudgeableH
             if h.failed is None:
                 break
             if missed_all is None:
-                g = ground_truth_correspondences(query_gt, reference_gt, radius)
+                g = ground_truth_correspondences(query_gt, reference_gt, radius, apart)
                 missed_all = Quality(tp=0, fp=0, fn=int((g >= 0).sum()))
             out.append(missed_all)
             continue
@@ -61,5 +63,5 @@ def ranked_qualities(query: Map, reference: Map, hypotheses: Iterable[JudgeableH
                 f"do not fit the maps ({len(query)} and {len(reference)} poses)"
             )
         out.append(evaluate_hypothesis(query_gt, reference_gt, h.merged_query, h.merged_reference,
-                                       h.correspondences, radius))
+                                       h.correspondences, radius, apart))
     return out

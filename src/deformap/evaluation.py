@@ -40,9 +40,12 @@ class Quality:
         return 2 * p * r / (p + r) if p + r else 0.0
 
 
-def ground_truth_correspondences(query_gt: ArrayLike, reference_gt: ArrayLike, radius_m: float) -> np.ndarray:
-    """G as a correspondence vector: nearest reference pose within ``radius_m`` in ground truth, else -1."""
-    return pose_correspondences(query_gt, reference_gt, radius_m)
+def ground_truth_correspondences(query_gt: ArrayLike, reference_gt: ArrayLike, radius_m: float,
+                                 apart_in_travel_m: float | None = None) -> np.ndarray:
+    """G as a correspondence vector: nearest reference pose within ``radius_m`` in ground truth, else -1;
+    for one session against itself only poses more than ``apart_in_travel_m`` away in travel (its
+    revisits: :func:`deformap.scoring.pose_correspondences`)."""
+    return pose_correspondences(query_gt, reference_gt, radius_m, apart_in_travel_m)
 
 
 def evaluate_hypothesis(
@@ -52,6 +55,7 @@ def evaluate_hypothesis(
     merged_reference: ArrayLike,
     correspondences: ArrayLike,
     radius_m: float,
+    apart_in_travel_m: float | None = None,
 ) -> Quality:
     """Quality of one hypothesis.
 
@@ -60,9 +64,11 @@ def evaluate_hypothesis(
         merged_query, merged_reference: the hypothesis's merged poses, both in the reference frame.
         correspondences: (Q,) reference index per query pose, -1 for none (the hypothesis's H).
         radius_m: the match radius D in metres.
+        apart_in_travel_m: one session against itself: G holds its revisits only, poses more
+            than this far apart in travel (``loop_travel_m``); None for two sessions.
     """
     hyp = correspondence_pairs(correspondences)
-    gt = correspondence_pairs(ground_truth_correspondences(query_gt, reference_gt, radius_m))
+    gt = correspondence_pairs(ground_truth_correspondences(query_gt, reference_gt, radius_m, apart_in_travel_m))
     hyp_ok = consistent(query_gt, reference_gt, hyp, radius_m)
     tp = int(hyp_ok.sum())
     fp = int(hyp.shape[0] - tp)

@@ -38,15 +38,34 @@ def consistency_score(query_poses: ArrayLike, reference_poses: ArrayLike, pairs:
     return int(consistent(query_poses, reference_poses, pairs, radius_m).sum())
 
 
-def pose_correspondences(query_poses: ArrayLike, reference_poses: ArrayLike, radius_m: float) -> NDArray[np.int64]:
-    """For each query pose, the index of the nearest reference pose if closer than ``radius_m``, else -1."""
+def pose_correspondences(query_poses: ArrayLike, reference_poses: ArrayLike, radius_m: float,
+                         apart_in_travel_m: float | None = None) -> NDArray[np.int64]:
+    """For each query pose, the index of the nearest reference pose if closer than ``radius_m``, else -1.
+
+    ``apart_in_travel_m`` (one session against itself, ``query_poses`` and ``reference_poses``
+    the same trajectory): only reference poses more than that far along the travel from the
+    query pose count, its revisits, never its own neighbourhood.
+    """
     q, r = _xy(query_poses), _xy(reference_poses)
     out = np.full(q.shape[0], NO_MATCH, dtype=np.int64)
     if q.shape[0] == 0 or r.shape[0] == 0:
         return out
-    dist, idx = cKDTree(r).query(q, k=1)
-    keep = dist < radius_m
-    out[keep] = idx[keep]
+    if apart_in_travel_m is None:
+        dist, idx = cKDTree(r).query(q, k=1)
+        keep = dist < radius_m
+        out[keep] = idx[keep]
+        return out
+    travel = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(q, axis=0), axis=1))])
+    near = cKDTree(r).query_ball_point(q, r=radius_m, return_sorted=False)
+    counts = np.fromiter((len(n) for n in near), dtype=np.int64, count=q.shape[0])
+    qi = np.repeat(np.arange(q.shape[0]), counts)
+    ri = np.fromiter((j for n in near for j in n), dtype=np.int64, count=int(counts.sum()))
+    dist = np.linalg.norm(q[qi] - r[ri], axis=1)
+    ok = (dist < radius_m) & (np.abs(travel[qi] - travel[ri]) > apart_in_travel_m)
+    qi, ri, dist = qi[ok], ri[ok], dist[ok]
+    order = np.lexsort((ri, dist, qi))
+    first = order[np.unique(qi[order], return_index=True)[1]]
+    out[qi[first]] = ri[first]
     return out
 
 

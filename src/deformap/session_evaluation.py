@@ -39,7 +39,7 @@ from deformap import scoring
 from deformap.geometry import se2
 from deformap.config import Config
 from deformap.evaluation import ground_truth_correspondences
-from deformap.maps import Map
+from deformap.maps import Map, same_session
 from deformap.trajectory_error import single_map_error
 
 SHARED_STREET_M = 100.0
@@ -85,10 +85,12 @@ class StreetSharing:
                 "query_poses": int(self.seeing.shape[0]), "query_length_m": self.query_length_m}
 
 
-def _same_way_candidates(q: NDArray[np.float64], r: NDArray[np.float64], radius_m: float, max_angle_rad: float
+def _same_way_candidates(q: NDArray[np.float64], r: NDArray[np.float64], radius_m: float, max_angle_rad: float,
+                         apart_in_travel_m: float | None = None
                          ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
     """Every (query index, reference index, distance m) closer than ``radius_m`` with headings less
-    than ``max_angle_rad`` apart."""
+    than ``max_angle_rad`` apart; with ``apart_in_travel_m`` (one session against itself) only
+    pairs more than that far apart along its travel."""
     empty = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0))
     if q.shape[0] == 0 or r.shape[0] == 0:
         return empty
@@ -101,16 +103,20 @@ def _same_way_candidates(q: NDArray[np.float64], r: NDArray[np.float64], radius_
     dist = np.linalg.norm(q[qi, :2] - r[ri, :2], axis=1)
     # query_ball_point includes the radius itself; the match radius is strict (scoring.consistent)
     keep = (dist < radius_m) & (np.abs(se2.wrap_angle(q[qi, 2] - r[ri, 2])) < max_angle_rad)
+    if apart_in_travel_m is not None:
+        travel = se2.travel_distance(q)
+        keep &= np.abs(travel[qi] - travel[ri]) > apart_in_travel_m
     return qi[keep], ri[keep], dist[keep]
 
 
 def seeing_poses(query_gt: ArrayLike, reference_gt: ArrayLike, radius_m: float,
-                 max_angle_rad: float = SAME_WAY_RAD) -> NDArray[np.bool_]:
+                 max_angle_rad: float = SAME_WAY_RAD, apart_in_travel_m: float | None = None) -> NDArray[np.bool_]:
     """(Q,) bool: query poses with at least one reference pose closer than ``radius_m`` whose
-    heading differs by less than ``max_angle_rad`` (both (N, 3) world-frame ground truth)."""
+    heading differs by less than ``max_angle_rad`` (both (N, 3) world-frame ground truth); for one
+    session against itself (``apart_in_travel_m``) a pose more than that far away in travel."""
     q = np.asarray(query_gt, dtype=np.float64).reshape(-1, 3)
     qi, _, _ = _same_way_candidates(q, np.asarray(reference_gt, dtype=np.float64).reshape(-1, 3), radius_m,
-                                    max_angle_rad)
+                                    max_angle_rad, apart_in_travel_m)
     out = np.zeros(q.shape[0], dtype=bool)
     out[qi] = True
     return out
@@ -134,10 +140,13 @@ def same_way_loops(query_gt: ArrayLike, reference_gt: ArrayLike, radius_m: float
     return np.column_stack([qi[first], ri[first]]).astype(np.int64)
 
 
-def street_sharing(query_gt: ArrayLike, reference_gt: ArrayLike, radius_m: float) -> StreetSharing:
-    """How much street the query shares with the reference (module docstring), radius D in metres."""
+def street_sharing(query_gt: ArrayLike, reference_gt: ArrayLike, radius_m: float,
+                   apart_in_travel_m: float | None = None) -> StreetSharing:
+    """How much street the query shares with the reference (module docstring), radius D in metres;
+    for one session against itself (``apart_in_travel_m``, metres of travel) how much of it lies
+    on a street it drives again."""
     q = np.asarray(query_gt, dtype=np.float64).reshape(-1, 3)
-    seeing = seeing_poses(q, reference_gt, radius_m)
+    seeing = seeing_poses(q, reference_gt, radius_m, apart_in_travel_m=apart_in_travel_m)
     steps = np.linalg.norm(np.diff(q[:, :2], axis=0), axis=1)
     shared = float(steps[seeing[:-1]].sum()) if steps.size else 0.0
     return StreetSharing(seeing=seeing, shared_m=shared, query_length_m=float(steps.sum()))
@@ -306,7 +315,9 @@ def verdict_and_shape(match_payload: Mapping[str, Any], query: Map, reference: M
     if query.ground_truth is None or reference.ground_truth is None:
         raise ValueError("verdict_and_shape: both maps need ground truth")
     verdict = match_verdict(match_payload)
-    street = street_sharing(query.ground_truth, reference.ground_truth, config.match_radius_m)
+    # One session against itself shares with itself the streets it drives again (its revisits).
+    apart = config.loop_travel_m if same_session(query, reference) else None
+    street = street_sharing(query.ground_truth, reference.ground_truth, config.match_radius_m, apart)
     judged = judge_verdict(verdict, street.kind, p_at_1)
     shape = map_shape_errors(query, reference, config, merged=merged if verdict == MATCH else None,
                              with_ceiling=False)

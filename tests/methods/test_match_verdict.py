@@ -365,7 +365,7 @@ def test_descriptor_distances_of_a_session_against_itself_skip_its_neighbours():
     assert np.isfinite(DescriptorDistances(line, line).grid).all()
 
 
-def test_match_command_on_one_session_runs_on_its_revisits_and_evaluate_says_so(tmp_path, capsys):
+def test_match_command_on_one_session_runs_on_its_revisits_and_evaluate_judges_them(tmp_path, capsys):
     import json
 
     from deformap.cli.app import main
@@ -382,8 +382,12 @@ def test_match_command_on_one_session_runs_on_its_revisits_and_evaluate_says_so(
         main(["evaluate", str(tmp_path / "m.json"), str(tmp_path / "s.npz"), str(tmp_path / "s.npz"),
               "--json", str(tmp_path / "e.json")])
     assert info.value.code == 0
-    printed = capsys.readouterr()
-    assert "are one session" in " ".join((printed.out + printed.err).split())
+    printed = " ".join((lambda c: c.out + c.err)(capsys.readouterr()).split())
+    assert "one session: judged on its revisits" in printed
+    # Its street shared with itself is the street it drives twice: 252 m, on each of its passes
+    # (the whole 672 m session would count if its own neighbourhood did).
+    truth = json.loads((tmp_path / "e.json").read_text())["verdict_truth"]
+    assert truth["street"] == "shares a street" and 480.0 <= truth["shared_street_m"] <= 540.0
 
 
 def test_a_revisit_of_one_session_needs_the_extent_on_both_passes():

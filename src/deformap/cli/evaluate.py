@@ -53,9 +53,8 @@ def register(cli: click.Group) -> None:
                             "only the pose counts were checked against the maps given"])
         require_ground_truth(q, r)
         if same_session(q, r):
-            print_warnings([f"{query} and {reference} are one session: its ground-truth correspondences are each "
-                            "pose's own neighbourhood, so precision, recall, F and the verdict's truth below do not "
-                            "judge its revisits (only the trajectory errors do)"])
+            console.print(f"{query} and {reference} are one session: judged on its revisits (ground truth more "
+                          f"than loop_travel_m = {config.loop_travel_m:g} m apart in travel)")
         for h in stored.hypotheses:
             if h.correspondences.shape[0] != len(q):
                 raise InputError(f"{match_file}: rank {h.rank} has {h.correspondences.shape[0]} correspondences "
