@@ -11,6 +11,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
+from deformap.geometry import se2
+
 NO_MATCH = -1
 
 
@@ -38,14 +40,36 @@ def consistency_score(query_poses: ArrayLike, reference_poses: ArrayLike, pairs:
     return int(consistent(query_poses, reference_poses, pairs, radius_m).sum())
 
 
-def pose_correspondences(query_poses: ArrayLike, reference_poses: ArrayLike, radius_m: float,
-                         apart_in_travel_m: float | None = None) -> NDArray[np.int64]:
-    """For each query pose, the index of the nearest reference pose if closer than ``radius_m``, else -1.
+def pairs_within_radius(query_poses: ArrayLike, reference_poses: ArrayLike, radius_m: float,
+                        apart_in_travel_m: float | None = None
+                        ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
+    """Every (query index, reference index, planar distance m) strictly closer than ``radius_m``.
 
     ``apart_in_travel_m`` (one session against itself, ``query_poses`` and ``reference_poses``
-    the same trajectory): only reference poses more than that far along the travel from the
-    query pose count, its revisits, never its own neighbourhood.
+    the same trajectory): only pairs more than that far apart along its travel, its revisits,
+    never its own neighbourhood.
     """
+    q, r = _xy(query_poses), _xy(reference_poses)
+    if q.shape[0] == 0 or r.shape[0] == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0)
+    near = cKDTree(r).query_ball_point(q, r=radius_m, return_sorted=False)
+    counts = np.fromiter((len(n) for n in near), dtype=np.int64, count=q.shape[0])
+    qi = np.repeat(np.arange(q.shape[0]), counts)
+    ri = np.fromiter((j for n in near for j in n), dtype=np.int64, count=int(counts.sum()))
+    dist = np.linalg.norm(q[qi] - r[ri], axis=1)
+    # query_ball_point includes the radius itself; the match radius is strict (consistent).
+    keep = dist < radius_m
+    if apart_in_travel_m is not None:
+        travel = se2.travel_distance(np.column_stack([q, np.zeros(q.shape[0])]))  # (N, 2) or (N, 3) alike
+        keep &= np.abs(travel[qi] - travel[ri]) > apart_in_travel_m
+    return qi[keep], ri[keep], dist[keep]
+
+
+def pose_correspondences(query_poses: ArrayLike, reference_poses: ArrayLike, radius_m: float,
+                         apart_in_travel_m: float | None = None) -> NDArray[np.int64]:
+    """For each query pose, the index of the nearest reference pose if closer than ``radius_m``, else -1;
+    with ``apart_in_travel_m`` (one session against itself) among its revisits only
+    (:func:`pairs_within_radius`)."""
     q, r = _xy(query_poses), _xy(reference_poses)
     out = np.full(q.shape[0], NO_MATCH, dtype=np.int64)
     if q.shape[0] == 0 or r.shape[0] == 0:
@@ -55,14 +79,7 @@ def pose_correspondences(query_poses: ArrayLike, reference_poses: ArrayLike, rad
         keep = dist < radius_m
         out[keep] = idx[keep]
         return out
-    travel = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(q, axis=0), axis=1))])
-    near = cKDTree(r).query_ball_point(q, r=radius_m, return_sorted=False)
-    counts = np.fromiter((len(n) for n in near), dtype=np.int64, count=q.shape[0])
-    qi = np.repeat(np.arange(q.shape[0]), counts)
-    ri = np.fromiter((j for n in near for j in n), dtype=np.int64, count=int(counts.sum()))
-    dist = np.linalg.norm(q[qi] - r[ri], axis=1)
-    ok = (dist < radius_m) & (np.abs(travel[qi] - travel[ri]) > apart_in_travel_m)
-    qi, ri, dist = qi[ok], ri[ok], dist[ok]
+    qi, ri, dist = pairs_within_radius(query_poses, reference_poses, radius_m, apart_in_travel_m)
     order = np.lexsort((ri, dist, qi))
     first = order[np.unique(qi[order], return_index=True)[1]]
     out[qi[first]] = ri[first]

@@ -33,7 +33,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial import cKDTree
 
 from deformap import scoring
 from deformap.geometry import se2
@@ -91,21 +90,8 @@ def _same_way_candidates(q: NDArray[np.float64], r: NDArray[np.float64], radius_
     """Every (query index, reference index, distance m) closer than ``radius_m`` with headings less
     than ``max_angle_rad`` apart; with ``apart_in_travel_m`` (one session against itself) only
     pairs more than that far apart along its travel."""
-    empty = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0))
-    if q.shape[0] == 0 or r.shape[0] == 0:
-        return empty
-    near = cKDTree(r[:, :2]).query_ball_point(q[:, :2], r=radius_m, return_sorted=False)
-    counts = np.fromiter((len(n) for n in near), dtype=np.int64, count=q.shape[0])
-    if counts.sum() == 0:
-        return empty
-    qi = np.repeat(np.arange(q.shape[0]), counts)
-    ri = np.fromiter((j for n in near for j in n), dtype=np.int64, count=int(counts.sum()))
-    dist = np.linalg.norm(q[qi, :2] - r[ri, :2], axis=1)
-    # query_ball_point includes the radius itself; the match radius is strict (scoring.consistent)
-    keep = (dist < radius_m) & (np.abs(se2.wrap_angle(q[qi, 2] - r[ri, 2])) < max_angle_rad)
-    if apart_in_travel_m is not None:
-        travel = se2.travel_distance(q)
-        keep &= np.abs(travel[qi] - travel[ri]) > apart_in_travel_m
+    qi, ri, dist = scoring.pairs_within_radius(q, r, radius_m, apart_in_travel_m)
+    keep = np.abs(se2.wrap_angle(q[qi, 2] - r[ri, 2])) < max_angle_rad
     return qi[keep], ri[keep], dist[keep]
 
 
