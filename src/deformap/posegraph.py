@@ -147,8 +147,9 @@ def add_odometry(graph: gtsam.NonlinearFactorGraph, first_key: int, odometry: Ar
     return graph
 
 
-def _insert(values: gtsam.Values, first_key: int, poses: NDArray[np.float64]) -> gtsam.Values:
-    """Insert (n, 3) poses as Pose2 under keys first_key.. (gtsam has no batch insert)."""
+def insert_poses(values: gtsam.Values, first_key: int, poses: NDArray[np.float64]) -> gtsam.Values:
+    """Insert (n, 3) poses (x m, y m, θ rad, in the graph's frame) as ``Pose2`` under keys
+    ``first_key .. first_key + n - 1``; returns ``values`` (gtsam has no batch insert)."""
     pose2, insert = gtsam.Pose2, values.insert
     for k, (x, y, th) in enumerate(poses.tolist(), start=first_key):
         insert(k, pose2(x, y, th))
@@ -237,11 +238,11 @@ class MergedPoseGraph:
         # copy it (a C++ copy), so each seed only pays for its query poses.
         if np.array_equal(r, self._reference_estimate):
             if self._reference_values is None:
-                self._reference_values = _insert(gtsam.Values(), self.query_size, r)
+                self._reference_values = insert_poses(gtsam.Values(), self.query_size, r)
             values = gtsam.Values(self._reference_values)
         else:
-            values = _insert(gtsam.Values(), self.query_size, r)
-        return _insert(values, 0, q)
+            values = insert_poses(gtsam.Values(), self.query_size, r)
+        return insert_poses(values, 0, q)
 
     def poses_from_values(self, values: gtsam.Values | ChainValues) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The (Q, 3) merged query and (R, 3) merged reference poses of a solution."""

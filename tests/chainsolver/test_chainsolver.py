@@ -276,7 +276,7 @@ def test_line_search_halves_a_step_that_raises_the_error(monkeypatch, line_searc
 
     def record(self, *args):
         out = original(self, *args)
-        errors.append(float(out[-2][0]))
+        errors.append(float(out.error[0]))
         return out
 
     monkeypatch.setattr(ChainSolver, "_step", overshoot)

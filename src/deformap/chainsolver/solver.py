@@ -59,6 +59,28 @@ class ChainOutcome:
     last: ChainValues | None = None
 
 
+@dataclass(frozen=True, eq=False)
+class StepTaken:
+    """The poses after one (possibly shortened) Gauss-Newton step of every problem of a batch.
+
+    Attributes:
+        x: (P, 3) the batch's core poses (metres, radians, reference frame); ``c``, ``s`` the
+            cosines and sines of their headings.
+        e: the batch's row residuals at ``x``; ``coefficients`` the exp coefficients
+            (:func:`deformap.chainsolver.reduced.residuals`).
+        error: (B,) core error per problem at ``x``.
+        length: (B,) the share of its Gauss-Newton step each problem took (1 = the whole step).
+    """
+
+    x: FloatArray
+    c: FloatArray
+    s: FloatArray
+    e: FloatArray
+    coefficients: tuple[FloatArray, FloatArray]
+    error: FloatArray
+    length: FloatArray
+
+
 class ChainSolver:
     """Gauss-Newton on two odometry chains, loop factors and a gauge prior on reference pose 0.
 
@@ -236,21 +258,18 @@ class ChainSolver:
         return out
 
     def _line_search(self, batch: Batch, x: FloatArray, c: FloatArray, s: FloatArray, d: FloatArray,
-                     status: list[str], core_err: list[float], starts: list[float] | None
-                     ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, tuple[FloatArray, FloatArray], FloatArray,
-                                FloatArray]:
+                     status: list[str], core_err: list[float], starts: list[float] | None) -> StepTaken:
         """The Gauss-Newton step ``d`` of each problem scaled by its start length (``starts``, 1 =
         the whole step) where that lowers the problem's core error, else halved until it does (at
         most :data:`MAX_STEP_HALVINGS` times; a step that still raises it is not taken, so that
         problem has converged along its Gauss-Newton direction). ``starts`` None: plain
-        Gauss-Newton, every step whole. Returns the new core poses, their cosines and sines, row
-        errors, exp coefficients, core error per problem and the step length each took."""
+        Gauss-Newton, every step whole."""
         n = len(batch.plans)
         if starts is None:
             x_new = self._retract(x, c, s, d)
             c_new, s_new = np.cos(x_new[:, 2]), np.sin(x_new[:, 2])
             e, new_err, coefficients = residuals(batch, x_new, c_new, s_new)
-            return x_new, c_new, s_new, e, coefficients, new_err, np.ones(n)
+            return StepTaken(x_new, c_new, s_new, e, coefficients, new_err, np.ones(n))
         scale = np.asarray(starts, dtype=np.float64).copy()
         sizes = np.diff(np.asarray(batch.pose_off))
         halvings = 0
@@ -259,11 +278,9 @@ class ChainSolver:
             x_new = self._retract(x, c, s, step)
             c_new, s_new = np.cos(x_new[:, 2]), np.sin(x_new[:, 2])
             e, new_err, coefficients = residuals(batch, x_new, c_new, s_new)
-            if halvings > MAX_STEP_HALVINGS:
-                return x_new, c_new, s_new, e, coefficients, new_err, scale
             worse = np.array([st == "ok" and not float(new_err[k]) <= core_err[k] for k, st in enumerate(status)])
-            if not worse.any():
-                return x_new, c_new, s_new, e, coefficients, new_err, scale
+            if halvings > MAX_STEP_HALVINGS or not worse.any():
+                return StepTaken(x_new, c_new, s_new, e, coefficients, new_err, scale)
             halvings += 1
             scale[worse] = 0.0 if halvings > MAX_STEP_HALVINGS else 0.5 * scale[worse]
 
@@ -331,13 +348,13 @@ class ChainSolver:
                 break
             iteration += 1
             d, status = self._step(batch, x, c, s, e, coefficients)
-            x, c, s, e, coefficients, new_err, taken = self._line_search(
-                batch, x, c, s, d, status, [core[i] for i in active],
-                [length[i] for i in active] if self.line_search else None)
+            taken = self._line_search(batch, x, c, s, d, status, [core[i] for i in active],
+                                      [length[i] for i in active] if self.line_search else None)
+            x, c, s, e, coefficients, new_err = taken.x, taken.c, taken.s, taken.e, taken.coefficients, taken.error
             for k, i in enumerate(active):
                 # The next step starts at twice this one's length (whole steps again within a few
                 # iterations once Gauss-Newton's model holds): fewer halvings on long descents.
-                length[i] = min(1.0, max(2.0 * float(taken[k]), 0.5 ** MAX_STEP_HALVINGS))
+                length[i] = min(1.0, max(2.0 * float(taken.length[k]), 0.5 ** MAX_STEP_HALVINGS))
             for k, i in enumerate(active):
                 if status[k] != "ok":
                     outcomes[i] = failure(i, status[k], f"{status[k]} reduced system at iteration {iteration}",

@@ -52,7 +52,7 @@ OFFSET_BIN_M = 10.0
 
 @dataclass(frozen=True)
 class FleetIndexParams:
-    """Parameters of the fleet index (module docstring); chosen on the seed-1 worlds
+    """Parameters of the fleet index (module docstring); chosen on the seeds 1-3 worlds
     (docs/merge.md, "Which pairs").
 
     Attributes:
@@ -61,7 +61,10 @@ class FleetIndexParams:
         pca_dim: dimension of the shared PCA subspace.
         neighbours: nearest reference places of each session per query place.
         window_m: metres of the query's travel the votes of one street are summed over.
-        extra_partners: partners kept per session beyond ``ceil(log2 N)``.
+        extra_partners: partners kept per session beyond ``ceil(log2 N)``. 5: on the seed-3
+            32-session world, where some sessions share streets with 12-15 others, 3 left out
+            13 of the 106 pairs sharing >= 200 m both ways and 5 leaves out 5 (234 -> 250 of
+            1,024 pair jobs); on the seeds 1 and 2 worlds the cap does not bind (min_score does).
         min_score: a pair scoring less is never selected (votes, both directions summed).
         seed: the PCA's random test matrix.
     """
@@ -71,7 +74,7 @@ class FleetIndexParams:
     pca_dim: int = 128
     neighbours: int = 3
     window_m: float = 200.0
-    extra_partners: int = 3
+    extra_partners: int = 5
     min_score: int = 50
     seed: int = 0
 

@@ -48,7 +48,7 @@ from deformap.config import Config
 from deformap.consistency import PairTests, chain_covariance
 from deformap.maps import Map
 from deformap.loopmodel import INLIER_WEIGHT
-from deformap.posegraph import PRIOR_SIGMA_THETA_RAD, PRIOR_SIGMA_XY_M, _insert, add_odometry, loop_graph, loop_noise
+from deformap.posegraph import PRIOR_SIGMA_THETA_RAD, PRIOR_SIGMA_XY_M, add_odometry, insert_poses, loop_graph, loop_noise
 from deformap.posegraph2d.cycles import bound, window_pairs
 from deformap.posegraph2d.gate import readmit, residual_gate, variance_factor
 from deformap.posegraph2d.params import SolveParams
@@ -191,7 +191,7 @@ def solve_joint(maps: list[Map], links: list[Link], config: Config,
 
     values = gtsam.Values()
     for m in maps:
-        _insert(values, offsets[m.name], initial_poses[m.name])
+        insert_poses(values, offsets[m.name], initial_poses[m.name])
 
     inlier = np.zeros(len(loops), dtype=bool)
     iterations = 0

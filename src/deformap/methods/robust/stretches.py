@@ -113,11 +113,11 @@ def information_factors(base: Any, poses: NDArray[np.float64], loops: NDArray[np
     import scipy.sparse as sparse
     from scipy.sparse.linalg import splu
 
-    from deformap.posegraph import _insert, loop_graph, loop_noise
+    from deformap.posegraph import insert_poses, loop_graph, loop_noise
 
     loops = np.asarray(loops, dtype=np.int64).reshape(-1, 2)
     graph = loop_graph(base, loops[:, 0], loops[:, 1], loop_noise(loop_model))
-    values = _insert(gtsam.Values(), 0, np.asarray(poses, dtype=np.float64))
+    values = insert_poses(gtsam.Values(), 0, np.asarray(poses, dtype=np.float64))
     rows, cols, vals = graph.linearize(values).sparseJacobian_()  # 1-based; the last column is the right-hand side
     rows, cols = rows.astype(np.int64) - 1, cols.astype(np.int64) - 1
     size = 3 * len(poses)
