@@ -170,6 +170,28 @@ def test_ctrl_c_keeps_the_finished_pairs_and_names_resume(world_files, tmp_path)
     assert len(list((out / "pairs").glob("*.json"))) == 1
 
 
+def test_ctrl_c_in_the_joint_solve_keeps_every_pair_and_resumes_without_recomputing(world_files, tmp_path):
+    # Ctrl-C once every pair job is done (raised where the joint solve reports its first stage):
+    # the same one line as during the pairs, naming the stage, every pair file kept, and a resumed
+    # merge computes no pair and finishes.
+    out = tmp_path / "m"
+
+    def stop_at_the_joint_solve(line: str) -> None:
+        if line.startswith("joint solve") or line.startswith("never worse"):
+            raise KeyboardInterrupt
+
+    with pytest.raises(MergeInterrupted) as info:
+        merge(world_files, out, config=CONFIG, workers=1, on_note=stop_at_the_joint_solve, plots=False)
+    jobs = len(list((out / "pairs").glob("*.json")))
+    assert info.value.stage is not None and info.value.kept == jobs == info.value.computed
+    message = str(info.value)
+    assert message.startswith("during the joint solve") and f"{jobs} finished pair file(s) kept" in message
+    assert message.endswith("--resume`") and not (out / "merge.json").exists()
+    again = merge(world_files, out, config=CONFIG, workers=1, resume=True, plots=False)
+    assert again.computed == [] and len(again.kept) == jobs
+    assert (out / "merge.json").exists()
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

@@ -179,13 +179,15 @@ def _links(results: list[dict[str, Any]]) -> list[Link]:
 
 
 class MergeInterrupted(KeyboardInterrupt):
-    """A merge stopped by Ctrl-C while its pairs ran; the message is the one line the CLI prints:
-    how many pair files are kept and how to resume."""
+    """A merge stopped by Ctrl-C while its pairs ran or after them (``stage``: the joint solve and
+    its files); the message is the one line the CLI prints: how many pair files are kept and how
+    to resume (a resumed merge recomputes none of them)."""
 
-    def __init__(self, out_dir: Path, kept: int, computed: int, command: str) -> None:
-        self.kept, self.computed = kept, computed
-        super().__init__(f"{kept} finished pair file(s) kept in {Path(out_dir) / 'pairs'} ({computed} computed in "
-                         f"this run); resume with `{command} --resume`")
+    def __init__(self, out_dir: Path, kept: int, computed: int, command: str, stage: str | None = None) -> None:
+        self.kept, self.computed, self.stage = kept, computed, stage
+        during = f"during the {stage}; " if stage else ""
+        super().__init__(f"{during}{kept} finished pair file(s) kept in {Path(out_dir) / 'pairs'} ({computed} "
+                         f"computed in this run); resume with `{command} --resume`")
 
 
 def _selected_jobs(jobs: list[PairJob], selection: FleetSelection) -> list[PairJob]:
@@ -269,7 +271,8 @@ def merge(map_paths: Sequence[str | Path], out_dir: str | Path, method: str | No
             result as it finishes; on_note with one line per stage (index, joint solve, ATE).
 
     Raises:
-        MergeInterrupted: Ctrl-C while the pairs ran (finished pair files stay on disk).
+        MergeInterrupted: Ctrl-C while the pairs ran or during the joint solve and its files
+            (finished pair files stay on disk; ``stage`` says which).
     """
     started = time.perf_counter()
     config = config or default_config()
@@ -310,63 +313,67 @@ def merge(map_paths: Sequence[str | Path], out_dir: str | Path, method: str | No
         if on_done is not None:
             on_done(result)
 
+    command = "deformap merge " + " ".join(str(p) for p in map_paths) + f" -o {out}" + (" --all-pairs" if all_pairs else "")
     try:
         _run_jobs(todo, scheduler, workers, on_note, done)
     except KeyboardInterrupt:
-        command = "deformap merge " + " ".join(str(p) for p in map_paths) + f" -o {out}" + (" --all-pairs" if all_pairs else "")
         raise MergeInterrupted(out, len(kept) + len(finished), len(finished), command) from None
     computed = {f"{r['query']}->{r['reference']}": r for r in finished}
     summary.computed = [job.label for job in todo]
     results = [kept.get(job.label) or computed[job.label] for job in jobs]
-
-    # The joint graph takes the matcher's loop model (merge_config); the pair keys and merge.json
-    # record the config as given.
-    joint_config = merge_config(config)
-    solved = solve_never_worse(maps, _links(results), joint_config, never_worse, on_note=on_note)
-    joint = solved.joint
-    rounds = solved.rounds
-    if on_note is not None:
-        on_note("writing the merged map")
-    write_merged_npz(out / "merged.npz", maps, joint.poses)
-    write_trajectories(out / "trajectories", maps, joint.poses)
-    write_merged_g2o(out / "merged.g2o", maps, joint.poses, joint.offsets, joint.loops[joint.inlier], joint_config)
-    ate, ceiling_s = like_for_like_ate(maps, joint, joint_config, on_note=on_note)
-    component_of = {n: k for k, comp in enumerate(joint.components) for n in comp}
-    payload: dict[str, Any] = {
-        "sessions": [{"name": s.name, "file": s.path, "poses": s.poses, "component": component_of[s.name]}
-                     for s in sessions],
-        "pairs": _pair_records(results, names, solved, maps, config),
-        "accepted_pairs": [[r["query"], r["reference"]] for r in results if r["accepted"]],
-        "pairs_selected": None if selection is None else selection.to_dict(),
-        "joint": {"loops": int(len(joint.loops)), "inliers": int(joint.inlier.sum()),
-                  "components": joint.components, "seconds": round(joint.seconds, 3),
-                  "iterations": joint.iterations, "rounds": rounds,
-                  "never_worse": {"params": never_worse.to_dict(), "triggered": solved.triggered,
-                                  "dropped_links": solved.dropped,
-                                  "links": [c.to_dict() for c in solved.final_checks],
-                                  "stretches": [c.to_dict() for c in solved.stretches],
-                                  "stretches_dropped": sum(not c.kept for c in solved.stretches)},
-                  "loop_decisions": _loop_decisions(names, joint)},
-        "ate_m": ate,
-        "ceiling_seconds": round(ceiling_s, 3),
-        "method": method,
-        "scheduler": scheduler,
-        "workers": _workers_used(scheduler, workers),
-        "all_pairs": all_pairs,
-        "pair_jobs_all": all_jobs,
-        "pairs_computed": len(summary.computed),
-        "pairs_kept": len(summary.kept),
-        "seconds": round(time.perf_counter() - started, 3),
-        "config": config.to_dict(),
-        "seed": seed,
-    }
-    if plots:
-        from deformap.plotting.merge import plot_merged_sessions, plot_session_graph
-
+    try:
+        # The joint graph takes the matcher's loop model (merge_config); the pair keys and merge.json
+        # record the config as given.
+        joint_config = merge_config(config)
+        solved = solve_never_worse(maps, _links(results), joint_config, never_worse, on_note=on_note)
+        joint = solved.joint
+        rounds = solved.rounds
         if on_note is not None:
-            on_note("drawing merged.png and session_graph.png")
-        plot_merged_sessions(joint.poses, out / "merged.png", components=joint.components)
-        plot_session_graph(names, payload["pairs"], out / "session_graph.png")
-    write_json(out / MERGE_JSON, payload)
+            on_note("writing the merged map")
+        write_merged_npz(out / "merged.npz", maps, joint.poses)
+        write_trajectories(out / "trajectories", maps, joint.poses)
+        write_merged_g2o(out / "merged.g2o", maps, joint.poses, joint.offsets, joint.loops[joint.inlier], joint_config)
+        ate, ceiling_s = like_for_like_ate(maps, joint, joint_config, on_note=on_note)
+        component_of = {n: k for k, comp in enumerate(joint.components) for n in comp}
+        payload: dict[str, Any] = {
+            "sessions": [{"name": s.name, "file": s.path, "poses": s.poses, "component": component_of[s.name]}
+                         for s in sessions],
+            "pairs": _pair_records(results, names, solved, maps, config),
+            "accepted_pairs": [[r["query"], r["reference"]] for r in results if r["accepted"]],
+            "pairs_selected": None if selection is None else selection.to_dict(),
+            "joint": {"loops": int(len(joint.loops)), "inliers": int(joint.inlier.sum()),
+                      "components": joint.components, "seconds": round(joint.seconds, 3),
+                      "iterations": joint.iterations, "rounds": rounds,
+                      "never_worse": {"params": never_worse.to_dict(), "triggered": solved.triggered,
+                                      "dropped_links": solved.dropped,
+                                      "links": [c.to_dict() for c in solved.final_checks],
+                                      "stretches": [c.to_dict() for c in solved.stretches],
+                                      "stretches_dropped": sum(not c.kept for c in solved.stretches)},
+                      "loop_decisions": _loop_decisions(names, joint)},
+            "ate_m": ate,
+            "ceiling_seconds": round(ceiling_s, 3),
+            "method": method,
+            "scheduler": scheduler,
+            "workers": _workers_used(scheduler, workers),
+            "all_pairs": all_pairs,
+            "pair_jobs_all": all_jobs,
+            "pairs_computed": len(summary.computed),
+            "pairs_kept": len(summary.kept),
+            "seconds": round(time.perf_counter() - started, 3),
+            "config": config.to_dict(),
+            "seed": seed,
+        }
+        if plots:
+            from deformap.plotting.merge import plot_merged_sessions, plot_session_graph
+
+            if on_note is not None:
+                on_note("drawing merged.png and session_graph.png")
+            plot_merged_sessions(joint.poses, out / "merged.png", components=joint.components)
+            plot_session_graph(names, payload["pairs"], out / "session_graph.png")
+        write_json(out / MERGE_JSON, payload)
+    except KeyboardInterrupt:
+        # Every pair file is on disk: a resumed merge goes straight to the joint solve (gtsam's
+        # solves are C++; Ctrl-C takes effect when the one running returns).
+        raise MergeInterrupted(out, len(jobs), len(finished), command, stage="joint solve and its files") from None
     summary.payload = payload
     return summary
