@@ -15,7 +15,7 @@ from deformap.matching import match
 from deformap.methods.robust import robust
 from deformap.methods.robust.seeds import covering_seeds, local_support
 from deformap.retrieval.revisits import revisit_retrieval
-from deformap.methods.robust.verdict import MATCH, NO_MATCH, facing_same_way, judge, supported_stretch_m
+from deformap.methods.robust.verdict import MATCH, NO_MATCH, VerdictRule, facing_same_way, judge, supported_stretch_m
 from deformap.odometry import OdometryNoise
 from deformap.scoring import consistent
 from deformap.testing.bench import circuit_poses, grid_appearance
@@ -135,7 +135,7 @@ def test_supported_stretch_by_hand():
 
 
 def test_verdict_without_hypotheses_is_no_match():
-    v = judge(np.zeros((3, 3)), np.zeros((3, 3)), [], np.zeros((0, 2), dtype=np.int64), 10.0, WholeSessionParams())
+    v = judge(np.zeros((3, 3)), np.zeros((3, 3)), [], np.zeros((0, 2), dtype=np.int64), VerdictRule(10.0, WholeSessionParams()))
     assert v.verdict == NO_MATCH and v.evidence["support"] == 0
 
 
@@ -302,12 +302,12 @@ def test_the_verdict_counts_the_evidence_not_the_grown_loops():
     pairs = np.column_stack([np.arange(300), np.arange(300)])
     grown = SimpleNamespace(constraints=pairs, evidence=pairs[:50], merged_query=poses, merged_reference=poses)
     params = WholeSessionParams()
-    verdict = judge(poses, poses, [grown], pairs, 10.0, params, 0.15)
+    verdict = judge(poses, poses, [grown], pairs, VerdictRule(10.0, params, 0.15))
     assert verdict.verdict == NO_MATCH and verdict.evidence["support"] == 50
     # The loops the merge takes are all those the merged map satisfies, grown ones included.
     assert verdict.support.shape == (300, 2)
     plain = SimpleNamespace(constraints=pairs, evidence=None, merged_query=poses, merged_reference=poses)
-    assert judge(poses, poses, [plain], pairs, 10.0, params, 0.15).verdict == MATCH
+    assert judge(poses, poses, [plain], pairs, VerdictRule(10.0, params, 0.15)).verdict == MATCH
 
 
 def _lapped_session(laps: float, seed: int) -> Map:
@@ -403,7 +403,7 @@ def test_a_revisit_of_one_session_needs_the_extent_on_both_passes():
     placed[200:240, 0] = np.arange(0.0, 120.0, 3.0)  # the merged map lays pose 200 + k onto pose 3k
     h = SimpleNamespace(constraints=loops, evidence=None, merged_query=poses, merged_reference=placed)
     params = WholeSessionParams()
-    across = judge(poses, poses, [h], loops, 10.0, params, 0.15)
+    across = judge(poses, poses, [h], loops, VerdictRule(10.0, params, 0.15))
     assert across.verdict == MATCH and across.evidence["extent_m"] == [120.0, 40.0]
-    alone = judge(poses, poses, [h], loops, 10.0, params, 0.15, self_pair=True)
+    alone = judge(poses, poses, [h], loops, VerdictRule(10.0, params, 0.15, self_pair=True))
     assert alone.verdict == NO_MATCH and "both passes" in alone.reason

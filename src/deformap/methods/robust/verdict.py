@@ -37,7 +37,7 @@ from deformap.config import Config
 from deformap.consistency import threshold
 from deformap.geometry import se2
 from deformap.hypotheses import pair_codes
-from deformap.maps import Map
+from deformap.maps import Map, same_session
 from deformap.methods.robust.rank import violated
 
 MATCH = "match"
@@ -149,37 +149,74 @@ class Verdict:
 
 
 @dataclass(frozen=True)
+class VerdictRule:
+    """What a verdict is judged by (module docstring).
+
+    Attributes:
+        radius_m: D, the match radius (m).
+        params: :class:`deformap.whole_params.WholeSessionParams` (``min_overlap_m``,
+            ``bin_loops``, ``max_gap_m``, ``max_loop_heading_rad``).
+        max_heading_rad: the most the two poses of a loop may face apart in a solved map (rad;
+            :func:`loop_heading_tolerance`, which needs the maps' odometry); None:
+            ``params.max_loop_heading_rad``, which must then be set.
+        self_pair: the two maps are one session (:func:`deformap.maps.same_session`): its
+            revisits, where a loop (i, j) is also (j, i) (:func:`_rival`) and both passes of a
+            revisit must reach the extent (the smaller of the two decides).
+    """
+
+    radius_m: float
+    params: Any
+    max_heading_rad: float | None = None
+    self_pair: bool = False
+
+    @classmethod
+    def for_maps(cls, query: Map, reference: Map, config: Config) -> VerdictRule:
+        """The rule ``deformap match`` judges two maps by: the config's D and whole-session
+        parameters, the heading tolerance of both maps' odometry, one session or two."""
+        return cls(config.match_radius_m, config.whole_session, loop_heading_tolerance(query, reference, config),
+                   same_session(query, reference))
+
+    @property
+    def heading_rad(self) -> float:
+        """The heading tolerance in force (rad)."""
+        heading = self.params.max_loop_heading_rad if self.max_heading_rad is None else self.max_heading_rad
+        if heading is None:
+            raise ValueError("judge: max_heading_rad is needed when whole_session.max_loop_heading_rad is null "
+                             "(loop_heading_tolerance gives it from the maps' odometry)")
+        return float(heading)
+
+
+@dataclass(frozen=True)
 class _Support:
     loops: NDArray[np.int64]
     extent_m: tuple[float, float]
     residual_m: float
 
 
-def _satisfied(h: Any, loops: NDArray[np.int64], c_codes: NDArray[np.int64], reference_size: int, radius_m: float,
-               max_heading_rad: float) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+def _satisfied(h: Any, loops: NDArray[np.int64], c_codes: NDArray[np.int64], reference_size: int,
+               rule: VerdictRule) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
     """The ``loops`` (k, 2) of ``h`` that are pairs of C and that its merged map puts within D
     facing the same way, with their position gaps (m)."""
     mq, mr = np.asarray(h.merged_query, dtype=np.float64), np.asarray(h.merged_reference, dtype=np.float64)
     loops = np.asarray(loops, dtype=np.int64).reshape(-1, 2)
     loops = loops[np.isin(pair_codes(loops, reference_size), c_codes)]
     gap = np.linalg.norm(mq[loops[:, 0], :2] - mr[loops[:, 1], :2], axis=1)
-    ok = (gap <= radius_m) & facing_same_way(mq, mr, loops, max_heading_rad)
+    ok = (gap <= rule.radius_m) & facing_same_way(mq, mr, loops, rule.heading_rad)
     return loops[ok], gap[ok]
 
 
 def _support(h: Any, c_codes: NDArray[np.int64], query_poses: NDArray[np.float64],
-             reference_poses: NDArray[np.float64], reference_size: int, radius_m: float, params: Any,
-             max_heading_rad: float) -> _Support:
+             reference_poses: NDArray[np.float64], rule: VerdictRule) -> _Support:
     """The evidence loops of ``h`` from C that its merged map satisfies (module docstring), and
     their extent along both maps."""
     empty = _Support(np.zeros((0, 2), dtype=np.int64), (0.0, 0.0), float("inf"))
     if getattr(h, "merged_query", None) is None or getattr(h, "merged_reference", None) is None:
         return empty
-    loops, gap = _satisfied(h, _evidence(h), c_codes, reference_size, radius_m, max_heading_rad)
+    loops, gap = _satisfied(h, _evidence(h), c_codes, reference_poses.shape[0], rule)
     if loops.shape[0] == 0:
         return empty
     # The extent is measured along each map's own travel (its dead-reckoned poses).
-    stretch = dict(bin_m=radius_m, min_per_bin=params.bin_loops, max_gap_m=params.max_gap_m)
+    stretch = dict(bin_m=rule.radius_m, min_per_bin=rule.params.bin_loops, max_gap_m=rule.params.max_gap_m)
     # Distinct poses: an alias joins many poses of one map to one pose of the other, a street
     # driven by both gives loops at a new pose of each map every metre.
     extent = (supported_stretch_m(query_poses, np.unique(loops[:, 0]), **stretch),
@@ -194,12 +231,11 @@ def _evidence(h: Any) -> NDArray[np.int64]:
     return np.asarray(h.constraints if evidence is None else evidence, dtype=np.int64).reshape(-1, 2)
 
 
-def _aligned(h: Any, c_codes: NDArray[np.int64], reference_size: int, radius_m: float,
-             max_heading_rad: float) -> NDArray[np.int64]:
+def _aligned(h: Any, c_codes: NDArray[np.int64], reference_size: int, rule: VerdictRule) -> NDArray[np.int64]:
     """All loops of ``h`` (evidence and grown) from C that its merged map satisfies: (k, 2)."""
     if getattr(h, "merged_query", None) is None or getattr(h, "merged_reference", None) is None:
         return np.zeros((0, 2), dtype=np.int64)
-    return _satisfied(h, np.asarray(h.constraints), c_codes, reference_size, radius_m, max_heading_rad)[0]
+    return _satisfied(h, np.asarray(h.constraints), c_codes, reference_size, rule)[0]
 
 
 def _rival(ranked: list[Any], loops: NDArray[np.int64], radius_m: float, self_pair: bool = False) -> int | None:
@@ -224,8 +260,7 @@ def _rival(ranked: list[Any], loops: NDArray[np.int64], radius_m: float, self_pa
 
 
 def judge(query_poses: NDArray[np.float64], reference_poses: NDArray[np.float64], hypotheses: Any,
-          pairs: NDArray[np.int64], radius_m: float, params: Any, max_heading_rad: float | None = None,
-          self_pair: bool = False) -> Verdict:
+          pairs: NDArray[np.int64], rule: VerdictRule) -> Verdict:
     """The verdict on ranked ``hypotheses`` (best first) of two maps (module docstring).
 
     Args:
@@ -233,27 +268,19 @@ def judge(query_poses: NDArray[np.float64], reference_poses: NDArray[np.float64]
         hypotheses: the ranked hypotheses (each with ``constraints``, ``merged_query``,
             ``merged_reference``).
         pairs: (n, 2) C, the image correspondences the method ran on.
-        radius_m: D, the match radius (m).
-        params: :class:`deformap.whole_params.WholeSessionParams`.
-        max_heading_rad: the loops' heading tolerance (rad; :func:`loop_heading_tolerance`, which
-            needs the maps' odometry); None: ``params.max_loop_heading_rad``, which must then be set.
-        self_pair: the two maps are one session (:func:`deformap.maps.same_session`): its revisits,
-            where a loop (i, j) is also (j, i) (:func:`_rival`) and both passes of a revisit must
-            reach the extent (the smaller of the two decides).
+        rule: D, the whole-session parameters, the heading tolerance, one session or two
+            (:class:`VerdictRule`; :meth:`VerdictRule.for_maps` gives ``deformap match``'s).
     """
     ranked = list(hypotheses)
     if not ranked:
         return Verdict(NO_MATCH, 1.0, "no hypothesis: retrieval found no correspondence", {"support": 0})
-    heading = params.max_loop_heading_rad if max_heading_rad is None else max_heading_rad
-    if heading is None:
-        raise ValueError("judge: max_heading_rad is needed when whole_session.max_loop_heading_rad is null "
-                         "(loop_heading_tolerance gives it from the maps' odometry)")
+    _ = rule.heading_rad  # fails (ValueError) before any work when no heading tolerance is set
     r_size = reference_poses.shape[0]
+    params, self_pair = rule.params, rule.self_pair
     c_codes = np.unique(pair_codes(np.asarray(pairs, dtype=np.int64).reshape(-1, 2), r_size))
-    best = _support(ranked[0], c_codes, query_poses, reference_poses, r_size, radius_m, params, heading)
-    rival = _rival(ranked, best.loops, radius_m, self_pair)
-    runner = (_support(ranked[rival], c_codes, query_poses, reference_poses, r_size, radius_m, params, heading)
-              if rival is not None else None)
+    best = _support(ranked[0], c_codes, query_poses, reference_poses, rule)
+    rival = _rival(ranked, best.loops, rule.radius_m, self_pair)
+    runner = _support(ranked[rival], c_codes, query_poses, reference_poses, rule) if rival is not None else None
     n1 = int(best.loops.shape[0])
     n2 = int(runner.loops.shape[0]) if runner is not None else 0
     margin = 1.0 - n2 / n1 if n1 else 0.0
@@ -274,12 +301,10 @@ def judge(query_poses: NDArray[np.float64], reference_poses: NDArray[np.float64]
         side = "both passes" if self_pair else "query"
         reason = (f"match: {n1} loops from C consistent under both odometries cover {best.extent_m[0]:.0f} m / "
                   f"{best.extent_m[1]:.0f} m of travel ({side} >= {need:g} m), {margin:.0%} ahead of the runner-up")
-        return Verdict(MATCH, round(float(confidence), 4), reason, evidence, _aligned(ranked[0], c_codes, r_size,
-                                                                                       radius_m, heading))
+        return Verdict(MATCH, round(float(confidence), 4), reason, evidence, _aligned(ranked[0], c_codes, r_size, rule))
     confidence = 1.0 - extent / need
     reason = (f"no match: the best hypothesis's {n1} consistent loops from C cover at most "
               f"{best.extent_m[0]:.0f} m of the query's travel ({best.extent_m[1]:.0f} m of the reference's; "
               f"< {need:g} m of {'revisited' if self_pair else 'shared'} street"
               f"{' on both passes' if self_pair else ''})")
-    return Verdict(NO_MATCH, round(float(confidence), 4), reason, evidence, _aligned(ranked[0], c_codes, r_size,
-                                                                                  radius_m, heading))
+    return Verdict(NO_MATCH, round(float(confidence), 4), reason, evidence, _aligned(ranked[0], c_codes, r_size, rule))
