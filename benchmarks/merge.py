@@ -13,7 +13,10 @@ against the ground truth (pairs of sessions that share no street in the world's 
 many of them were accepted; accepted pairs whose loops are mostly false), the links and
 stretches the never-worse checks dropped (and the stretches tested), and every session's like-for-like ATE from ``merge.json``
 (:mod:`deformap.multisession.ate`: dead reckoning, after and ceiling aligned alone, after aligned
-per component) with their means over the linked sessions. It prints a table and writes JSON.
+per component) with their means over the linked sessions, and beside them the ceiling over
+shared streets (``ceiling_streets``: the same solver given only the ground-truth loop stretches
+of at least 100 m, what the verdict can accept; computed here after the merge, outside its wall
+time). It prints a table and writes JSON.
 
     PYTHONPATH=src python benchmarks/merge.py --index-only --sessions 32 --out out/bench_merge
 
@@ -151,6 +154,22 @@ def judge(payload: dict, streets: dict[str, tuple]) -> dict:
     }
 
 
+def street_ceiling(maps: list[Path], payload: dict) -> dict:
+    """The ceiling over shared streets (:func:`deformap.multisession.ate.street_ceiling_ate`: the
+    same joint solver given only the ground-truth loop stretches of at least 100 m, what the
+    verdict can accept) for the merge's components under the merge's config, per session, and its
+    seconds (evaluation here, outside the merge's wall time)."""
+    from deformap.config import Config
+    from deformap.io.map import read_map
+    from deformap.multisession.ate import street_ceiling_ate
+    from deformap.multisession.run import merge_config
+
+    start = time.perf_counter()
+    ate = street_ceiling_ate([read_map(p) for p in maps], payload["joint"]["components"],
+                             merge_config(Config.from_dict(payload["config"])))
+    return {"ate_m": ate, "seconds": time.perf_counter() - start}
+
+
 def pair_cpu_seconds(payload: dict, out: Path) -> float | None:
     """CPU seconds of the pair jobs, summed from the pair files (None where a file lacks them)."""
     total = 0.0
@@ -252,12 +271,15 @@ def main(argv: list[str] | None = None) -> int:
             out = args.out / (f"merge{n}_w{w}" + ("_all" if args.all_pairs else ""))
             run = one_run(maps, out, w, args.scheduler, args.method, args.config, args.all_pairs)
             payload = json.loads((out / "merge.json").read_text())
+            street = street_ceiling(maps, payload)
             pair_phase = max(payload["seconds"] - payload["joint"]["seconds"] - payload["ceiling_seconds"], 1e-9)
             ate = payload["ate_m"]
             linked = [s["name"] for s in payload["sessions"]
                       if any(s["name"] in c and len(c) > 1 for c in payload["joint"]["components"])]
+            for s in ate:
+                ate[s]["ceiling_streets"] = street["ate_m"][s]
             mean = {k: float(np.mean([ate[s][k] for s in linked])) if linked else float("nan")
-                    for k in ("dead_reckoning", "after", "after_component", "ceiling")}
+                    for k in ("dead_reckoning", "after", "after_component", "ceiling", "ceiling_streets")}
             row = {
                 "sessions": n, "workers": w, "scheduler": args.scheduler, "method": payload["method"],
                 **run, "pairs": len(payload["pairs"]), "pair_jobs_all": payload["pair_jobs_all"],
@@ -270,7 +292,7 @@ def main(argv: list[str] | None = None) -> int:
                                       if not c["kept"]],
                 "pairs_cpu_s": pair_cpu_seconds(payload, out),
                 "components": payload["joint"]["components"], **judge(payload, streets), "ate_m": ate,
-                "linked": linked, "ate_mean_linked": mean,
+                "linked": linked, "ate_mean_linked": mean, "ceiling_streets_s": street["seconds"],
                 "worse_than_dead_reckoning_by_1m": [s for s, v in ate.items() if v["after"] > v["dead_reckoning"] + 1.0],
             }
             rows.append(row)
@@ -287,8 +309,8 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print("| sessions | workers | wall (s) | CPU (s) | pair jobs CPU (s) | peak RSS (MB) | pair jobs (of all) | joint (s) | "
           "ceiling (s) | accepted | sharing >= 200 m both ways: accepted | no-street pairs accepted | wrong accepted | "
-          "links dropped (never worse) | stretches dropped (of tested) | mean over linked: dead reckoning / after / after, component / ceiling (m) |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "links dropped (never worse) | stretches dropped (of tested) | mean over linked: dead reckoning / after / after, component / ceiling / ceiling, streets (m) | after / ceiling | after / ceiling, streets |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         m = r["ate_mean_linked"]
         pair_cpu = "-" if r["pairs_cpu_s"] is None else f"{r['pairs_cpu_s']:.0f}"
@@ -297,12 +319,14 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['of_them_accepted_200m']} of {r['pairs_sharing_200m']} | "
               f"{r['of_them_accepted']} of {r['pairs_sharing_no_street']} | {len(r['wrong_accepted'])} | "
               f"{len(r['never_worse_dropped'])} | {len(r['stretches_dropped'])} ({r['stretches_tested']}) | "
-              f"{m['dead_reckoning']:.1f} / {m['after']:.1f} / {m['after_component']:.1f} / {m['ceiling']:.1f} |")
+              f"{m['dead_reckoning']:.1f} / {m['after']:.1f} / {m['after_component']:.1f} / {m['ceiling']:.1f} / "
+              f"{m['ceiling_streets']:.1f} | {m['after'] / m['ceiling']:.2f} | {m['after'] / m['ceiling_streets']:.2f} |")
     print()
-    print("ATE per session (m): dead reckoning / after (alone) / after (component) / ceiling (alone)")
+    print("ATE per session (m): dead reckoning / after (alone) / after (component) / ceiling (alone) / ceiling, streets (alone)")
     for r in rows:
         print(f"N={r['sessions']} workers={r['workers']}: " + ", ".join(
-            f"{s} {v['dead_reckoning']:.1f} / {v['after']:.1f} / {v['after_component']:.1f} / {v['ceiling']:.1f}"
+            f"{s} {v['dead_reckoning']:.1f} / {v['after']:.1f} / {v['after_component']:.1f} / {v['ceiling']:.1f} / "
+            f"{v['ceiling_streets']:.1f}"
             for s, v in r["ate_m"].items()))
     if args.json:
         write_json(args.json, {"seed": args.seed, "descriptor_dim": args.descriptor_dim, "runs": rows})

@@ -21,7 +21,9 @@ from deformap.geometry import se2
 from deformap.errors import InputError
 from deformap.io.map import read_map
 from deformap.multisession import fleet_index
-from deformap.multisession.ate import ATE_KEYS, ground_truth_loops, like_for_like_ate, shared_street_m
+from deformap.config import Config
+from deformap.maps import Map
+from deformap.multisession.ate import ATE_KEYS, ground_truth_loops, like_for_like_ate, shared_street_m, street_links
 from deformap.multisession.fleet_index import FleetIndexParams, choose_pairs, nearest_places, offset_score, select_pairs
 from deformap.multisession.joint import Link, solve_joint
 from deformap.multisession.never_worse import NeverWorseParams, solve_never_worse
@@ -155,6 +157,32 @@ def test_like_for_like_ate_of_an_unmerged_map_is_its_dead_reckoning(maps):
     assert len(cross) > 20
     d = np.linalg.norm(maps[1].ground_truth[cross[:, 0], :2] - maps[2].ground_truth[cross[:, 1], :2], axis=1)
     assert d.max() <= 5.0
+
+
+def _street(name: str, poses: int) -> Map:
+    """A map driving a straight street east at 1 m per pose, its ground truth its own poses."""
+    step = np.tile([1.0, 0.0, 0.0], (poses - 1, 1))
+    cov = np.tile(np.diag([0.01, 0.01, 1e-4]), (poses - 1, 1, 1))
+    return Map.from_odometry(name, step, cov, np.zeros((poses, 4), dtype=np.float32), ground_truth=se2.integrate(step))
+
+
+def test_the_street_ceiling_keeps_only_stretches_a_verdict_can_stand_on():
+    # By hand, travel = pose index (1 m steps), gaps of at most 20 m join, 100 m decide:
+    # a -> b: loops every 5 m over query 0-150 m (150 m: kept) and over 300-360 m (60 m: dropped);
+    # a with itself: a revisit over 120 m of one pass and 40 m of the other (dropped: both
+    # passes must reach 100 m), and one over 110 m of both (kept).
+    a, b = _street("a", 400), _street("b", 400)
+    config = Config()
+    long_q = np.arange(0, 151, 5)
+    short_q = np.arange(300, 361, 5)
+    cross = Link("a", "b", np.column_stack([np.r_[long_q, short_q], np.r_[long_q, short_q - 200]]), np.zeros(3))
+    lopsided = np.column_stack([np.arange(0, 121, 5), 200 + np.arange(0, 121, 5) // 3])
+    even = np.column_stack([np.arange(0, 111, 5), 250 + np.arange(0, 111, 5)])
+    kept = street_links([cross, Link("a", "a", lopsided, np.zeros(3)), Link("a", "a", even, np.zeros(3))],
+                        [a, b], config)
+    assert [(k.query, k.reference) for k in kept] == [("a", "b"), ("a", "a")]
+    assert kept[0].loops[:, 0].tolist() == long_q.tolist()
+    assert np.array_equal(kept[1].loops, even)
 
 
 def test_ctrl_c_keeps_the_finished_pairs_and_names_resume(world_files, tmp_path):

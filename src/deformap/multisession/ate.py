@@ -87,6 +87,42 @@ def ceiling_links(maps: Sequence[Map], components: Sequence[Sequence[str]], conf
     return links
 
 
+def street_links(links: Sequence[Link], maps: Sequence[Map], config: Config) -> list[Link]:
+    """``links`` (ground truth, :func:`ceiling_links`) with only their loop stretches that a
+    verdict can stand on: loops chained within ``whole_session.max_gap_m`` of travel in both
+    sessions (:func:`deformap.methods.robust.stretches.stretch_labels`) covering at least
+    ``whole_session.min_overlap_m`` of the query's ground-truth travel (for a session's own
+    revisits, of both passes' travel), the verdict's rule for sharing a street. Links left with
+    fewer than two loops are dropped. Evaluation only: the ceiling a merge whose pairs are judged
+    by the verdict could reach (``benchmarks/merge.py``)."""
+    from deformap.methods.robust.stretches import stretch_labels
+
+    travel = {m.name: se2.travel_distance(m.ground_truth) for m in maps if m.ground_truth is not None}
+    need, gap = config.whole_session.min_overlap_m, config.whole_session.max_gap_m
+    out = []
+    for link in links:
+        tq, tr = travel[link.query][link.loops[:, 0]], travel[link.reference][link.loops[:, 1]]
+        labels = stretch_labels(tq, tr, gap)
+        keep = np.zeros(len(labels), dtype=bool)
+        for label in np.unique(labels).tolist():
+            mine = labels == label
+            extent = float(np.ptp(tq[mine]))
+            if link.query == link.reference:
+                extent = min(extent, float(np.ptp(tr[mine])))
+            if extent >= need:
+                keep |= mine
+        if keep.sum() >= 2:
+            out.append(Link(link.query, link.reference, link.loops[keep], link.transform))
+    return out
+
+
+def street_ceiling_ate(maps: Sequence[Map], components: Sequence[Sequence[str]], config: Config) -> dict[str, float]:
+    """Each session's ATE (m, aligned alone) under the same joint solver given only the
+    ground-truth loops of :func:`street_links` inside the merge's ``components``."""
+    solution = solve_joint(list(maps), street_links(ceiling_links(maps, components, config), maps, config), config)
+    return {m.name: round(float(ate_m(solution.poses[m.name], m.ground_truth)), 3) for m in maps}
+
+
 def _by_component(poses: dict[str, NDArray[np.float64]], truth: dict[str, NDArray[np.float64]],
                   components: Sequence[Sequence[str]]) -> dict[str, float]:
     out: dict[str, float] = {}
