@@ -146,12 +146,16 @@ def _placements(names: list[str], links: list[Link]) -> tuple[dict[str, NDArray[
 
 def solve_joint(maps: list[Map], links: list[Link], config: Config,
                 initial: dict[str, NDArray[np.float64]] | None = None,
-                on_note: Callable[[str], None] | None = None) -> JointSolution:
+                on_note: Callable[[str], None] | None = None, select_loops: bool = True) -> JointSolution:
     """Build and solve the joint pose graph (module docstring) of ``maps`` with ``links``.
 
     ``initial``: each session's start poses in the common frame (a previous joint solution);
     default: the rigid placement of each session's dead reckoning by the pairs' transforms.
     ``on_note``: called with one line as each stage starts (progress for a person watching).
+    ``select_loops`` False: only the Levenberg-Marquardt solve under the Cauchy kernel that GNC
+    starts from, every loop counted as kept (no GNC, no final least squares): a map to test
+    against, for loops that a later solve with selection judges again (the never-worse check's
+    core graph, :mod:`~deformap.multisession.never_worse`).
     """
     def note(message: str) -> None:
         if on_note is not None:
@@ -196,7 +200,12 @@ def solve_joint(maps: list[Map], links: list[Link], config: Config,
     inlier = np.zeros(len(loops), dtype=bool)
     iterations = 0
     details: dict[str, object] = {"solver": config.merge.joint_solver}
-    if len(loops):
+    if len(loops) and not select_loops:
+        note(f"joint solve: {total} poses, {len(loops)} loops; least squares under a Cauchy kernel")
+        inlier = np.ones(len(loops), dtype=bool)
+        values, iterations = _cauchy_start(base, keys_a, keys_b, noise, values)
+        details["solver"] = "cauchy"
+    elif len(loops):
         if config.merge.joint_solver == "cycle-gate":
             note(f"joint solve: {total} poses, {len(loops)} loops; pair cycles and residual gate")
             inlier, start_values, gate = _gate(maps, links, base, keys_a, keys_b, noise, values, config)
@@ -227,8 +236,7 @@ def _gnc(base: gtsam.NonlinearFactorGraph, graph: gtsam.NonlinearFactorGraph, ke
          keys_b: NDArray[np.int64], noise: gtsam.noiseModel.Base, values: gtsam.Values, known: int, config: Config,
          note: Callable[[str], None]) -> tuple[NDArray[np.bool_], gtsam.Values]:
     """GNC-TLS after a Cauchy start (module docstring): which loops it keeps, and its solution."""
-    start = loop_graph(base, keys_a, keys_b, noise, cauchy_scale=CAUCHY_SCALE)
-    values = gtsam.LevenbergMarquardtOptimizer(start, values, gtsam.LevenbergMarquardtParams()).optimize()
+    values, _ = _cauchy_start(base, keys_a, keys_b, noise, values)
     inner = gtsam.LevenbergMarquardtParams()
     inner.setMaxIterations(GNC_INNER_ITERATIONS)
     params = gtsam.GncLMParams(inner)
@@ -243,6 +251,15 @@ def _gnc(base: gtsam.NonlinearFactorGraph, graph: gtsam.NonlinearFactorGraph, ke
     gnc_values = gnc.optimize()
     weights = np.asarray(gnc.getWeights(), dtype=np.float64)
     return weights[known:] > INLIER_WEIGHT, gnc_values
+
+
+def _cauchy_start(base: gtsam.NonlinearFactorGraph, keys_a: NDArray[np.int64], keys_b: NDArray[np.int64],
+                  noise: gtsam.noiseModel.Base, values: gtsam.Values) -> tuple[gtsam.Values, int]:
+    """Levenberg-Marquardt (gtsam's defaults) over the odometry, the priors and every loop under a
+    Cauchy kernel of scale ``CAUCHY_SCALE``: GNC's start. Its solution and iterations."""
+    start = loop_graph(base, keys_a, keys_b, noise, cauchy_scale=CAUCHY_SCALE)
+    optimizer = gtsam.LevenbergMarquardtOptimizer(start, values, gtsam.LevenbergMarquardtParams())
+    return optimizer.optimize(), int(optimizer.iterations())
 
 
 def _final(base: gtsam.NonlinearFactorGraph, keys_a: NDArray[np.int64], keys_b: NDArray[np.int64],

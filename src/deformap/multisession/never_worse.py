@@ -12,7 +12,11 @@ merge's own evidence, never ground truth:
    odometry: on the seed-1 4-session world 41 loops tying 11's last 12 m to a street of 03 585 m
    away were all kept, and 01, 03 and 11 ended 2.7x, 5.9x and 1.9x worse than their dead
    reckoning (aligned alone). So the joint graph is first solved with each link's main stretch
-   only (the **core**), and every other stretch is tested as **one** measurement against it: the
+   only (the **core**; least squares under a Cauchy kernel without loop selection: the core is a
+   map to test against, and the full solve after the test judges every loop again with GNC; on
+   the merge benchmark's worlds, seeds 0-2, selecting the core's loops with GNC changed no
+   stretch decision and no kept loop and took the core solve 12-107 s instead of 2-10 s), and
+   every other stretch is tested as **one** measurement against it: the
    relative pose of its middle loop's two poses in the core map, ``e = Log(x_q⁻¹ x_r)``, against
    its covariance there (the core graph's linearised information, inverted for those two poses:
    the odometry's drift between them and the nearest ties) plus the loop noise; kept when
@@ -184,8 +188,8 @@ class StretchCheck:
 def _core_information(maps: list[Map], core: JointSolution, config: Config) -> Any:
     """The sparse LU factors of the core graph's information matrix at the core solution
     (:func:`deformap.methods.robust.stretches.information_factors`): the odometry, a gauge prior
-    on each component's first pose and the loops GNC kept (the joint graph's factors,
-    :mod:`~deformap.multisession.joint`)."""
+    on each component's first pose and the core's kept loops (every loop of a core solved without
+    selection; the joint graph's factors, :mod:`~deformap.multisession.joint`)."""
     base = odometry_graph([Chain(m.odometry, m.odometry_cov, core.offsets[m.name]) for m in maps],
                           [core.offsets[c[0]] for c in core.components])
     first = np.array([core.offsets[m.name] for m in maps], dtype=np.int64)
@@ -293,7 +297,7 @@ def solve_never_worse(maps: list[Map], links: list[Link], config: Config, params
             if on_note is not None:
                 on_note(f"never worse: the core graph (each link's main stretch), then {len(candidates)} other "
                         f"stretch(es) tested against it")
-            core = solve_joint(maps, core_links, config, on_note=on_note)
+            core = solve_joint(maps, core_links, config, on_note=on_note, select_loops=False)
             seconds += core.seconds
             rounds.append({"core": True, "loops": int(len(core.loops)), "inliers": int(core.inlier.sum()),
                            "links": len(core_links), "dropped_links": 0, "seconds": round(core.seconds, 3)})
