@@ -61,6 +61,22 @@ def test_false_loops_between_two_sessions_are_dropped(solver):
         assert joint.details["unsupported"] == 1 and joint.details["gate_rounds"] == 2
 
 
+def test_a_solve_without_selection_keeps_every_loop_and_the_cauchy_kernel_bounds_a_false_ones_pull():
+    # The never-worse check's core map: the same two drives with 40 true loops and one false loop
+    # 60 m off. Without selection every loop counts as kept; under the Cauchy kernel the lone
+    # false loop moves the drives by centimetres, not towards its 60 m (plain least squares would
+    # pull them about 1.5 m along: 1 loop against 40).
+    a, b = _line_map("a", 200), _line_map("b", 200)
+    placed = np.array([0.0, 3.0, 0.0])
+    true = Link("a", "b", np.column_stack([np.arange(0, 200, 5), np.arange(0, 200, 5)]), placed)
+    false = Link("a", "b", np.array([[100, 160]]), placed)
+    core = solve_joint([a, b], [true, false], CONFIG, select_loops=False)
+    assert core.details["solver"] == "cauchy" and core.inlier.all() and core.iterations > 0
+    along = core.poses["b"][:, 0] - core.poses["a"][:, 0]
+    assert np.abs(along).max() < 0.2
+    np.testing.assert_allclose(core.poses["b"][:, 1], core.poses["a"][:, 1], atol=0.05)
+
+
 def test_joint_solver_must_be_known():
     with pytest.raises(ConfigError, match="merge.joint_solver.*'cycle-gate'.*'ransac'"):
         CONFIG.replace(merge={"joint_solver": "ransac"})
