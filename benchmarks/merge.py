@@ -154,19 +154,18 @@ def judge(payload: dict, streets: dict[str, tuple]) -> dict:
     }
 
 
-def street_ceiling(maps: list[Path], payload: dict) -> dict:
+def street_ceiling(sessions: list, payload: dict) -> dict:
     """The ceiling over shared streets (:func:`deformap.multisession.ate.street_ceiling_ate`: the
     same joint solver given only the ground-truth loop stretches of at least 100 m, what the
     verdict can accept) for the merge's components under the merge's config, per session, and its
-    seconds (evaluation here, outside the merge's wall time)."""
+    seconds (evaluation here, outside the merge's wall time). ``sessions``: the world's maps, read
+    once per world."""
     from deformap.config import Config
-    from deformap.io.map import read_map
     from deformap.multisession.ate import street_ceiling_ate
     from deformap.multisession.run import merge_config
 
     start = time.perf_counter()
-    ate = street_ceiling_ate([read_map(p) for p in maps], payload["joint"]["components"],
-                             merge_config(Config.from_dict(payload["config"])))
+    ate = street_ceiling_ate(sessions, payload["joint"]["components"], merge_config(Config.from_dict(payload["config"])))
     return {"ate_m": ate, "seconds": time.perf_counter() - start}
 
 
@@ -267,11 +266,16 @@ def main(argv: list[str] | None = None) -> int:
                   f"nothing selected {r['of_them_selected_nothing']} of {r['pairs_sharing_nothing']}; index "
                   f"{r['index_wall_s']:.1f} s wall, {r['index_cpu_s']:.1f} s CPU ({r['backend']})", flush=True)
             continue
+        sessions = None  # the maps, read for the street ceiling once per world
         for w in args.workers:
             out = args.out / (f"merge{n}_w{w}" + ("_all" if args.all_pairs else ""))
             run = one_run(maps, out, w, args.scheduler, args.method, args.config, args.all_pairs)
             payload = json.loads((out / "merge.json").read_text())
-            street = street_ceiling(maps, payload)
+            if sessions is None:
+                from deformap.io.map import read_map
+
+                sessions = [read_map(p) for p in maps]
+            street = street_ceiling(sessions, payload)
             pair_phase = max(payload["seconds"] - payload["joint"]["seconds"] - payload["ceiling_seconds"], 1e-9)
             ate = payload["ate_m"]
             linked = [s["name"] for s in payload["sessions"]

@@ -160,27 +160,22 @@ def like_for_like_ate(maps: Sequence[Map], joint: JointSolution, config: Config,
 
 SHARED_HEADING_RAD = np.pi / 4
 """Same direction, for a shared street: headings within 45 degrees (SPEC, section 11)."""
+SELF_APART_M = 100.0
+"""A session shares a street with itself where two of its poses more than this far apart in
+travel (the default ``loop_travel_m``) lie within the radius: its revisits."""
 
 
 def shared_street_m(a: Map, b: Map, radius_m: float) -> float:
     """Metres of ``a``'s ground truth within ``radius_m`` of ``b``'s facing the same way within
-    45 degrees (for ``a`` itself: of poses more than 100 m away in travel); 0.0 without ground
-    truth. Evaluation only: what the pair selection and the verdicts are judged against."""
-    from scipy.spatial import cKDTree
+    45 degrees (for ``a`` itself: of poses more than 100 m away in travel), counted as the poses
+    that see ``b`` (:func:`deformap.session_evaluation.seeing_poses`) times ``a``'s median step;
+    0.0 without ground truth. Evaluation only: what the pair selection and the verdicts are
+    judged against."""
+    from deformap.session_evaluation import seeing_poses
 
     if a.ground_truth is None or b.ground_truth is None or len(a) < 2:
         return 0.0
-    ga, gb = a.ground_truth, b.ground_truth
-    tree = cKDTree(gb[:, :2])
-    near = tree.query_ball_point(ga[:, :2], radius_m)
-    ta, tb = se2.travel_distance(ga), se2.travel_distance(gb)
-    hit = np.zeros(len(ga), dtype=bool)
-    for i, js in enumerate(near):
-        if not js:
-            continue
-        js = np.asarray(js, dtype=np.int64)
-        if a.name == b.name:
-            js = js[np.abs(tb[js] - ta[i]) > 100.0]
-        hit[i] = bool(np.any(np.abs(se2.wrap_angle(gb[js, 2] - ga[i, 2])) < SHARED_HEADING_RAD))
-    step = float(np.median(np.linalg.norm(np.diff(ga[:, :2], axis=0), axis=1)))
+    hit = seeing_poses(a.ground_truth, b.ground_truth, radius_m, SHARED_HEADING_RAD,
+                       apart_in_travel_m=SELF_APART_M if a.name == b.name else None)
+    step = float(np.median(np.linalg.norm(np.diff(a.ground_truth[:, :2], axis=0), axis=1)))
     return round(float(hit.sum()) * step, 1)
