@@ -109,16 +109,19 @@ class InlineExecutor(Executor):
         return future
 
 
-def process_executor(workers: int | None, jobs: int | None = None) -> Executor:
+def process_executor(workers: int | None, jobs: int | None = None, beside: bool = False) -> Executor:
     """A process pool of ``workers`` processes (default: the machine's cores), at most one per
     job, each with its share of the BLAS threads and the worker life above (:func:`init_worker`);
-    an :class:`InlineExecutor` for one worker or one job. The caller owns its lifetime."""
+    an :class:`InlineExecutor` for one worker or one job. The caller owns its lifetime.
+    ``beside``: the caller works on its own while the jobs run (``merge``'s joint solve beside the
+    ceiling's), so one job still gets a worker process when ``workers`` is two or more."""
     workers = workers or os.cpu_count() or 1
     if workers < 1:
         raise InputError(f"--workers / --jobs: must be at least 1, got {workers}")
+    alone = workers <= 1
     if jobs is not None:
         workers = min(workers, jobs)
-    if workers <= 1:
+    if alone or (workers <= 1 and not beside):
         return InlineExecutor()
     # Each worker's BLAS pool gets its share of the cores (1 thread each on a 2-core machine under
     # 2 workers): otherwise every worker starts one thread per core and they oversubscribe.
@@ -177,7 +180,8 @@ def check_reachable(scheduler: str, timeout_s: float = 3.0) -> None:
 
 @contextlib.contextmanager
 def open_executor(scheduler: str = PROCESSES, workers: int | None = None,
-                  on_note: Callable[[str], None] | None = None, jobs: int | None = None) -> Iterator[Executor]:
+                  on_note: Callable[[str], None] | None = None, jobs: int | None = None,
+                  beside: bool = False) -> Iterator[Executor]:
     """An executor for ``scheduler`` (module docstring), shut down on exit (a process pool's
     queue cancelled and its workers stopped when the block ends by Ctrl-C).
 
@@ -186,6 +190,7 @@ def open_executor(scheduler: str = PROCESSES, workers: int | None = None,
             ignored for an address (the cluster has its own workers).
         on_note: called with a one-line message about a fallback.
         jobs: how many jobs will be submitted, when known (``processes`` starts no more workers).
+        beside: this process works while the jobs run (:func:`process_executor`).
     """
     scheduler = check_scheduler(scheduler)
     workers = workers or os.cpu_count() or 1
@@ -199,7 +204,7 @@ def open_executor(scheduler: str = PROCESSES, workers: int | None = None,
             on_note("dask is not installed (pip install \"deformap[dask]\"): --scheduler local falls back to the process pool")
         scheduler = PROCESSES
     if scheduler == PROCESSES:
-        pool = process_executor(workers, jobs)
+        pool = process_executor(workers, jobs, beside)
         try:
             yield pool
         except KeyboardInterrupt:

@@ -363,6 +363,13 @@ def test_descriptor_distances_of_a_session_against_itself_skip_its_neighbours():
     assert np.isinf(grid[near]).all() and np.isfinite(grid[~near]).all()
     np.testing.assert_allclose(grid[0, 4], np.linalg.norm(line.descriptors[0] - line.descriptors[4]), rtol=1e-5)
     assert np.isfinite(DescriptorDistances(line, line).grid).all()
+    # A grid handed over by retrieval is read, never written: the neighbours are skipped in a copy.
+    given = DescriptorDistances(line, line).grid.copy()
+    kept = given.copy()
+    skipped = DescriptorDistances(line, line, neighbours_within_m=2.0, grid=given).grid
+    np.testing.assert_array_equal(skipped, grid)
+    np.testing.assert_array_equal(given, kept)
+    assert DescriptorDistances(line, line, grid=given).grid is given
 
 
 def test_match_command_on_one_session_runs_on_its_revisits_and_evaluate_judges_them(tmp_path, capsys):

@@ -220,6 +220,40 @@ def test_ctrl_c_in_the_joint_solve_keeps_every_pair_and_resumes_without_recomput
     assert (out / "merge.json").exists()
 
 
+def test_the_ceiling_solved_on_a_worker_beside_the_joint_solve_is_the_one_solved_after_it(world_files, tmp_path,
+                                                                                         monkeypatch):
+    # Two workers: the ceiling's solve goes to the pool while this process solves the joint
+    # graph. A resumed merge on one worker (no pool) solves it afterwards, in this process: the
+    # same numbers. When the joint solve ends with other components than the ones the ceiling
+    # was submitted for, it is solved again for them: here the submitted ones are made wrong.
+    import deformap.multisession.run as run
+
+    notes: list[str] = []
+    out = tmp_path / "m"
+    beside = merge(world_files, out, config=CONFIG, workers=2, plots=False, on_note=notes.append).payload
+    assert any("on a worker beside" in n for n in notes)
+    after = merge(world_files, out, config=CONFIG, workers=1, resume=True, plots=False).payload
+    assert after["joint"]["components"] == beside["joint"]["components"] != [[n] for n in ("t0", "t1", "t2")]
+    assert after["ate_m"] == beside["ate_m"]
+    notes.clear()
+    monkeypatch.setattr(run, "linked_components", lambda names, links: [[n] for n in names])
+    other = merge(world_files, out, config=CONFIG, workers=2, resume=True, plots=False, on_note=notes.append)
+    assert any("changed the components" in n for n in notes)
+    assert other.payload["ate_m"] == beside["ate_m"]
+
+
+def test_ctrl_c_in_the_joint_solve_stops_the_ceiling_on_its_worker(world_files, tmp_path):
+    out = tmp_path / "m"
+
+    def stop_at_the_joint_solve(line: str) -> None:
+        if line.startswith("joint solve") or line.startswith("never worse"):
+            raise KeyboardInterrupt
+
+    with pytest.raises(MergeInterrupted) as info:
+        merge(world_files, out, config=CONFIG, workers=2, on_note=stop_at_the_joint_solve, plots=False)
+    assert str(info.value).startswith("during the joint solve") and not (out / "merge.json").exists()
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

@@ -78,6 +78,14 @@ def test_revisit_retrieval_never_pairs_neighbours(world_files):
     assert (np.abs(travel[result.pairs[:, 0]] - travel[result.pairs[:, 1]]) > CONFIG.loop_travel_m).all()
     assert np.all(np.diff(result.distances) >= 0)
     np.testing.assert_array_equal(result.seeds, result.pairs[: CONFIG.retrieval.seeds])
+    # The whole grid of L2 distances rides along (robust's guided augmentation reads it): every
+    # neighbour infinite, every other pair its descriptor distance, C's pairs among them.
+    near = np.abs(travel[:, None] - travel[None, :]) <= CONFIG.loop_travel_m
+    grid = result.l2_grid
+    assert grid is not None and np.isinf(grid[near]).all() and np.isfinite(grid[~near]).all()
+    q, r = result.pairs[:, 0], result.pairs[:, 1]
+    np.testing.assert_allclose(grid[q, r], result.distances, rtol=1e-4)
+    np.testing.assert_allclose(grid[q, r], np.linalg.norm(m.descriptors[q] - m.descriptors[r], axis=1), rtol=1e-4)
 
 
 def _pair(world_files, a: int, b: int, tmp_path: Path) -> dict:

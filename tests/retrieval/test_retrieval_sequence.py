@@ -103,3 +103,23 @@ def test_search_scores_the_descriptor_distance_matrix() -> None:
     # l2_distances: each pair's plain descriptor L2, while distances are the window scores
     np.testing.assert_allclose(result.l2_distances, matrix[result.pairs[:, 0], result.pairs[:, 1]], rtol=1e-6)
     assert not np.allclose(result.l2_distances, result.distances)
+
+
+def test_the_whole_l2_grid_rides_with_the_result_but_not_in_a_pickle(monkeypatch: pytest.MonkeyPatch) -> None:
+    # One block of query rows: the result carries every pair's plain L2 (what robust's guided
+    # augmentation reads instead of computing it again); blocks of rows keep no grid; a pickled
+    # result (sent to another process) arrives without its megabytes.
+    import pickle
+
+    query, reference, _ = planted_maps(n_query=50, n_reference=120, dim=48, noise=0.2, seed=8)
+    config = Config().replace(retrieval="sequence", sequence_window=3)
+    result = build_index(reference.descriptors, config).search(query.descriptors)
+    q = query.descriptors.astype(np.float64)
+    r = reference.descriptors.astype(np.float64)
+    matrix = np.sqrt(((q[:, None, :] - r[None, :, :]) ** 2).sum(axis=2))
+    assert result.l2_grid is not None and result.l2_grid.dtype == np.float32
+    np.testing.assert_allclose(result.l2_grid, matrix, rtol=1e-5, atol=1e-5)
+    again = pickle.loads(pickle.dumps(result))
+    assert again.l2_grid is None and np.array_equal(again.pairs, result.pairs)
+    monkeypatch.setattr(sequence_module, "_BLOCK_VALUES", 120 * 20)
+    assert build_index(reference.descriptors, config).search(query.descriptors).l2_grid is None

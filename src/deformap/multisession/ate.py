@@ -24,6 +24,8 @@ Ground truth is read here only, never by the merge's decisions.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -131,22 +133,51 @@ def _by_component(poses: dict[str, NDArray[np.float64]], truth: dict[str, NDArra
     return out
 
 
-def like_for_like_ate(maps: Sequence[Map], joint: JointSolution, config: Config,
-                      on_note: Callable[[str], None] | None = None
-                      ) -> tuple[dict[str, dict[str, float]] | None, float]:
-    """Each session's five ATEs (module docstring, metres, 3 decimals) and the seconds the
-    ceiling's solve took; ``(None, 0.0)`` when any map lacks ground truth."""
-    if any(m.ground_truth is None for m in maps):
-        return None, 0.0
-    truth = {m.name: m.ground_truth for m in maps}
-    links = ceiling_links(maps, joint.components, config)
+def ceiling_solution(maps: Sequence[Map], components: Sequence[Sequence[str]], config: Config,
+                     on_note: Callable[[str], None] | None = None) -> JointSolution:
+    """The ceiling's joint solve: ``maps`` under :func:`solve_joint` with the ground-truth links
+    (:func:`ceiling_links`) inside ``components`` (the merge's)."""
+    links = ceiling_links(maps, components, config)
     if on_note is not None:
         on_note(f"ceiling: the joint solve with {sum(len(k.loops) for k in links)} ground-truth loops "
-                f"({len(links)} links inside {len(joint.components)} component(s))")
+                f"({len(links)} links inside {len(components)} component(s))")
     # Links only inside the merge's components: a session the merge left alone is compared with
     # what its own revisits could give it. (Two sessions the merge linked without any true
     # same-direction pass fall apart here; each group then has its own frame and fit.)
-    ceiling = solve_joint(list(maps), links, config)
+    return solve_joint(list(maps), links, config)
+
+
+@dataclass(frozen=True)
+class CeilingJob:
+    """The ceiling's solve as a job for a worker process (``deformap merge`` runs it beside its
+    own joint solve): the map files in the merge's order, the components it is solved for and
+    the joint config (:meth:`Config.to_dict`)."""
+
+    paths: tuple[str, ...]
+    components: tuple[tuple[str, ...], ...]
+    config: dict[str, Any]
+
+
+def run_ceiling_job(job: CeilingJob) -> JointSolution:
+    """:func:`ceiling_solution` of a :class:`CeilingJob`, reading the map files itself."""
+    from deformap.io.map import read_map
+
+    maps = [read_map(p) for p in job.paths]
+    return ceiling_solution(maps, [list(c) for c in job.components], Config.from_dict(job.config))
+
+
+def like_for_like_ate(maps: Sequence[Map], joint: JointSolution, config: Config,
+                      on_note: Callable[[str], None] | None = None, ceiling: JointSolution | None = None
+                      ) -> tuple[dict[str, dict[str, float]] | None, float]:
+    """Each session's five ATEs (module docstring, metres, 3 decimals) and the seconds the
+    ceiling's solve took; ``(None, 0.0)`` when any map lacks ground truth. ``ceiling``: the
+    ceiling's solution when it was already solved for ``joint.components``
+    (:func:`ceiling_solution`), else it is solved here."""
+    if any(m.ground_truth is None for m in maps):
+        return None, 0.0
+    truth = {m.name: m.ground_truth for m in maps}
+    if ceiling is None:
+        ceiling = ceiling_solution(maps, joint.components, config, on_note=on_note)
     after_component = _by_component(joint.poses, truth, joint.components)
     ceiling_component = _by_component(ceiling.poses, truth, ceiling.components)
     out = {}

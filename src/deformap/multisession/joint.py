@@ -144,6 +144,12 @@ def _placements(names: list[str], links: list[Link]) -> tuple[dict[str, NDArray[
     return frames, components
 
 
+def linked_components(names: list[str], links: list[Link]) -> list[list[str]]:
+    """The sessions ``links`` join, as :func:`solve_joint` groups them (its ``components``): one
+    list per connected group, in ``names``' order, the first holding the first session."""
+    return _placements(names, links)[1]
+
+
 def solve_joint(maps: list[Map], links: list[Link], config: Config,
                 initial: dict[str, NDArray[np.float64]] | None = None,
                 on_note: Callable[[str], None] | None = None, select_loops: bool = True) -> JointSolution:

@@ -11,7 +11,10 @@
    matcher's loop model (:func:`merge_config`)
    (:mod:`~deformap.multisession.joint`), drop the links the solved map disagrees with and solve
    again (:mod:`~deformap.multisession.never_worse`), write ``merged.npz``, ``trajectories/*.tum``,
-   ``trajectories/*.kitti``, ``merged.g2o``, ``merge.json`` and the two figures.
+   ``trajectories/*.kitti``, ``merged.g2o``, ``merge.json`` and the two figures. Where every map
+   has ground truth, the ceiling's solve (:mod:`~deformap.multisession.ate`) runs on a worker
+   beside the joint solve (two or more workers, or a cluster), for the components the accepted
+   pairs make; solved again here if the never-worse check changed them.
 
 ``merge.json``: ``sessions`` (name, file, poses, component), ``pairs`` (``query``, ``reference``,
 ``accepted`` and ``confidence`` and ``reason`` (the matcher's verdict), ``score``, ``seconds``,
@@ -33,10 +36,12 @@ used), ``config``, ``seed`` and the run's ``seconds``, ``pair_jobs_all``, ``pair
 
 from __future__ import annotations
 
+import contextlib
 import re
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, wait
+from collections.abc import Iterable
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -47,10 +52,10 @@ from deformap.atomic import write_json
 from deformap.config import Config
 from deformap.errors import InputError
 from deformap.maps import Map
-from deformap.multisession.ate import like_for_like_ate, shared_street_m
+from deformap.multisession.ate import CeilingJob, like_for_like_ate, run_ceiling_job, shared_street_m
 from deformap.multisession.export import write_merged_g2o, write_merged_npz, write_trajectories
 from deformap.multisession.fleet_index import FleetIndexParams, FleetSelection, select_pairs
-from deformap.multisession.joint import JointSolution, Link, solve_joint
+from deformap.multisession.joint import JointSolution, Link, linked_components, solve_joint
 from deformap.multisession.never_worse import NeverWorseParams, NeverWorseResult, solve_never_worse
 from deformap.multisession.pairjob import read_pair_file, run_pair_job
 from deformap.multisession.plan import PairJob, Session, file_digest, plan_pairs
@@ -120,55 +125,97 @@ def _check_method(name: str) -> None:
     get_method(name)
 
 
-def _run_jobs(todo: list[PairJob], scheduler: str, workers: int | None, on_note: Callable[[str], None] | None,
+def _run_jobs(todo: list[PairJob], executor: Executor, scheduler: str,
               on_done: Callable[[dict[str, Any]], None] | None) -> list[dict[str, Any]]:
-    from deformap.scheduling import InlineExecutor, open_executor
+    from deformap.scheduling import InlineExecutor
 
     results: list[dict[str, Any]] = []
-    if not todo:
+    if isinstance(executor, InlineExecutor):
+        # One job at a time in this process, so each pair is reported (and Ctrl-C stops the
+        # run) as it finishes, not after all of them ran at submission.
+        for job in todo:
+            results.append(executor.submit(run_pair_job, job).result())
+            if on_done is not None:
+                on_done(results[-1])
         return results
-    with open_executor(scheduler, workers, on_note, jobs=len(todo)) as executor:
-        if isinstance(executor, InlineExecutor):
-            # One job at a time in this process, so each pair is reported (and Ctrl-C stops the
-            # run) as it finishes, not after all of them ran at submission.
-            for job in todo:
-                results.append(executor.submit(run_pair_job, job).result())
+    pending = {_submit(executor, scheduler, run_pair_job, job) for job in todo}
+    try:
+        while pending:
+            # Each pair as it finishes (a person sees progress; its file is already written).
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in done:
+                results.append(fut.result())  # re-raises a worker's exception
                 if on_done is not None:
                     on_done(results[-1])
-            return results
-        # Workers this run started (a pool, a LocalCluster) ignore Ctrl-C; a remote cluster's are left alone.
-        job_function = _pair_job_in_worker if scheduler in ("processes", "local") else run_pair_job
-        pending = {executor.submit(job_function, job) for job in todo}
-        try:
-            while pending:
-                # Each pair as it finishes (a person sees progress; its file is already written).
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in done:
-                    results.append(fut.result())  # re-raises a worker's exception
-                    if on_done is not None:
-                        on_done(results[-1])
-        except BaseException:
-            from concurrent.futures import ProcessPoolExecutor
-
-            from deformap.scheduling import stop_workers
-
-            for fut in pending:
-                fut.cancel()
-            if isinstance(executor, ProcessPoolExecutor):
-                stop_workers(executor)  # a running pair is not waited for: its file is not written yet
-            raise
+    except BaseException:
+        _stop(executor, pending)  # a running pair is not waited for: its file is not written yet
+        raise
     return results
 
 
-def _pair_job_in_worker(job: PairJob) -> dict[str, Any]:
-    """:func:`run_pair_job` in a worker process, deaf to Ctrl-C: the merge's own process stops the
-    run and says so in one line; a worker's traceback would only add noise."""
+def _submit(executor: Executor, scheduler: str, function: Callable[[Any], Any], argument: Any) -> Future[Any]:
+    """``function(argument)`` on a worker; workers this run started (a pool, a LocalCluster)
+    ignore Ctrl-C, a remote cluster's are left alone."""
+    if scheduler in ("processes", "local"):
+        return executor.submit(_deaf_to_ctrl_c, function, argument)
+    return executor.submit(function, argument)
+
+
+def _stop(executor: Executor, pending: Iterable[Future[Any]]) -> None:
+    """Cancel ``pending`` and stop a process pool's running jobs (their results are not wanted)."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from deformap.scheduling import stop_workers
+
+    for fut in pending:
+        fut.cancel()
+    if isinstance(executor, ProcessPoolExecutor):
+        stop_workers(executor)
+
+
+def _deaf_to_ctrl_c(function: Callable[[Any], Any], argument: Any) -> Any:
+    """``function(argument)`` in a worker process, deaf to Ctrl-C: the merge's own process stops
+    the run and says so in one line; a worker's traceback would only add noise."""
     import multiprocessing
     import signal
 
     if multiprocessing.parent_process() is not None:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
-    return run_pair_job(job)
+    return function(argument)
+
+
+def _start_ceiling(executor: Executor | None, scheduler: str, sessions: list[Session], maps: list[Map],
+                   links: list[Link], config: Config,
+                   on_note: Callable[[str], None] | None) -> tuple[list[list[str]], Future[JointSolution]] | None:
+    """With ground truth and a worker free (a pool of two or more, a cluster), the ceiling's
+    solve (:func:`~deformap.multisession.ate.run_ceiling_job`) submitted for the components
+    ``links`` make, so that it runs beside the joint solve; None otherwise (it is then solved
+    after the joint solve, in this process)."""
+    from deformap.scheduling import InlineExecutor
+
+    if executor is None or isinstance(executor, InlineExecutor) or any(m.ground_truth is None for m in maps):
+        return None
+    components = linked_components([m.name for m in maps], links)
+    job = CeilingJob(paths=tuple(s.path for s in sessions), components=tuple(tuple(c) for c in components),
+                     config=config.to_dict())
+    if on_note is not None:
+        on_note("ceiling: the joint solve with ground-truth loops, on a worker beside the merge's joint solve")
+    return components, _submit(executor, scheduler, run_ceiling_job, job)
+
+
+def _finished_ceiling(executor: Executor | None, started: tuple[list[list[str]], Future[JointSolution]] | None,
+                      joint: JointSolution, on_note: Callable[[str], None] | None) -> JointSolution | None:
+    """The ceiling solved beside the joint solve, if it was solved for the components the joint
+    solve ended with (the never-worse check can split one by dropping a link); else None."""
+    if started is None:
+        return None
+    components, future = started
+    if components != joint.components:
+        _stop(executor, [future])
+        if on_note is not None:
+            on_note("ceiling: the never-worse check changed the components; solving it again for them")
+        return None
+    return future.result()
 
 
 def _links(results: list[dict[str, Any]]) -> list[Link]:
@@ -314,66 +361,88 @@ def merge(map_paths: Sequence[str | Path], out_dir: str | Path, method: str | No
             on_done(result)
 
     command = "deformap merge " + " ".join(str(p) for p in map_paths) + f" -o {out}" + (" --all-pairs" if all_pairs else "")
-    try:
-        _run_jobs(todo, scheduler, workers, on_note, done)
-    except KeyboardInterrupt:
-        raise MergeInterrupted(out, len(kept) + len(finished), len(finished), command) from None
-    computed = {f"{r['query']}->{r['reference']}": r for r in finished}
-    summary.computed = [job.label for job in todo]
-    results = [kept.get(job.label) or computed[job.label] for job in jobs]
-    try:
-        # The joint graph takes the matcher's loop model (merge_config); the pair keys and merge.json
-        # record the config as given.
-        joint_config = merge_config(config)
-        solved = solve_never_worse(maps, _links(results), joint_config, never_worse, on_note=on_note)
-        joint = solved.joint
-        rounds = solved.rounds
-        if on_note is not None:
-            on_note("writing the merged map")
-        write_merged_npz(out / "merged.npz", maps, joint.poses)
-        write_trajectories(out / "trajectories", maps, joint.poses)
-        write_merged_g2o(out / "merged.g2o", maps, joint.poses, joint.offsets, joint.loops[joint.inlier], joint_config)
-        ate, ceiling_s = like_for_like_ate(maps, joint, joint_config, on_note=on_note)
-        component_of = {n: k for k, comp in enumerate(joint.components) for n in comp}
-        payload: dict[str, Any] = {
-            "sessions": [{"name": s.name, "file": s.path, "poses": s.poses, "component": component_of[s.name]}
-                         for s in sessions],
-            "pairs": _pair_records(results, names, solved, maps, config),
-            "accepted_pairs": [[r["query"], r["reference"]] for r in results if r["accepted"]],
-            "pairs_selected": None if selection is None else selection.to_dict(),
-            "joint": {"loops": int(len(joint.loops)), "inliers": int(joint.inlier.sum()),
-                      "components": joint.components, "seconds": round(joint.seconds, 3),
-                      "iterations": joint.iterations, "rounds": rounds,
-                      "never_worse": {"params": never_worse.to_dict(), "triggered": solved.triggered,
-                                      "dropped_links": solved.dropped,
-                                      "links": [c.to_dict() for c in solved.final_checks],
-                                      "stretches": [c.to_dict() for c in solved.stretches],
-                                      "stretches_dropped": sum(not c.kept for c in solved.stretches)},
-                      "loop_decisions": _loop_decisions(names, joint)},
-            "ate_m": ate,
-            "ceiling_seconds": round(ceiling_s, 3),
-            "method": method,
-            "scheduler": scheduler,
-            "workers": _workers_used(scheduler, workers),
-            "all_pairs": all_pairs,
-            "pair_jobs_all": all_jobs,
-            "pairs_computed": len(summary.computed),
-            "pairs_kept": len(summary.kept),
-            "seconds": round(time.perf_counter() - started, 3),
-            "config": config.to_dict(),
-            "seed": seed,
-        }
-        if plots:
-            from deformap.plotting.merge import plot_merged_sessions, plot_session_graph
+    from deformap.scheduling import open_executor
 
+    with contextlib.ExitStack() as workers_open:
+        # The pool serves the pair jobs and, with ground truth, the ceiling's solve beside the
+        # joint solve (one job more); it is closed once both are done.
+        truth = all(m.ground_truth is not None for m in maps)
+        executor = None
+        if todo or truth:
+            executor = workers_open.enter_context(open_executor(scheduler, workers, on_note, jobs=len(todo) + int(truth),
+                                                                      beside=truth))
+        try:
+            if todo:
+                _run_jobs(todo, executor, scheduler, done)
+        except KeyboardInterrupt:
+            raise MergeInterrupted(out, len(kept) + len(finished), len(finished), command) from None
+        computed = {f"{r['query']}->{r['reference']}": r for r in finished}
+        summary.computed = [job.label for job in todo]
+        results = [kept.get(job.label) or computed[job.label] for job in jobs]
+        ceiling_started = None
+        try:
+            # The joint graph takes the matcher's loop model (merge_config); the pair keys and merge.json
+            # record the config as given.
+            joint_config = merge_config(config)
+            links = _links(results)
+            ceiling_started = _start_ceiling(executor, scheduler, sessions, maps, links, joint_config, on_note)
+            solved = solve_never_worse(maps, links, joint_config, never_worse, on_note=on_note)
+            joint = solved.joint
+            rounds = solved.rounds
             if on_note is not None:
-                on_note("drawing merged.png and session_graph.png")
-            plot_merged_sessions(joint.poses, out / "merged.png", components=joint.components)
-            plot_session_graph(names, payload["pairs"], out / "session_graph.png")
-        write_json(out / MERGE_JSON, payload)
-    except KeyboardInterrupt:
-        # Every pair file is on disk: a resumed merge goes straight to the joint solve (gtsam's
-        # solves are C++; Ctrl-C takes effect when the one running returns).
-        raise MergeInterrupted(out, len(jobs), len(finished), command, stage="joint solve and its files") from None
+                on_note("writing the merged map")
+            write_merged_npz(out / "merged.npz", maps, joint.poses)
+            write_trajectories(out / "trajectories", maps, joint.poses)
+            write_merged_g2o(out / "merged.g2o", maps, joint.poses, joint.offsets, joint.loops[joint.inlier], joint_config)
+            ceiling = _finished_ceiling(executor, ceiling_started, joint, on_note)
+            workers_open.close()
+            ate, ceiling_s = like_for_like_ate(maps, joint, joint_config, on_note=on_note, ceiling=ceiling)
+            component_of = {n: k for k, comp in enumerate(joint.components) for n in comp}
+            payload: dict[str, Any] = {
+                "sessions": [{"name": s.name, "file": s.path, "poses": s.poses, "component": component_of[s.name]}
+                             for s in sessions],
+                "pairs": _pair_records(results, names, solved, maps, config),
+                "accepted_pairs": [[r["query"], r["reference"]] for r in results if r["accepted"]],
+                "pairs_selected": None if selection is None else selection.to_dict(),
+                "joint": {"loops": int(len(joint.loops)), "inliers": int(joint.inlier.sum()),
+                          "components": joint.components, "seconds": round(joint.seconds, 3),
+                          "iterations": joint.iterations, "rounds": rounds,
+                          "never_worse": {"params": never_worse.to_dict(), "triggered": solved.triggered,
+                                          "dropped_links": solved.dropped,
+                                          "links": [c.to_dict() for c in solved.final_checks],
+                                          "stretches": [c.to_dict() for c in solved.stretches],
+                                          "stretches_dropped": sum(not c.kept for c in solved.stretches)},
+                          "loop_decisions": _loop_decisions(names, joint)},
+                "ate_m": ate,
+                "ceiling_seconds": round(ceiling_s, 3),
+                "method": method,
+                "scheduler": scheduler,
+                "workers": _workers_used(scheduler, workers),
+                "all_pairs": all_pairs,
+                "pair_jobs_all": all_jobs,
+                "pairs_computed": len(summary.computed),
+                "pairs_kept": len(summary.kept),
+                "seconds": round(time.perf_counter() - started, 3),
+                "config": config.to_dict(),
+                "seed": seed,
+            }
+            if plots:
+                from deformap.plotting.merge import plot_merged_sessions, plot_session_graph
+
+                if on_note is not None:
+                    on_note("drawing merged.png and session_graph.png")
+                plot_merged_sessions(joint.poses, out / "merged.png", components=joint.components)
+                plot_session_graph(names, payload["pairs"], out / "session_graph.png")
+            write_json(out / MERGE_JSON, payload)
+        except KeyboardInterrupt:
+            # Every pair file is on disk: a resumed merge goes straight to the joint solve (gtsam's
+            # solves are C++; Ctrl-C takes effect when the one running returns).
+            if ceiling_started is not None:
+                _stop(executor, [ceiling_started[1]])
+            raise MergeInterrupted(out, len(jobs), len(finished), command, stage="joint solve and its files") from None
+        except BaseException:
+            if ceiling_started is not None:
+                _stop(executor, [ceiling_started[1]])
+            raise
     summary.payload = payload
     return summary

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -36,6 +36,12 @@ class RetrievalResult:
             descriptor units: the same array as ``distances`` except for the ``sequence``
             front-end, whose ``distances`` are window scores. Use it for thresholds in
             descriptor units; ``distances`` gives the order of C.
+        l2_grid: (Q, R) float32 L2 distances between every query and every reference descriptor
+            when the front-end computed the whole matrix at once (``sequence`` on maps of up to
+            a few thousand images), else None; a method that needs the grid reads it here
+            instead of computing it again (``robust``'s guided augmentation). Left out of
+            comparisons, of :meth:`to_dict` and of pickles (a result sent to another process
+            arrives without it).
     """
 
     pairs: NDArray[np.int64]
@@ -51,6 +57,12 @@ class RetrievalResult:
     seconds_fit: float = 0.0
     seconds_search: float = 0.0
     l2_distances: NDArray[np.float64] | None = None
+    l2_grid: NDArray[np.float32] | None = field(default=None, repr=False, compare=False)
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        state["l2_grid"] = None  # megabytes a receiving process can compute if it needs them
+        return state
 
     def __post_init__(self) -> None:
         for name in ("pairs", "distances", "seeds", "seed_distances", "l2_distances"):

@@ -22,23 +22,32 @@ REVISITS = "revisits"
 REVISIT_BLOCK_ROWS = 256
 """Query rows per block of the revisit search's distance matrix (bounds its memory)."""
 
+GRID_VALUES = 1 << 23
+"""A session of up to this many image pairs (about 2,900 images) keeps its whole float32 distance
+matrix in the result (:attr:`RetrievalResult.l2_grid`) for the method's guided augmentation."""
+
 
 def revisit_retrieval(session: Map, config: Config) -> RetrievalResult:
-    """C of a session against itself: each image's ``per_query`` nearest images by exact L2
-    among those more than ``loop_travel_m`` away in travel (its revisits, never its neighbours),
-    sorted by distance, the ``seeds`` best as seeds."""
+    """C of a session against itself: each image's ``per_query`` nearest images by L2 (float32
+    matrix products on centred descriptors, then each pair's exact distance) among those more
+    than ``loop_travel_m`` away in travel (its revisits, never its neighbours), sorted by
+    distance, the ``seeds`` best as seeds. The result's ``l2_grid`` holds every pair's distance
+    (neighbours infinite) when the session has at most ``GRID_VALUES`` pairs."""
     travel = se2.travel_distance(session.poses)
     desc = session.descriptors
     n, k = len(session), config.retrieval.per_query
-    mean = desc.mean(axis=0, dtype=np.float64)
-    centred = desc.astype(np.float64) - mean
+    centred = np.asarray(desc - desc.mean(axis=0, dtype=np.float64), dtype=np.float32)
     sq = np.einsum("ij,ij->i", centred, centred)
+    grid = np.empty((n, n), dtype=np.float32) if n * n <= GRID_VALUES else None
     qi_parts, ri_parts = [], []
     for start in range(0, n, REVISIT_BLOCK_ROWS):  # blocks of rows, not a loop over images
         stop = min(n, start + REVISIT_BLOCK_ROWS)
-        d = sq[None, :] - 2.0 * (centred[start:stop] @ centred.T)
+        d = sq[start:stop, None] + sq[None, :] - 2.0 * (centred[start:stop] @ centred.T)
+        d = np.sqrt(np.maximum(d, 0.0, out=d), out=d)
         near = np.abs(travel[start:stop, None] - travel[None, :]) <= config.loop_travel_m
         d[near] = np.inf
+        if grid is not None:
+            grid[start:stop] = d
         keep = min(k, n)
         idx = np.argpartition(d, keep - 1, axis=1)[:, :keep] if keep < n else np.tile(np.arange(n), (stop - start, 1))
         valid = np.isfinite(np.take_along_axis(d, idx, axis=1))
@@ -54,4 +63,4 @@ def revisit_retrieval(session: Map, config: Config) -> RetrievalResult:
     s = min(config.retrieval.seeds, pairs.shape[0])
     return RetrievalResult(pairs=pairs, distances=distances, seeds=pairs[:s].copy(), seed_distances=distances[:s].copy(),
                            queries=n, queries_with_candidates=int(np.unique(qi).size), buckets_probed=0,
-                           candidates_compared=n * n, buckets_dropped=0, front_end=REVISITS)
+                           candidates_compared=n * n, buckets_dropped=0, front_end=REVISITS, l2_grid=grid)

@@ -147,13 +147,19 @@ class SequenceIndex:
         """The centred copy of the descriptors and their norms."""
         return int(self.centred.nbytes + self.squared_norms.nbytes)
 
+    def _l2(self, centred_query: NDArray[np.float32]) -> NDArray[np.float32]:
+        """(n, R) float32 L2 distances of centred query rows to every reference image."""
+        sq = np.einsum("ij,ij->i", centred_query, centred_query)[:, None] + self.squared_norms[None, :]
+        sq -= 2.0 * (centred_query @ self.centred.T)
+        return np.sqrt(np.maximum(sq, 0.0, out=sq), out=sq)
+
+    def _normalised(self, distance: NDArray[np.float32]) -> NDArray[np.float32]:
+        return normalise_rows(distance) if self.config.retrieval.sequence.normalise else distance
+
     def _distances(self, centred_query: NDArray[np.float32]) -> NDArray[np.float32]:
         """(n, R) float32 L2 distances of centred query rows to every reference image, each row
         contrast-normalised with ``sequence_normalise``."""
-        sq = np.einsum("ij,ij->i", centred_query, centred_query)[:, None] + self.squared_norms[None, :]
-        sq -= 2.0 * (centred_query @ self.centred.T)
-        distance = np.sqrt(np.maximum(sq, 0.0, out=sq), out=sq)
-        return normalise_rows(distance) if self.config.retrieval.sequence.normalise else distance
+        return self._normalised(self._l2(centred_query))
 
     def search(self, query_descriptors: ArrayLike, query_name: str = "query") -> RetrievalResult:
         """Sequence-scored pairs of (Q, D) query descriptors (rows in travel order)."""
@@ -164,7 +170,8 @@ class SequenceIndex:
         keep = min(n_r, 2 * self.config.retrieval.per_query)
         block = max(1, _BLOCK_VALUES // n_r - 2 * w)
         centred = query - self.mean
-        whole = self._distances(centred) if n_q <= block else None  # one block: compute once
+        grid = self._l2(centred) if n_q <= block else None  # one block: compute once
+        whole = None if grid is None else self._normalised(grid)
         columns = column_statistics(whole, centred, self._distances, block)
         neutral = 0.0 if self.config.retrieval.sequence.normalise else float(columns[0].mean(dtype=np.float64))
         picked = np.empty((n_q, keep), dtype=np.int64)
@@ -184,7 +191,7 @@ class SequenceIndex:
                           candidates_compared=n_q * n_r)
         l2 = pair_l2(query, self.descriptors, result.pairs[:, 0], result.pairs[:, 1])
         return dataclasses.replace(result, front_end=self.front_end, seconds_fit=self.seconds_fit,
-                                   seconds_search=time.perf_counter() - start, l2_distances=l2)
+                                   seconds_search=time.perf_counter() - start, l2_distances=l2, l2_grid=grid)
 
 
 def column_statistics(whole: NDArray[np.float32] | None, centred_query: NDArray[np.float32],

@@ -44,14 +44,20 @@ class DescriptorDistances:
     (Q, R) grid with one matrix product (float32) and then only looked up.
 
     ``neighbours_within_m`` (metres of travel; a map matched against itself): pairs of poses at
-    most that far apart along the map's travel are no candidates, their distance is infinite."""
+    most that far apart along the map's travel are no candidates, their distance is infinite.
+    ``grid``: the (Q, R) L2 distances when retrieval already computed them
+    (:attr:`deformap.retrieval.RetrievalResult.l2_grid`); read, never written."""
 
-    def __init__(self, query: Map, reference: Map, neighbours_within_m: float | None = None) -> None:
+    def __init__(self, query: Map, reference: Map, neighbours_within_m: float | None = None,
+                 grid: NDArray[np.float32] | None = None) -> None:
         self._q = np.asarray(query.descriptors, dtype=np.float32)
         self._r = np.asarray(reference.descriptors, dtype=np.float32)
         self._grid: NDArray[np.float32] | None = None
         self._travel = None if neighbours_within_m is None else se2.travel_distance(query.poses)
         self._neighbours_within_m = neighbours_within_m
+        if grid is not None and grid.shape == (len(query), len(reference)):
+            self._grid = grid if neighbours_within_m is None else np.array(grid, dtype=np.float32)
+            self._mask_neighbours()
 
     @property
     def grid(self) -> NDArray[np.float32]:
@@ -61,10 +67,13 @@ class DescriptorDistances:
             rn = np.einsum("ij,ij->i", self._r, self._r)
             sq = qn[:, None] + rn[None, :] - 2.0 * (self._q @ self._r.T)
             self._grid = np.sqrt(np.maximum(sq, 0.0))
-            if self._travel is not None:
-                near = np.abs(self._travel[:, None] - self._travel[None, :]) <= self._neighbours_within_m
-                self._grid[near] = np.inf
+            self._mask_neighbours()
         return self._grid
+
+    def _mask_neighbours(self) -> None:
+        if self._travel is not None and self._grid is not None:
+            near = np.abs(self._travel[:, None] - self._travel[None, :]) <= self._neighbours_within_m
+            self._grid[near] = np.inf
 
 
 def guided_pairs(merged_query: NDArray[np.float64], merged_reference: NDArray[np.float64],

@@ -156,7 +156,8 @@ class _Task:
         self.graph = MergedPoseGraph(query, reference, self.model)
         self.self_pair = same_session(query, reference)
         """A session against itself: its guided loops skip poses ``loop_travel_m`` or less apart in travel."""
-        self.descriptors = DescriptorDistances(query, reference, config.loop_travel_m if self.self_pair else None)
+        self.descriptors = DescriptorDistances(query, reference, config.loop_travel_m if self.self_pair else None,
+                                               getattr(retrieval, "l2_grid", None))
         self.query_travel = se2.travel_distance(query.poses)
         self.reference_travel = se2.travel_distance(reference.poses)
         self._odometry_graph: object | None = None
