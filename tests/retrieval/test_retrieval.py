@@ -177,7 +177,8 @@ def test_public_names_are_stable() -> None:
                                          "retrieve_descriptors"]
     assert [f.name for f in dataclasses.fields(RetrievalResult)] == [
         "pairs", "distances", "seeds", "seed_distances", "queries", "queries_with_candidates", "buckets_probed",
-        "candidates_compared", "buckets_dropped", "front_end", "seconds_fit", "seconds_search", "l2_distances"]
+        "candidates_compared", "buckets_dropped", "front_end", "seconds_fit", "seconds_search", "l2_distances",
+        "l2_grid"]
 
 
 def test_brute_force_in_reference_blocks_equals_one_block(monkeypatch: pytest.MonkeyPatch) -> None:
