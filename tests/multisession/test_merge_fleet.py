@@ -242,6 +242,30 @@ def test_the_ceiling_solved_on_a_worker_beside_the_joint_solve_is_the_one_solved
     assert other.payload["ate_m"] == beside["ate_m"]
 
 
+def test_a_ceiling_whose_worker_fails_is_solved_in_the_merges_process(world_files, tmp_path, monkeypatch):
+    # The pool's worker cannot read the map files (a process forked from this one, so it has the
+    # patched reader; the pair files are kept, so the ceiling is its only job): the merge says so
+    # and solves the ceiling itself, with the same numbers.
+    import multiprocessing
+
+    import deformap.io.map as io_map
+
+    out = tmp_path / "m"
+    first = merge(world_files, out, config=CONFIG, workers=1, plots=False).payload
+    real = io_map.read_map
+
+    def fails_in_a_worker(path, *args, **kwargs):
+        if multiprocessing.parent_process() is not None:
+            raise RuntimeError("this worker cannot read map files")
+        return real(path, *args, **kwargs)
+
+    monkeypatch.setattr(io_map, "read_map", fails_in_a_worker)
+    notes: list[str] = []
+    again = merge(world_files, out, config=CONFIG, workers=2, resume=True, plots=False, on_note=notes.append)
+    assert any("its worker failed" in n and "cannot read map files" in n for n in notes)
+    assert again.computed == [] and again.payload["ate_m"] == first["ate_m"]
+
+
 def test_ctrl_c_in_the_joint_solve_stops_the_ceiling_on_its_worker(world_files, tmp_path):
     out = tmp_path / "m"
 

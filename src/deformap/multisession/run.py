@@ -39,8 +39,7 @@ from __future__ import annotations
 import contextlib
 import re
 import time
-from collections.abc import Callable, Sequence
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Executor, Future, wait
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -161,7 +160,7 @@ def _submit(executor: Executor, scheduler: str, function: Callable[[Any], Any], 
     return executor.submit(function, argument)
 
 
-def _stop(executor: Executor, pending: Iterable[Future[Any]]) -> None:
+def _stop(executor: Executor | None, pending: Iterable[Future[Any]]) -> None:
     """Cancel ``pending`` and stop a process pool's running jobs (their results are not wanted)."""
     from concurrent.futures import ProcessPoolExecutor
 
@@ -206,7 +205,8 @@ def _start_ceiling(executor: Executor | None, scheduler: str, sessions: list[Ses
 def _finished_ceiling(executor: Executor | None, started: tuple[list[list[str]], Future[JointSolution]] | None,
                       joint: JointSolution, on_note: Callable[[str], None] | None) -> JointSolution | None:
     """The ceiling solved beside the joint solve, if it was solved for the components the joint
-    solve ended with (the never-worse check can split one by dropping a link); else None."""
+    solve ended with (the never-worse check can split one by dropping a link) and its worker
+    returned it; else None (the caller solves it in this process)."""
     if started is None:
         return None
     components, future = started
@@ -215,7 +215,12 @@ def _finished_ceiling(executor: Executor | None, started: tuple[list[list[str]],
         if on_note is not None:
             on_note("ceiling: the never-worse check changed the components; solving it again for them")
         return None
-    return future.result()
+    try:
+        return future.result()
+    except Exception as exc:  # noqa: BLE001 - the worker's loss must not lose the merge: solve it here
+        if on_note is not None:
+            on_note(f"ceiling: its worker failed ({type(exc).__name__}: {exc}); solving it here")
+        return None
 
 
 def _links(results: list[dict[str, Any]]) -> list[Link]:
