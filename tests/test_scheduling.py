@@ -32,6 +32,21 @@ def test_process_pool_runs_jobs():
         assert sorted(executor.map(abs, [-2, 1, -3])) == [1, 2, 3]
 
 
+def test_one_job_beside_the_callers_own_work_gets_a_worker_process():
+    # One job: this process runs it, unless the caller works on its own meanwhile (merge's joint
+    # solve beside the ceiling's) and may use two or more workers; one worker is always inline.
+    from concurrent.futures import ProcessPoolExecutor
+
+    assert isinstance(scheduling.process_executor(2, 1), scheduling.InlineExecutor)
+    assert isinstance(scheduling.process_executor(1, 3, beside=True), scheduling.InlineExecutor)
+    pool = scheduling.process_executor(2, 1, beside=True)
+    try:
+        assert isinstance(pool, ProcessPoolExecutor)
+        assert pool.submit(abs, -3).result() == 3
+    finally:
+        pool.shutdown()
+
+
 def test_local_falls_back_to_processes_without_dask(monkeypatch):
     import deformap.scheduling as scheduling
 
