@@ -181,6 +181,14 @@ def pair_cpu_seconds(payload: dict, out: Path) -> float | None:
     return total
 
 
+def _means(m: dict) -> str:
+    """The table's mean ATE cells (m) and the two ratios, or dashes when no session is linked."""
+    if m["after"] is None:
+        return "- (no session linked) | - | -"
+    return (f"{m['dead_reckoning']:.1f} / {m['after']:.1f} / {m['after_component']:.1f} / {m['ceiling']:.1f} / "
+            f"{m['ceiling_streets']:.1f} | {m['after'] / m['ceiling']:.2f} | {m['after'] / m['ceiling_streets']:.2f}")
+
+
 def compare_methods(args: argparse.Namespace) -> int:
     """Pair jobs of every ordered cross pair with each method (see the module docstring)."""
     from deformap.atomic import write_json
@@ -282,7 +290,8 @@ def main(argv: list[str] | None = None) -> int:
                       if any(s["name"] in c and len(c) > 1 for c in payload["joint"]["components"])]
             for s in ate:
                 ate[s]["ceiling_streets"] = street["ate_m"][s]
-            mean = {k: float(np.mean([ate[s][k] for s in linked])) if linked else float("nan")
+            # No session linked (no pair accepted): no mean, null in the JSON, "-" in the table.
+            mean = {k: float(np.mean([ate[s][k] for s in linked])) if linked else None
                     for k in ("dead_reckoning", "after", "after_component", "ceiling", "ceiling_streets")}
             row = {
                 "sessions": n, "workers": w, "scheduler": args.scheduler, "method": payload["method"],
@@ -323,8 +332,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['of_them_accepted_200m']} of {r['pairs_sharing_200m']} | "
               f"{r['of_them_accepted']} of {r['pairs_sharing_no_street']} | {len(r['wrong_accepted'])} | "
               f"{len(r['never_worse_dropped'])} | {len(r['stretches_dropped'])} ({r['stretches_tested']}) | "
-              f"{m['dead_reckoning']:.1f} / {m['after']:.1f} / {m['after_component']:.1f} / {m['ceiling']:.1f} / "
-              f"{m['ceiling_streets']:.1f} | {m['after'] / m['ceiling']:.2f} | {m['after'] / m['ceiling_streets']:.2f} |")
+              f"{_means(m)} |")
     print()
     print("ATE per session (m): dead reckoning / after (alone) / after (component) / ceiling (alone) / ceiling, streets (alone)")
     for r in rows:
