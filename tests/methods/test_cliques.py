@@ -105,3 +105,40 @@ def test_a_nearly_complete_graph_splits_by_its_complement() -> None:
     clique = maximum_clique(a, np.ones(n, dtype=bool), w, budget=0)
     assert clique.exact and clique.enumerated == 0
     assert clique.vertices.tolist() == [0, 2, 4, 6, 8, 10]  # the lighter end of each missing edge
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_complement_components_are_scipys_without_building_the_complement(seed: int) -> None:
+    # The same number of components and the same labels as scipy's connected_components on the
+    # explicit complement, for graphs from empty to complete and any subset of active vertices.
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    from deformap.methods.cliques import complement_components
+
+    rng = np.random.default_rng(seed)
+    for _ in range(40):
+        n = int(rng.integers(1, 40))
+        a = rng.random((n, n)) < rng.uniform(0.0, 1.0)
+        a = a | a.T
+        np.fill_diagonal(a, True)
+        idx = np.sort(rng.choice(n, size=int(rng.integers(1, n + 1)), replace=False))
+        expected_count, expected = connected_components(csr_matrix(~a[np.ix_(idx, idx)]), directed=False)
+        count, part = complement_components(a, idx)
+        assert count == expected_count and part.tolist() == expected.tolist()
+
+
+def test_a_core_too_large_for_the_exact_search_keeps_the_greedy_clique(monkeypatch: pytest.MonkeyPatch) -> None:
+    # A 5-cycle: the greedy clique is an edge, every vertex has degree 2, so its core is the
+    # whole cycle and the exact search would run (its complement, another 5-cycle, does not split);
+    # its 5 edges are over a cap of 3, so the greedy clique stands, flagged as not exact, nothing
+    # enumerated. Without the cap the search runs and finishes (exact).
+    import deformap.methods.cliques as cliques
+
+    a = _graph(5, [(0, 1), (1, 2), (2, 3), (3, 4), (4, 0)])
+    everyone, weights = np.ones(5, dtype=bool), np.zeros(5)
+    assert maximum_clique(a, everyone, weights, budget=None).exact
+    monkeypatch.setattr(cliques, "EXACT_MAX_EDGES", 3)
+    clique = maximum_clique(a, everyone, weights, budget=None)
+    assert not clique.exact and clique.enumerated == 0
+    assert clique.vertices.tolist() == greedy_clique(a, everyone, weights).tolist()

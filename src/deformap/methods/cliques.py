@@ -29,11 +29,15 @@ from dataclasses import dataclass
 import networkx as nx
 import numpy as np
 from numpy.typing import NDArray
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import connected_components
 
 GREEDY_STARTS = 20
 """Start vertices (highest degree first) tried by the greedy heuristic."""
+EXACT_MAX_EDGES = 5_000_000
+"""Edges of a core beyond which the exact search is not started and the greedy clique stands
+(``exact=False``), as when the enumeration budget runs out: networkx holds each edge in two
+dictionaries (about 0.4 kB), so 5 million edges are about 2 GB per worker. The densest graph the
+search was built for (M3500's 2,124 loops, 2.25 million pairs) stays under it; a session's
+26,000 revisit candidates (PCM on a merge's self pair) would need tens of GB."""
 
 
 @dataclass(frozen=True)
@@ -87,6 +91,37 @@ def greedy_clique(adjacency: NDArray[np.bool_], active: NDArray[np.bool_], weigh
     return np.sort(best)
 
 
+def complement_components(adjacency: NDArray[np.bool_], idx: NDArray[np.int64]) -> tuple[int, NDArray[np.int64]]:
+    """The connected components of the *complement* of the subgraph of ``adjacency`` (n×n bool,
+    True diagonal) on the vertices ``idx``: their number and each vertex's component (labels in
+    the order of each component's first vertex in ``idx``, as scipy's ``connected_components``
+    numbers them). A search over the complement's rows, never the complement itself: a sparse
+    consistency graph has a dense complement (26,000 revisit candidates of one session: 585
+    million edges, more memory than a worker has); memory O(n), time O(n·|idx|)."""
+    n = adjacency.shape[0]
+    position = np.full(n, -1, dtype=np.int64)
+    position[idx] = np.arange(idx.size)
+    unvisited = np.zeros(n, dtype=bool)
+    unvisited[idx] = True
+    part = np.full(idx.size, -1, dtype=np.int64)
+    count = 0
+    for start in idx.tolist():
+        if not unvisited[start]:
+            continue
+        unvisited[start] = False
+        part[position[start]] = count
+        frontier = [start]
+        while frontier:
+            vertex = frontier.pop()
+            new = np.flatnonzero(unvisited & ~adjacency[vertex])
+            if new.size:
+                unvisited[new] = False
+                part[position[new]] = count
+                frontier.extend(new.tolist())
+        count += 1
+    return count, part
+
+
 def maximum_clique(adjacency: NDArray[np.bool_], active: NDArray[np.bool_], weights: NDArray[np.float64],
                    budget: int | None = None) -> Clique:
     """A maximum clique of the subgraph of ``adjacency`` (n×n bool, True diagonal) on ``active``.
@@ -101,7 +136,7 @@ def maximum_clique(adjacency: NDArray[np.bool_], active: NDArray[np.bool_], weig
     idx = np.flatnonzero(active)
     if idx.size == 0:
         return Clique(np.zeros(0, dtype=np.int64), exact=True)
-    count, part = connected_components(csr_matrix(~adjacency[np.ix_(idx, idx)]), directed=False)
+    count, part = complement_components(adjacency, idx)
     if count == 1:
         return _search(adjacency, active, weights, budget)
     members: list[NDArray[np.int64]] = []
@@ -128,7 +163,10 @@ def _search(adjacency: NDArray[np.bool_], active: NDArray[np.bool_], weights: ND
     idx = np.flatnonzero(core)
     if idx.size <= best.size:
         return Clique(best, exact=True)
-    rows, cols = np.nonzero(np.triu(adjacency[np.ix_(idx, idx)], k=1))
+    sub = adjacency[np.ix_(idx, idx)]
+    if (int(np.count_nonzero(sub)) - idx.size) // 2 > EXACT_MAX_EDGES:
+        return Clique(best, exact=False)
+    rows, cols = np.nonzero(np.triu(sub, k=1))
     graph = nx.Graph()
     graph.add_nodes_from(range(idx.size))
     graph.add_edges_from(zip(rows.tolist(), cols.tolist()))  # no edge attributes: half the build time
