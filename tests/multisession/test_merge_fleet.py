@@ -198,18 +198,20 @@ def test_ctrl_c_keeps_the_finished_pairs_and_names_resume(world_files, tmp_path)
     assert len(list((out / "pairs").glob("*.json"))) == 1
 
 
+def _stop_at_the_joint_solve(line: str) -> None:
+    """An ``on_note`` that raises Ctrl-C where the joint solve reports its first stage."""
+    if line.startswith("joint solve") or line.startswith("never worse"):
+        raise KeyboardInterrupt
+
+
 def test_ctrl_c_in_the_joint_solve_keeps_every_pair_and_resumes_without_recomputing(world_files, tmp_path):
     # Ctrl-C once every pair job is done (raised where the joint solve reports its first stage):
     # the same one line as during the pairs, naming the stage, every pair file kept, and a resumed
     # merge computes no pair and finishes.
     out = tmp_path / "m"
 
-    def stop_at_the_joint_solve(line: str) -> None:
-        if line.startswith("joint solve") or line.startswith("never worse"):
-            raise KeyboardInterrupt
-
     with pytest.raises(MergeInterrupted) as info:
-        merge(world_files, out, config=CONFIG, workers=1, on_note=stop_at_the_joint_solve, plots=False)
+        merge(world_files, out, config=CONFIG, workers=1, on_note=_stop_at_the_joint_solve, plots=False)
     jobs = len(list((out / "pairs").glob("*.json")))
     assert info.value.stage is not None and info.value.kept == jobs == info.value.computed
     message = str(info.value)
@@ -269,12 +271,8 @@ def test_a_ceiling_whose_worker_fails_is_solved_in_the_merges_process(world_file
 def test_ctrl_c_in_the_joint_solve_stops_the_ceiling_on_its_worker(world_files, tmp_path):
     out = tmp_path / "m"
 
-    def stop_at_the_joint_solve(line: str) -> None:
-        if line.startswith("joint solve") or line.startswith("never worse"):
-            raise KeyboardInterrupt
-
     with pytest.raises(MergeInterrupted) as info:
-        merge(world_files, out, config=CONFIG, workers=2, on_note=stop_at_the_joint_solve, plots=False)
+        merge(world_files, out, config=CONFIG, workers=2, on_note=_stop_at_the_joint_solve, plots=False)
     assert str(info.value).startswith("during the joint solve") and not (out / "merge.json").exists()
 
 

@@ -90,13 +90,19 @@ def test_blocks_of_query_rows_give_the_whole_matrix_result(normalise: bool, monk
     assert {tuple(p) for p in blocked.pairs.tolist()} == {tuple(p) for p in whole.pairs.tolist()}
 
 
-def test_search_scores_the_descriptor_distance_matrix() -> None:
+def _planted_search():
+    """50 query and 120 reference images (48-d, planted matches), the ``sequence`` search of one
+    against the other (window 3) and their exact float64 L2 matrix."""
     query, reference, _ = planted_maps(n_query=50, n_reference=120, dim=48, noise=0.2, seed=8)
     config = Config().replace(retrieval="sequence", sequence_window=3)
     result = build_index(reference.descriptors, config).search(query.descriptors)
     q = query.descriptors.astype(np.float64)
     r = reference.descriptors.astype(np.float64)
-    matrix = np.sqrt(((q[:, None, :] - r[None, :, :]) ** 2).sum(axis=2))
+    return query, reference, config, result, np.sqrt(((q[:, None, :] - r[None, :, :]) ** 2).sum(axis=2))
+
+
+def test_search_scores_the_descriptor_distance_matrix() -> None:
+    query, reference, config, result, matrix = _planted_search()
     expected = assemble(*rank_matrix(matrix, config), 50, config)
     np.testing.assert_allclose(result.distances, expected.distances, rtol=1e-4, atol=1e-4)
     assert result.candidates_compared == 50 * 120 and result.front_end == "sequence"
@@ -111,12 +117,7 @@ def test_the_whole_l2_grid_rides_with_the_result_but_not_in_a_pickle(monkeypatch
     # result (sent to another process) arrives without its megabytes.
     import pickle
 
-    query, reference, _ = planted_maps(n_query=50, n_reference=120, dim=48, noise=0.2, seed=8)
-    config = Config().replace(retrieval="sequence", sequence_window=3)
-    result = build_index(reference.descriptors, config).search(query.descriptors)
-    q = query.descriptors.astype(np.float64)
-    r = reference.descriptors.astype(np.float64)
-    matrix = np.sqrt(((q[:, None, :] - r[None, :, :]) ** 2).sum(axis=2))
+    query, reference, config, result, matrix = _planted_search()
     assert result.l2_grid is not None and result.l2_grid.dtype == np.float32
     np.testing.assert_allclose(result.l2_grid, matrix, rtol=1e-5, atol=1e-5)
     again = pickle.loads(pickle.dumps(result))

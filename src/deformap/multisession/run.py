@@ -186,13 +186,13 @@ def _deaf_to_ctrl_c(function: Callable[[Any], Any], argument: Any) -> Any:
 def _start_ceiling(executor: Executor | None, scheduler: str, sessions: list[Session], maps: list[Map],
                    links: list[Link], config: Config,
                    on_note: Callable[[str], None] | None) -> tuple[list[list[str]], Future[JointSolution]] | None:
-    """With ground truth and a worker free (a pool of two or more, a cluster), the ceiling's
-    solve (:func:`~deformap.multisession.ate.run_ceiling_job`) submitted for the components
-    ``links`` make, so that it runs beside the joint solve; None otherwise (it is then solved
-    after the joint solve, in this process)."""
+    """With a worker free (a pool of two or more, a cluster), the ceiling's solve
+    (:func:`~deformap.multisession.ate.run_ceiling_job`) submitted for the components ``links``
+    make, so that it runs beside the joint solve; None otherwise (it is then solved after the
+    joint solve, in this process). The caller calls it only where every map has ground truth."""
     from deformap.scheduling import InlineExecutor
 
-    if executor is None or isinstance(executor, InlineExecutor) or any(m.ground_truth is None for m in maps):
+    if executor is None or isinstance(executor, InlineExecutor):
         return None
     components = linked_components([m.name for m in maps], links)
     job = CeilingJob(paths=tuple(s.path for s in sessions), components=tuple(tuple(c) for c in components),
@@ -390,7 +390,8 @@ def merge(map_paths: Sequence[str | Path], out_dir: str | Path, method: str | No
             # record the config as given.
             joint_config = merge_config(config)
             links = _links(results)
-            ceiling_started = _start_ceiling(executor, scheduler, sessions, maps, links, joint_config, on_note)
+            if truth:
+                ceiling_started = _start_ceiling(executor, scheduler, sessions, maps, links, joint_config, on_note)
             solved = solve_never_worse(maps, links, joint_config, never_worse, on_note=on_note)
             joint = solved.joint
             rounds = solved.rounds
