@@ -222,6 +222,25 @@ def test_ctrl_c_in_the_joint_solve_keeps_every_pair_and_resumes_without_recomput
     assert (out / "merge.json").exists()
 
 
+def test_an_interrupted_merge_leaves_no_merge_json_of_an_earlier_run_beside_its_files(world_files, tmp_path):
+    # A finished merge, then a second one into the same folder stopped after it wrote the merged
+    # map, before its figures and merge.json: the first run's merge.json is gone (it vouched for
+    # files this run has replaced), and a resumed merge writes it again.
+    out = tmp_path / "m"
+    merge(world_files, out, config=CONFIG, workers=1, plots=False)
+    assert (out / "merge.json").exists()
+
+    def stop_after_the_map(line: str) -> None:
+        if line.startswith("drawing"):
+            raise KeyboardInterrupt
+
+    with pytest.raises(MergeInterrupted):
+        merge(world_files, out, config=CONFIG, workers=1, resume=True, on_note=stop_after_the_map, plots=True)
+    assert (out / "merged.npz").exists() and not (out / "merge.json").exists()
+    assert merge(world_files, out, config=CONFIG, workers=1, resume=True, plots=False).computed == []
+    assert (out / "merge.json").exists()
+
+
 def test_the_ceiling_solved_on_a_worker_beside_the_joint_solve_is_the_one_solved_after_it(world_files, tmp_path,
                                                                                          monkeypatch):
     # Two workers: the ceiling's solve goes to the pool while this process solves the joint

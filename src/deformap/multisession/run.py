@@ -11,7 +11,9 @@
    matcher's loop model (:func:`merge_config`)
    (:mod:`~deformap.multisession.joint`), drop the links the solved map disagrees with and solve
    again (:mod:`~deformap.multisession.never_worse`), write ``merged.npz``, ``trajectories/*.tum``,
-   ``trajectories/*.kitti``, ``merged.g2o``, ``merge.json`` and the two figures. Where every map
+   ``trajectories/*.kitti``, ``merged.g2o``, the two figures and, last, ``merge.json`` (an
+   earlier run's is removed when this one starts, so one on disk always describes the files
+   beside it; an interrupted or failed merge leaves none). Where every map
    has ground truth, the ceiling's solve (:mod:`~deformap.multisession.ate`) runs on a worker
    beside the joint solve (two or more workers, or a cluster), for the components the accepted
    pairs make; solved again here if the never-worse check changed them.
@@ -356,6 +358,9 @@ def merge(map_paths: Sequence[str | Path], out_dir: str | Path, method: str | No
             summary.kept.append(job.label)
         else:
             todo.append(job)
+    # merge.json is written last and vouches for the files beside it: an earlier run's goes as
+    # soon as this one starts to change them (an interrupted or failed merge leaves none).
+    (out / MERGE_JSON).unlink(missing_ok=True)
     if on_start is not None:
         on_start(len(todo), len(kept))
     finished: list[dict[str, Any]] = []
