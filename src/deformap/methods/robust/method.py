@@ -31,7 +31,13 @@ and its score (pairs of C within D, which bending onto a false loop raises). For
    whole sessions the alignment spreads along the shared street from the part the consistent loops
    covered to the rest of it. The loops before growth are the hypothesis's **evidence**
    (``Hypothesis.evidence``): grown loops are found given the alignment, so the verdict does not
-   count them as evidence for it.
+   count them as evidence for it. On a whole session (more stretches of ``seed_stretch_m`` than
+   seeds, :func:`deformap.methods.robust.seeds.seeds_along_query`) the retrieval's best seeds
+   are mostly near-copies a few poses apart on one stretch: a seed that the merged map of a
+   hypothesis grown to its fixed point (growth ended with no pair to add, not by a failed solve
+   or the round cap) already puts within D is not grown again. A task cut around its overlap
+   grows every seed, as the paper does (there a true seed can lie within D in a false
+   hypothesis's map; docs/sessions.md, "Near-copies of a seed").
 5. **Score** (``robust_score``): the loops the hypothesis holds after the gate, i.e. how much of
    the overlap agrees with it under the odometry; hypotheses are ranked by it, each constraint set
    once (``robust_distinct``), and those far below the best are dropped
@@ -65,7 +71,7 @@ from deformap.methods.registry import register_method
 from deformap.methods.result import RankedHypotheses
 from deformap.methods.robust.loops import DescriptorDistances, gate, guided_pairs
 from deformap.methods.robust.rank import plausible
-from deformap.methods.robust.seeds import covering_seeds
+from deformap.methods.robust.seeds import covering_seeds, seeds_along_query
 from deformap.methods.robust.support import SupportTests, seed_support
 from deformap.methods.robust.stretches import (Chain, information_factors, middle_loops, odometry_graph,
                                                relative_pose_tests, stretch_labels)
@@ -116,6 +122,9 @@ class _State:
     seconds: float = 0.0
     evidence: NDArray[np.int64] | None = None
     """The loops before growth along the aligned streets (None until grown): the evidence."""
+    settled: bool = False
+    """Growth ended at a fixed point: its map put no further pair of C within D, or its new loops
+    only filled in stretches it held (not a failed solve, not ``robust.grow_rounds`` run out)."""
 
 
 class _Task:
@@ -129,6 +138,9 @@ class _Task:
         # Seeds from along the whole query, ranked by their local support (robust.seeds).
         whole = config.whole_session
         top = _indices_of(c.seeds, c.pairs, len(reference))
+        self.along_query = seeds_along_query(query.poses, max(config.retrieval.seeds, 0 if top is None else top.size),
+                                             whole.seed_stretch_m)
+        """A whole session (more stretches than seeds): seeds from along the query, near-copies skipped."""
         if top is not None:
             chosen = covering_seeds(query.poses, reference.poses, c.pairs, top, config.retrieval.seeds,
                                     whole.seed_stretch_m, whole.seed_window_m, config.match_radius_m,
@@ -309,11 +321,13 @@ class _Task:
         state = dataclasses.replace(state, evidence=state.loops)
         size = len(self.reference)
         pending = False  # state's poses are a solve with loops its gate dropped since
+        settled = False
         for _ in range(self.config.robust.grow_rounds):
             have = pair_codes(state.loops, size)
             add = pair_codes(self.along_street(state), size)
             add = add[~np.isin(add, have)]
             if add.size == 0:
+                settled = True
                 break  # converged: the solved map puts no further pair of C within D
             spreads = bool(np.setdiff1d(self._travel_bins(add // size), self._travel_bins(state.loops[:, 0])).size)
             codes = np.unique(np.concatenate([have, add]))
@@ -325,8 +339,10 @@ class _Task:
             pending = not ok.all()
             state = dataclasses.replace(grown, loops=loops[ok], keep=grown.keep[ok]) if pending else grown
             if not spreads:
+                settled = True
                 break  # the new loops only filled in stretches it held: the alignment did not spread
-        return self.solve(state, state.loops, state.keep) if pending else state
+        state = self.solve(state, state.loops, state.keep) if pending else state
+        return dataclasses.replace(state, settled=settled)
 
     def _travel_bins(self, query_indices: NDArray[np.int64]) -> NDArray[np.int64]:
         """The distinct bins of D (``match_radius_m``) of the query's travel holding these poses."""
@@ -396,9 +412,12 @@ def robust(query: Map, reference: Map, retrieval: CorrespondenceSet, config: Con
     seen_supports: set[bytes] = set()
     seen_loops: set[bytes] = set()
     made: list[tuple[int, Hypothesis]] = []
+    settled: list[Hypothesis] = []
     for k, (seed, seed_distance) in enumerate(zip(task.seeds, task.seed_distances.tolist())):
         if k >= task.top_seeds and any(_holds(h, seed, config.match_radius_m) for _, h in made):
             continue  # a seed from along the query that a grown hypothesis already explains
+        if task.along_query and any(_holds(h, seed, config.match_radius_m) for h in settled):
+            continue  # on a whole session, a near-copy of a seed whose hypothesis grew to its fixed point
         seed_index = task.seed_index(seed)
         rigid = _Rigid.of(query, reference, (int(seed[0]), int(seed[1])), seed_distance)
         support = task.support(seed_index, rigid)
@@ -412,6 +431,8 @@ def robust(query: Map, reference: Map, retrieval: CorrespondenceSet, config: Con
             continue
         seen_loops.add(loops_key)
         made.append((task.score(state), _hypothesis(len(made), rigid, state, task)))
+        if state.settled:
+            settled.append(made[-1][1])
     best = max((s for s, _ in made), default=0)
     kept = [(s, h) for s, h in made if s >= config.robust.min_score_ratio * best]
     ranked = [h for _, h in sorted(kept, key=lambda sh: (-sh[0], sh[1].index))]

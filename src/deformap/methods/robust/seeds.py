@@ -87,6 +87,16 @@ def local_support(query_poses: NDArray[np.float64], reference_poses: NDArray[np.
     return out
 
 
+def seeds_along_query(query_poses: NDArray[np.float64], seeds: int, stretch_m: float) -> bool:
+    """Whether the query is cut into more stretches of ``stretch_m`` of travel than ``seeds``
+    seeds can cover (a whole session, not a task cut around its overlap): only then do seeds come
+    from along it (:func:`covering_seeds`) and near-copies of a settled hypothesis's seed get
+    skipped (``robust``)."""
+    travel = se2.travel_distance(query_poses)
+    stretches = int(np.floor(travel[-1] / stretch_m)) + 1 if travel.size else 0
+    return stretches > seeds
+
+
 def covering_seeds(query_poses: NDArray[np.float64], reference_poses: NDArray[np.float64], pairs: NDArray[np.int64],
                    top: NDArray[np.int64], count: int, stretch_m: float, window_m: float,
                    radius_m: float, min_ratio: float = 0.0) -> NDArray[np.int64]:
@@ -98,8 +108,7 @@ def covering_seeds(query_poses: NDArray[np.float64], reference_poses: NDArray[np
     travel = se2.travel_distance(query_poses)
     # K seeds can cover at most K stretches: only a query of more stretches needs seeds from along it
     # (a 400 m task cut around its overlap holds 8 and keeps the retrieval's seeds as they are).
-    stretches = int(np.floor(travel[-1] / stretch_m)) + 1 if travel.size else 0
-    if pairs.shape[0] == 0 or count <= 0 or stretches <= max(count, top.size):
+    if pairs.shape[0] == 0 or count <= 0 or not seeds_along_query(query_poses, max(count, top.size), stretch_m):
         return top
     # Step 1: every pair of C of the query poses one every D / 2 of travel.
     sampled = np.zeros(query_poses.shape[0], dtype=bool)
