@@ -414,3 +414,49 @@ def test_a_revisit_of_one_session_needs_the_extent_on_both_passes():
     assert across.verdict == MATCH and across.evidence["extent_m"] == [120.0, 40.0]
     alone = judge(poses, poses, [h], loops, VerdictRule(10.0, params, 0.15, self_pair=True))
     assert alone.verdict == NO_MATCH and "both passes" in alone.reason
+
+
+def test_near_copies_of_a_settled_seed_are_not_grown_again_on_a_whole_session_and_are_on_a_task(monkeypatch):
+    # Two 800 m passes of one street (more 50 m stretches than K = 10 seeds), C the true pairs
+    # (i, i) scored best around pose 400: the 10 seeds are poses 395-404, one stretch. Grown from
+    # the first, the hypothesis reaches its fixed point along the whole street and its map puts
+    # the other nine within D: they are not grown (one growth instead of ten), and the rank 1 is
+    # the one the ten growths give. A 400 m query (8 stretches, a task) grows every seed. (Here
+    # every seed has the same consistent set, which ``robust.distinct`` would skip before growth
+    # anyway; it is off so that only the near-copy rule decides. On whole sessions the near-copies'
+    # sets differ by a few pairs, docs/sessions.md.)
+    import importlib
+
+    from deformap.methods.robust.seeds import seeds_along_query
+
+    method = importlib.import_module("deformap.methods.robust.method")
+
+    noise = OdometryNoise()
+    grown: list[int] = []
+    real_grow = method._Task.grow
+
+    def counting_grow(self, seed_index, rigid, support):
+        grown.append(seed_index)
+        return real_grow(self, seed_index, rigid, support)
+
+    monkeypatch.setattr(method._Task, "grow", counting_grow)
+    for length, whole in ((800, True), (400, False)):
+        query = straight_road_map("q", length=length, noise=noise, seed=1)
+        reference = straight_road_map("r", length=length, noise=noise, seed=2)
+        assert seeds_along_query(query.poses, 10, 50.0) is whole
+        half = length // 2
+        c = from_pairs(np.column_stack([np.arange(length), np.arange(length)]),
+                       1.0 + np.abs(np.arange(length) - half) / length, seeds=10)
+        config = Config().replace(robust={"distinct": False})
+        grown.clear()
+        ranked = robust(query, reference, c, config)
+        skipping = len(grown)
+        monkeypatch.setattr(method, "seeds_along_query", lambda *args: False)
+        grown.clear()
+        every = robust(query, reference, c, config)
+        monkeypatch.undo()
+        monkeypatch.setattr(method._Task, "grow", counting_grow)
+        assert len(grown) == 10
+        assert skipping == (1 if whole else 10)
+        assert np.array_equal(np.asarray(ranked[0].constraints), np.asarray(every[0].constraints))
+        assert consistent(query.ground_truth, reference.ground_truth, np.asarray(ranked[0].constraints), 10.0).all()
