@@ -367,7 +367,14 @@ def test_merge_on_a_real_cluster_survives_a_killed_worker_and_resumes(world_file
         first.wait(timeout=10)
         on_disk = {p.name: p.read_bytes() for p in pairs.glob("*.json")}
         run.send_signal(signal.SIGINT)
-        _out, err = run.communicate(timeout=60)
+        try:
+            # Once within 60 s in every run on record but one (a full suite on a loaded machine):
+            # 180 s, and what the merge printed when it does not stop.
+            _out, err = run.communicate(timeout=180)
+        except subprocess.TimeoutExpired:
+            _stop(run)
+            _out, err = run.communicate()
+            pytest.fail(f"the merge did not stop within 180 s of Ctrl-C; its stderr ends:\n{err[-3000:]}")
         assert run.returncode == 130, err
         # The progress lines, then one line about the interrupt; no traceback, no Dask logging.
         errors = [line for line in err.splitlines() if line.startswith("deformap: error")]
