@@ -333,7 +333,7 @@ def test_merge_on_a_real_cluster_survives_a_killed_worker_and_resumes(world_file
         pytest.skip("the dask command is not installed")
     port = _free_port()
     address = f"tcp://127.0.0.1:{port}"
-    env = dict(os.environ, DASK_LOGGING__DISTRIBUTED="error", OPENBLAS_NUM_THREADS="1")
+    env = dict(os.environ, DASK_LOGGING__DISTRIBUTED="error", OPENBLAS_NUM_THREADS="1", PYTHONFAULTHANDLER="1")
     quiet = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env, start_new_session=True)
     started: list[subprocess.Popen] = []
 
@@ -372,6 +372,11 @@ def test_merge_on_a_real_cluster_survives_a_killed_worker_and_resumes(world_file
             # 180 s, and what the merge printed when it does not stop.
             _out, err = run.communicate(timeout=180)
         except subprocess.TimeoutExpired:
+            run.send_signal(signal.SIGABRT)  # PYTHONFAULTHANDLER: every thread's stack to stderr
+            try:
+                run.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                pass
             _stop(run)
             _out, err = run.communicate()
             pytest.fail(f"the merge did not stop within 180 s of Ctrl-C; its stderr ends:\n{err[-3000:]}")

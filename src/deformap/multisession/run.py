@@ -163,13 +163,18 @@ def _submit(executor: Executor, scheduler: str, function: Callable[[Any], Any], 
 
 
 def _stop(executor: Executor | None, pending: Iterable[Future[Any]]) -> None:
-    """Cancel ``pending`` and stop a process pool's running jobs (their results are not wanted)."""
-    from concurrent.futures import ProcessPoolExecutor
+    """Cancel ``pending`` and stop a process pool's running jobs (their results are not wanted).
 
-    from deformap.scheduling import stop_workers
+    A Dask client's futures are left to the client's close, which releases them all at once:
+    cancelling one of them is a blocking round trip through the client's event loop, and with a
+    worker just lost that loop can be busy long enough that Ctrl-C seemed to hang."""
+    from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 
-    for fut in pending:
-        fut.cancel()
+    from deformap.scheduling import InlineExecutor, stop_workers
+
+    if executor is None or isinstance(executor, (ProcessPoolExecutor, ThreadPoolExecutor, InlineExecutor)):
+        for fut in pending:
+            fut.cancel()
     if isinstance(executor, ProcessPoolExecutor):
         stop_workers(executor)
 
