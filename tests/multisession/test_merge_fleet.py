@@ -370,7 +370,7 @@ def test_merge_on_a_real_cluster_survives_a_killed_worker_and_resumes(world_file
         try:
             # Once within 60 s in every run on record but one (a full suite on a loaded machine):
             # 180 s, and what the merge printed when it does not stop.
-            _out, err = run.communicate(timeout=180)
+            _out, err = run.communicate(timeout=float(os.environ.get("CTRLC_WAIT_S", "180")))
         except subprocess.TimeoutExpired:
             run.send_signal(signal.SIGABRT)  # PYTHONFAULTHANDLER: every thread's stack to stderr
             try:
@@ -379,7 +379,7 @@ def test_merge_on_a_real_cluster_survives_a_killed_worker_and_resumes(world_file
                 pass
             _stop(run)
             _out, err = run.communicate()
-            pytest.fail(f"the merge did not stop within 180 s of Ctrl-C; its stderr ends:\n{err[-3000:]}")
+            pytest.fail(f"the merge did not stop within 180 s of Ctrl-C; its stderr ends:\n{err[-30000:]}")
         assert run.returncode == 130, err
         # The progress lines, then one line about the interrupt; no traceback, no Dask logging.
         errors = [line for line in err.splitlines() if line.startswith("deformap: error")]
