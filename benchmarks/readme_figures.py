@@ -10,11 +10,14 @@ Each block has a runner here that runs the commands the block shows and renders 
 their outputs. So the quoted numbers are always some command's output and say which:
 
     python benchmarks/readme_figures.py           # print each block as the current code makes it
-    python benchmarks/readme_figures.py --check   # exit 1 naming each block whose text changed
+    python benchmarks/readme_figures.py --check   # exit 1 naming each block whose figures changed
     python benchmarks/readme_figures.py --write   # rewrite the blocks in place (after a code change)
 
 ``tests/test_readme_figures.py`` runs ``--check``: a change of the code that changes a quoted
-figure fails the tests until the blocks are regenerated with ``--write`` (one command).
+figure fails the tests until the blocks are regenerated with ``--write`` (one command). A decimal
+figure counts as unchanged when it moved by at most one unit of its last quoted digit (evo's
+rmse is quoted to the micrometre, and another machine's BLAS and gtsam build move its last digit);
+the words and every whole number (poses, hypotheses) must match exactly.
 
 Blocks: ``own-data`` (README, "Your own data"): examples/kitti_two_passes.py, then import, match,
 evaluate and export exactly as the README shows them, and evo's APE of the exported files (evo's
@@ -139,6 +142,23 @@ RUNNERS: dict[str, tuple[Path, Callable[[Path], str]]] = {"own-data": (ROOT / "R
 """Block name -> (the file holding it, its runner: work folder -> block text)."""
 
 
+DECIMAL = re.compile(r"-?\d+\.\d+")
+
+
+def same_figures(quoted: str, printed: str) -> bool:
+    """Whether ``printed`` says what ``quoted`` says: the same text around the decimal figures,
+    and each decimal figure quoted to the same number of places within one unit of its last place
+    (2.789087 and 2.789088 agree; 2.789087 and 2.789089, or 0.997 and 0.9970, do not)."""
+    if DECIMAL.split(quoted) != DECIMAL.split(printed):
+        return False
+    pairs = zip(DECIMAL.findall(quoted), DECIMAL.findall(printed), strict=True)
+    for a, b in pairs:
+        places = len(a.split(".")[1])
+        if places != len(b.split(".")[1]) or abs(int(a.replace(".", "")) - int(b.replace(".", ""))) > 1:
+            return False
+    return True
+
+
 def blocks(path: Path) -> dict[str, str]:
     """The figure blocks of a Markdown file: name -> body."""
     return {m["name"]: m["body"] for m in MARKER.finditer(path.read_text())}
@@ -168,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
             raise SystemExit(f"{path.name}: no figure block {name!r} (marker lines missing)")
         with tempfile.TemporaryDirectory() as work:
             body = runner(Path(work))
-        if body == found[name]:
+        if same_figures(found[name], body):
             print(f"{path.name}: block {name} is current")
             continue
         if args.write:

@@ -27,6 +27,20 @@ def test_a_block_is_found_and_replaced_between_its_markers() -> None:
     assert figures.replace_block(text, "other", "x\n") == text
 
 
+def test_a_figure_moved_by_one_unit_of_its_last_digit_is_current_and_more_is_not() -> None:
+    same = _script().same_figures
+    line = "rmse 2.789087 m (467 poses); F@1 0.997\n"
+    assert same(line, line)
+    assert same(line, "rmse 2.789088 m (467 poses); F@1 0.997\n")  # another machine's last digit
+    assert same(line, "rmse 2.789086 m (467 poses); F@1 0.998\n")
+    assert same("0.999999", "1.000000")  # one unit across the carry
+    assert not same(line, "rmse 2.789089 m (467 poses); F@1 0.997\n")  # two units
+    assert not same(line, "rmse 2.789087 m (468 poses); F@1 0.997\n")  # a whole number
+    assert not same(line, "rmse 2.789087 m (467 poses); F@1 0.9970\n")  # another precision
+    assert not same(line, "rmse 2.789087 m (467 poses); P@1 0.997\n")  # the words
+    assert not same("-0.001", "0.001")
+
+
 def test_every_runner_has_its_block_in_its_file() -> None:
     figures = _script()
     for name, (path, _) in figures.RUNNERS.items():
