@@ -115,3 +115,50 @@ def test_an_interrupt_closes_the_client_quietly_and_restores_the_loggers(capsys)
     finally:
         tornado.removeHandler(handler)
         tornado.setLevel(own_level)
+
+
+_CTRL_C_TO_ANOTHER_THREAD = """
+import signal, sys, threading, time
+from concurrent.futures import Future
+from deformap.scheduling import wait_first
+
+never = Future()  # a job whose worker was killed: it never finishes
+idle = threading.Event()
+other = threading.Thread(target=idle.wait, daemon=True)  # a client's event loop, say
+other.start()
+# Ctrl-C as the kernel may deliver it: to a thread that is not the main one.
+threading.Timer(0.3, signal.pthread_kill, (other.ident, signal.SIGINT)).start()
+threading.Timer(10.0, never.set_result, (None,)).start()  # the test's own deadline
+start = time.monotonic()
+try:
+    wait_first({never}, poll_s=0.1)
+except KeyboardInterrupt:
+    print(f"interrupted after {time.monotonic() - start:.1f} s")
+    sys.exit(130)
+print("not interrupted: the wait ended only when the future did")
+sys.exit(1)
+"""
+
+
+def test_ctrl_c_that_reaches_another_thread_ends_a_wait_for_a_job_that_never_finishes():
+    """The merge's real-cluster hang: with its only worker killed, a wait with no deadline kept
+    the main thread asleep, and a Ctrl-C that the kernel gave another thread was never raised."""
+    import subprocess
+    import sys
+
+    run = subprocess.run([sys.executable, "-c", _CTRL_C_TO_ANOTHER_THREAD], capture_output=True, text=True,
+                         timeout=60)
+    assert run.returncode == 130, run.stdout + run.stderr
+    assert float(run.stdout.split()[2]) < 5.0, run.stdout
+
+
+def test_wait_first_returns_what_is_done_and_refuses_nothing_to_wait_for():
+    from concurrent.futures import Future
+
+    from deformap.scheduling import wait_first
+
+    done, slow = Future(), Future()
+    done.set_result(1)
+    assert wait_first({done, slow}, poll_s=0.01) == ({done}, {slow})
+    with pytest.raises(ValueError, match="no futures"):
+        wait_first(set())

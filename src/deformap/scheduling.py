@@ -23,6 +23,11 @@ Life of the pool's worker processes:
   stops the running workers itself, :func:`stop_workers`).
 - A worker exits when its parent dies (SIGKILL of the main process included): a daemon thread
   watches the parent pid and ends the process when it changes (the orphan is re-parented).
+- The parent never blocks on its futures without a deadline (:func:`wait_first`): Ctrl-C is a
+  process-wide signal that the kernel may hand to any of the parent's threads (a Dask client's
+  event loop, a progress bar's refresh), and then Python raises it in the main thread only when
+  that thread next runs, so a wait with no deadline for a job that never finishes (its worker
+  killed) would never see it.
 - An exception raised in a worker reaches the parent as itself: deformap errors pickle with
   their class and message (:class:`deformap.errors.DeformapError`); any other exception that
   cannot be pickled is replaced by a ``RuntimeError`` naming its class and message
@@ -38,7 +43,7 @@ import signal
 import threading
 import time
 from collections.abc import Callable, Iterator
-from concurrent.futures import Executor, Future, ProcessPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
 from typing import Any
 
 from deformap.errors import InputError
@@ -49,6 +54,22 @@ LOCAL = "local"
 
 PARENT_POLL_S = 0.5
 """Seconds between two checks of the parent pid in a worker."""
+
+INTERRUPT_POLL_S = 0.5
+"""Longest a wait for futures blocks the main thread before it runs again (and raises a Ctrl-C
+that another thread received): :func:`wait_first`."""
+
+
+def wait_first(pending: set[Future[Any]], poll_s: float = INTERRUPT_POLL_S) -> tuple[set[Future[Any]], set[Future[Any]]]:
+    """``concurrent.futures.wait(pending, return_when=FIRST_COMPLETED)`` -- (done, not done), at
+    least one done -- in waits of at most ``poll_s`` seconds, so that a Ctrl-C that reached another
+    thread is raised here within ``poll_s`` (module docstring). ``pending`` must not be empty."""
+    if not pending:
+        raise ValueError("wait_first: no futures to wait for")
+    while True:
+        done, not_done = wait(pending, timeout=poll_s, return_when=FIRST_COMPLETED)
+        if done:
+            return done, not_done
 
 
 def _watch_parent(parent: int) -> None:

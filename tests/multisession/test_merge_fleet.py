@@ -368,8 +368,9 @@ def test_merge_on_a_real_cluster_survives_a_killed_worker_and_resumes(world_file
         on_disk = {p.name: p.read_bytes() for p in pairs.glob("*.json")}
         run.send_signal(signal.SIGINT)
         try:
-            # Once within 60 s in every run on record but one (a full suite on a loaded machine):
-            # 180 s, and what the merge printed when it does not stop.
+            # It stops within seconds; 180 s for a loaded machine. It hung in some full suites, most
+            # likely as scheduling.wait_first describes: the Ctrl-C went to another thread while the
+            # main one slept in a wait with no deadline. What the merge printed, if it does not stop.
             _out, err = run.communicate(timeout=float(os.environ.get("CTRLC_WAIT_S", "180")))
         except subprocess.TimeoutExpired:
             run.send_signal(signal.SIGABRT)  # PYTHONFAULTHANDLER: every thread's stack to stderr

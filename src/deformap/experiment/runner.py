@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import FIRST_COMPLETED, Executor, Future, wait
+from concurrent.futures import Executor, Future
 from typing import Any
 
 import numpy as np
@@ -165,7 +165,7 @@ def run_tasks(tasks: Iterable[TaskInput], executor: Executor, in_flight: int = 4
         raise ValueError(f"in_flight must be at least 1, got {in_flight}")
     from functools import partial
 
-    from deformap.scheduling import call_reporting_errors
+    from deformap.scheduling import call_reporting_errors, wait_first
 
     source = iter(tasks)
     pending: set[Future[dict[str, Any]]] = set()
@@ -174,11 +174,11 @@ def run_tasks(tasks: Iterable[TaskInput], executor: Executor, in_flight: int = 4
         for task in source:
             pending.add(executor.submit(call, task))
             while len(pending) >= in_flight:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                done, pending = wait_first(pending)
                 for future in done:
                     yield future.result()  # re-raises a worker's exception
         while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            done, pending = wait_first(pending)
             for future in done:
                 yield future.result()
     except KeyboardInterrupt:

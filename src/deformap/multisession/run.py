@@ -42,7 +42,7 @@ import contextlib
 import re
 import time
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import FIRST_COMPLETED, Executor, Future, wait
+from concurrent.futures import Executor, Future
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -128,7 +128,7 @@ def _check_method(name: str) -> None:
 
 def _run_jobs(todo: list[PairJob], executor: Executor, scheduler: str,
               on_done: Callable[[dict[str, Any]], None] | None) -> list[dict[str, Any]]:
-    from deformap.scheduling import InlineExecutor
+    from deformap.scheduling import InlineExecutor, wait_first
 
     results: list[dict[str, Any]] = []
     if isinstance(executor, InlineExecutor):
@@ -143,7 +143,7 @@ def _run_jobs(todo: list[PairJob], executor: Executor, scheduler: str,
     try:
         while pending:
             # Each pair as it finishes (a person sees progress; its file is already written).
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            done, pending = wait_first(pending)
             for fut in done:
                 results.append(fut.result())  # re-raises a worker's exception
                 if on_done is not None:
@@ -165,9 +165,9 @@ def _submit(executor: Executor, scheduler: str, function: Callable[[Any], Any], 
 def _stop(executor: Executor | None, pending: Iterable[Future[Any]]) -> None:
     """Cancel ``pending`` and stop a process pool's running jobs (their results are not wanted).
 
-    A Dask client's futures are left to the client's close, which releases them all at once:
-    cancelling one of them is a blocking round trip through the client's event loop, and with a
-    worker just lost that loop can be busy long enough that Ctrl-C seemed to hang."""
+    A Dask client's futures are left to the client's close, which releases them all at once (the
+    scheduler then drops the tasks no client wants): cancelling them one by one is a blocking
+    round trip through the client's event loop each."""
     from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 
     from deformap.scheduling import InlineExecutor, stop_workers
@@ -214,6 +214,8 @@ def _finished_ceiling(executor: Executor | None, started: tuple[list[list[str]],
     """The ceiling solved beside the joint solve, if it was solved for the components the joint
     solve ended with (the never-worse check can split one by dropping a link) and its worker
     returned it; else None (the caller solves it in this process)."""
+    from deformap.scheduling import wait_first
+
     if started is None:
         return None
     components, future = started
@@ -223,6 +225,7 @@ def _finished_ceiling(executor: Executor | None, started: tuple[list[list[str]],
             on_note("ceiling: the never-worse check changed the components; solving it again for them")
         return None
     try:
+        wait_first({future})  # Ctrl-C is raised within a poll, not after the ceiling's solve
         return future.result()
     except Exception as exc:  # noqa: BLE001 - the worker's loss must not lose the merge: solve it here
         if on_note is not None:
