@@ -127,8 +127,11 @@ idle = threading.Event()
 other = threading.Thread(target=idle.wait, daemon=True)  # a client's event loop, say
 other.start()
 # Ctrl-C as the kernel may deliver it: to a thread that is not the main one.
-threading.Timer(0.3, signal.pthread_kill, (other.ident, signal.SIGINT)).start()
-threading.Timer(10.0, never.set_result, (None,)).start()  # the test's own deadline
+for delay, action, args in ((0.3, signal.pthread_kill, (other.ident, signal.SIGINT)),
+                            (10.0, never.set_result, (None,))):  # the test's own deadline
+    timer = threading.Timer(delay, action, args)
+    timer.daemon = True  # the process exits when the main thread does
+    timer.start()
 start = time.monotonic()
 try:
     wait_first({never}, poll_s=0.1)
