@@ -41,6 +41,21 @@ def world_files(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
+def finished_merge(world_files, tmp_path_factory) -> Path:
+    """The folder of one finished merge of ``world_files`` (one worker, no figures), made once
+    for the tests that start from a finished run; each copies it (:func:`_copy_of`)."""
+    out = tmp_path_factory.mktemp("finished") / "m"
+    merge(world_files, out, config=CONFIG, workers=1, plots=False)
+    return out
+
+
+def _copy_of(finished: Path, tmp_path: Path) -> Path:
+    out = tmp_path / "m"
+    shutil.copytree(finished, out)
+    return out
+
+
+@pytest.fixture(scope="module")
 def maps(world_files):
     return [read_map(p) for p in world_files]
 
@@ -222,12 +237,12 @@ def test_ctrl_c_in_the_joint_solve_keeps_every_pair_and_resumes_without_recomput
     assert (out / "merge.json").exists()
 
 
-def test_an_interrupted_merge_leaves_no_merge_json_of_an_earlier_run_beside_its_files(world_files, tmp_path):
+def test_an_interrupted_merge_leaves_no_merge_json_of_an_earlier_run_beside_its_files(world_files, finished_merge,
+                                                                                       tmp_path):
     # A finished merge, then a second one into the same folder stopped after it wrote the merged
     # map, before its figures and merge.json: the first run's merge.json is gone (it vouched for
     # files this run has replaced), and a resumed merge writes it again.
-    out = tmp_path / "m"
-    merge(world_files, out, config=CONFIG, workers=1, plots=False)
+    out = _copy_of(finished_merge, tmp_path)
     assert (out / "merge.json").exists()
 
     def stop_after_the_map(line: str) -> None:
@@ -241,19 +256,20 @@ def test_an_interrupted_merge_leaves_no_merge_json_of_an_earlier_run_beside_its_
     assert (out / "merge.json").exists()
 
 
-def test_the_ceiling_solved_on_a_worker_beside_the_joint_solve_is_the_one_solved_after_it(world_files, tmp_path,
-                                                                                         monkeypatch):
-    # Two workers: the ceiling's solve goes to the pool while this process solves the joint
-    # graph. A resumed merge on one worker (no pool) solves it afterwards, in this process: the
-    # same numbers. When the joint solve ends with other components than the ones the ceiling
-    # was submitted for, it is solved again for them: here the submitted ones are made wrong.
+def test_the_ceiling_solved_on_a_worker_beside_the_joint_solve_is_the_one_solved_after_it(world_files, finished_merge,
+                                                                                         tmp_path, monkeypatch):
+    # One worker (no pool): the finished merge solved the ceiling after the joint solve, in its
+    # own process. Resumed on two workers, the ceiling's solve goes to the pool while this process
+    # solves the joint graph: the same numbers. When the joint solve ends with other components
+    # than the ones the ceiling was submitted for, it is solved again for them: here the
+    # submitted ones are made wrong.
     import deformap.multisession.run as run
 
+    out = _copy_of(finished_merge, tmp_path)
+    after = json.loads((out / "merge.json").read_text())
     notes: list[str] = []
-    out = tmp_path / "m"
-    beside = merge(world_files, out, config=CONFIG, workers=2, plots=False, on_note=notes.append).payload
+    beside = merge(world_files, out, config=CONFIG, workers=2, resume=True, plots=False, on_note=notes.append).payload
     assert any("on a worker beside" in n for n in notes)
-    after = merge(world_files, out, config=CONFIG, workers=1, resume=True, plots=False).payload
     assert after["joint"]["components"] == beside["joint"]["components"] != [[n] for n in ("t0", "t1", "t2")]
     assert after["ate_m"] == beside["ate_m"]
     notes.clear()
@@ -263,7 +279,8 @@ def test_the_ceiling_solved_on_a_worker_beside_the_joint_solve_is_the_one_solved
     assert other.payload["ate_m"] == beside["ate_m"]
 
 
-def test_a_ceiling_whose_worker_fails_is_solved_in_the_merges_process(world_files, tmp_path, monkeypatch):
+def test_a_ceiling_whose_worker_fails_is_solved_in_the_merges_process(world_files, finished_merge, tmp_path,
+                                                                      monkeypatch):
     # The pool's worker cannot read the map files (a process forked from this one, so it has the
     # patched reader; the pair files are kept, so the ceiling is its only job): the merge says so
     # and solves the ceiling itself, with the same numbers.
@@ -271,8 +288,8 @@ def test_a_ceiling_whose_worker_fails_is_solved_in_the_merges_process(world_file
 
     import deformap.io.map as io_map
 
-    out = tmp_path / "m"
-    first = merge(world_files, out, config=CONFIG, workers=1, plots=False).payload
+    out = _copy_of(finished_merge, tmp_path)
+    first = json.loads((out / "merge.json").read_text())
     real = io_map.read_map
 
     def fails_in_a_worker(path, *args, **kwargs):
@@ -287,11 +304,12 @@ def test_a_ceiling_whose_worker_fails_is_solved_in_the_merges_process(world_file
     assert again.computed == [] and again.payload["ate_m"] == first["ate_m"]
 
 
-def test_ctrl_c_in_the_joint_solve_stops_the_ceiling_on_its_worker(world_files, tmp_path):
-    out = tmp_path / "m"
+def test_ctrl_c_in_the_joint_solve_stops_the_ceiling_on_its_worker(world_files, finished_merge, tmp_path):
+    # The pair files kept: the pool's one job is the ceiling, submitted before the joint solve.
+    out = _copy_of(finished_merge, tmp_path)
 
     with pytest.raises(MergeInterrupted) as info:
-        merge(world_files, out, config=CONFIG, workers=2, on_note=_stop_at_the_joint_solve, plots=False)
+        merge(world_files, out, config=CONFIG, workers=2, resume=True, on_note=_stop_at_the_joint_solve, plots=False)
     assert str(info.value).startswith("during the joint solve") and not (out / "merge.json").exists()
 
 
