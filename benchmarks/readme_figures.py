@@ -13,7 +13,7 @@ their outputs. So the quoted numbers are always some command's output and say wh
     python benchmarks/readme_figures.py --check   # exit 1 naming each block whose figures changed
     python benchmarks/readme_figures.py --write   # rewrite the blocks in place (after a code change)
 
-``tests/test_readme_figures.py`` runs ``--check``: a change of the code that changes a quoted
+``tests/benchmarks/test_readme_figures.py`` runs ``--check``: a change of the code that changes a quoted
 figure fails the tests until the blocks are regenerated with ``--write`` (one command). A decimal
 figure counts as unchanged when it moved by at most one unit of its last quoted digit (evo's
 rmse is quoted to the micrometre, and another machine's BLAS and gtsam build move its last digit);

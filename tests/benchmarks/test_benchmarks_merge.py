@@ -2,21 +2,8 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
-SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "merge.py"
-
-
-def _module():
-    spec = importlib.util.spec_from_file_location("bench_merge", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_the_means_cells_with_linked_sessions_and_without_any() -> None:
-    means = _module()._means
+def test_the_means_cells_with_linked_sessions_and_without_any(benchmark_script) -> None:
+    means = benchmark_script("merge")._means
     # Hand-checked: after 12 against ceiling 8 is 1.50, against the street ceiling 10 is 1.20.
     cells = means({"dead_reckoning": 20.0, "after": 12.0, "after_component": 14.0, "ceiling": 8.0,
                    "ceiling_streets": 10.0})

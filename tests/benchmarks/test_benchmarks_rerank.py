@@ -65,17 +65,13 @@ def test_rerank_side_by_side_on_a_built_task(tmp_path) -> None:
     assert "baseline with SEQUENTIAL_CHOLESKY" in proc.stdout
 
 
-def test_linear_solver_switch_sets_the_merged_graphs_default() -> None:
+def test_linear_solver_switch_sets_the_merged_graphs_default(benchmark_script) -> None:
     """The roundoff-floor worker's switch changes the gtsam linear solver every new graph uses."""
-    import importlib.util
-
     from deformap.config import Config
     from deformap.posegraph import MergedPoseGraph
     from deformap.testing.roads import road_pair
 
-    spec = importlib.util.spec_from_file_location("rerank_bench", ROOT / "benchmarks" / "rerank.py")
-    rerank = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(rerank)
+    rerank = benchmark_script("rerank")
     rp = road_pair(60.0, shape="straight", seed=1)
     before = dict(MergedPoseGraph.__init__.__kwdefaults__)
     try:

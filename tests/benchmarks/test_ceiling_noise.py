@@ -2,27 +2,14 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 
 from deformap.geometry import se2
 from deformap.maps import Map
 from deformap.odometry import OdometryNoise
 
-SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "ceiling_noise.py"
-
-
-def _module():
-    spec = importlib.util.spec_from_file_location("bench_ceiling_noise", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_the_counts_of_maps_worse_than_dead_reckoning_overall_and_among_the_luckiest_third() -> None:
-    summarise = _module().summarise
+def test_the_counts_of_maps_worse_than_dead_reckoning_overall_and_among_the_luckiest_third(benchmark_script) -> None:
+    summarise = benchmark_script("ceiling_noise").summarise
     # Hand-checked: six maps, dead reckoning 10..60 m; the ceiling is worse by more than 1 m on
     # the 10 m map (12.5) and the 40 m map (41.5), by exactly 1 m on the 20 m map (not counted).
     # The luckiest third is dead reckoning <= 26.67 m (the 1/3 quantile): the 10 and 20 m maps.
@@ -35,7 +22,7 @@ def test_the_counts_of_maps_worse_than_dead_reckoning_overall_and_among_the_luck
     assert summarise([]) == {"maps": 0}
 
 
-def test_a_redraw_keeps_the_ground_truth_and_draws_odometry_of_the_noise_models_size() -> None:
+def test_a_redraw_keeps_the_ground_truth_and_draws_odometry_of_the_noise_models_size(benchmark_script) -> None:
     # A 2,001-pose straight drive of 1 m steps: the redrawn odometry's error against the true
     # steps, divided by the model's sigma, has unit spread on every axis; the poses are its dead
     # reckoning from the origin, the ground truth is the one given.
@@ -44,7 +31,7 @@ def test_a_redraw_keeps_the_ground_truth_and_draws_odometry_of_the_noise_models_
     m = Map.from_odometry("a", steps, np.tile(np.eye(3) * 1e-4, (2000, 1, 1)), np.zeros((2001, 4), np.float32),
                           ground_truth=truth)
     noise = OdometryNoise()
-    fresh = _module().redraw({"a": m}, np.random.default_rng(3), noise)["a"]
+    fresh = benchmark_script("ceiling_noise").redraw({"a": m}, np.random.default_rng(3), noise)["a"]
     assert np.array_equal(fresh.ground_truth, truth)
     error = (fresh.odometry - steps) / noise.sigmas(steps)
     assert np.allclose(error.std(axis=0), 1.0, atol=0.06)

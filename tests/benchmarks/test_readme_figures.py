@@ -3,32 +3,19 @@ code (benchmarks/readme_figures.py; regenerate a stale block with its ``--write`
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
 
-
-def _script():
-    spec = importlib.util.spec_from_file_location("readme_figures", ROOT / "benchmarks" / "readme_figures.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_a_block_is_found_and_replaced_between_its_markers() -> None:
-    figures = _script()
+def test_a_block_is_found_and_replaced_between_its_markers(benchmark_script) -> None:
+    figures = benchmark_script("readme_figures")
     text = "intro\n<!-- figures: demo (cmd) -->\nold 1\n<!-- end figures: demo -->\nafter\n"
     assert {"demo": "old 1\n"} == {m["name"]: m["body"] for m in figures.MARKER.finditer(text)}
     assert figures.replace_block(text, "demo", "new 2\n") == text.replace("old 1", "new 2")
     assert figures.replace_block(text, "other", "x\n") == text
 
 
-def test_a_figure_moved_by_one_unit_of_its_last_digit_is_current_and_more_is_not() -> None:
-    same = _script().same_figures
+def test_a_figure_moved_by_one_unit_of_its_last_digit_is_current_and_more_is_not(benchmark_script) -> None:
+    same = benchmark_script("readme_figures").same_figures
     line = "rmse 2.789087 m (467 poses); F@1 0.997\n"
     assert same(line, line)
     assert same(line, "rmse 2.789088 m (467 poses); F@1 0.997\n")  # another machine's last digit
@@ -41,16 +28,16 @@ def test_a_figure_moved_by_one_unit_of_its_last_digit_is_current_and_more_is_not
     assert not same("-0.001", "0.001")
 
 
-def test_every_runner_has_its_block_in_its_file() -> None:
-    figures = _script()
+def test_every_runner_has_its_block_in_its_file(benchmark_script) -> None:
+    figures = benchmark_script("readme_figures")
     for name, (path, _) in figures.RUNNERS.items():
         assert name in figures.blocks(path), f"{path.name}: no figure block {name}"
 
 
 @pytest.mark.slow
-def test_readme_figures_are_current(capsys) -> None:
+def test_readme_figures_are_current(benchmark_script, capsys) -> None:
     pytest.importorskip("evo")
-    figures = _script()
+    figures = benchmark_script("readme_figures")
     if not (figures.KITTI / "poses" / "00.txt").is_file():
         pytest.skip("shared KITTI poses absent")
     code = figures.main(["--check"])
