@@ -44,11 +44,24 @@ def test_summary_by_hand() -> None:
     assert s["mean_ate_after_m"] == pytest.approx(19.0) and s["mean_ate_ceiling_m"] == pytest.approx(4.0)
     assert s["after_over_ceiling"] == pytest.approx(19.0 / 4.0)
     assert s["maps_worse_than_dead_reckoning_by_1m"] == 2
+    assert s["maps_worse_than_dead_reckoning_and_ceiling_by_1m"] == 2  # the third: 30 m against 10 and 4
     assert s["median_seconds"] == pytest.approx(2.0)
     results[0]["pair"] = {"group": "kitti05"}
     fams = ws.summaries_by_family(results, ["m"])
     assert list(fams) == ["world", "kitti"] and fams["kitti"]["m"]["pairs"] == 1
     assert fams["world"]["m"]["pairs_sharing_a_street"] == 2
+
+
+def test_maps_worse_than_both_their_dead_reckoning_and_their_ceiling_by_hand() -> None:
+    # Hand-checked, two maps a pair: after 12 m against dead reckoning 10 m is worse by 2 m, but
+    # its ceiling is 15 m (worse than both: no); after 17 m against 10 m and a 15 m ceiling is
+    # worse than both by 2 m (yes); after 16 m is worse than both by exactly 1 m (not counted).
+    results = [_pair("shares a street", "match", 0.9, 0.8, dead=10.0, after=12.0, ceiling=15.0),
+               _pair("shares a street", "match", 0.9, 0.8, dead=10.0, after=17.0, ceiling=15.0),
+               _pair("shares a street", "match", 0.9, 0.8, dead=10.0, after=16.0, ceiling=15.0)]
+    s = ws.summarize(results, "m")
+    assert s["maps_worse_than_dead_reckoning_by_1m"] == 6
+    assert s["maps_worse_than_dead_reckoning_and_ceiling_by_1m"] == 2
 
 
 @pytest.mark.slow

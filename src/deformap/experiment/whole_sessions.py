@@ -33,8 +33,9 @@ record, config and seed, and adds only the methods it lacks.
 Summary per method (:func:`summarize`): mean F@1 over the pairs that share a street (a "no match"
 counts 0), wrong and missed matches, the pairs sharing no street that said "no match", seed recall
 over the pairs sharing a street, and over the matched pairs with a ceiling the mean ATE per map
-(dead reckoning, after, ceiling; metres) and the maps made worse than their dead reckoning by more
-than 1 m.
+(dead reckoning, after, ceiling; metres), the maps made worse than their dead reckoning by more
+than 1 m, and those worse than both their dead reckoning and their ceiling by more than 1 m (what
+correct loops would not have done).
 """
 
 from __future__ import annotations
@@ -411,7 +412,7 @@ def summarize(results: Sequence[Mapping[str, Any]], method: str) -> dict[str, An
     shared = [e for r, e in zip(rows, entries) if r["street"] == SHARES_A_STREET]
     strangers = [e for r, e in zip(rows, entries) if r["street"] == SHARES_NO_STREET]
     dead, after, ceiling = [], [], []
-    worse = 0
+    worse = worse_than_both = 0
     for r, e in zip(rows, entries):
         if e["ate_after_m"] is None or not r.get("ate_ceiling_m"):
             continue
@@ -419,7 +420,10 @@ def summarize(results: Sequence[Mapping[str, Any]], method: str) -> dict[str, An
             dead.append(r["ate_dead_reckoning_m"][role])
             after.append(e["ate_after_m"][role])
             ceiling.append(r["ate_ceiling_m"][role])
-            worse += int(e["ate_after_m"][role] > r["ate_dead_reckoning_m"][role] + WORSE_BY_M)
+            worse += int(after[-1] > dead[-1] + WORSE_BY_M)
+            # Correct loops alone can leave a map worse than its dead reckoning (docs/sessions.md,
+            # "the shape ceiling over redrawn odometry"): what the matcher answers for is the rest.
+            worse_than_both += int(after[-1] > max(dead[-1], ceiling[-1]) + WORSE_BY_M)
     mean_after, mean_dead, mean_ceiling = _mean(after), _mean(dead), _mean(ceiling)
     return {
         "pairs": len(rows),
@@ -439,6 +443,7 @@ def summarize(results: Sequence[Mapping[str, Any]], method: str) -> dict[str, An
         "after_over_dead_reckoning": None if not mean_dead or mean_after is None else mean_after / mean_dead,
         "after_over_ceiling": None if not mean_ceiling or mean_after is None else mean_after / mean_ceiling,
         "maps_worse_than_dead_reckoning_by_1m": worse,
+        "maps_worse_than_dead_reckoning_and_ceiling_by_1m": worse_than_both,
         "median_seconds": float(np.median([e["seconds"] for e in entries])) if entries else None,
     }
 
@@ -496,7 +501,8 @@ def report_markdown(manifest: Mapping[str, Any], results: Sequence[Mapping[str, 
     if manifest.get("skipped"):
         lines += ["Left out: " + "; ".join(manifest["skipped"]) + ".", ""]
     head = ["method", "mean F@1 (sharing)", "wrong", "missed", "no street: no match", "seed recall",
-            "ATE dead reckoning", "ATE after", "ATE ceiling", "after / ceiling", "maps worse by > 1 m", "median s"]
+            "ATE dead reckoning", "ATE after", "ATE ceiling", "after / ceiling", "maps worse by > 1 m",
+            "worse than dead reckoning and ceiling by > 1 m", "median s"]
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     rows = [(m, s) for m, s in summaries.items()]
     if by_family and len(by_family) > 1:
@@ -508,6 +514,7 @@ def report_markdown(manifest: Mapping[str, Any], results: Sequence[Mapping[str, 
                      f"{_f(s['mean_ate_dead_reckoning_m'], '.1f')} | {_f(s['mean_ate_after_m'], '.1f')} | "
                      f"{_f(s['mean_ate_ceiling_m'], '.1f')} | {_f(s['after_over_ceiling'], '.2f')} | "
                      f"{s['maps_worse_than_dead_reckoning_by_1m']} of {s['maps_judged_for_shape']} | "
+                     f"{s['maps_worse_than_dead_reckoning_and_ceiling_by_1m']} | "
                      f"{_f(s['median_seconds'], '.1f')} |")
     lines.append("")
     for m in summaries:
