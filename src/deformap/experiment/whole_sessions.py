@@ -514,7 +514,7 @@ def report_markdown(manifest: Mapping[str, Any], results: Sequence[Mapping[str, 
                      f"{_f(s['mean_ate_dead_reckoning_m'], '.1f')} | {_f(s['mean_ate_after_m'], '.1f')} | "
                      f"{_f(s['mean_ate_ceiling_m'], '.1f')} | {_f(s['after_over_ceiling'], '.2f')} | "
                      f"{s['maps_worse_than_dead_reckoning_by_1m']} of {s['maps_judged_for_shape']} | "
-                     f"{s['maps_worse_than_dead_reckoning_and_ceiling_by_1m']} | "
+                     f"{s['maps_worse_than_dead_reckoning_and_ceiling_by_1m']} of {s['maps_judged_for_shape']} | "
                      f"{_f(s['median_seconds'], '.1f')} |")
     lines.append("")
     for m in summaries:
