@@ -181,6 +181,17 @@ def pair_cpu_seconds(payload: dict, out: Path) -> float | None:
     return total
 
 
+def worse_sessions(ate: dict[str, dict[str, float]], by_m: float = 1.0) -> tuple[list[str], list[str]]:
+    """The sessions whose ATE after the merge (aligned alone, m) is worse than their dead
+    reckoning by more than ``by_m``, and those worse than both their dead reckoning and their
+    ceiling by more than ``by_m`` (correct loops alone can leave a session worse than its dead
+    reckoning: ``benchmarks/ceiling_noise.py``)."""
+    than_dead = [s for s, v in ate.items() if v["after"] > v["dead_reckoning"] + by_m]
+    than_both = [s for s in than_dead if ate[s]["ceiling"] is None
+                 or ate[s]["after"] > max(ate[s]["dead_reckoning"], ate[s]["ceiling"]) + by_m]
+    return than_dead, than_both
+
+
 def _means(m: dict) -> str:
     """The table's mean ATE cells (m) and the two ratios, or dashes when no session is linked."""
     if m["after"] is None:
@@ -306,15 +317,17 @@ def main(argv: list[str] | None = None) -> int:
                 "pairs_cpu_s": pair_cpu_seconds(payload, out),
                 "components": payload["joint"]["components"], **judge(payload, streets), "ate_m": ate,
                 "linked": linked, "ate_mean_linked": mean, "ceiling_streets_s": street["seconds"],
-                "worse_than_dead_reckoning_by_1m": [s for s, v in ate.items() if v["after"] > v["dead_reckoning"] + 1.0],
             }
+            row["worse_than_dead_reckoning_by_1m"], row["worse_than_dead_reckoning_and_ceiling_by_1m"] = worse_sessions(ate)
             rows.append(row)
             print(f"N={n} workers={w}: {run['wall_s']:.0f} s wall, {run['cpu_s']:.0f} s CPU, peak {run['peak_rss_mb']:.0f} MB, "
                   f"{row['pairs']} of {row['pair_jobs_all']} pair jobs, accepted {row['accepted_pairs']}, "
                   f"no-street pairs accepted {row['of_them_accepted']}/{row['pairs_sharing_no_street']}, "
                   f"pairs sharing >= 200 m both ways accepted {row['of_them_accepted_200m']}/{row['pairs_sharing_200m']}, "
                   f"wrong accepted {row['wrong_accepted']}, never-worse dropped links {row['never_worse_dropped']}, "
-                  f"stretches {row['stretches_dropped']} of {row['stretches_tested']} tested ([query, reference, loops])", flush=True)
+                  f"stretches {row['stretches_dropped']} of {row['stretches_tested']} tested ([query, reference, loops]), "
+                  f"sessions worse by > 1 m than dead reckoning {row['worse_than_dead_reckoning_by_1m']}, "
+                  f"than it and the ceiling {row['worse_than_dead_reckoning_and_ceiling_by_1m']}", flush=True)
     if args.index_only:
         if args.json:
             write_json(args.json, {"seed": args.seed, "index": rows})
