@@ -16,7 +16,8 @@ stretches the never-worse checks dropped (and the stretches tested), and every s
 per component) with their means over the linked sessions, and beside them the ceiling over
 shared streets (``ceiling_streets``: the same solver given only the ground-truth loop stretches
 of at least 100 m, what the verdict can accept; computed here after the merge, outside its wall
-time). It prints a table and writes JSON.
+time), and the sessions made worse by more than 1 m than their dead reckoning and than both it
+and their ceiling (:func:`worse_sessions`). It prints a table and writes JSON.
 
     PYTHONPATH=src python benchmarks/merge.py --index-only --sessions 32 --out out/bench_merge
 
