@@ -38,9 +38,6 @@ from pathlib import Path
 
 import numpy as np
 
-WORSE_BY_M = 1.0
-"""The issues' tolerance: a map worse than its dead reckoning by more than this (metres)."""
-
 
 def redraw(maps: dict, rng: np.random.Generator, noise) -> dict:
     """Each map with odometry drawn again along its ground truth (same noise model), poses integrated from the origin."""
@@ -87,6 +84,8 @@ def one_draw(maps: dict, draw: int, config, merge_config, kinds: tuple[str, ...]
 
 def summarise(rows: list[dict]) -> dict:
     """Counts of maps the ceiling leaves worse by more than WORSE_BY_M, overall and for the luckiest third."""
+    from deformap.session_evaluation import WORSE_BY_M
+
     if not rows:
         return {"maps": 0}
     dr = np.array([r["dead_reckoning"] for r in rows])
@@ -100,6 +99,8 @@ def summarise(rows: list[dict]) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from deformap.session_evaluation import WORSE_BY_M
+
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seed", type=int, default=0, help="the world's seed (its routes and its own odometry draw)")
     parser.add_argument("--trials", type=int, default=20, help="further draws of every session's odometry")

@@ -182,15 +182,14 @@ def pair_cpu_seconds(payload: dict, out: Path) -> float | None:
     return total
 
 
-def worse_sessions(ate: dict[str, dict[str, float]], by_m: float = 1.0) -> tuple[list[str], list[str]]:
+def worse_sessions(ate: dict[str, dict[str, float]]) -> tuple[list[str], list[str]]:
     """The sessions whose ATE after the merge (aligned alone, m) is worse than their dead
-    reckoning by more than ``by_m``, and those worse than both their dead reckoning and their
-    ceiling by more than ``by_m`` (correct loops alone can leave a session worse than its dead
-    reckoning: ``benchmarks/ceiling_noise.py``)."""
-    than_dead = [s for s, v in ate.items() if v["after"] > v["dead_reckoning"] + by_m]
-    than_both = [s for s in than_dead if ate[s]["ceiling"] is None
-                 or ate[s]["after"] > max(ate[s]["dead_reckoning"], ate[s]["ceiling"]) + by_m]
-    return than_dead, than_both
+    reckoning by more than 1 m, and those worse than both their dead reckoning and their ceiling
+    by more than 1 m (:func:`deformap.session_evaluation.made_worse`)."""
+    from deformap.session_evaluation import made_worse
+
+    judged = {s: made_worse(v["after"], v["dead_reckoning"], v["ceiling"]) for s, v in ate.items()}
+    return [s for s, (dead, _) in judged.items() if dead], [s for s, (_, both) in judged.items() if both]
 
 
 def _means(m: dict) -> str:

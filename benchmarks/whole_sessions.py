@@ -116,6 +116,8 @@ def run_pair(folder: str, q_name: str, r_name: str, config_dict: dict | None = N
 
 def summarise(rows: list[dict]) -> dict:
     """Mean F@1 over sharing pairs ("no match" counts 0), wrong and missed matches, ATE on matches."""
+    from deformap.session_evaluation import made_worse
+
     sharing = [p for p in rows if p["sharing"] == "shares"]
     f = [p["f1"] if p["verdict"] == "match" else 0.0 for p in sharing]
     wrong = [p for p in rows if p["verdict"] == "match" and (p["p1"] < 0.5 or p["sharing"] == "none")]
@@ -127,7 +129,7 @@ def summarise(rows: list[dict]) -> dict:
             continue
         for role in ("query", "reference"):
             a = p["ate_m"][role]
-            if "after" in a and a["after"] > a["dead_reckoning"] + 1.0:
+            if "after" in a and made_worse(a["after"], a["dead_reckoning"])[0]:
                 worse.append(f"{p['query']}->{p['reference']} {role} {a['dead_reckoning']}->{a['after']}")
     matched = [p for p in rows if p["verdict"] == "match" and "after" in p["ate_m"]["query"]]
     recall = [p for p in rows if p["sharing"] == "shares"]

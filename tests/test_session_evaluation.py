@@ -154,3 +154,16 @@ def test_shape_errors_dead_reckoning_after_and_ceiling() -> None:
     # no ground-truth correspondence: no ceiling
     far = _map("far", line(0.0, 121, y=500.0), 0.0)
     assert map_shape_errors(query, far, config).ceiling is None
+
+
+def test_made_worse_than_dead_reckoning_and_than_both_it_and_the_ceiling_by_hand():
+    from deformap.session_evaluation import made_worse
+
+    # Hand-checked, 1 m tolerance: 12 m after 10 m dead reckoning is worse by 2 m, but not than a
+    # 15 m ceiling; 17 m is worse than both by 2 m; 11 m is worse by exactly 1 m (not counted);
+    # with no ceiling the second answer is the first.
+    assert made_worse(12.0, 10.0, 15.0) == (True, False)
+    assert made_worse(17.0, 10.0, 15.0) == (True, True)
+    assert made_worse(11.0, 10.0, 4.0) == (False, False)
+    assert made_worse(12.0, 10.0) == (True, True)
+    assert made_worse(12.0, 10.0, 4.0, by_m=3.0) == (False, False)

@@ -47,6 +47,9 @@ SAME_WAY_RAD = math.radians(45.0)
 """Two poses face the same way when their headings are less than this apart."""
 WRONG_P_AT_1 = 0.5
 """A "match" whose rank-1 hypothesis has a precision below this is a wrong match."""
+WORSE_BY_M = 1.0
+"""A merged map worse than its dead reckoning by more than this (metres, ATE aligned alone) is
+made worse (:func:`made_worse`)."""
 
 MATCH = "match"
 NO_MATCH = "no match"
@@ -262,6 +265,18 @@ class ShapeErrors:
         return {"dead_reckoning": self.dead_reckoning, "after": self.after, "ceiling": self.ceiling,
                 "alignment": "each map aligned alone onto its own ground truth (one SE(2) least-squares fit of "
                              "its positions, no scale); ATE = RMS position error in metres"}
+
+
+def made_worse(after_m: float, dead_reckoning_m: float, ceiling_m: float | None = None,
+               by_m: float = WORSE_BY_M) -> tuple[bool, bool]:
+    """Whether a map's ATE after a merge (aligned alone, metres) is worse than its dead reckoning
+    by more than ``by_m``, and whether it is worse than both its dead reckoning and its shape
+    ceiling by more than ``by_m`` (correct loops alone can leave a map worse than its dead
+    reckoning; with no ceiling the second is the first)."""
+    worse = after_m > dead_reckoning_m + by_m
+    if ceiling_m is None:
+        return worse, worse
+    return worse, after_m > max(dead_reckoning_m, ceiling_m) + by_m
 
 
 def aligned_alone(merged_query: ArrayLike, merged_reference: ArrayLike, query_gt: ArrayLike,

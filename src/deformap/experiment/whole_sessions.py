@@ -64,6 +64,7 @@ from deformap.session_evaluation import (
     SHARES_NO_STREET,
     aligned_alone,
     judge_verdict,
+    made_worse,
     map_shape_errors,
     match_verdict,
     street_sharing,
@@ -73,8 +74,6 @@ FORMAT = "deformap-sessions"
 DATA = "sessions"
 MANIFEST = "manifest.json"
 PAIRS_DIR = "pairs"
-WORSE_BY_M = 1.0
-"""A merged map worse than its dead reckoning by more than this (metres, ATE aligned alone) is counted."""
 
 
 @dataclass(frozen=True)
@@ -420,10 +419,11 @@ def summarize(results: Sequence[Mapping[str, Any]], method: str) -> dict[str, An
             dead.append(r["ate_dead_reckoning_m"][role])
             after.append(e["ate_after_m"][role])
             ceiling.append(r["ate_ceiling_m"][role])
-            worse += int(after[-1] > dead[-1] + WORSE_BY_M)
             # Correct loops alone can leave a map worse than its dead reckoning (docs/sessions.md,
             # "the shape ceiling over redrawn odometry"): what the matcher answers for is the rest.
-            worse_than_both += int(after[-1] > max(dead[-1], ceiling[-1]) + WORSE_BY_M)
+            than_dead, than_both = made_worse(after[-1], dead[-1], ceiling[-1])
+            worse += than_dead
+            worse_than_both += than_both
     mean_after, mean_dead, mean_ceiling = _mean(after), _mean(dead), _mean(ceiling)
     return {
         "pairs": len(rows),

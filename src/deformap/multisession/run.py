@@ -163,18 +163,13 @@ def _submit(executor: Executor, scheduler: str, function: Callable[[Any], Any], 
 
 
 def _stop(executor: Executor | None, pending: Iterable[Future[Any]]) -> None:
-    """Cancel ``pending`` and stop a process pool's running jobs (their results are not wanted).
+    """Cancel ``pending`` and stop a process pool's running jobs (their results are not wanted)."""
+    from concurrent.futures import ProcessPoolExecutor
 
-    A Dask client's futures are left to the client's close, which releases them all at once (the
-    scheduler then drops the tasks no client wants): cancelling them one by one is a blocking
-    round trip through the client's event loop each."""
-    from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+    from deformap.scheduling import stop_workers
 
-    from deformap.scheduling import InlineExecutor, stop_workers
-
-    if executor is None or isinstance(executor, (ProcessPoolExecutor, ThreadPoolExecutor, InlineExecutor)):
-        for fut in pending:
-            fut.cancel()
+    for fut in pending:
+        fut.cancel()
     if isinstance(executor, ProcessPoolExecutor):
         stop_workers(executor)
 
