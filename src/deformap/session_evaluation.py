@@ -20,6 +20,12 @@ Everything here reads ground truth, which no method sees; it is the evaluation l
   config's loop model) solved with a loop from every query pose that sees the reference to its
   nearest reference pose facing the same way (:func:`same_way_loops`), started from the rigid fit
   of all those pairs (:func:`solve_with_loops`).
+- **F@1 ceiling** (:attr:`ShapeErrors.ceiling_f_at_1`): the F (SPEC section 5) of the shape
+  ceiling's merged map, judged like any hypothesis (its pose correspondences within D). The
+  ground-truth correspondences count every reference pose within D whatever way it faces, but a
+  forward camera sees a street only in the direction it is driven: a query pose on a street the
+  reference drove the other way is found only if the merged map happens to put it within D. So
+  this is what correct loops at every co-visible place give, the F@1 a matcher can be asked for.
 - **The verdict of a match** (:func:`match_verdict`): the ``verdict`` key of a match result, with
   the one fallback for results written before the verdict existed.
 """
@@ -37,7 +43,7 @@ from numpy.typing import ArrayLike, NDArray
 from deformap import scoring
 from deformap.geometry import se2
 from deformap.config import Config
-from deformap.evaluation import ground_truth_correspondences
+from deformap.evaluation import evaluate_hypothesis, ground_truth_correspondences
 from deformap.maps import Map, same_session
 from deformap.trajectory_error import single_map_error
 
@@ -254,15 +260,19 @@ class ShapeErrors:
 
     ``dead_reckoning``: the map's own poses; ``after``: the rank-1 merged map (None without one);
     ``ceiling``: the shape ceiling (None when the pair has no ground-truth correspondence or its
-    solve failed). Each is ``{"query": m, "reference": m}``.
+    solve failed). Each is ``{"query": m, "reference": m}``. ``ceiling_f_at_1``: the F of the
+    ceiling's merged map.
     """
 
     dead_reckoning: dict[str, float]
     after: dict[str, float] | None
     ceiling: dict[str, float] | None
+    ceiling_f_at_1: float | None = None
+    """F of the shape ceiling's merged map (module docstring, "F@1 ceiling"); None with no ceiling."""
 
     def to_dict(self) -> dict[str, Any]:
         return {"dead_reckoning": self.dead_reckoning, "after": self.after, "ceiling": self.ceiling,
+                "ceiling_f_at_1": self.ceiling_f_at_1,
                 "alignment": "each map aligned alone onto its own ground truth (one SE(2) least-squares fit of "
                              "its positions, no scale); ATE = RMS position error in metres"}
 
@@ -295,11 +305,27 @@ def map_shape_errors(query: Map, reference: Map, config: Config,
     qg, rg = query.ground_truth, reference.ground_truth
     before = aligned_alone(query.poses, reference.poses, qg, rg)
     after = None if merged is None else aligned_alone(merged[0], merged[1], qg, rg)
-    ceiling = None
+    ceiling = ceiling_f = None
     if with_ceiling:
         solved = solve_with_loops(query, reference, same_way_loops(qg, rg, config.match_radius_m), config, start="fit")
-        ceiling = None if solved is None else aligned_alone(solved[0], solved[1], qg, rg)
-    return ShapeErrors(before, after, ceiling)
+        if solved is not None:
+            ceiling = aligned_alone(solved[0], solved[1], qg, rg)
+            ceiling_f = merged_map_f(query, reference, solved[0], solved[1], config)
+    return ShapeErrors(before, after, ceiling, ceiling_f)
+
+
+def merged_map_f(query: Map, reference: Map, merged_query: ArrayLike, merged_reference: ArrayLike,
+                 config: Config) -> float:
+    """The F (SPEC section 5) of a merged map (both parts in one frame, metres) judged like a
+    hypothesis: its pose correspondences within D against the ground truth's (one session
+    against itself: among its revisits, ``loop_travel_m`` apart)."""
+    qg, rg = query.ground_truth, reference.ground_truth
+    if qg is None or rg is None:
+        raise ValueError("merged_map_f: both maps need ground truth")
+    apart = config.loop_travel_m if same_session(query, reference) else None
+    radius = config.match_radius_m
+    corr = scoring.pose_correspondences(merged_query, merged_reference, radius, apart)
+    return evaluate_hypothesis(qg, rg, merged_query, merged_reference, corr, radius, apart).f_measure
 
 
 def verdict_and_shape(match_payload: Mapping[str, Any], query: Map, reference: Map, config: Config,

@@ -11,12 +11,13 @@ from deformap.experiment import whole_sessions as ws
 
 
 def _pair(street: str, verdict: str, p1: float | None, f1: float, dead: float, after: float | None,
-          ceiling: float | None, true_seeds: int = 1) -> dict:
+          ceiling: float | None, true_seeds: int = 1, f_ceiling: float | None = None) -> dict:
     from deformap.session_evaluation import judge_verdict
 
     judged = judge_verdict(verdict, street, p1)
     both = (lambda v: None if v is None else {"query": v, "reference": v})
     return {"street": street, "pair": {}, "ate_dead_reckoning_m": both(dead), "ate_ceiling_m": both(ceiling),
+            "f_at_1_ceiling": f_ceiling,
             "methods": {"m": {"verdict": verdict, "verdict_truth": judged.to_dict(), "p_at_1": p1,
                               "f_at_1": f1 if verdict == "match" else 0.0, "f_at_1_top": f1,
                               "seed_recall": 1.0 if true_seeds else 0.0, "ate_after_m": both(after),
@@ -50,6 +51,27 @@ def test_summary_by_hand() -> None:
     fams = ws.summaries_by_family(results, ["m"])
     assert list(fams) == ["world", "kitti"] and fams["kitti"]["m"]["pairs"] == 1
     assert fams["world"]["m"]["pairs_sharing_a_street"] == 2
+
+
+def test_f_at_1_against_the_ceiling_by_hand() -> None:
+    # Three pairs share a street: F@1 .8 (ceiling .9), a "no match" (counts 0; ceiling .6) and
+    # one whose ceiling was not computed (F@1 .5, left out of both means). Mean ceiling .75, mean
+    # F@1 over the same two pairs .4: ratio .4 / .75. A pair sharing no street never counts.
+    results = [
+        _pair("shares a street", "match", 0.9, 0.8, dead=10.0, after=8.0, ceiling=4.0, f_ceiling=0.9),
+        _pair("shares a street", "no match", None, 0.0, dead=10.0, after=None, ceiling=4.0, f_ceiling=0.6),
+        _pair("shares a street", "match", 0.9, 0.5, dead=10.0, after=8.0, ceiling=None),
+        _pair("shares no street", "no match", None, 0.0, dead=5.0, after=None, ceiling=None, f_ceiling=0.0),
+    ]
+    s = ws.summarize(results, "m")
+    assert s["mean_f_at_1_shared"] == pytest.approx((0.8 + 0.0 + 0.5) / 3)
+    assert s["mean_f_at_1_ceiling_shared"] == pytest.approx(0.75)
+    assert s["f_at_1_over_ceiling"] == pytest.approx(0.4 / 0.75)
+    # pair results written before the F@1 ceiling existed: no ceiling, no ratio
+    for r in results:
+        del r["f_at_1_ceiling"]
+    s = ws.summarize(results, "m")
+    assert s["mean_f_at_1_ceiling_shared"] is None and s["f_at_1_over_ceiling"] is None
 
 
 def test_maps_worse_than_both_their_dead_reckoning_and_their_ceiling_by_hand() -> None:
@@ -86,6 +108,7 @@ def test_build_run_and_resume_on_a_small_world(tmp_path) -> None:
     after = json.loads(ws.pair_file(tmp_path, manifest["pairs"][0]["id"]).read_text())
     assert set(after["methods"]) == {"naive", "single"} and after["methods"]["naive"] == entry
     assert after["ate_ceiling_m"] == first["ate_ceiling_m"]
+    assert "f_at_1_ceiling" in first and after["f_at_1_ceiling"] == first["f_at_1_ceiling"]
     assert ws.run_sessions_benchmark(tmp_path, jobs=1, resume=True, methods=["naive"])["kept"] == \
         [p["id"] for p in manifest["pairs"]]
     payload = ws.write_sessions_report(tmp_path)

@@ -51,14 +51,15 @@ def run_sessions(bench_dir: Path, jobs: int | None, resume: bool, methods: tuple
                                       on_done=lambda _id: progress.advance(state["bar"]))
     payload = write_sessions_report(bench_dir)
     t = Table(title=f"whole sessions, {payload['pairs']} pairs (seed {payload['seed']})")
-    for col in ("method", "mean F@1 sharing", "wrong", "missed", "no street: no match", "seed recall",
+    for col in ("method", "mean F@1 sharing", "F@1 ceiling", "wrong", "missed", "no street: no match", "seed recall",
                 "ATE dead reck. / after / ceiling (m)", "median s"):
         t.add_column(col)
     for m, s in payload["methods"].items():
         def f(v: Any, spec: str = ".2f") -> str:
             return "-" if v is None else format(v, spec)
 
-        t.add_row(m, f(s["mean_f_at_1_shared"], ".3f"), str(s["wrong_matches"]), str(s["missed_matches"]),
+        t.add_row(m, f(s["mean_f_at_1_shared"], ".3f"), f(s.get("mean_f_at_1_ceiling_shared"), ".3f"),
+                  str(s["wrong_matches"]), str(s["missed_matches"]),
                   f"{s['no_street_said_no_match']} of {s['pairs_sharing_no_street']}", f(s["seed_recall_shared"]),
                   f"{f(s['mean_ate_dead_reckoning_m'], '.1f')} / {f(s['mean_ate_after_m'], '.1f')} / "
                   f"{f(s['mean_ate_ceiling_m'], '.1f')}", f(s["median_seconds"], ".1f"))

@@ -27,11 +27,13 @@ and its truth, P@1 and F@1 of the rank-1 hypothesis, the seeds the method tried 
 it records them, robust's from along the whole query; else the retrieval's): how many, how many
 true (within D in ground truth), and ``seed_recall``: 1 when at least one is true; the ATE of each
 map aligned alone (dead reckoning, after = the rank-1 merged map of a "match", and, once per pair,
-the shape ceiling), and the wall seconds of the match. ``resume`` keeps every pair file computed for the same pair
+the shape ceiling and the F@1 of its merged map), and the wall seconds of the match. ``resume`` keeps every pair file computed for the same pair
 record, config and seed, and adds only the methods it lacks.
 
 Summary per method (:func:`summarize`): mean F@1 over the pairs that share a street (a "no match"
-counts 0), wrong and missed matches, the pairs sharing no street that said "no match", seed recall
+counts 0), beside the mean F@1 of their shape ceilings and the ratio of the two (over the pairs
+that have a ceiling: the F@1 correct loops at every co-visible place give,
+:mod:`deformap.session_evaluation`), wrong and missed matches, the pairs sharing no street that said "no match", seed recall
 over the pairs sharing a street, and over the matched pairs with a ceiling the mean ATE per map
 (dead reckoning, after, ceiling; metres), the maps made worse than their dead reckoning by more
 than 1 m, and those worse than both their dead reckoning and their ceiling by more than 1 m (what
@@ -324,6 +326,7 @@ def judge_pair(pair: PairInput) -> dict[str, Any]:
                            "methods": {m: method_entry(q, r, m, config, street) for m in pair.methods}}
     if pair.with_ceiling:
         out["ate_ceiling_m"] = shape.ceiling
+        out["f_at_1_ceiling"] = shape.ceiling_f_at_1
     return out
 
 
@@ -425,6 +428,11 @@ def summarize(results: Sequence[Mapping[str, Any]], method: str) -> dict[str, An
             worse += than_dead
             worse_than_both += than_both
     mean_after, mean_dead, mean_ceiling = _mean(after), _mean(dead), _mean(ceiling)
+    # F@1 against the F@1 of the shape ceiling's map, over the sharing pairs that have one.
+    with_f_ceiling = [(e["f_at_1"], r["f_at_1_ceiling"]) for r, e in zip(rows, entries)
+                      if r["street"] == SHARES_A_STREET and r.get("f_at_1_ceiling") is not None]
+    f_mean = _mean([f for f, _ in with_f_ceiling])
+    f_ceiling = _mean([c for _, c in with_f_ceiling])
     return {
         "pairs": len(rows),
         "pairs_sharing_a_street": len(shared),
@@ -432,6 +440,8 @@ def summarize(results: Sequence[Mapping[str, Any]], method: str) -> dict[str, An
         "pairs_partial": sum(r["street"] == PARTIAL for r in rows),
         "matches": sum(e["verdict"] == MATCH for e in entries),
         "mean_f_at_1_shared": _mean([e["f_at_1"] for e in shared]),
+        "mean_f_at_1_ceiling_shared": f_ceiling,
+        "f_at_1_over_ceiling": None if not f_ceiling or f_mean is None else f_mean / f_ceiling,
         "wrong_matches": sum(bool(e["verdict_truth"]["wrong_match"]) for e in entries),
         "missed_matches": sum(bool(e["verdict_truth"]["missed_match"]) for e in entries),
         "no_street_said_no_match": sum(e["verdict"] == NO_MATCH for e in strangers),
@@ -497,10 +507,13 @@ def report_markdown(manifest: Mapping[str, Any], results: Sequence[Mapping[str, 
              "< 0.5, or any \"match\" between sessions sharing no street; a missed match: \"no match\" between "
              "sessions sharing a street. ATE: each map aligned alone onto its own ground truth (metres), over the "
              "maps of matched pairs: dead reckoning, after (rank-1 merged), ceiling (the merged pose graph solved "
-             "with every ground-truth correspondence as a loop).", ""]
+             "with a loop from every query pose to its nearest reference pose within D facing the same way, in "
+             "ground truth). F@1 ceiling: the F of that ceiling's merged map, over the pairs sharing a street "
+             "(a forward camera sees a street only in the direction it is driven; ground truth also counts the "
+             "poses of streets driven the other way).", ""]
     if manifest.get("skipped"):
         lines += ["Left out: " + "; ".join(manifest["skipped"]) + ".", ""]
-    head = ["method", "mean F@1 (sharing)", "wrong", "missed", "no street: no match", "seed recall",
+    head = ["method", "mean F@1 (sharing)", "F@1 ceiling", "F@1 / ceiling", "wrong", "missed", "no street: no match", "seed recall",
             "ATE dead reckoning", "ATE after", "ATE ceiling", "after / ceiling", "maps worse by > 1 m",
             "worse than dead reckoning and ceiling by > 1 m", "median s"]
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -509,6 +522,7 @@ def report_markdown(manifest: Mapping[str, Any], results: Sequence[Mapping[str, 
         rows += [(f"{m} ({fam})", s) for fam, per in by_family.items() for m, s in per.items()]
     for m, s in rows:
         lines.append(f"| {m} | {_f(s['mean_f_at_1_shared'])} ({s['pairs_sharing_a_street']} pairs) | "
+                     f"{_f(s.get('mean_f_at_1_ceiling_shared'))} | {_f(s.get('f_at_1_over_ceiling'), '.2f')} | "
                      f"{s['wrong_matches']} | {s['missed_matches']} | {s['no_street_said_no_match']} of "
                      f"{s['pairs_sharing_no_street']} | {_f(s['seed_recall_shared'], '.2f')} | "
                      f"{_f(s['mean_ate_dead_reckoning_m'], '.1f')} | {_f(s['mean_ate_after_m'], '.1f')} | "
@@ -518,9 +532,9 @@ def report_markdown(manifest: Mapping[str, Any], results: Sequence[Mapping[str, 
                      f"{_f(s['median_seconds'], '.1f')} |")
     lines.append("")
     for m in summaries:
-        lines += [f"## {m}", "", "| pair | street (m) | verdict | right | P@1 | F@1 | seeds (true) | "
+        lines += [f"## {m}", "", "| pair | street (m) | verdict | right | P@1 | F@1 | F@1 ceiling | seeds (true) | "
                   "ATE query: dead reck. / after / ceiling | ATE reference: dead reck. / after / ceiling | s |",
-                  "|---|---|---|---|---|---|---|---|---|---|"]
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in results:
             e = r["methods"].get(m)
             if e is None:
@@ -535,7 +549,8 @@ def report_markdown(manifest: Mapping[str, Any], results: Sequence[Mapping[str, 
             lines.append(f"| {r['pair']['query_session']} -> {r['pair']['reference_session']} | {r['street']} "
                          f"({r['pair'].get('shared_street_m', 0):.0f}) | {e['verdict']} | "
                          f"{'-' if right is None else ('yes' if right else 'NO')} | {_f(e['p_at_1'], '.2f')} | "
-                         f"{_f(e['f_at_1_top'], '.2f')} | {e['seeds']} ({e['true_seeds']}) | {cells[0]} | {cells[1]} | "
+                         f"{_f(e['f_at_1_top'], '.2f')} | {_f(r.get('f_at_1_ceiling'), '.2f')} | "
+                         f"{e['seeds']} ({e['true_seeds']}) | {cells[0]} | {cells[1]} | "
                          f"{e['seconds']:.1f} |")
         lines.append("")
     return "\n".join(lines)
@@ -557,6 +572,7 @@ def write_sessions_report(bench_dir: str | Path) -> dict[str, Any]:
                "by_family": by_family,
                "per_pair": [{"id": r["id"], "street": r["street"], "shared_street_m": r["pair"].get("shared_street_m"),
                              "ate_dead_reckoning_m": r["ate_dead_reckoning_m"], "ate_ceiling_m": r.get("ate_ceiling_m"),
+                             "f_at_1_ceiling": r.get("f_at_1_ceiling"),
                              "methods": r["methods"]} for r in results]}
     write_json(bench / "results.json", payload)
     write_text(bench / "report.md", report_markdown(manifest, results, summaries, by_family))
