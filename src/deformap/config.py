@@ -324,6 +324,13 @@ class RobustConfig(_Section):
     of C that the solved map puts within D facing the same way joins as a loop, solved and gated,
     until a round adds none (the rule); the cap bounds the cost only. Measured on the seed 1-3
     whole-session worlds (docs/robust.md, "Growth")."""
+    fill_rounds: int = 0
+    """Rounds of growth of the rank-1 hypothesis beyond C (0: off, the default), on whole
+    sessions whose verdict is "match" only: per query pose holding no loop, the reference pose its
+    solved map puts within D facing the same way whose descriptor is nearest, if that L2 distance
+    is at most C's largest, joins as a loop; solved and gated, until a round adds none or only
+    fills in stretches of travel it held. Off: on the seed-1 16-session world it follows a map
+    off the shared street onto look-alike streets (docs/robust.md, "Growth beyond C")."""
     standing_stretches: bool = True
     """Before growth, keep of a hypothesis's loops the main stretch and the other stretches that the
     main stretch's solved map does not refute (each tested as one measurement against its
@@ -372,6 +379,7 @@ class RobustConfig(_Section):
         check_range(_non_negative_int(self.augment_rounds), "robust.augment_rounds", "an integer >= 0",
                     self.augment_rounds)
         check_range(_non_negative_int(self.grow_rounds), "robust.grow_rounds", "an integer >= 0", self.grow_rounds)
+        check_range(_non_negative_int(self.fill_rounds), "robust.fill_rounds", "an integer >= 0", self.fill_rounds)
         check_range(_positive(self.augment_radius_m), "robust.augment_radius_m", "a positive number",
                     self.augment_radius_m)
         check_range(_positive(self.loop_sigma_xy_m), "robust.loop_sigma_xy_m", "a positive number", self.loop_sigma_xy_m)

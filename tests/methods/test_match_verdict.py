@@ -460,3 +460,57 @@ def test_near_copies_of_a_settled_seed_are_not_grown_again_on_a_whole_session_an
         assert skipping == (1 if whole else 10)
         assert np.array_equal(np.asarray(ranked[0].constraints), np.asarray(every[0].constraints))
         assert consistent(query.ground_truth, reference.ground_truth, np.asarray(ranked[0].constraints), 10.0).all()
+
+
+def test_a_matched_whole_session_grows_beyond_c_where_c_holds_no_pair_and_a_task_does_not():
+    # Two passes of one street with a strong heading random walk (0.03 rad per metre); C holds the
+    # true pairs (i, i) of the first half of the street only (retrieval found nothing on the
+    # rest). Growth along C aligns that half and stops, the second half drifting apart (recall
+    # .60-.84 on these draws). Growth beyond C (``robust.fill_rounds``) takes, per query pose
+    # holding no loop, the reference pose within D facing the same way whose descriptor is
+    # nearest: on the 900-pose whole session the alignment reaches along the whole street, every
+    # loop true. A 400-pose task (fewer 50 m stretches than seeds) is left as it was.
+    noise = OdometryNoise(rotation_noise_per_m=0.03)
+    for length, whole in ((900, True), (400, False)):
+        for seed in (1, 5):
+            query = straight_road_map("q", length=length, noise=noise, seed=seed)
+            reference = straight_road_map("r", length=length, noise=noise, seed=seed + 1)
+            half = length // 2
+            c = from_pairs(np.column_stack([np.arange(half), np.arange(half)]),
+                           1.0 + np.abs(np.arange(half) - half / 2) / length, seeds=3)
+            recall, loops, evidence = {}, {}, {}
+            for rounds in (0, 20):
+                best = robust(query, reference, c, Config().replace(robust={"fill_rounds": rounds}))[0]
+                recall[rounds] = evaluate_hypothesis(query.ground_truth, reference.ground_truth, best.merged_query,
+                                                     best.merged_reference, best.correspondences, 10.0).recall
+                loops[rounds], evidence[rounds] = np.asarray(best.constraints), np.asarray(best.evidence)
+            # the evidence the verdict reads is the same with or without growth beyond C
+            assert np.array_equal(evidence[0], evidence[20])
+            if whole:
+                assert recall[0] < 0.9 and recall[20] > 0.99, (seed, recall)
+                assert len(loops[20]) > len(loops[0])
+                assert consistent(query.ground_truth, reference.ground_truth, loops[20], 10.0).all()
+            else:
+                assert np.array_equal(loops[0], loops[20]) and recall[0] == recall[20]
+
+
+def test_growth_beyond_c_waits_for_the_verdict(monkeypatch):
+    # The 900-pose street of the test above with C holding the first 60 true pairs only: its
+    # evidence covers less than the verdict's 100 m of the query, so "no match", and the rank 1 is
+    # left as it was; forced to count as a match (the verdict patched), it would have grown.
+    import importlib
+
+    method = importlib.import_module("deformap.methods.robust.method")
+    noise = OdometryNoise(rotation_noise_per_m=0.03)
+    query = straight_road_map("q", length=900, noise=noise, seed=1)
+    reference = straight_road_map("r", length=900, noise=noise, seed=2)
+    c = from_pairs(np.column_stack([np.arange(60), np.arange(60)]), 1.0 + np.abs(np.arange(60) - 30) / 900, seeds=3)
+    filling = Config().replace(robust={"fill_rounds": 20})
+    ranked = robust(query, reference, c, filling)
+    assert judge(query.poses, reference.poses, ranked, c.pairs,
+                 VerdictRule.for_maps(query, reference, filling)).verdict == NO_MATCH
+    plain = robust(query, reference, c, Config().replace(robust={"fill_rounds": 0}))
+    assert np.array_equal(np.asarray(ranked[0].constraints), np.asarray(plain[0].constraints))
+    monkeypatch.setattr(method, "_matched", lambda *args: True)
+    forced = robust(query, reference, c, filling)
+    assert len(forced[0].constraints) > len(plain[0].constraints)

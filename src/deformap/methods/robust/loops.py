@@ -77,10 +77,12 @@ class DescriptorDistances:
 
 
 def guided_pairs(merged_query: NDArray[np.float64], merged_reference: NDArray[np.float64],
-                 distances: DescriptorDistances, radius_m: float, max_distance: float) -> NDArray[np.int64]:
+                 distances: DescriptorDistances, radius_m: float, max_distance: float,
+                 max_heading_rad: float | None = None) -> NDArray[np.int64]:
     """(k, 2) pairs (q, r): for each query pose, the reference pose within ``radius_m`` (metres)
     of it in the merged map with the smallest descriptor distance, kept if that distance is at
-    most ``max_distance`` (descriptor units); sorted by q."""
+    most ``max_distance`` (descriptor units); sorted by q. With ``max_heading_rad`` (radians)
+    only reference poses facing within it of the query pose's heading in the merged map count."""
     tree = cKDTree(merged_reference[:, :2])
     neighbours = tree.query_ball_point(merged_query[:, :2], radius_m, return_sorted=False)
     sizes = np.fromiter(map(len, neighbours), dtype=np.int64, count=len(neighbours))
@@ -88,6 +90,9 @@ def guided_pairs(merged_query: NDArray[np.float64], merged_reference: NDArray[np
         return np.zeros((0, 2), dtype=np.int64)
     q = np.repeat(np.arange(len(neighbours)), sizes)
     r = np.fromiter(itertools.chain.from_iterable(neighbours), dtype=np.int64, count=int(sizes.sum()))
+    if max_heading_rad is not None:
+        facing = np.abs(se2.wrap_angle(merged_reference[r, 2] - merged_query[q, 2])) <= max_heading_rad
+        q, r = q[facing], r[facing]
     d = distances.grid[q, r]
     # Per query pose, its smallest distance: sort by (q, d) and take each q's first entry.
     order = np.lexsort((r, d, q))

@@ -75,7 +75,7 @@ from deformap.methods.robust.seeds import covering_seeds, seeds_along_query
 from deformap.methods.robust.support import SupportTests, seed_support
 from deformap.methods.robust.stretches import (Chain, information_factors, middle_loops, odometry_graph,
                                                relative_pose_tests, stretch_labels)
-from deformap.methods.robust.verdict import facing_same_way, loop_heading_tolerance
+from deformap.methods.robust.verdict import VerdictRule, facing_same_way, judge, loop_heading_tolerance
 from deformap.methods.run_state import CheckedCorrespondences
 from deformap.posegraph import MergedPoseGraph, SolveOutcome
 
@@ -344,6 +344,36 @@ class _Task:
         state = self.solve(state, state.loops, state.keep) if pending else state
         return dataclasses.replace(state, settled=settled)
 
+    def fill_beyond_c(self, state: _State) -> _State:
+        """Growth beyond C (``robust.fill_rounds``): rounds in which each query pose holding no
+        loop gets the reference pose ``state``'s solved map puts within D facing the same way whose
+        descriptor is nearest (if at most C's largest L2 distance) as a loop, solved and gated,
+        until a round adds none, only fills in stretches the loops held, or a solve fails. The
+        evidence stays as it was (loops found given the alignment are no evidence for it)."""
+        size = len(self.reference)
+        pending = False
+        for _ in range(self.config.robust.fill_rounds):
+            if state.merged_query is None or state.merged_reference is None:
+                break
+            add = guided_pairs(state.merged_query, state.merged_reference, self.descriptors,
+                               self.config.match_radius_m, self.max_descriptor_distance, self.max_heading)
+            add = add[~np.isin(add[:, 0], state.loops[:, 0])]
+            if add.shape[0] == 0:
+                break
+            spreads = bool(np.setdiff1d(self._travel_bins(add[:, 0]), self._travel_bins(state.loops[:, 0])).size)
+            codes = np.unique(np.concatenate([pair_codes(state.loops, size), pair_codes(add, size)]))
+            loops = np.column_stack([codes // size, codes % size])
+            keep = np.zeros(codes.size, dtype=bool)
+            step = self._solve_and_gate(state, loops, keep, self._initial(state))
+            if step is None:
+                break
+            grown, ok, _ = step
+            pending = not ok.all()
+            state = dataclasses.replace(grown, loops=loops[ok], keep=grown.keep[ok]) if pending else grown
+            if not spreads:
+                break
+        return self.solve(state, state.loops, state.keep) if pending else state
+
     def _travel_bins(self, query_indices: NDArray[np.int64]) -> NDArray[np.int64]:
         """The distinct bins of D (``match_radius_m``) of the query's travel holding these poses."""
         return np.unique(np.floor(self.query_travel[np.asarray(query_indices, dtype=np.int64)]
@@ -412,6 +442,7 @@ def robust(query: Map, reference: Map, retrieval: CorrespondenceSet, config: Con
     seen_supports: set[bytes] = set()
     seen_loops: set[bytes] = set()
     made: list[tuple[int, Hypothesis]] = []
+    states: dict[int, tuple[_Rigid, _State]] = {}
     settled: list[Hypothesis] = []
     for k, (seed, seed_distance) in enumerate(zip(task.seeds, task.seed_distances.tolist())):
         if k >= task.top_seeds and any(_holds(h, seed, config.match_radius_m) for _, h in made):
@@ -430,6 +461,7 @@ def robust(query: Map, reference: Map, retrieval: CorrespondenceSet, config: Con
         if config.robust.distinct and loops_key in seen_loops:
             continue
         seen_loops.add(loops_key)
+        states[len(made)] = (rigid, state)
         made.append((task.score(state), _hypothesis(len(made), rigid, state, task)))
         if state.settled:
             settled.append(made[-1][1])
@@ -437,9 +469,21 @@ def robust(query: Map, reference: Map, retrieval: CorrespondenceSet, config: Con
     kept = [(s, h) for s, h in made if s >= config.robust.min_score_ratio * best]
     ranked = [h for _, h in sorted(kept, key=lambda sh: (-sh[0], sh[1].index))]
     ranked = [ranked[i] for i in plausible(ranked, config.robust.evidence_alpha, config.match_radius_m)]
+    if ranked and config.robust.fill_rounds and task.along_query and _matched(query, reference, ranked, retrieval, config):
+        # Two whole sessions that match: the answer grows along its streets beyond C too.
+        rigid, state = states[ranked[0].index]
+        filled = _hypothesis(ranked[0].index, rigid, task.fill_beyond_c(state), task)
+        ranked[0] = dataclasses.replace(filled, score=ranked[0].score)
     return RankedHypotheses(method="robust", hypotheses=tuple(ranked), solves=task.graph.solves,
                             solve_seconds=task.graph.solve_seconds, seconds=time.perf_counter() - started,
                             seeds=frozen_array(task.seeds, np.int64))
+
+
+def _matched(query: Map, reference: Map, ranked: list[Hypothesis], retrieval: CorrespondenceSet,
+             config: Config) -> bool:
+    """Whether ``deformap match``'s verdict on these ranked hypotheses is "match"."""
+    return judge(query.poses, reference.poses, ranked, retrieval.pairs,
+                 VerdictRule.for_maps(query, reference, config)).matched
 
 
 def _hypothesis(index: int, rigid: _Rigid, state: _State, task: _Task) -> Hypothesis:
