@@ -102,6 +102,8 @@ def test_build_run_and_resume_on_a_small_world(tmp_path) -> None:
     assert first["seed"] == 5 and set(first["methods"]) == {"naive"} and "ate_ceiling_m" in first
     entry = first["methods"]["naive"]
     assert entry["verdict"] in ("match", "no match") and 0 <= entry["true_seeds"] <= entry["seeds"]
+    # the verdict's confidence and its one-line reason, as `deformap match` writes them
+    assert 0.0 <= entry["confidence"] <= 1.0 and entry["reason"].startswith(entry["verdict"] + ":")
     # resume adds a method and keeps the pair's dead reckoning and ceiling
     again = ws.run_sessions_benchmark(tmp_path, jobs=1, resume=True, methods=["naive", "single"])
     assert len(again["computed"]) == 6 and not again["kept"]

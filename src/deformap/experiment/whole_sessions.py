@@ -306,7 +306,8 @@ def method_entry(query: Map, reference: Map, method: str, config: Config, street
         after = aligned_alone(top.merged_query, top.merged_reference, query.ground_truth, reference.ground_truth)
     return {
         "verdict": verdict, "verdict_truth": judged.to_dict(),
-        "confidence": getattr(outcome, "confidence", None), "reason": getattr(outcome, "reason", None),
+        "confidence": None if outcome.verdict is None else float(outcome.verdict.confidence),
+        "reason": None if outcome.verdict is None else outcome.verdict.reason,
         "f_at_1": f1 if verdict == MATCH else 0.0, "f_at_1_top": f1, "p_at_1": p1,
         "hypotheses": len(ranked), "loops": None if top is None else int(np.asarray(top.constraints).reshape(-1, 2).shape[0]),
         "seeds": int(seeds.shape[0]), "true_seeds": true_seeds, "seed_recall": 1.0 if true_seeds else 0.0,
