@@ -152,19 +152,20 @@ def test_shape_errors_dead_reckoning_after_and_ceiling() -> None:
     for role in ("query", "reference"):
         assert shape.ceiling[role] < 0.5 * shape.dead_reckoning[role]
     # the straightened drives lie on each other: every pose finds its partner within D
-    assert shape.ceiling_f_at_1 == pytest.approx(1.0)
+    assert shape.ceiling_f_at_1 == pytest.approx(1.0) and shape.ceiling_p_at_1 == pytest.approx(1.0)
     # no ground-truth correspondence: no ceiling
     far = _map("far", line(0.0, 121, y=500.0), 0.0)
     assert map_shape_errors(query, far, config).ceiling is None
     assert map_shape_errors(query, far, config).ceiling_f_at_1 is None
+    assert map_shape_errors(query, far, config).ceiling_p_at_1 is None
 
 
-def test_f_of_a_merged_map_by_hand() -> None:
+def test_precision_and_f_of_a_merged_map_by_hand() -> None:
     # One 120 m street driven by both, the reference 2 m to the side; the merged map puts the
     # query's last 60 poses 50 m off (D is 10 m). The first 61 poses find their true partner
     # (TP 61, no false ones), the other 60 ground-truth correspondences are missed: P 1,
     # R 61/121, F = 2PR / (P + R) = 122/182.
-    from deformap.session_evaluation import merged_map_f
+    from deformap.session_evaluation import merged_map_quality
 
     truth, beside = line(0.0, 121), line(0.0, 121, y=2.0)
     # (the reference's odometry drifts by 1e-6 rad a step so that the two are not one session,
@@ -173,8 +174,10 @@ def test_f_of_a_merged_map_by_hand() -> None:
     merged_query = truth.copy()
     merged_query[61:, 1] += 50.0
     assert Config().match_radius_m == 10.0
-    assert merged_map_f(query, reference, merged_query, beside, Config()) == pytest.approx(122 / 182)
-    assert merged_map_f(query, reference, truth, beside, Config()) == pytest.approx(1.0)
+    off = merged_map_quality(query, reference, merged_query, beside, Config())
+    assert off.precision == pytest.approx(1.0) and off.recall == pytest.approx(61 / 121)
+    assert off.f_measure == pytest.approx(122 / 182)
+    assert merged_map_quality(query, reference, truth, beside, Config()).f_measure == pytest.approx(1.0)
 
 
 def test_made_worse_than_dead_reckoning_and_than_both_it_and_the_ceiling_by_hand():

@@ -43,7 +43,7 @@ from numpy.typing import ArrayLike, NDArray
 from deformap import scoring
 from deformap.geometry import se2
 from deformap.config import Config
-from deformap.evaluation import evaluate_hypothesis, ground_truth_correspondences
+from deformap.evaluation import Quality, evaluate_hypothesis, ground_truth_correspondences
 from deformap.maps import Map, same_session
 from deformap.trajectory_error import single_map_error
 
@@ -260,8 +260,8 @@ class ShapeErrors:
 
     ``dead_reckoning``: the map's own poses; ``after``: the rank-1 merged map (None without one);
     ``ceiling``: the shape ceiling (None when the pair has no ground-truth correspondence or its
-    solve failed). Each is ``{"query": m, "reference": m}``. ``ceiling_f_at_1``: the F of the
-    ceiling's merged map.
+    solve failed). Each is ``{"query": m, "reference": m}``. ``ceiling_f_at_1`` and
+    ``ceiling_p_at_1``: the F and the precision of the ceiling's merged map.
     """
 
     dead_reckoning: dict[str, float]
@@ -269,10 +269,13 @@ class ShapeErrors:
     ceiling: dict[str, float] | None
     ceiling_f_at_1: float | None = None
     """F of the shape ceiling's merged map (module docstring, "F@1 ceiling"); None with no ceiling."""
+    ceiling_p_at_1: float | None = None
+    """Precision of the shape ceiling's merged map: below 0.5 where, with correct loops at every
+    co-visible place, the rest of the maps still lies over other streets; None with no ceiling."""
 
     def to_dict(self) -> dict[str, Any]:
         return {"dead_reckoning": self.dead_reckoning, "after": self.after, "ceiling": self.ceiling,
-                "ceiling_f_at_1": self.ceiling_f_at_1,
+                "ceiling_f_at_1": self.ceiling_f_at_1, "ceiling_p_at_1": self.ceiling_p_at_1,
                 "alignment": "each map aligned alone onto its own ground truth (one SE(2) least-squares fit of "
                              "its positions, no scale); ATE = RMS position error in metres"}
 
@@ -305,27 +308,29 @@ def map_shape_errors(query: Map, reference: Map, config: Config,
     qg, rg = query.ground_truth, reference.ground_truth
     before = aligned_alone(query.poses, reference.poses, qg, rg)
     after = None if merged is None else aligned_alone(merged[0], merged[1], qg, rg)
-    ceiling = ceiling_f = None
+    ceiling = ceiling_quality = None
     if with_ceiling:
         solved = solve_with_loops(query, reference, same_way_loops(qg, rg, config.match_radius_m), config, start="fit")
         if solved is not None:
             ceiling = aligned_alone(solved[0], solved[1], qg, rg)
-            ceiling_f = merged_map_f(query, reference, solved[0], solved[1], config)
-    return ShapeErrors(before, after, ceiling, ceiling_f)
+            ceiling_quality = merged_map_quality(query, reference, solved[0], solved[1], config)
+    return ShapeErrors(before, after, ceiling,
+                       None if ceiling_quality is None else ceiling_quality.f_measure,
+                       None if ceiling_quality is None else ceiling_quality.precision)
 
 
-def merged_map_f(query: Map, reference: Map, merged_query: ArrayLike, merged_reference: ArrayLike,
-                 config: Config) -> float:
-    """The F (SPEC section 5) of a merged map (both parts in one frame, metres) judged like a
-    hypothesis: its pose correspondences within D against the ground truth's (one session
-    against itself: among its revisits, ``loop_travel_m`` apart)."""
+def merged_map_quality(query: Map, reference: Map, merged_query: ArrayLike, merged_reference: ArrayLike,
+                       config: Config) -> Quality:
+    """Precision, recall and F (SPEC section 5) of a merged map (both parts in one frame, metres)
+    judged like a hypothesis: its pose correspondences within D against the ground truth's (one
+    session against itself: among its revisits, ``loop_travel_m`` apart)."""
     qg, rg = query.ground_truth, reference.ground_truth
     if qg is None or rg is None:
-        raise ValueError("merged_map_f: both maps need ground truth")
+        raise ValueError("merged_map_quality: both maps need ground truth")
     apart = config.loop_travel_m if same_session(query, reference) else None
     radius = config.match_radius_m
     corr = scoring.pose_correspondences(merged_query, merged_reference, radius, apart)
-    return evaluate_hypothesis(qg, rg, merged_query, merged_reference, corr, radius, apart).f_measure
+    return evaluate_hypothesis(qg, rg, merged_query, merged_reference, corr, radius, apart)
 
 
 def verdict_and_shape(match_payload: Mapping[str, Any], query: Map, reference: Map, config: Config,

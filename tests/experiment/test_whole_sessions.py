@@ -11,13 +11,14 @@ from deformap.experiment import whole_sessions as ws
 
 
 def _pair(street: str, verdict: str, p1: float | None, f1: float, dead: float, after: float | None,
-          ceiling: float | None, true_seeds: int = 1, f_ceiling: float | None = None) -> dict:
+          ceiling: float | None, true_seeds: int = 1, f_ceiling: float | None = None,
+          p_ceiling: float | None = None) -> dict:
     from deformap.session_evaluation import judge_verdict
 
     judged = judge_verdict(verdict, street, p1)
     both = (lambda v: None if v is None else {"query": v, "reference": v})
     return {"street": street, "pair": {}, "ate_dead_reckoning_m": both(dead), "ate_ceiling_m": both(ceiling),
-            "f_at_1_ceiling": f_ceiling,
+            "f_at_1_ceiling": f_ceiling, "p_at_1_ceiling": p_ceiling,
             "methods": {"m": {"verdict": verdict, "verdict_truth": judged.to_dict(), "p_at_1": p1,
                               "f_at_1": f1 if verdict == "match" else 0.0, "f_at_1_top": f1,
                               "seed_recall": 1.0 if true_seeds else 0.0, "ate_after_m": both(after),
@@ -37,6 +38,7 @@ def test_summary_by_hand() -> None:
     assert s["pairs"] == 6 and s["pairs_sharing_a_street"] == 3 and s["pairs_partial"] == 1
     assert s["mean_f_at_1_shared"] == pytest.approx((0.8 + 0.0 + 0.2) / 3)
     assert s["wrong_matches"] == 2 and s["missed_matches"] == 1
+    assert s["wrong_matches_ceiling_p_below_half"] == 0  # no ceiling P@1 given
     assert s["no_street_said_no_match"] == 1 and s["pairs_sharing_no_street"] == 2
     assert s["seed_recall_shared"] == pytest.approx(2 / 3)
     # shape over the matched pairs with a ceiling: the first and the third, two maps each
@@ -72,6 +74,21 @@ def test_f_at_1_against_the_ceiling_by_hand() -> None:
         del r["f_at_1_ceiling"]
     s = ws.summarize(results, "m")
     assert s["mean_f_at_1_ceiling_shared"] is None and s["f_at_1_over_ceiling"] is None
+
+
+def test_wrong_matches_whose_ceiling_is_below_half_by_hand() -> None:
+    # Three wrong matches: two on shared streets, P@1 .3 and .4, whose shape ceilings' maps have
+    # P@1 .45 (below .5: correct loops are "wrong" there too) and .9; one between sessions sharing
+    # no street (never counted, whatever its ceiling). A right match with a ceiling at .2 does not
+    # count either.
+    results = [
+        _pair("shares a street", "match", 0.3, 0.2, dead=10.0, after=9.0, ceiling=8.0, p_ceiling=0.45),
+        _pair("shares a street", "match", 0.4, 0.3, dead=10.0, after=9.0, ceiling=8.0, p_ceiling=0.9),
+        _pair("shares no street", "match", 0.0, 0.0, dead=5.0, after=9.0, ceiling=None, p_ceiling=0.1),
+        _pair("shares a street", "match", 0.8, 0.7, dead=10.0, after=9.0, ceiling=8.0, p_ceiling=0.2),
+    ]
+    s = ws.summarize(results, "m")
+    assert s["wrong_matches"] == 3 and s["wrong_matches_ceiling_p_below_half"] == 1
 
 
 def test_maps_worse_than_both_their_dead_reckoning_and_their_ceiling_by_hand() -> None:
@@ -111,6 +128,7 @@ def test_build_run_and_resume_on_a_small_world(tmp_path) -> None:
     assert set(after["methods"]) == {"naive", "single"} and after["methods"]["naive"] == entry
     assert after["ate_ceiling_m"] == first["ate_ceiling_m"]
     assert "f_at_1_ceiling" in first and after["f_at_1_ceiling"] == first["f_at_1_ceiling"]
+    assert after["p_at_1_ceiling"] == first["p_at_1_ceiling"]
     assert ws.run_sessions_benchmark(tmp_path, jobs=1, resume=True, methods=["naive"])["kept"] == \
         [p["id"] for p in manifest["pairs"]]
     payload = ws.write_sessions_report(tmp_path)

@@ -27,13 +27,16 @@ and its truth, P@1 and F@1 of the rank-1 hypothesis, the seeds the method tried 
 it records them, robust's from along the whole query; else the retrieval's): how many, how many
 true (within D in ground truth), and ``seed_recall``: 1 when at least one is true; the ATE of each
 map aligned alone (dead reckoning, after = the rank-1 merged map of a "match", and, once per pair,
-the shape ceiling and the F@1 of its merged map), and the wall seconds of the match. ``resume`` keeps every pair file computed for the same pair
-record, config and seed, and adds only the methods it lacks.
+the shape ceiling and the F@1 and P@1 of its merged map), and the wall seconds of the match.
+``resume`` keeps every pair file computed for the same pair record, config and seed, and adds
+only the methods it lacks.
 
 Summary per method (:func:`summarize`): mean F@1 over the pairs that share a street (a "no match"
 counts 0), beside the mean F@1 of their shape ceilings and the ratio of the two (over the pairs
 that have a ceiling: the F@1 correct loops at every co-visible place give,
-:mod:`deformap.session_evaluation`), wrong and missed matches, the pairs sharing no street that said "no match", seed recall
+:mod:`deformap.session_evaluation`), wrong matches (and how many of them, on a shared street,
+have a shape ceiling whose own P@1 is below 0.5 too), missed matches, the pairs sharing no street
+that said "no match", seed recall
 over the pairs sharing a street, and over the matched pairs with a ceiling the mean ATE per map
 (dead reckoning, after, ceiling; metres), the maps made worse than their dead reckoning by more
 than 1 m, and those worse than both their dead reckoning and their ceiling by more than 1 m (what
@@ -64,6 +67,7 @@ from deformap.session_evaluation import (
     PARTIAL,
     SHARES_A_STREET,
     SHARES_NO_STREET,
+    WRONG_P_AT_1,
     aligned_alone,
     judge_verdict,
     made_worse,
@@ -328,6 +332,7 @@ def judge_pair(pair: PairInput) -> dict[str, Any]:
     if pair.with_ceiling:
         out["ate_ceiling_m"] = shape.ceiling
         out["f_at_1_ceiling"] = shape.ceiling_f_at_1
+        out["p_at_1_ceiling"] = shape.ceiling_p_at_1
     return out
 
 
@@ -444,6 +449,12 @@ def summarize(results: Sequence[Mapping[str, Any]], method: str) -> dict[str, An
         "mean_f_at_1_ceiling_shared": f_ceiling,
         "f_at_1_over_ceiling": None if not f_ceiling or f_mean is None else f_mean / f_ceiling,
         "wrong_matches": sum(bool(e["verdict_truth"]["wrong_match"]) for e in entries),
+        # Of them, those on a shared street whose shape ceiling's own map has P@1 < 0.5 too: the
+        # rule "P@1 < 0.5", not the loops, makes them wrong (docs/verdict.md).
+        "wrong_matches_ceiling_p_below_half": sum(
+            bool(e["verdict_truth"]["wrong_match"]) and r["street"] == SHARES_A_STREET
+            and r.get("p_at_1_ceiling") is not None and r["p_at_1_ceiling"] < WRONG_P_AT_1
+            for r, e in zip(rows, entries)),
         "missed_matches": sum(bool(e["verdict_truth"]["missed_match"]) for e in entries),
         "no_street_said_no_match": sum(e["verdict"] == NO_MATCH for e in strangers),
         "seed_recall_shared": _mean([e["seed_recall"] for e in shared]),
@@ -506,7 +517,8 @@ def report_markdown(manifest: Mapping[str, Any], results: Sequence[Mapping[str, 
              "`deformap match`'s pipeline with every method. Street sharing from ground truth: "
              f"{manifest.get('street_rule', '')}. A wrong match: a \"match\" whose rank-1 hypothesis has P@1 "
              "< 0.5, or any \"match\" between sessions sharing no street; a missed match: \"no match\" between "
-             "sessions sharing a street. ATE: each map aligned alone onto its own ground truth (metres), over the "
+             "sessions sharing a street; in brackets the wrong matches whose shape ceiling's own map (below) "
+             "has P@1 < 0.5 as well. ATE: each map aligned alone onto its own ground truth (metres), over the "
              "maps of matched pairs: dead reckoning, after (rank-1 merged), ceiling (the merged pose graph solved "
              "with a loop from every query pose to its nearest reference pose within D facing the same way, in "
              "ground truth). F@1 ceiling: the F of that ceiling's merged map, over the pairs sharing a street "
@@ -514,7 +526,7 @@ def report_markdown(manifest: Mapping[str, Any], results: Sequence[Mapping[str, 
              "poses of streets driven the other way).", ""]
     if manifest.get("skipped"):
         lines += ["Left out: " + "; ".join(manifest["skipped"]) + ".", ""]
-    head = ["method", "mean F@1 (sharing)", "F@1 ceiling", "F@1 / ceiling", "wrong", "missed", "no street: no match", "seed recall",
+    head = ["method", "mean F@1 (sharing)", "F@1 ceiling", "F@1 / ceiling", "wrong (ceiling P@1 < .5 too)", "missed", "no street: no match", "seed recall",
             "ATE dead reckoning", "ATE after", "ATE ceiling", "after / ceiling", "maps worse by > 1 m",
             "worse than dead reckoning and ceiling by > 1 m", "median s"]
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -524,7 +536,8 @@ def report_markdown(manifest: Mapping[str, Any], results: Sequence[Mapping[str, 
     for m, s in rows:
         lines.append(f"| {m} | {_f(s['mean_f_at_1_shared'])} ({s['pairs_sharing_a_street']} pairs) | "
                      f"{_f(s.get('mean_f_at_1_ceiling_shared'))} | {_f(s.get('f_at_1_over_ceiling'), '.2f')} | "
-                     f"{s['wrong_matches']} | {s['missed_matches']} | {s['no_street_said_no_match']} of "
+                     f"{s['wrong_matches']} ({_f(s.get('wrong_matches_ceiling_p_below_half'), 'd')}) | "
+                     f"{s['missed_matches']} | {s['no_street_said_no_match']} of "
                      f"{s['pairs_sharing_no_street']} | {_f(s['seed_recall_shared'], '.2f')} | "
                      f"{_f(s['mean_ate_dead_reckoning_m'], '.1f')} | {_f(s['mean_ate_after_m'], '.1f')} | "
                      f"{_f(s['mean_ate_ceiling_m'], '.1f')} | {_f(s['after_over_ceiling'], '.2f')} | "
@@ -573,7 +586,7 @@ def write_sessions_report(bench_dir: str | Path) -> dict[str, Any]:
                "by_family": by_family,
                "per_pair": [{"id": r["id"], "street": r["street"], "shared_street_m": r["pair"].get("shared_street_m"),
                              "ate_dead_reckoning_m": r["ate_dead_reckoning_m"], "ate_ceiling_m": r.get("ate_ceiling_m"),
-                             "f_at_1_ceiling": r.get("f_at_1_ceiling"),
+                             "f_at_1_ceiling": r.get("f_at_1_ceiling"), "p_at_1_ceiling": r.get("p_at_1_ceiling"),
                              "methods": r["methods"]} for r in results]}
     write_json(bench / "results.json", payload)
     write_text(bench / "report.md", report_markdown(manifest, results, summaries, by_family))
