@@ -149,8 +149,10 @@ def test_ctrl_c_that_reaches_another_thread_ends_a_wait_for_a_job_that_never_fin
     import subprocess
     import sys
 
+    from deformap.testing.signals import interruptible
+
     run = subprocess.run([sys.executable, "-c", _CTRL_C_TO_ANOTHER_THREAD], capture_output=True, text=True,
-                         timeout=60)
+                         timeout=60, preexec_fn=interruptible)
     assert run.returncode == 130, run.stdout + run.stderr
     assert float(run.stdout.split()[2]) < 5.0, run.stdout
 

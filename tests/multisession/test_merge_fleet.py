@@ -25,6 +25,7 @@ from deformap.config import Config
 from deformap.maps import Map
 from deformap.multisession.ate import ATE_KEYS, ground_truth_loops, like_for_like_ate, shared_street_m, street_links
 from deformap.multisession.fleet_index import FleetIndexParams, choose_pairs, nearest_places, offset_score, select_pairs
+from deformap.testing.signals import interruptible
 from deformap.multisession.joint import Link, solve_joint
 from deformap.multisession.never_worse import NeverWorseParams, solve_never_worse
 from deformap.multisession.pairjob import compute_pair
@@ -376,7 +377,7 @@ def test_merge_on_a_real_cluster_survives_a_killed_worker_and_resumes(world_file
         first = worker()
         _wait_for(lambda: workers_seen() == 1, 60, "the worker to join the scheduler")
         run = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
-                               start_new_session=True)
+                               start_new_session=True, preexec_fn=interruptible)
         started.append(run)
         pairs = out / "pairs"
         _wait_for(lambda: pairs.is_dir() and any(pairs.glob("*.json")), 240, "the first pair file")
