@@ -311,6 +311,12 @@ class RobustConfig(_Section):
     distance) or "cycle" (the smallest cycle error with the seed; kept for
     ``benchmarks/robust_ablation.py``: on the seed-1 Nordland build it kept a third of the true
     pairs, docs/robust.md)."""
+    spread_neighbourhood: bool = False
+    """On whole sessions (seeds from along the query), a capped neighbourhood takes each query
+    pose's best-ranked consistent pair first and fills the rest of the cap by rank: C holds
+    several reference poses per query pose, and taken by rank alone the cap can cover a few tens
+    of metres of the query. Off: on the seed-1 16-session world look-alike stretches spread past
+    the verdict's 100 m as well (docs/robust.md, "A neighbourhood spread along the query")."""
     residual_gate: bool = True
     """After each solve drop the loops whose whitened residual exceeds the chi-square bound
     (3 dof, ``pcm.probability``) and solve again; the seed's loop is always kept."""
@@ -388,6 +394,8 @@ class RobustConfig(_Section):
                     "null or the name of a retrieval front-end", self.front_end)
         check_range(self.solver in ("gtsam", "chain"), "robust.solver", "'gtsam' or 'chain'", self.solver)
         check_range(isinstance(self.line_search, bool), "robust.line_search", "true or false", self.line_search)
+        check_range(isinstance(self.spread_neighbourhood, bool), "robust.spread_neighbourhood", "true or false",
+                    self.spread_neighbourhood)
         check_range(self.neighbourhood_order in ("score", "cycle"), "robust.neighbourhood_order", "'score' or 'cycle'",
                     self.neighbourhood_order)
         check_range(self.score in ("loops", "support", "paper"), "robust.score", "'loops', 'support' or 'paper'",

@@ -17,7 +17,7 @@ from deformap.methods.robust import robust
 from deformap.loopmodel import LoopModel
 from deformap.methods.robust.loops import DescriptorDistances, gate, guided_pairs
 from deformap.methods.robust.rank import outweighed, plausible, violated
-from deformap.methods.robust.support import SupportTests, greedy_clique, seed_support, spectral_order
+from deformap.methods.robust.support import SupportTests, greedy_clique, seed_support, spectral_order, spread_first
 from deformap.odometry import OdometryNoise
 from deformap.testing.correspondences import from_pairs
 from deformap.testing.maps import straight_road_map
@@ -199,6 +199,47 @@ def test_shared_support_tests_give_the_per_seed_results():
         assert np.array_equal(fresh, shared)
     near = np.arange(0, pairs.shape[0], 2)
     assert np.array_equal(tests.matrix(near), consistency_matrix(query, reference, pairs[near], config))
+
+
+@given(st.lists(st.integers(0, 6), min_size=0, max_size=40))
+@settings(max_examples=100, deadline=None)
+def test_spread_first_puts_each_query_poses_first_pair_before_any_second(poses: list[int]) -> None:
+    ordered = np.arange(len(poses), dtype=np.int64)[::-1].copy()  # any order of pair indices
+    query = np.asarray(poses, dtype=np.int64)
+    out = spread_first(ordered, query)
+    assert sorted(out.tolist()) == sorted(ordered.tolist())  # a permutation
+    position = {int(v): i for i, v in enumerate(ordered.tolist())}
+    pose_of = {int(v): int(q) for v, q in zip(ordered.tolist(), query.tolist())}
+    # the k-th pair of a query pose (in the given order) is its k-th in the output too, and all
+    # k-th pairs come before any (k + 1)-th, each round in the given order
+    seen: dict[int, int] = {}
+    rounds = []
+    for v in out.tolist():
+        rounds.append(seen.get(pose_of[v], 0))
+        seen[pose_of[v]] = rounds[-1] + 1
+    assert rounds == sorted(rounds)
+    for k in set(rounds):
+        members = [v for v, r in zip(out.tolist(), rounds) if r == k]
+        assert [position[v] for v in members] == sorted(position[v] for v in members)
+
+
+def test_a_spread_neighbourhood_covers_more_of_the_query_than_the_best_ranked_pairs():
+    # One straight road driven twice; C holds, for each query pose k, the reference poses k - 2 ...
+    # k + 2 (all within D of it: one street), ranked by |offset| so that the exact pair is best
+    # and each pose's five pairs rank before the next pose's. With a cap of 20 the best-ranked
+    # pairs are the first four query poses' five each; spread, the first 20 query poses' best.
+    from deformap.consistency import chain_covariance
+
+    query, reference = _road_pair(length=60)
+    pairs = np.array([[k, k + o] for k in range(2, 58) for o in (0, -1, 1, -2, 2)], dtype=np.int64)
+    rank = np.arange(pairs.shape[0], dtype=np.float64)
+    chains = (chain_covariance(query), chain_covariance(reference))
+    config = Config().replace(loop_sigma_xy_m=1.0)
+    by_rank = seed_support(query, reference, chains, pairs, 0, config, 20, rank=rank)
+    spread = seed_support(query, reference, chains, pairs, 0, config, 20, rank=rank, spread=True)
+    assert set(pairs[by_rank, 0].tolist()) <= {2, 3, 4, 5}
+    assert len(set(pairs[spread, 0].tolist())) > 10
+    assert (pairs[spread, 0] == pairs[spread, 1]).all()  # each query pose's best: the exact pair
 
 
 def _stretched_road_pair(scale: float = 1.1, sigma_step_m: float = 0.2, length: int = 60):

@@ -188,8 +188,9 @@ class _Task:
         """Indices into :attr:`pairs` of the seed's loops before solving."""
         if self.config.robust.consistency:
             rank = self.rank if self.config.robust.neighbourhood_order == "score" else None
+            spread = self.config.robust.spread_neighbourhood and self.along_query
             return seed_support(self.query, self.reference, self.chains, self.pairs, seed_index, self.model,
-                                self.config.robust.neighbourhood_cap, self.tests, rank)
+                                self.config.robust.neighbourhood_cap, self.tests, rank, spread)
         within = scoring.consistent(rigid.merged_query, rigid.merged_reference, self.pairs, self.config.match_radius_m)
         within[seed_index] = True
         return np.flatnonzero(within)

@@ -118,6 +118,28 @@ class SupportTests:
         return out
 
 
+def spread_first(ordered: NDArray[np.int64], query_indices: NDArray[np.int64]) -> NDArray[np.int64]:
+    """``ordered`` rearranged so that each query pose's first entry comes before any query pose's
+    second (and so on), the order kept within each rank; ``query_indices[i]`` is the query pose
+    of ``ordered[i]``.
+
+    >>> spread_first(np.array([7, 8, 9, 5]), np.array([1, 1, 2, 1])).tolist()
+    [7, 9, 8, 5]
+    """
+    ordered = np.asarray(ordered, dtype=np.int64)
+    query_indices = np.asarray(query_indices, dtype=np.int64)
+    if ordered.size == 0:
+        return ordered
+    # The k-th occurrence of its query pose along the order: a stable sort by query pose groups
+    # each pose's entries in order, and their positions within the group are the occurrence.
+    by_pose = np.argsort(query_indices, kind="stable")
+    poses = query_indices[by_pose]
+    starts = np.flatnonzero(np.concatenate([[True], poses[1:] != poses[:-1]]))
+    occurrence = np.empty(ordered.size, dtype=np.int64)
+    occurrence[by_pose] = np.arange(ordered.size) - np.repeat(starts, np.diff(np.concatenate([starts, [ordered.size]])))
+    return ordered[np.lexsort((np.arange(ordered.size), occurrence))]
+
+
 def seed_support(
     query: Map,
     reference: Map,
@@ -128,6 +150,7 @@ def seed_support(
     cap: int,
     tests: SupportTests | None = None,
     rank: NDArray[np.float64] | None = None,
+    spread: bool = False,
 ) -> NDArray[np.int64]:
     """Indices into ``pairs`` (C) of a pairwise-consistent set holding ``pairs[seed_index]``, sorted.
 
@@ -142,6 +165,8 @@ def seed_support(
             per task); None: tested here.
         rank: (n,) retrieval distances of ``pairs`` (lower: better); a neighbourhood over ``cap``
             keeps the seed and the best-ranked (ties: index order). None: the smallest cycle errors.
+        spread: a neighbourhood over ``cap`` takes, in that order, each query pose's first pair
+            before any query pose's second (:func:`spread_first`).
     """
     n = pairs.shape[0]
     seed = pairs[seed_index]
@@ -153,7 +178,8 @@ def seed_support(
     near = np.flatnonzero(d2 <= threshold(config))
     if near.size > cap:
         key = d2[near] if rank is None else np.where(near == seed_index, -np.inf, rank[near])
-        near = near[np.argsort(key, kind="stable")[:cap]]
+        ordered = near[np.argsort(key, kind="stable")]
+        near = (spread_first(ordered, pairs[ordered, 0]) if spread else ordered)[:cap]
     near = np.sort(near)
     adjacency = tests.matrix(near) if tests is not None else consistency_matrix(query, reference, pairs[near], config)
     first = int(np.flatnonzero(near == seed_index)[0])
