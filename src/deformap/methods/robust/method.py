@@ -55,6 +55,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -320,16 +321,40 @@ class _Task:
         last round's drops get a re-solve of their own (:meth:`solve`), so that the hypothesis is
         always a solution of exactly its loops."""
         state = dataclasses.replace(state, evidence=state.loops)
+        state, settled = self._grow_rounds(state, self.config.robust.grow_rounds, self.along_street)
+        return dataclasses.replace(state, settled=settled)
+
+    def fill_beyond_c(self, state: _State) -> _State:
+        """Growth beyond C (``robust.fill_rounds``): the rounds of :meth:`grow_along_streets`
+        with, as each round's candidates, the reference pose ``state``'s solved map puts within D
+        facing the same way whose descriptor is nearest (if at most C's largest L2 distance), for
+        each query pose holding no loop. The evidence stays as it was (loops found given the
+        alignment are no evidence for it)."""
+        def beyond_c(current: _State) -> NDArray[np.int64]:
+            if current.merged_query is None or current.merged_reference is None:
+                return np.zeros((0, 2), dtype=np.int64)
+            add = guided_pairs(current.merged_query, current.merged_reference, self.descriptors,
+                               self.config.match_radius_m, self.max_descriptor_distance, self.max_heading)
+            return add[~np.isin(add[:, 0], current.loops[:, 0])]
+
+        return self._grow_rounds(state, self.config.robust.fill_rounds, beyond_c)[0]
+
+    def _grow_rounds(self, state: _State, rounds: int, candidates: Callable[[_State], NDArray[np.int64]]
+                     ) -> tuple[_State, bool]:
+        """At most ``rounds`` rounds: ``candidates(state)``'s (k, 2) pairs not yet held join the
+        loops, solved and gated once per round (:meth:`grow_along_streets`), and whether it settled:
+        a round added none, or its new loops only filled in bins of D the loops held (False when a
+        solve failed or the rounds ran out)."""
         size = len(self.reference)
         pending = False  # state's poses are a solve with loops its gate dropped since
         settled = False
-        for _ in range(self.config.robust.grow_rounds):
+        for _ in range(rounds):
             have = pair_codes(state.loops, size)
-            add = pair_codes(self.along_street(state), size)
+            add = pair_codes(candidates(state), size)
             add = add[~np.isin(add, have)]
             if add.size == 0:
                 settled = True
-                break  # converged: the solved map puts no further pair of C within D
+                break  # converged: no further pair to join
             spreads = bool(np.setdiff1d(self._travel_bins(add // size), self._travel_bins(state.loops[:, 0])).size)
             codes = np.unique(np.concatenate([have, add]))
             loops = np.column_stack([codes // size, codes % size])
@@ -342,38 +367,7 @@ class _Task:
             if not spreads:
                 settled = True
                 break  # the new loops only filled in stretches it held: the alignment did not spread
-        state = self.solve(state, state.loops, state.keep) if pending else state
-        return dataclasses.replace(state, settled=settled)
-
-    def fill_beyond_c(self, state: _State) -> _State:
-        """Growth beyond C (``robust.fill_rounds``): rounds in which each query pose holding no
-        loop gets the reference pose ``state``'s solved map puts within D facing the same way whose
-        descriptor is nearest (if at most C's largest L2 distance) as a loop, solved and gated,
-        until a round adds none, only fills in stretches the loops held, or a solve fails. The
-        evidence stays as it was (loops found given the alignment are no evidence for it)."""
-        size = len(self.reference)
-        pending = False
-        for _ in range(self.config.robust.fill_rounds):
-            if state.merged_query is None or state.merged_reference is None:
-                break
-            add = guided_pairs(state.merged_query, state.merged_reference, self.descriptors,
-                               self.config.match_radius_m, self.max_descriptor_distance, self.max_heading)
-            add = add[~np.isin(add[:, 0], state.loops[:, 0])]
-            if add.shape[0] == 0:
-                break
-            spreads = bool(np.setdiff1d(self._travel_bins(add[:, 0]), self._travel_bins(state.loops[:, 0])).size)
-            codes = np.unique(np.concatenate([pair_codes(state.loops, size), pair_codes(add, size)]))
-            loops = np.column_stack([codes // size, codes % size])
-            keep = np.zeros(codes.size, dtype=bool)
-            step = self._solve_and_gate(state, loops, keep, self._initial(state))
-            if step is None:
-                break
-            grown, ok, _ = step
-            pending = not ok.all()
-            state = dataclasses.replace(grown, loops=loops[ok], keep=grown.keep[ok]) if pending else grown
-            if not spreads:
-                break
-        return self.solve(state, state.loops, state.keep) if pending else state
+        return (self.solve(state, state.loops, state.keep) if pending else state), settled
 
     def _travel_bins(self, query_indices: NDArray[np.int64]) -> NDArray[np.int64]:
         """The distinct bins of D (``match_radius_m``) of the query's travel holding these poses."""
@@ -462,7 +456,8 @@ def robust(query: Map, reference: Map, retrieval: CorrespondenceSet, config: Con
         if config.robust.distinct and loops_key in seen_loops:
             continue
         seen_loops.add(loops_key)
-        states[len(made)] = (rigid, state)
+        if config.robust.fill_rounds:
+            states[len(made)] = (rigid, state)  # growth beyond C starts from the rank 1's state
         made.append((task.score(state), _hypothesis(len(made), rigid, state, task)))
         if state.settled:
             settled.append(made[-1][1])
