@@ -25,6 +25,7 @@ from deformap.session_evaluation import (
     map_shape_errors,
     match_verdict,
     seeing_poses,
+    solve_with_loops,
     street_sharing,
 )
 
@@ -191,3 +192,24 @@ def test_made_worse_than_dead_reckoning_and_than_both_it_and_the_ceiling_by_hand
     assert made_worse(11.0, 10.0, 4.0) == (False, False)
     assert made_worse(12.0, 10.0) == (True, True)
     assert made_worse(12.0, 10.0, 4.0, by_m=3.0) == (False, False)
+
+
+def test_shape_ceiling_keeps_the_better_of_the_rigid_fit_and_the_partner_start() -> None:
+    # Two drives of one straight 600 m street whose odometry curls 0.01 or 0.03 rad per 1 m step
+    # against the truth, opposite ways (0.3 m ATE or less once the true loops pull them
+    # straight). From the rigid fit Gauss-Newton diverges at 0.01 rad and settles folded at
+    # 0.03 rad (87 m ATE when this test was written); from every query pose on its partner it
+    # converges to 0.39 and 1.15 m. The shape ceiling keeps the lower final error.
+    truth = line(0.0, 601)
+    config = Config()
+    loops = ground_truth_loops(truth, truth, config.match_radius_m)
+    for curl, bound in ((0.01, 1.0), (0.03, 2.0)):
+        query, reference = _map("q", truth, curl), _map("r", truth, -curl)
+        from_fit = solve_with_loops(query, reference, loops, config, start="fit")
+        from_partners = solve_with_loops(query, reference, loops, config, start="partners")
+        assert from_partners is not None
+        partners_ate = aligned_alone(*from_partners, truth, truth)
+        assert max(partners_ate.values()) < bound
+        assert from_fit is None or min(aligned_alone(*from_fit, truth, truth).values()) > 10 * bound
+        shape = map_shape_errors(query, reference, config)
+        assert shape.ceiling == pytest.approx(partners_ate, abs=1e-6)

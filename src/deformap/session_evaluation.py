@@ -19,7 +19,10 @@ Everything here reads ground truth, which no method sees; it is the evaluation l
   shape ceiling: the same merged pose graph (:class:`deformap.posegraph.MergedPoseGraph`, the
   config's loop model) solved with a loop from every query pose that sees the reference to its
   nearest reference pose facing the same way (:func:`same_way_loops`), started from the rigid fit
-  of all those pairs (:func:`solve_with_loops`).
+  of all those pairs and from every such query pose put on its partner (:func:`partner_start`),
+  keeping the solution of lower final error (:func:`solve_with_loops`, ``start="best"``): from the
+  rigid fit alone Gauss-Newton diverged on a Nordland traverse whose dead reckoning is kilometres
+  off, and settles in a folded minimum on a drive that curls far.
 - **F@1 ceiling** (:attr:`ShapeErrors.ceiling_f_at_1`): the F (SPEC section 5) of the shape
   ceiling's merged map, judged like any hypothesis (its pose correspondences within D). The
   ground-truth correspondences count every reference pose within D whatever way it faces, but a
@@ -224,26 +227,77 @@ def solve_with_loops(query: Map, reference: Map, loops: ArrayLike, config: Confi
     The query starts rigidly moved onto the reference: ``start="first"`` by the alignment of
     ``loops[0]`` (the task ceilings), ``"fit"`` by the SE(2) least-squares fit of the positions of
     all the loops' query poses onto their reference poses (the shape ceiling: on whole sessions one
-    pair's alignment leaves the far end of a drifting query tens of metres off)."""
+    pair's alignment leaves the far end of a drifting query tens of metres off); ``"partners"``
+    puts every query pose that holds a loop on its reference pose and carries the others along
+    the query's own odometry (:func:`partner_start`); ``"best"`` solves from ``"fit"`` and from
+    ``"partners"`` and keeps the solution of lower final error (the shape ceiling: where dead
+    reckoning has drifted far, Gauss-Newton from the rigid fit diverges, as on a Nordland
+    traverse kilometres off, or settles in a worse minimum with the map folded over itself)."""
     from deformap.posegraph import MergedPoseGraph
-    from deformap.trajectory_error import align_se2
 
     loops = np.asarray(loops, dtype=np.int64).reshape(-1, 2)
     if loops.shape[0] == 0:
         return None
-    if start not in ("first", "fit"):
-        raise ValueError(f"start {start!r}: expected 'first' or 'fit'")
+    if start not in ("first", "fit", "partners", "best"):
+        raise ValueError(f"start {start!r}: expected 'first', 'fit', 'partners' or 'best'")
     graph = MergedPoseGraph(query, reference, config)
-    if start == "fit" and loops.shape[0] >= 2:
+    if start == "best":
+        solved = [s for s in (_solved(graph, query, reference, loops, kind) for kind in ("fit", "partners"))
+                  if s is not None]
+        return None if not solved else graph.poses_from_values(min(solved, key=lambda s: s[0])[1])
+    solved = _solved(graph, query, reference, loops, start)
+    return None if solved is None else graph.poses_from_values(solved[1])
+
+
+def _solved(graph: Any, query: Map, reference: Map, loops: NDArray[np.int64], start: str) -> tuple[float, Any] | None:
+    """(final error, solved values) of ``graph`` with ``loops`` from the ``start`` of
+    :func:`solve_with_loops` ("first", "fit" or "partners"); None when the solve fails."""
+    from deformap.trajectory_error import align_se2
+
+    if start in ("fit", "partners") and loops.shape[0] >= 2:
         move = align_se2(query.poses[loops[:, 0]], reference.poses[loops[:, 1]])
     else:
         q, r = (int(v) for v in loops[0])
         move = se2.rigid_alignment(query.poses[q], reference.poses[r])
     merged_query = se2.compose(move, query.poses)
+    if start == "partners":
+        merged_query = partner_start(query.poses, reference.poses, loops, merged_query)
     outcome = graph.solve(loops, graph.values_from_poses(merged_query, reference.poses))
     if outcome.values is None:
         return None
-    return graph.poses_from_values(outcome.values)
+    return float(outcome.final_error), outcome.values
+
+
+def partner_start(query_poses: ArrayLike, reference_poses: ArrayLike, loops: ArrayLike,
+                  rigid_query: ArrayLike) -> NDArray[np.float64]:
+    """(Q, 3) a start for the merged graph's query poses (reference frame, metres, radians): each
+    query pose holding a loop of ``loops`` (k, 2) (q, r) sits on its loop's reference pose (the
+    first loop listed for it), and every other pose follows the nearest placed pose before it by
+    the query's own relative motion (before the first placed pose: the one after it, backwards);
+    with no loop at all, ``rigid_query``, the rigidly moved query.
+
+    >>> import numpy as np
+    >>> line = np.column_stack([np.arange(4.0), np.zeros(4), np.zeros(4)])
+    >>> reference = line + [0.0, 5.0, 0.0]
+    >>> partner_start(line, reference, [[2, 1]], line)[:, :2].tolist()
+    [[-1.0, 5.0], [0.0, 5.0], [1.0, 5.0], [2.0, 5.0]]
+    """
+    poses = np.asarray(query_poses, dtype=np.float64)
+    start = np.array(rigid_query, dtype=np.float64, copy=True)
+    loops = np.asarray(loops, dtype=np.int64).reshape(-1, 2)
+    if loops.shape[0] == 0:
+        return start
+    first_query, first_at = np.unique(loops[:, 0], return_index=True)
+    placed = np.zeros(poses.shape[0], dtype=bool)
+    placed[first_query] = True
+    start[first_query] = np.asarray(reference_poses, dtype=np.float64)[loops[first_at, 1]]
+    steps = se2.relative_motions(poses)
+    for k in range(int(first_query[0]) + 1, poses.shape[0]):  # forwards from each placed pose
+        if not placed[k]:
+            start[k] = se2.compose(start[k - 1], steps[k - 1])
+    for k in range(int(first_query[0]) - 1, -1, -1):  # backwards before the first placed pose
+        start[k] = se2.compose(start[k + 1], se2.inverse(steps[k]))
+    return start
 
 
 def ground_truth_loops(query_gt: ArrayLike, reference_gt: ArrayLike, radius_m: float) -> NDArray[np.int64]:
@@ -310,7 +364,8 @@ def map_shape_errors(query: Map, reference: Map, config: Config,
     after = None if merged is None else aligned_alone(merged[0], merged[1], qg, rg)
     ceiling = ceiling_quality = None
     if with_ceiling:
-        solved = solve_with_loops(query, reference, same_way_loops(qg, rg, config.match_radius_m), config, start="fit")
+        solved = solve_with_loops(query, reference, same_way_loops(qg, rg, config.match_radius_m), config,
+                                  start="best")
         if solved is not None:
             ceiling = aligned_alone(solved[0], solved[1], qg, rg)
             ceiling_quality = merged_map_quality(query, reference, solved[0], solved[1], config)
