@@ -28,7 +28,7 @@ from deformap.maps import Map, same_session
 from deformap.methods import RankedHypotheses, get_method
 from deformap.retrieval import RetrievalResult
 from deformap.retrieval.cache import IndexCache
-from deformap.methods.robust.verdict import Verdict, VerdictRule, judge
+from deformap.methods.robust.verdict import Appearance, Verdict, VerdictRule, judge
 
 
 @dataclass(frozen=True)
@@ -124,7 +124,8 @@ def match(query: Map, reference: Map, method: str = DEFAULT_METHOD, config: Conf
     ranked = spec.function(query, reference, retrieval, config)
     method_seconds, cpu_seconds = time.perf_counter() - started, time.process_time() - cpu_started
     ranked = dataclasses.replace(ranked, front_end=front_end)
-    verdict = judge(query.poses, reference.poses, ranked, retrieval.pairs, VerdictRule.for_maps(query, reference, config))
+    verdict = judge(query.poses, reference.poses, ranked, retrieval.pairs, VerdictRule.for_maps(query, reference, config),
+                    Appearance.of(query, reference, getattr(retrieval, "l2_grid", None)))
     return MatchOutcome(retrieval, ranked, front_end, retrieval_seconds, method_seconds, cpu_seconds, verdict)
 
 

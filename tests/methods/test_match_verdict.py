@@ -514,3 +514,68 @@ def test_growth_beyond_c_waits_for_the_verdict(monkeypatch):
     monkeypatch.setattr(method, "_matched", lambda *args: True)
     forced = robust(query, reference, c, filling)
     assert len(forced[0].constraints) > len(plain[0].constraints)
+
+
+def test_appearance_agreement_by_hand():
+    # Five reference poses 1 m apart along +x with one-number descriptors 0..4; the query's one
+    # pose sits on reference pose 2 facing the same way and looks exactly like it: distances to
+    # the five are 2, 1, 0, 1, 2 (mean 1.2, standard deviation sqrt(0.56)), so its z-score is
+    # 1.2 / sqrt(0.56) = 1.6036. The same pose facing the other way is joined to nothing.
+    from deformap.methods.robust.verdict import Appearance, appearance_agreement
+
+    reference = np.column_stack([np.arange(5.0), np.zeros(5), np.zeros(5)])
+    descriptors = np.arange(5.0, dtype=np.float32)[:, None]
+    look = Appearance(np.array([[2.0]], dtype=np.float32), descriptors)
+    z, scored = appearance_agreement(np.array([[2.0, 0.5, 0.0]]), reference, np.array([0]), look, 10.0, 0.15)
+    assert scored == 1 and z == pytest.approx(1.2 / np.sqrt(0.56), abs=1e-5)
+    # the same from a precomputed grid
+    grid = Appearance(look.query, descriptors, np.array([[2.0, 1.0, 0.0, 1.0, 2.0]], dtype=np.float32))
+    assert appearance_agreement(np.array([[2.0, 0.5, 0.0]]), reference, np.array([0]), grid, 10.0, 0.15)[0] == pytest.approx(z)
+    # looking like reference pose 0 while sitting on pose 2: distances 0, 1, 2, 3, 4, z = (2 - 2) / sd = 0
+    unlike = Appearance(np.array([[0.0]], dtype=np.float32), descriptors)
+    assert appearance_agreement(np.array([[2.0, 0.5, 0.0]]), reference, np.array([0]), unlike, 10.0, 0.15)[0] == pytest.approx(0.0)
+    assert appearance_agreement(np.array([[2.0, 0.5, np.pi]]), reference, np.array([0]), look, 10.0, 0.15) == (None, 0)
+
+
+def _street_hypothesis(looks_alike: bool):
+    """Two maps of one 200 m street, 1 m per pose, and a hypothesis whose merged map puts every
+    query pose on its counterpart; its evidence: the loops (i, i) at 4 of every 10 poses, 200 m
+    of consistent loops. The reference's descriptors are a place code along the street (16
+    Gaussian numbers per pose, averaged over 5 m); the query's looks like the reference at its
+    own place (plus image noise) or, for a look-alike alignment, at the places the loops join and
+    unlike them everywhere else (the code negated: farther from the reference image the merged
+    map puts it on than from an arbitrary one)."""
+    from types import SimpleNamespace
+
+    rng = np.random.default_rng(5)
+    n = 200
+    poses = np.column_stack([np.arange(float(n)), np.zeros(n), np.zeros(n)])
+    raw = rng.standard_normal((n + 4, 16))
+    place = np.mean([raw[k : k + n] for k in range(5)], axis=0).astype(np.float32)
+    loops = np.flatnonzero(np.arange(n) % 10 < 4)
+    query = place + 0.3 * rng.standard_normal((n, 16)).astype(np.float32)
+    if not looks_alike:
+        others = np.setdiff1d(np.arange(n), loops)
+        query[others] = -query[others]
+    pairs = np.column_stack([loops, loops])
+    h = SimpleNamespace(constraints=pairs, evidence=pairs, merged_query=poses, merged_reference=poses)
+    return poses, h, pairs, query, place
+
+
+def test_a_stretch_whose_other_joined_poses_look_unrelated_is_no_match():
+    # The same 200 m of consistent loops: "match" when the stretch's other poses look like the
+    # reference poses the merged map puts them on, "no match" when they look unlike them (a
+    # look-alike alignment: the places its loops join look alike, the rest do not).
+    from deformap.methods.robust.verdict import Appearance
+
+    params = WholeSessionParams()
+    for alike, expected in ((True, MATCH), (False, NO_MATCH)):
+        poses, h, pairs, query, reference = _street_hypothesis(alike)
+        verdict = judge(poses, poses, [h], pairs, VerdictRule(10.0, params, 0.15), Appearance(query, reference))
+        assert verdict.verdict == expected, verdict.reason
+        assert verdict.evidence["extent_m"][0] >= params.min_overlap_m
+        assert verdict.evidence["appearance_poses"] == 120
+        assert (verdict.evidence["appearance_z"] > 0) == alike
+        assert 0.0 <= verdict.confidence <= 1.0
+        # without descriptors the extent alone decides
+        assert judge(poses, poses, [h], pairs, VerdictRule(10.0, params, 0.15)).verdict == MATCH

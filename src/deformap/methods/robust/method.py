@@ -76,7 +76,7 @@ from deformap.methods.robust.seeds import covering_seeds, seeds_along_query
 from deformap.methods.robust.support import SupportTests, seed_support
 from deformap.methods.robust.stretches import (Chain, information_factors, middle_loops, odometry_graph,
                                                relative_pose_tests, stretch_labels)
-from deformap.methods.robust.verdict import VerdictRule, facing_same_way, judge, loop_heading_tolerance
+from deformap.methods.robust.verdict import Appearance, VerdictRule, facing_same_way, judge, loop_heading_tolerance
 from deformap.methods.run_state import CheckedCorrespondences
 from deformap.posegraph import MergedPoseGraph, SolveOutcome
 
@@ -478,8 +478,8 @@ def robust(query: Map, reference: Map, retrieval: CorrespondenceSet, config: Con
 def _matched(query: Map, reference: Map, ranked: list[Hypothesis], retrieval: CorrespondenceSet,
              config: Config) -> bool:
     """Whether ``deformap match``'s verdict on these ranked hypotheses is "match"."""
-    return judge(query.poses, reference.poses, ranked, retrieval.pairs,
-                 VerdictRule.for_maps(query, reference, config)).matched
+    return judge(query.poses, reference.poses, ranked, retrieval.pairs, VerdictRule.for_maps(query, reference, config),
+                 Appearance.of(query, reference, getattr(retrieval, "l2_grid", None))).matched
 
 
 def _hypothesis(index: int, rigid: _Rigid, state: _State, task: _Task) -> Hypothesis:

@@ -14,13 +14,22 @@ it then aligns look-alike places. The verdict reads the method's own evidence, n
 - **residual**: the RMS position gap (m) of those loops in the solved map;
 - **margin**: how far ahead of the runner-up the best is, ``1 - support_2 / support_1``, the
   runner-up being the best-ranked hypothesis that contradicts the first (more than half of the
-  first's supporting loops farther than D apart in its merged map); 1 without one.
+  first's supporting loops farther than D apart in its merged map); 1 without one;
+- **appearance** (two sessions; :func:`appearance_agreement`): the poses of the query's longest
+  supported stretch that hold no supporting loop but that the solved map puts within D of a
+  reference pose facing the same way: the mean z-score of each one's descriptor distance to that
+  reference pose against its distances to every reference image. The loops were chosen from C
+  for their appearance and their geometry; these poses were not, so under an alignment of
+  look-alike places they look like arbitrary pairs (mean z about 0, below it since C took the
+  closest), under a true one like the same place seen again (above 0).
 
 "match" when the query's extent reaches ``min_overlap_m`` (the 100 m of the query's street that
-makes two sessions share a street, SPEC section 11); for a session against itself, when both
-passes' extents do; else "no match". Confidence (0 to 1): for a match
-``min(1, extent / (2 min_overlap_m)) * margin``, for no match ``1 - extent / min_overlap_m``
-(docs/verdict.md).
+makes two sessions share a street, SPEC section 11) and, between two sessions, the stretch's other
+joined poses look more alike than unrelated places (mean z above 0; no such pose: the extent
+decides); for a session against itself, when both passes' extents do; else "no match".
+Confidence (0 to 1): for a match ``min(1, extent / (2 min_overlap_m)) * margin * min(1, z)``
+(the last factor 1 without an appearance score), for no match ``1 - extent / min_overlap_m``,
+or ``min(1, -z)`` when the appearance decided (docs/verdict.md).
 
 Frames and units: merged poses in the reference frame (m, rad); indices 0-based.
 """
@@ -42,6 +51,9 @@ from deformap.methods.robust.rank import violated
 
 MATCH = "match"
 NO_MATCH = "no match"
+APPEARANCE_ROWS = 512
+"""The most poses :func:`appearance_agreement` scores (evenly spread): bounds the distance rows it
+computes when the retrieval kept no L2 grid."""
 
 
 def heading_variance_per_metre(odometry: ArrayLike, odometry_cov: ArrayLike) -> float:
@@ -99,9 +111,35 @@ def supported_stretch_m(poses: NDArray[np.float64], indices: NDArray[np.int64], 
     >>> supported_stretch_m(sparse, np.arange(5, 30), 10.0, 3, 20.0)  # one or two poses per bin, all held
     150.0
     """
+    stretch = _longest_stretch(poses, indices, bin_m, min_per_bin, max_gap_m)
+    return 0.0 if stretch is None else float((stretch[2] - stretch[1] + 1) * bin_m)
+
+
+def supported_stretch_poses(poses: NDArray[np.float64], indices: NDArray[np.int64], bin_m: float,
+                            min_per_bin: int, max_gap_m: float) -> NDArray[np.int64]:
+    """The indices of the poses of ``poses`` on the longest stretch of :func:`supported_stretch_m`
+    (the first such stretch when two are as long), every pose of its bins whether it holds one of
+    ``indices`` or not; empty when no bin is supported.
+
+    >>> import numpy as np
+    >>> line = np.column_stack([np.arange(100.0), np.zeros(100), np.zeros(100)])
+    >>> supported_stretch_poses(line, np.array([1, 2, 3, 11, 12, 13, 55, 56, 57]), 10.0, 3, 0.0).tolist()
+    [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19]
+    """
+    stretch = _longest_stretch(poses, indices, bin_m, min_per_bin, max_gap_m)
+    if stretch is None:
+        return np.zeros(0, dtype=np.int64)
+    bins, first, last = stretch
+    return np.flatnonzero((bins >= first) & (bins <= last)).astype(np.int64)
+
+
+def _longest_stretch(poses: NDArray[np.float64], indices: NDArray[np.int64], bin_m: float, min_per_bin: int,
+                     max_gap_m: float) -> tuple[NDArray[np.int64], int, int] | None:
+    """(every pose's bin of travel, first bin, last bin) of the longest supported stretch
+    (:func:`supported_stretch_m`); None when no bin is supported."""
     indices = np.asarray(indices, dtype=np.int64).reshape(-1)
     if indices.size == 0:
-        return 0.0
+        return None
     travel = se2.travel_distance(poses)
     bins = np.floor(travel / bin_m).astype(np.int64)
     held = np.bincount(bins)
@@ -109,12 +147,89 @@ def supported_stretch_m(poses: NDArray[np.float64], indices: NDArray[np.int64], 
     # A bin with no pose (frames farther apart than a bin) is a gap, never support.
     supported = np.flatnonzero((held > 0) & (counts >= np.minimum(min_per_bin, held)))
     if supported.size == 0:
-        return 0.0
+        return None
     max_gap_bins = int(round(max_gap_m / bin_m))
     breaks = np.flatnonzero(np.diff(supported) > max_gap_bins + 1)
     starts = supported[np.concatenate([[0], breaks + 1])]
     ends = supported[np.concatenate([breaks, [supported.size - 1]])]
-    return float((ends - starts + 1).max() * bin_m)
+    k = int(np.argmax(ends - starts))
+    return bins, int(starts[k]), int(ends[k])
+
+
+@dataclass(frozen=True)
+class Appearance:
+    """The two maps' image descriptors, which the verdict's appearance check reads.
+
+    Attributes:
+        query, reference: (Q, d), (R, d) the maps' descriptors (rows in pose order).
+        l2_grid: (Q, R) the L2 distance of every query descriptor to every reference descriptor
+            when the retrieval computed it (:attr:`deformap.retrieval.RetrievalResult.l2_grid`),
+            else None (the rows the check needs are computed).
+    """
+
+    query: NDArray[Any]
+    reference: NDArray[Any]
+    l2_grid: NDArray[np.float32] | None = None
+
+    @classmethod
+    def of(cls, query: Map, reference: Map, l2_grid: NDArray[np.float32] | None = None) -> Appearance:
+        """The descriptors of two maps, with the retrieval's L2 grid when it has one."""
+        return cls(query.descriptors, reference.descriptors, l2_grid)
+
+    def distance_rows(self, rows: NDArray[np.int64]) -> NDArray[np.float32]:
+        """(len(rows), R) L2 distances (descriptor units) of query descriptors ``rows`` to every
+        reference descriptor."""
+        rows = np.asarray(rows, dtype=np.int64)
+        if self.l2_grid is not None:
+            return np.asarray(self.l2_grid[rows], dtype=np.float32)
+        q = np.asarray(self.query[rows], dtype=np.float32)
+        r = np.asarray(self.reference, dtype=np.float32)
+        squared = np.einsum("ij,ij->i", q, q)[:, None] + np.einsum("ij,ij->i", r, r)[None, :] - 2.0 * (q @ r.T)
+        return np.sqrt(np.maximum(squared, 0.0))
+
+
+def appearance_agreement(merged_query: NDArray[np.float64], merged_reference: NDArray[np.float64],
+                         rows: NDArray[np.int64], appearance: Appearance, radius_m: float,
+                         max_heading_rad: float, max_rows: int = APPEARANCE_ROWS) -> tuple[float | None, int]:
+    """How much more alike than unrelated places the poses a merged map joins look (module docstring).
+
+    For each query pose of ``rows`` that the merged map (reference frame, metres, radians) puts
+    within ``radius_m`` of a reference pose facing the same way (within ``max_heading_rad``), the
+    z-score of its descriptor's L2 distance to the nearest such reference pose against its
+    distances to every reference pose: ``(mean - distance) / standard deviation`` of its row,
+    positive when the two look more alike than the query image and an arbitrary reference image.
+    At most ``max_rows`` of those poses, evenly spread along ``rows``, are scored.
+
+    Returns:
+        (the mean z-score, or None when no pose of ``rows`` is joined to the reference; how many
+        poses were scored).
+    """
+    from scipy.spatial import cKDTree
+
+    rows = np.asarray(rows, dtype=np.int64).reshape(-1)
+    if rows.size == 0 or merged_reference.shape[0] == 0:
+        return None, 0
+    tree = cKDTree(merged_reference[:, :2])
+    joined, partners = [], []
+    for i, near in zip(rows, tree.query_ball_point(merged_query[rows, :2], radius_m)):
+        near = np.asarray(near, dtype=np.int64)
+        if near.size == 0:
+            continue
+        near = near[np.abs(se2.wrap_angle(merged_reference[near, 2] - merged_query[i, 2])) <= max_heading_rad]
+        if near.size == 0:
+            continue
+        gap = np.linalg.norm(merged_reference[near, :2] - merged_query[i, :2], axis=1)
+        joined.append(int(i))
+        partners.append(int(near[np.argmin(gap)]))
+    if not joined:
+        return None, 0
+    keep = np.unique(np.linspace(0, len(joined) - 1, min(len(joined), max_rows)).round().astype(np.int64))
+    scored = np.asarray(joined, dtype=np.int64)[keep]
+    partner = np.asarray(partners, dtype=np.int64)[keep]
+    distances = appearance.distance_rows(scored).astype(np.float64)
+    mean, spread = distances.mean(axis=1), distances.std(axis=1)
+    z = (mean - distances[np.arange(scored.size), partner]) / np.where(spread > 0, spread, np.inf)
+    return float(z.mean()), int(scored.size)
 
 
 @dataclass(frozen=True)
@@ -191,6 +306,8 @@ class _Support:
     loops: NDArray[np.int64]
     extent_m: tuple[float, float]
     residual_m: float
+    stretch: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    """The query poses of the longest supported stretch (the one whose length is ``extent_m[0]``)."""
 
 
 def _satisfied(h: Any, loops: NDArray[np.int64], c_codes: NDArray[np.int64], reference_size: int,
@@ -221,7 +338,8 @@ def _support(h: Any, c_codes: NDArray[np.int64], query_poses: NDArray[np.float64
     # driven by both gives loops at a new pose of each map every metre.
     extent = (supported_stretch_m(query_poses, np.unique(loops[:, 0]), **stretch),
               supported_stretch_m(reference_poses, np.unique(loops[:, 1]), **stretch))
-    return _Support(loops, extent, float(np.sqrt(np.mean(gap**2))))
+    return _Support(loops, extent, float(np.sqrt(np.mean(gap**2))),
+                    supported_stretch_poses(query_poses, np.unique(loops[:, 0]), **stretch))
 
 
 def _evidence(h: Any) -> NDArray[np.int64]:
@@ -260,7 +378,7 @@ def _rival(ranked: list[Any], loops: NDArray[np.int64], radius_m: float, self_pa
 
 
 def judge(query_poses: NDArray[np.float64], reference_poses: NDArray[np.float64], hypotheses: Any,
-          pairs: NDArray[np.int64], rule: VerdictRule) -> Verdict:
+          pairs: NDArray[np.int64], rule: VerdictRule, appearance: Appearance | None = None) -> Verdict:
     """The verdict on ranked ``hypotheses`` (best first) of two maps (module docstring).
 
     Args:
@@ -270,6 +388,8 @@ def judge(query_poses: NDArray[np.float64], reference_poses: NDArray[np.float64]
         pairs: (n, 2) C, the image correspondences the method ran on.
         rule: D, the whole-session parameters, the heading tolerance, one session or two
             (:class:`VerdictRule`; :meth:`VerdictRule.for_maps` gives ``deformap match``'s).
+        appearance: the maps' descriptors for the appearance check of two sessions (module
+            docstring); None skips it (``deformap match`` always passes them).
     """
     ranked = list(hypotheses)
     if not ranked:
@@ -295,12 +415,32 @@ def judge(query_poses: NDArray[np.float64], reference_poses: NDArray[np.float64]
                 "runner_up_rank": None if rival is None else rival + 1, "runner_up_support": n2,
                 "margin": round(margin, 4)}
     need = params.min_overlap_m
+    agreement, scored = None, 0
+    if extent >= need and appearance is not None and not self_pair:
+        # The stretch's other poses, those holding no supporting loop, that the solved map puts on
+        # the reference: a true alignment joins places that look alike there too.
+        h = ranked[0]
+        others = np.setdiff1d(best.stretch, best.loops[:, 0])
+        agreement, scored = appearance_agreement(np.asarray(h.merged_query, dtype=np.float64),
+                                                 np.asarray(h.merged_reference, dtype=np.float64), others,
+                                                 appearance, rule.radius_m, rule.heading_rad)
+        evidence.update(appearance_z=None if agreement is None else round(agreement, 3), appearance_poses=scored)
+    if extent >= need and agreement is not None and agreement <= 0.0:
+        confidence = min(1.0, -agreement)
+        reason = (f"no match: {n1} loops from C consistent under both odometries cover {best.extent_m[0]:.0f} m of "
+                  f"the query's travel, but the {scored} other poses of that stretch the solved map puts on the "
+                  f"reference look no more alike than unrelated places (mean z {agreement:+.2f})")
+        return Verdict(NO_MATCH, round(float(confidence), 4), reason, evidence,
+                       _aligned(ranked[0], c_codes, r_size, rule))
     if extent >= need:
-        # Sure when the stretch is well beyond the minimum and the runner-up far behind.
-        confidence = min(1.0, extent / (2.0 * need)) * margin
+        # Sure when the stretch is well beyond the minimum, the runner-up far behind and the
+        # stretch's other joined poses look alike (a mean z-score of 1 or more).
+        confidence = max(0.0, min(1.0, extent / (2.0 * need)) * margin * (1.0 if agreement is None else min(1.0, agreement)))
         side = "both passes" if self_pair else "query"
+        looks = "" if agreement is None else f", the stretch's {scored} other joined poses alike (mean z {agreement:+.2f})"
         reason = (f"match: {n1} loops from C consistent under both odometries cover {best.extent_m[0]:.0f} m / "
-                  f"{best.extent_m[1]:.0f} m of travel ({side} >= {need:g} m), {margin:.0%} ahead of the runner-up")
+                  f"{best.extent_m[1]:.0f} m of travel ({side} >= {need:g} m), {margin:.0%} ahead of the runner-up"
+                  f"{looks}")
         return Verdict(MATCH, round(float(confidence), 4), reason, evidence, _aligned(ranked[0], c_codes, r_size, rule))
     confidence = 1.0 - extent / need
     reason = (f"no match: the best hypothesis's {n1} consistent loops from C cover at most "
