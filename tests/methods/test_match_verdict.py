@@ -530,11 +530,13 @@ def test_appearance_agreement_by_hand():
     assert scored == 1 and z == pytest.approx(1.2 / np.sqrt(0.56), abs=1e-5)
     # the same from a precomputed grid
     grid = Appearance(look.query, descriptors, np.array([[2.0, 1.0, 0.0, 1.0, 2.0]], dtype=np.float32))
-    assert appearance_agreement(np.array([[2.0, 0.5, 0.0]]), reference, np.array([0]), grid, 10.0, 0.15)[0] == pytest.approx(z)
+    on_pose_2 = np.array([[2.0, 0.5, 0.0]])
+    assert appearance_agreement(on_pose_2, reference, np.array([0]), grid, 10.0, 0.15)[0] == pytest.approx(z)
     # looking like reference pose 0 while sitting on pose 2: distances 0, 1, 2, 3, 4, z = (2 - 2) / sd = 0
     unlike = Appearance(np.array([[0.0]], dtype=np.float32), descriptors)
-    assert appearance_agreement(np.array([[2.0, 0.5, 0.0]]), reference, np.array([0]), unlike, 10.0, 0.15)[0] == pytest.approx(0.0)
-    assert appearance_agreement(np.array([[2.0, 0.5, np.pi]]), reference, np.array([0]), look, 10.0, 0.15) == (None, 0)
+    assert appearance_agreement(on_pose_2, reference, np.array([0]), unlike, 10.0, 0.15)[0] == pytest.approx(0.0)
+    turned = np.array([[2.0, 0.5, np.pi]])
+    assert appearance_agreement(turned, reference, np.array([0]), look, 10.0, 0.15) == (None, 0)
 
 
 def _street_hypothesis(looks_alike: bool):

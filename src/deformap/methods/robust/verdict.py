@@ -435,9 +435,11 @@ def judge(query_poses: NDArray[np.float64], reference_poses: NDArray[np.float64]
     if extent >= need:
         # Sure when the stretch is well beyond the minimum, the runner-up far behind and the
         # stretch's other joined poses look alike (a mean z-score of 1 or more).
-        confidence = max(0.0, min(1.0, extent / (2.0 * need)) * margin * (1.0 if agreement is None else min(1.0, agreement)))
+        looks_alike = 1.0 if agreement is None else min(1.0, agreement)
+        confidence = max(0.0, min(1.0, extent / (2.0 * need)) * margin * looks_alike)
         side = "both passes" if self_pair else "query"
-        looks = "" if agreement is None else f", the stretch's {scored} other joined poses alike (mean z {agreement:+.2f})"
+        looks = ("" if agreement is None
+                 else f", the stretch's {scored} other joined poses alike (mean z {agreement:+.2f})")
         reason = (f"match: {n1} loops from C consistent under both odometries cover {best.extent_m[0]:.0f} m / "
                   f"{best.extent_m[1]:.0f} m of travel ({side} >= {need:g} m), {margin:.0%} ahead of the runner-up"
                   f"{looks}")
