@@ -8,9 +8,10 @@ It builds the world of ``deformap world --seed S --sessions N`` (the four built-
 ordered pair (query, reference) runs :func:`deformap.matching.match` (method ``robust``, its
 ``sequence`` front-end, the default config) and reports per pair:
 
-- ground truth street sharing (SPEC section 11): metres of the query's travel within D
-  (``match_radius_m``) of a reference pose facing the same way within 45 degrees in ground truth;
-  ``shares`` when at least 100 m, ``none`` when no pose, ``some`` in between;
+- ground truth street sharing (SPEC section 11, :func:`deformap.session_evaluation.street_sharing`):
+  metres of the query's travel within D (``match_radius_m``) of a reference pose facing the same
+  way within 45 degrees in ground truth; ``shares`` when at least 100 m, ``none`` when no pose,
+  ``some`` in between;
 - the verdict, its confidence and reason (``MatchOutcome.verdict``);
 - F@1 of the rank-1 hypothesis (:func:`deformap.assessment.ranked_qualities`), P@1;
 - seed recall: whether a seed the method tried is true (its two poses within D in ground truth);
@@ -19,9 +20,9 @@ ordered pair (query, reference) runs :func:`deformap.matching.match` (method ``r
 - wall and CPU seconds of the match.
 
 Summary: mean F@1 over pairs sharing a street (a "no match" counts 0), wrong matches (a "match"
-whose rank 1 has P@1 < 0.5, or any "match" between sessions sharing no street), missed matches
-(a "no match" on a pair sharing a street), and the ATE after against dead reckoning on matched
-pairs. This is a research harness of the matcher, not the project's ``bench --data sessions``.
+whose rank 1 has P@1 < 0.5, or any "match" between sessions sharing no street) and missed matches
+(a "no match" on a pair sharing a street), both by :func:`deformap.session_evaluation.judge_verdict`,
+and the ATE after against dead reckoning on matched pairs. This is a research harness of the matcher, not the project's ``bench --data sessions``.
 """
 
 from __future__ import annotations
@@ -36,25 +37,8 @@ from pathlib import Path
 
 import numpy as np
 
-HEADING_RAD = np.pi / 4
-SHARED_M = 100.0
-
-
-def shared_street_m(query_gt: np.ndarray, reference_gt: np.ndarray, radius_m: float) -> float:
-    """Metres of the query's travel whose pose lies within ``radius_m`` of a reference pose
-    facing the same way (within 45 degrees), in ground truth (world frame)."""
-    from scipy.spatial import cKDTree
-
-    tree = cKDTree(reference_gt[:, :2])
-    near = tree.query_ball_point(query_gt[:, :2], radius_m)
-    ok = np.zeros(len(query_gt), dtype=bool)
-    for i, js in enumerate(near):
-        if js:
-            d = np.angle(np.exp(1j * (reference_gt[js, 2] - query_gt[i, 2])))
-            ok[i] = bool((np.abs(d) <= HEADING_RAD).any())
-    steps = np.linalg.norm(np.diff(query_gt[:, :2], axis=0), axis=1)
-    steps = np.append(steps, steps[-1] if steps.size else 0.0)
-    return float(steps[ok].sum())
+# The harness's labels for session_evaluation's street kinds (its JSON files use them).
+SHARING_LABELS = {"shares a street": "shares", "partial": "some", "shares no street": "none"}
 
 
 def _world(seed: int, sessions: int, folder: Path) -> list[str]:
@@ -75,6 +59,7 @@ def run_pair(folder: str, q_name: str, r_name: str, config_dict: dict | None = N
     from deformap.io.map import read_map
     from deformap.matching import match
     from deformap.scoring import consistent
+    from deformap.session_evaluation import judge_verdict, street_sharing
     from deformap.trajectory_error import single_map_error
 
     config = Config.from_dict(config_dict) if config_dict else Config()
@@ -84,8 +69,7 @@ def run_pair(folder: str, q_name: str, r_name: str, config_dict: dict | None = N
     wall0, cpu0 = time.perf_counter(), time.process_time()
     outcome = match(q, r, "robust", config)
     wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
-    shared = shared_street_m(qgt, rgt, config.match_radius_m)
-    any_pose = shared > 0.0
+    street = street_sharing(qgt, rgt, config.match_radius_m)
     ranked = outcome.ranked
     verdict = getattr(outcome, "verdict", None)
     qualities = ranked_qualities(q, r, ranked.hypotheses[:1], config) if len(ranked) else []
@@ -101,9 +85,11 @@ def run_pair(folder: str, q_name: str, r_name: str, config_dict: dict | None = N
         ate["query"]["after"] = single_map_error(ranked[0].merged_query, qgt)
         ate["reference"]["after"] = single_map_error(ranked[0].merged_reference, rgt)
     said = verdict.verdict if verdict is not None else ("match" if len(ranked) else "no match")
+    judged = judge_verdict(said, street.kind, p1 if len(ranked) else None)
     return {
-        "query": q_name, "reference": r_name, "shared_m": round(shared, 1),
-        "sharing": "shares" if shared >= SHARED_M else ("some" if any_pose else "none"),
+        "query": q_name, "reference": r_name, "shared_m": round(street.shared_m, 1),
+        "sharing": SHARING_LABELS[street.kind], "wrong_match": judged.wrong_match,
+        "missed_match": judged.missed_match,
         "verdict": said, "confidence": None if verdict is None else round(verdict.confidence, 4),
         "reason": None if verdict is None else verdict.reason,
         "evidence": None if verdict is None else verdict.evidence,
@@ -120,8 +106,8 @@ def summarise(rows: list[dict]) -> dict:
 
     sharing = [p for p in rows if p["sharing"] == "shares"]
     f = [p["f1"] if p["verdict"] == "match" else 0.0 for p in sharing]
-    wrong = [p for p in rows if p["verdict"] == "match" and (p["p1"] < 0.5 or p["sharing"] == "none")]
-    missed = [p for p in sharing if p["verdict"] != "match"]
+    wrong = [p for p in rows if p["wrong_match"]]
+    missed = [p for p in rows if p["missed_match"]]
     none_said_match = [p for p in rows if p["sharing"] == "none" and p["verdict"] == "match"]
     worse = []
     for p in rows:
@@ -196,12 +182,14 @@ def main(argv: list[str] | None = None) -> int:
             return
         from deformap.config import Config
 
+        from deformap.atomic import write_json
+
         args.json.parent.mkdir(parents=True, exist_ok=True)
         cfg = Config.from_dict(config_dict) if config_dict else Config()
-        args.json.write_text(json.dumps({"seed": args.seed, "sessions": args.sessions, "world": str(folder.name),
-                                         "config": cfg.to_dict(), "pairs": rows, "summary": summarise(rows),
-                                         "complete": done, "seconds": round(time.perf_counter() - started, 1),
-                                         "cpus": os.cpu_count()}, indent=1))
+        write_json(args.json, {"seed": args.seed, "sessions": args.sessions, "world": str(folder.name),
+                               "config": cfg.to_dict(), "pairs": rows, "summary": summarise(rows),
+                               "complete": done, "seconds": round(time.perf_counter() - started, 1),
+                               "cpus": os.cpu_count()})
 
     with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
         futures = [pool.submit(run_pair, str(folder), a, b, config_dict) for a, b in pairs]
