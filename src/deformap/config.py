@@ -343,6 +343,12 @@ class RobustConfig(_Section):
     covariance there under the matching's loop model ``loops``: the merge's test,
     :mod:`deformap.methods.robust.stretches`); the others are dropped and the graph solved again
     (measured on the seed 1-3 whole-session worlds, docs/robust.md, "Standing stretches")."""
+    far_stretches_stand_alone: bool = False
+    """With ``standing_stretches``, on whole sessions (seeds from along the query): a stretch whose
+    middle loop the main stretch's map places no better than D (the position sigma of the test's relative pose, the loop noise left out, above
+    ``match_radius_m``) is a separate claim the main one cannot check, and is kept only when it
+    covers ``whole_session.min_overlap_m`` of the query's travel on its own, the verdict's rule
+    for a match (docs/robust.md, "Far stretches")."""
     loop_sigma_xy_m: float = 1.0
     """Loop position sigma (metres) of the robust method's test and solves, where the matching's
     loop model has 5 m: 1 m is the value the method was tuned with on the seed-1 builds
@@ -396,6 +402,8 @@ class RobustConfig(_Section):
         check_range(isinstance(self.line_search, bool), "robust.line_search", "true or false", self.line_search)
         check_range(isinstance(self.spread_neighbourhood, bool), "robust.spread_neighbourhood", "true or false",
                     self.spread_neighbourhood)
+        check_range(isinstance(self.far_stretches_stand_alone, bool), "robust.far_stretches_stand_alone",
+                    "true or false", self.far_stretches_stand_alone)
         check_range(self.neighbourhood_order in ("score", "cycle"), "robust.neighbourhood_order", "'score' or 'cycle'",
                     self.neighbourhood_order)
         check_range(self.score in ("loops", "support", "paper"), "robust.score", "'loops', 'support' or 'paper'",

@@ -581,3 +581,32 @@ def test_a_stretch_whose_other_joined_poses_look_unrelated_is_no_match():
         assert 0.0 <= verdict.confidence <= 1.0
         # without descriptors the extent alone decides
         assert judge(poses, poses, [h], pairs, VerdictRule(10.0, params, 0.15)).verdict == MATCH
+
+
+def test_a_far_stretch_the_main_ones_map_cannot_place_must_cover_the_overlap_on_its_own():
+    # Two 1,200 m passes of one street (odometry from the default noise), every stretch true: the
+    # main one (poses 800-1099), a short one just before it (720-769: its middle 55 m of travel
+    # from the main one's first loop, which the main one's map places within D), a short one far
+    # away (50-99, 50 m of travel some 700 m off) and a long one far away (150-299, 150 m). With
+    # robust.far_stretches_stand_alone the far short one goes (a separate claim the main one
+    # cannot check, shorter than the 100 m a match needs); without it every stretch stays. (The
+    # main one's map places the three middle loops to 165, 119 and 5.6 m, loop noise left out,
+    # when this test was written.)
+    from deformap.methods.robust.method import _State, _Task
+
+    noise = OdometryNoise()
+    query = straight_road_map("q", length=1200, noise=noise, seed=1)
+    reference = straight_road_map("r", length=1200, noise=noise, seed=2)
+
+    def street(q0, n):
+        return np.column_stack([np.arange(q0, q0 + n), np.arange(q0, q0 + n)])
+
+    main, near, far_short, far_long = street(800, 300), street(720, 50), street(50, 50), street(150, 150)
+    loops = np.vstack([far_short, far_long, near, main])
+    state = _State(loops, np.zeros(len(loops), dtype=bool), np.asarray(query.ground_truth),
+                   np.asarray(reference.ground_truth), None)
+    for alone, dropped in ((False, set()), (True, {tuple(p) for p in far_short.tolist()})):
+        config = Config().replace(robust={"far_stretches_stand_alone": alone})
+        task = _Task(query, reference, from_pairs(loops, np.ones(len(loops)), seeds=1), config)
+        kept = {tuple(p) for p in task.standing_stretches(state).loops.tolist()}
+        assert kept == {tuple(p) for p in loops.tolist()} - dropped

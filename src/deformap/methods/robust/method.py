@@ -76,7 +76,8 @@ from deformap.methods.robust.seeds import covering_seeds, seeds_along_query
 from deformap.methods.robust.support import SupportTests, seed_support
 from deformap.methods.robust.stretches import (Chain, information_factors, middle_loops, odometry_graph,
                                                relative_pose_tests, stretch_labels)
-from deformap.methods.robust.verdict import Appearance, VerdictRule, facing_same_way, judge, loop_heading_tolerance
+from deformap.methods.robust.verdict import (Appearance, VerdictRule, facing_same_way, judge, loop_heading_tolerance,
+                                             supported_stretch_m)
 from deformap.methods.run_state import CheckedCorrespondences
 from deformap.posegraph import MergedPoseGraph, SolveOutcome
 
@@ -302,12 +303,30 @@ class _Task:
         factors = information_factors(self._odometry_graph, poses, core.loops + np.array([0, size_q]),
                                       self.config.loops)
         middles = middle_loops(loops, labels, self.query_travel) + np.array([0, size_q])
-        chi2, _, _ = relative_pose_tests(factors, poses, middles, self.config.loops)
-        passes = np.concatenate([[True], chi2 <= self.bound])
+        chi2, _, sigma = relative_pose_tests(factors, poses, middles, self.config.loops)
+        standing = chi2 <= self.bound
+        if self.config.robust.far_stretches_stand_alone and self.along_query:
+            standing &= self._placed_or_long(loops, labels, sigma)
+        passes = np.concatenate([[True], standing])
         ok = passes[labels]
         if ok.all():
             return state
         return self.solve(core, loops[ok], state.keep[ok])
+
+    def _placed_or_long(self, loops: NDArray[np.int64], labels: NDArray[np.int64],
+                        sigma: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """(S,) per stretch 1 .. S of ``labels``: whether the main stretch's map places its middle
+        loop within D (``sigma``: the test's position standard deviation, m, of which the loop
+        noise's part is taken out) or the stretch covers ``whole_session.min_overlap_m`` of the
+        query's travel on its own (``robust.far_stretches_stand_alone``)."""
+        loop_cov = self.config.loops.covariance()
+        placed = np.sqrt(np.maximum(sigma**2 - (loop_cov[0, 0] + loop_cov[1, 1]), 0.0)) <= self.config.match_radius_m
+        params = self.config.whole_session
+        long = np.array([supported_stretch_m(self.query.poses, np.unique(loops[labels == k, 0]),
+                                             self.config.match_radius_m, params.bin_loops,
+                                             params.max_gap_m) >= params.min_overlap_m
+                         for k in range(1, int(labels.max()) + 1)], dtype=bool)
+        return placed | long
 
     def grow_along_streets(self, state: _State) -> _State:
         """Growth (module docstring, step 4): rounds of :meth:`along_street` pairs joined as loops,
