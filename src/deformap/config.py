@@ -348,7 +348,9 @@ class RobustConfig(_Section):
     middle loop the main stretch's map places no better than D (the position sigma of the test's relative pose, the loop noise left out, above
     ``match_radius_m``) is a separate claim the main one cannot check, and is kept only when it
     covers ``whole_session.min_overlap_m`` of the query's travel on its own, the verdict's rule
-    for a match (docs/robust.md, "Far stretches")."""
+    for a match. Off: on the seeds 1-3 16-session worlds 12 fewer maps worse than dead reckoning
+    and 2 fewer wrong matches, but mean F@1 .854 -> .848 and 2 more missed matches, true far
+    stretches shorter than 100 m going too (docs/robust.md, "Far stretches stand alone")."""
     loop_sigma_xy_m: float = 1.0
     """Loop position sigma (metres) of the robust method's test and solves, where the matching's
     loop model has 5 m: 1 m is the value the method was tuned with on the seed-1 builds
