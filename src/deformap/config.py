@@ -345,8 +345,9 @@ class RobustConfig(_Section):
     (measured on the seed 1-3 whole-session worlds, docs/robust.md, "Standing stretches")."""
     far_stretches_stand_alone: bool = False
     """With ``standing_stretches``, on whole sessions (seeds from along the query): a stretch whose
-    middle loop the main stretch's map places no better than D (the position sigma of the test's relative pose, the loop noise left out, above
-    ``match_radius_m``) is a separate claim the main one cannot check, and is kept only when it
+    middle loop the main stretch's map places no better than D (the position sigma of the test's
+    relative pose, the loop noise left out, above ``match_radius_m``) is a separate claim the main
+    one cannot check, and is kept only when it
     covers ``whole_session.min_overlap_m`` of the query's travel on its own, the verdict's rule
     for a match. Off: on the seeds 1-3 16-session worlds 12 fewer maps worse than dead reckoning
     and 2 fewer wrong matches, but mean F@1 .854 -> .848 and 2 more missed matches, true far

@@ -111,35 +111,25 @@ def supported_stretch_m(poses: NDArray[np.float64], indices: NDArray[np.int64], 
     >>> supported_stretch_m(sparse, np.arange(5, 30), 10.0, 3, 20.0)  # one or two poses per bin, all held
     150.0
     """
-    stretch = _longest_stretch(poses, indices, bin_m, min_per_bin, max_gap_m)
-    return 0.0 if stretch is None else float((stretch[2] - stretch[1] + 1) * bin_m)
+    return supported_stretch(poses, indices, bin_m, min_per_bin, max_gap_m)[0]
 
 
-def supported_stretch_poses(poses: NDArray[np.float64], indices: NDArray[np.int64], bin_m: float,
-                            min_per_bin: int, max_gap_m: float) -> NDArray[np.int64]:
-    """The indices of the poses of ``poses`` on the longest stretch of :func:`supported_stretch_m`
-    (the first such stretch when two are as long), every pose of its bins whether it holds one of
-    ``indices`` or not; empty when no bin is supported.
+def supported_stretch(poses: NDArray[np.float64], indices: NDArray[np.int64], bin_m: float,
+                      min_per_bin: int, max_gap_m: float) -> tuple[float, NDArray[np.int64]]:
+    """The longest stretch of :func:`supported_stretch_m`: its length (m) and the indices of the
+    poses of ``poses`` on it (the first such stretch when two are as long), every pose of its bins
+    whether it holds one of ``indices`` or not; (0.0, empty) when no bin is supported.
 
     >>> import numpy as np
     >>> line = np.column_stack([np.arange(100.0), np.zeros(100), np.zeros(100)])
-    >>> supported_stretch_poses(line, np.array([1, 2, 3, 11, 12, 13, 55, 56, 57]), 10.0, 3, 0.0).tolist()
-    [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19]
+    >>> metres, on_it = supported_stretch(line, np.array([1, 2, 3, 11, 12, 13, 55, 56, 57]), 10.0, 3, 0.0)
+    >>> metres, on_it.tolist() == list(range(20))
+    (20.0, True)
     """
-    stretch = _longest_stretch(poses, indices, bin_m, min_per_bin, max_gap_m)
-    if stretch is None:
-        return np.zeros(0, dtype=np.int64)
-    bins, first, last = stretch
-    return np.flatnonzero((bins >= first) & (bins <= last)).astype(np.int64)
-
-
-def _longest_stretch(poses: NDArray[np.float64], indices: NDArray[np.int64], bin_m: float, min_per_bin: int,
-                     max_gap_m: float) -> tuple[NDArray[np.int64], int, int] | None:
-    """(every pose's bin of travel, first bin, last bin) of the longest supported stretch
-    (:func:`supported_stretch_m`); None when no bin is supported."""
     indices = np.asarray(indices, dtype=np.int64).reshape(-1)
+    empty = (0.0, np.zeros(0, dtype=np.int64))
     if indices.size == 0:
-        return None
+        return empty
     travel = se2.travel_distance(poses)
     bins = np.floor(travel / bin_m).astype(np.int64)
     held = np.bincount(bins)
@@ -147,13 +137,14 @@ def _longest_stretch(poses: NDArray[np.float64], indices: NDArray[np.int64], bin
     # A bin with no pose (frames farther apart than a bin) is a gap, never support.
     supported = np.flatnonzero((held > 0) & (counts >= np.minimum(min_per_bin, held)))
     if supported.size == 0:
-        return None
+        return empty
     max_gap_bins = int(round(max_gap_m / bin_m))
     breaks = np.flatnonzero(np.diff(supported) > max_gap_bins + 1)
     starts = supported[np.concatenate([[0], breaks + 1])]
     ends = supported[np.concatenate([breaks, [supported.size - 1]])]
     k = int(np.argmax(ends - starts))
-    return bins, int(starts[k]), int(ends[k])
+    on_it = np.flatnonzero((bins >= starts[k]) & (bins <= ends[k])).astype(np.int64)
+    return float((ends[k] - starts[k] + 1) * bin_m), on_it
 
 
 @dataclass(frozen=True)
@@ -336,10 +327,9 @@ def _support(h: Any, c_codes: NDArray[np.int64], query_poses: NDArray[np.float64
     stretch = dict(bin_m=rule.radius_m, min_per_bin=rule.params.bin_loops, max_gap_m=rule.params.max_gap_m)
     # Distinct poses: an alias joins many poses of one map to one pose of the other, a street
     # driven by both gives loops at a new pose of each map every metre.
-    extent = (supported_stretch_m(query_poses, np.unique(loops[:, 0]), **stretch),
-              supported_stretch_m(reference_poses, np.unique(loops[:, 1]), **stretch))
-    return _Support(loops, extent, float(np.sqrt(np.mean(gap**2))),
-                    supported_stretch_poses(query_poses, np.unique(loops[:, 0]), **stretch))
+    query_extent, on_it = supported_stretch(query_poses, np.unique(loops[:, 0]), **stretch)
+    extent = (query_extent, supported_stretch_m(reference_poses, np.unique(loops[:, 1]), **stretch))
+    return _Support(loops, extent, float(np.sqrt(np.mean(gap**2))), on_it)
 
 
 def _evidence(h: Any) -> NDArray[np.int64]:
